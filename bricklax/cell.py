@@ -1,0 +1,44 @@
+"""Physical constants of the bricklaying cell: the one place every module reads them from.
+
+World frame: the robot's base_link sits at the origin on the floor (z up); at q = 0 the arm
+points along +x. Lengths in metres, angles in radians unless a name says `_deg`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# --- ABB IRB2600-20/1.65 (FACTS.md; joint_2/joint_3 limits corrected to ABB's ranges) ---
+JOINT_NAMES = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
+JOINT_LOWER = np.array([-3.1416, -1.658, -3.142, -6.981, -2.094, -6.981])
+JOINT_UPPER = np.array([3.1416, 2.705, 1.309, 6.981, 2.094, 6.981])
+JOINT_MAX_SPEED = np.array([3.054, 3.054, 3.054, 6.283, 6.283, 8.727])  # rad/s, rated
+TOOL0_AT_ZERO = np.array([1.030, 0.0, 1.260])  # tool0 position at q = 0, base frame
+
+# --- Brick: 230 x 113 x 59 mm, clay at about 1900 kg/m^3 ---
+BRICK_SIZE = np.array([0.230, 0.113, 0.059])  # full extents: length, width, height
+BRICK_HALF = BRICK_SIZE / 2.0
+BRICK_MASS = 2.9  # kg (assumed, FACTS.md)
+
+# --- Wall layout: the same for every design so batched code has fixed shapes ---
+BRICKS_PER_COURSE = 6
+COURSES = 3
+N_WALL_BRICKS = BRICKS_PER_COURSE * COURSES
+
+# --- OnRobot 2FGP20-like gripper on tool0 (tool0 z is the approach axis) ---
+GRIPPER_BASE_SIZE = np.array([0.115, 0.070, 0.119])  # x, y, z (z along the tool axis)
+GRIPPER_MASS = 1.4
+# Distance along tool0 z from tool0 to the tool centre point, where the held brick's centre
+# sits: gripper base length plus the fingertip reach down to the brick's mid-height.
+TCP_OFFSET = 0.160
+GRIPPER_MAX_APERTURE = 0.140  # fingers fully open, > 0.113 brick width
+
+# --- Brick pile (scripted pick) and the post-pick configuration episodes start from ---
+PILE_POSITION = np.array([0.0, -0.95, 0.0])  # floor point under the pile's centre
+PILE_LAYERS = 4  # bricks stacked in the pile (visual + pick height)
+
+# --- RealSense D456-like camera, fixed above the wall area looking straight down ---
+CAMERA_POSITION = np.array([1.0, 0.0, 2.0])
+CAMERA_FOVY_DEG = 58.0  # depth vertical field of view
+DEPTH_MIN = 0.30  # m, below the D455's minimum depth the sensor reports nothing
+DEPTH_MAX = 3.0  # m, clip: nothing in the cell is farther from the camera
