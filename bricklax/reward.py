@@ -1,0 +1,66 @@
+"""The paper's shaped placement reward and its success tests, as pure functions of poses.
+
+Written in jax.numpy so the MJX environment and the PyBullet reference import the same code.
+Poses are positions (..., 3) in metres and unit quaternions (..., 4) in (w, x, y, z) order.
+
+Orientation error: the rotation vector of R_target^T R_brick, i.e. the error about the target
+brick's own x, y and z axes, in radians. A brick is the same box after a half turn about its
+vertical axis, so the error is the smaller of the two readings (identity and Rz(pi)).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from bricklax.rotations import quat_conjugate, quat_mul, quat_to_rotvec
+
+ORIENTATION_SCALE = 0.35  # rad, the paper's exponential scale (eq. 2-3)
+SUCCESS_POSITION_M = 0.15  # the paper's tolerance
+SUCCESS_ANGLE_DEG = 7.0
+STRICT_POSITION_M = 0.010  # construction-grade tolerance reported beside the paper's
+STRICT_ANGLE_DEG = 2.0
+SUCCESS_BONUS = 1.0
+
+_HALF_TURN_Z = jnp.array([0.0, 0.0, 0.0, 1.0])
+
+
+class PlacementError(NamedTuple):
+    position: jnp.ndarray  # (...,) metres
+    angles: jnp.ndarray  # (..., 3) absolute rotation error about the target's x, y, z, radians
+
+
+def placement_error(pos, quat, target_pos, target_quat) -> PlacementError:
+    """Position distance and per-axis orientation error of a brick pose against its target."""
+    pos, quat = jnp.asarray(pos), jnp.asarray(quat)
+    target_pos, target_quat = jnp.asarray(target_pos), jnp.asarray(target_quat)
+    dist = jnp.linalg.norm(pos - target_pos, axis=-1)
+    rel = quat_mul(quat_conjugate(target_quat), quat)
+    err_a = jnp.abs(quat_to_rotvec(rel))
+    err_b = jnp.abs(quat_to_rotvec(quat_mul(_HALF_TURN_Z, rel)))  # the brick's symmetric twin
+    use_b = jnp.linalg.norm(err_b, axis=-1) < jnp.linalg.norm(err_a, axis=-1)
+    return PlacementError(dist, jnp.where(use_b[..., None], err_b, err_a))
+
+
+def is_success(
+    err: PlacementError, position_tol=SUCCESS_POSITION_M, angle_tol_deg=SUCCESS_ANGLE_DEG
+):
+    """The paper's success: position within tolerance and every axis within the angle tolerance."""
+    return (err.position < position_tol) & jnp.all(err.angles < jnp.deg2rad(angle_tol_deg), axis=-1)
+
+
+def is_strict_success(err: PlacementError):
+    return is_success(err, STRICT_POSITION_M, STRICT_ANGLE_DEG)
+
+
+def shaped_reward(err: PlacementError):
+    """Eq. 1-4: r = -||p - p*|| + 0.5 (X + Y) + 0.5 Z with X = -(1 - exp(-dx / 0.35)), etc."""
+    terms = -(1.0 - jnp.exp(-err.angles / ORIENTATION_SCALE))
+    r_angle = 0.5 * (terms[..., 0] + terms[..., 1]) + 0.5 * terms[..., 2]
+    return -err.position + r_angle
+
+
+def placement_reward(err: PlacementError):
+    """Shaped reward plus the sparse +1 on a successful placement."""
+    return shaped_reward(err) + SUCCESS_BONUS * is_success(err).astype(err.position.dtype)

@@ -1,0 +1,15 @@
+"""Test-wide setup: CPU JAX with a persistent compilation cache so repeated runs compile once."""
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import jax  # noqa: E402
+
+_DEFAULT_CACHE = Path(__file__).resolve().parents[1] / ".jax_cache"
+_CACHE = Path(os.environ.get("BRICKLAX_JAX_CACHE", _DEFAULT_CACHE))
+jax.config.update("jax_compilation_cache_dir", str(_CACHE))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
