@@ -42,3 +42,12 @@ CAMERA_POSITION = np.array([1.0, 0.0, 2.0])
 CAMERA_FOVY_DEG = 58.0  # depth vertical field of view
 DEPTH_MIN = 0.30  # m, below the D455's minimum depth the sensor reports nothing
 DEPTH_MAX = 3.0  # m, clip: nothing in the cell is farther from the camera
+
+# --- Additions for the models (models/build_urdf.py, models/build_mjcf.py) ---
+GRIPPER_STROKE = 0.040  # per finger from fully open: aperture 0.140 down to 0.060
+GRIPPER_FORCE = 150.0  # N, squeeze force limit of the `gripper` actuator (assumed, FACTS.md)
+# `gripper` actuator control = total closing travel (both fingers) = 0.140 - aperture, metres.
+GRIPPER_CTRL_OPEN = 0.0
+GRIPPER_CTRL_CLOSED = 2 * GRIPPER_STROKE  # commands past the brick: squeezes at GRIPPER_FORCE
+GRIPPER_CTRL_ON_BRICK = GRIPPER_MAX_APERTURE - BRICK_SIZE[1]  # fingers just touching the brick
+POST_PICK_LIFT = 0.35  # tcp height above the pile's top face in the post_pick keyframe
