@@ -1,0 +1,215 @@
+"""The D456-like RGB-D proxy: analytic ray casting against the scene's primitive geoms, in JAX.
+
+Hand-written rather than `mjx.ray` per pixel because the cell is made of boxes, capsules and a
+plane only: one closed-form test per (ray, geom) pair, vectorised over all pixels and geoms at
+once, with the winning geom's normal recovered from the hit point for Lambertian shading.
+`render_depth_mjx` is the `mjx.ray` version of the same depth image, kept for cross-checks and
+the throughput benchmark.
+
+Camera convention (MuJoCo's): the camera looks along its -z axis, x to the right, y up. Depth is
+z-depth (distance along the optical axis, as a RealSense reports it), clipped to
+[cell.DEPTH_MIN, cell.DEPTH_MAX].
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from bricklax import cell
+
+PLANE, BOX, CAPSULE, SPHERE = 0, 1, 2, 3
+_KINDS = {
+    int(mujoco.mjtGeom.mjGEOM_PLANE): PLANE,
+    int(mujoco.mjtGeom.mjGEOM_BOX): BOX,
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): CAPSULE,
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): SPHERE,
+}
+_LIGHT_DIR = np.array([0.3, 0.2, -1.0]) / np.linalg.norm([0.3, 0.2, -1.0])  # travelling direction
+_AMBIENT, _DIFFUSE = 0.35, 0.65
+_FAR = 1e6
+
+
+class RenderScene(NamedTuple):
+    """The geoms the proxy sees: ids into Data.geom_xpos/xmat, kind, size and colour."""
+
+    geom_ids: jnp.ndarray  # (G,) int32
+    kind: jnp.ndarray  # (G,) int32, PLANE/BOX/CAPSULE/SPHERE
+    size: jnp.ndarray  # (G, 3) MuJoCo geom_size
+    rgb: jnp.ndarray  # (G, 3) albedo in [0, 1]
+
+
+class CameraRays(NamedTuple):
+    """Unit ray directions in the camera frame, one per pixel, from the top-left pixel."""
+
+    dirs: jnp.ndarray  # (H, W, 3); the image size is the (static) shape
+
+    @property
+    def height(self) -> int:
+        return self.dirs.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.dirs.shape[1]
+
+    @property
+    def flat(self):
+        return self.dirs.reshape(-1, 3)
+
+
+def build_render_scene(mj_model: mujoco.MjModel, geom_ids=None) -> RenderScene:
+    """Collect the plane/box/capsule/sphere geoms (all visible ones unless `geom_ids` is given)."""
+    if geom_ids is None:
+        geom_ids = [
+            g for g in range(mj_model.ngeom)
+            if int(mj_model.geom_type[g]) in _KINDS and _geom_rgba(mj_model, g)[3] > 0
+        ]
+    geom_ids = [int(g) for g in geom_ids]
+    for g in geom_ids:
+        if int(mj_model.geom_type[g]) not in _KINDS:
+            name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}"
+            raise ValueError(
+                f"geom {name!r} has type {mujoco.mjtGeom(mj_model.geom_type[g]).name}; the RGB-D "
+                "proxy renders planes, boxes, capsules and spheres only"
+            )
+    if not geom_ids:
+        raise ValueError("the model has no plane, box, capsule or sphere geom to render")
+    return RenderScene(
+        geom_ids=jnp.asarray(geom_ids, dtype=jnp.int32),
+        kind=jnp.asarray([_KINDS[int(mj_model.geom_type[g])] for g in geom_ids], dtype=jnp.int32),
+        size=jnp.asarray(mj_model.geom_size[geom_ids], dtype=jnp.float32),
+        rgb=jnp.asarray([_geom_rgba(mj_model, g)[:3] for g in geom_ids], dtype=jnp.float32),
+    )
+
+
+def _geom_rgba(mj_model: mujoco.MjModel, g: int) -> np.ndarray:
+    mat = int(mj_model.geom_matid[g])
+    return np.asarray(mj_model.mat_rgba[mat] if mat >= 0 else mj_model.geom_rgba[g])
+
+
+def camera_rays(height: int, width: int, fovy_deg: float = cell.CAMERA_FOVY_DEG) -> CameraRays:
+    """Pinhole rays with MuJoCo's intrinsics: focal length from the vertical field of view."""
+    if height < 1 or width < 1:
+        raise ValueError(f"image size must be positive, got {height} x {width}")
+    focal = 0.5 * height / np.tan(0.5 * np.deg2rad(fovy_deg))
+    cols = (np.arange(width) + 0.5 - 0.5 * width) / focal
+    rows = -(np.arange(height) + 0.5 - 0.5 * height) / focal
+    x, y = np.meshgrid(cols, rows)
+    dirs = np.stack([x, y, -np.ones_like(x)], axis=-1)
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+    return CameraRays(jnp.asarray(dirs, dtype=jnp.float32))
+
+
+def _safe(v):
+    return jnp.where(jnp.abs(v) < 1e-12, jnp.where(v < 0, -1e-12, 1e-12), v)
+
+
+def _hit_distances(scene: RenderScene, o_l, d_l):
+    """Distance along each unit ray to each geom, _FAR where it misses. o_l (G,3), d_l (R,G,3)."""
+    size = scene.size[None]  # (1, G, 3)
+    o = jnp.broadcast_to(o_l[None], d_l.shape)
+    # box: slab test
+    inv = 1.0 / _safe(d_l)
+    t1, t2 = (-size - o) * inv, (size - o) * inv
+    t_near = jnp.max(jnp.minimum(t1, t2), axis=-1)
+    t_far = jnp.min(jnp.maximum(t1, t2), axis=-1)
+    t_box = jnp.where((t_near <= t_far) & (t_near > 0), t_near, _FAR)
+    # plane: local z is the normal; seen from its front only; size 0 means infinite
+    t_pl = -o[..., 2] / _safe(d_l[..., 2])
+    p_pl = o[..., :2] + t_pl[..., None] * d_l[..., :2]
+    inside = jnp.all((size[..., :2] <= 0) | (jnp.abs(p_pl) <= size[..., :2]), axis=-1)
+    t_plane = jnp.where((d_l[..., 2] < 0) & (t_pl > 0) & inside, t_pl, _FAR)
+    # capsule: cylinder wall along local z, then the two end spheres
+    radius, half = size[..., 0], size[..., 1]
+    a = d_l[..., 0] ** 2 + d_l[..., 1] ** 2
+    b = o[..., 0] * d_l[..., 0] + o[..., 1] * d_l[..., 1]
+    c = o[..., 0] ** 2 + o[..., 1] ** 2 - radius**2
+    disc = b * b - a * c
+    t_cyl = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(a, 1e-12)
+    z_cyl = o[..., 2] + t_cyl * d_l[..., 2]
+    cyl_ok = (disc >= 0) & (a > 1e-12) & (t_cyl > 0) & (jnp.abs(z_cyl) <= half)
+    t_cyl = jnp.where(cyl_ok, t_cyl, _FAR)
+
+    def sphere(center_z):
+        oc = o - jnp.stack([jnp.zeros_like(center_z)] * 2 + [center_z], axis=-1)
+        bb = jnp.sum(oc * d_l, axis=-1)
+        cc = jnp.sum(oc * oc, axis=-1) - radius**2
+        dd = bb * bb - cc
+        t = -bb - jnp.sqrt(jnp.maximum(dd, 0.0))
+        return jnp.where((dd >= 0) & (t > 0), t, _FAR)
+
+    t_caps = jnp.minimum(t_cyl, jnp.minimum(sphere(half), sphere(-half)))
+    t_sph = sphere(jnp.zeros_like(half))
+    kind = scene.kind[None]
+    return jnp.select(
+        [kind == PLANE, kind == BOX, kind == CAPSULE], [t_plane, t_box, t_caps], t_sph
+    )
+
+
+def _local_normal(kind, size, p_l):
+    """Outward normal in the geom frame at a hit point p_l (vectors of the winning geoms)."""
+    n_box = jnp.where(
+        jnp.abs(p_l / jnp.maximum(size, 1e-9))
+        >= jnp.max(jnp.abs(p_l / jnp.maximum(size, 1e-9)), axis=-1, keepdims=True),
+        jnp.sign(p_l), 0.0,
+    )
+    n_plane = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), p_l.shape)
+    axis_pt = jnp.stack(
+        [jnp.zeros_like(p_l[..., 0])] * 2 + [jnp.clip(p_l[..., 2], -size[..., 1], size[..., 1])], -1
+    )
+    n_caps = p_l - axis_pt
+    n = jnp.select(
+        [kind[..., None] == PLANE, kind[..., None] == BOX, kind[..., None] == CAPSULE],
+        [n_plane, n_box, n_caps], p_l,
+    )
+    return n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+
+
+def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos, cam_xmat):
+    """One RGB-D image from geom poses (MJX Data.geom_xpos/xmat) and a camera pose.
+
+    Returns (rgb (H, W, 3) float32 in [0, 1], depth (H, W) float32 metres, clipped).
+    """
+    centers = geom_xpos[scene.geom_ids]  # (G, 3)
+    mats = geom_xmat[scene.geom_ids]  # (G, 3, 3) local -> world
+    d_world = rays.flat @ cam_xmat.T  # (R, 3)
+    o_l = jnp.einsum("gji,gj->gi", mats, cam_pos[None] - centers)  # (G, 3)
+    d_l = jnp.einsum("gji,rj->rgi", mats, d_world)  # (R, G, 3)
+    t = _hit_distances(scene, o_l, d_l)  # (R, G)
+    best = jnp.argmin(t, axis=-1)
+    t_best = jnp.take_along_axis(t, best[:, None], axis=-1)[:, 0]
+    hit = t_best < _FAR
+    p_l = o_l[best] + t_best[:, None] * jnp.take_along_axis(d_l, best[:, None, None], axis=1)[:, 0]
+    n_local = _local_normal(scene.kind[best], scene.size[best], p_l)
+    n_world = jnp.einsum("rij,rj->ri", mats[best], n_local)
+    shade = _AMBIENT + _DIFFUSE * jnp.maximum(0.0, -n_world @ jnp.asarray(_LIGHT_DIR, jnp.float32))
+    rgb = jnp.where(hit[:, None], scene.rgb[best] * shade[:, None], 0.0)
+    z_depth = t_best * (-rays.flat[:, 2])
+    depth = jnp.clip(jnp.where(hit, z_depth, cell.DEPTH_MAX), cell.DEPTH_MIN, cell.DEPTH_MAX)
+    return rgb.reshape(rays.height, rays.width, 3), depth.reshape(rays.height, rays.width)
+
+
+def render_depth_mjx(mjx_model, mjx_data, rays: CameraRays, cam_pos, cam_xmat, geomgroup=()):
+    """The same z-depth image through `mjx.ray`, one call per pixel (vmapped)."""
+    from mujoco import mjx
+
+    d_world = rays.flat @ cam_xmat.T
+    dist, _ = jax.vmap(lambda v: mjx.ray(mjx_model, mjx_data, cam_pos, v, geomgroup))(d_world)
+    z_depth = jnp.where(dist >= 0, dist * (-rays.flat[:, 2]), cell.DEPTH_MAX)
+    return jnp.clip(z_depth, cell.DEPTH_MIN, cell.DEPTH_MAX).reshape(rays.height, rays.width)
+
+
+def to_uint8_image(rgb, depth):
+    """Pack RGB and depth into one (H, W, 4) uint8 image, depth linear over the clip range."""
+    depth01 = (depth - cell.DEPTH_MIN) / (cell.DEPTH_MAX - cell.DEPTH_MIN)
+    img = jnp.concatenate([rgb, depth01[..., None]], axis=-1)
+    return jnp.round(jnp.clip(img, 0.0, 1.0) * 255.0).astype(jnp.uint8)
+
+
+def depth_from_uint8(channel):
+    """Invert `to_uint8_image`'s depth channel to metres (1 / 255 of the clip range resolution)."""
+    return cell.DEPTH_MIN + channel.astype(jnp.float32) / 255.0 * (cell.DEPTH_MAX - cell.DEPTH_MIN)
