@@ -93,7 +93,7 @@ _SEED_UNSEEN = 10_000
 def _range_error(field: str, value: float) -> ValueError:
     lo, hi = RANGES[field]
     unit = f" {PARAM_UNITS[field]}" if PARAM_UNITS[field] else ""
-    return ValueError(f"design.{field} = {value:g}{unit} is outside [{lo:g}, {hi:g}]")
+    return ValueError(f"design.{field} = {value!r}{unit} is outside [{lo:g}, {hi:g}]")
 
 
 @dataclass(frozen=True)
@@ -124,7 +124,7 @@ class Design:
             object.__setattr__(self, field, value)
             if self.template == "linear" and field not in LINEAR_PARAMS:
                 if value != 0.0:
-                    raise ValueError(f"design.{field} = {value:g} must be 0 for a linear wall")
+                    raise ValueError(f"design.{field} = {value!r} must be 0 for a linear wall")
                 continue
             lo, hi = RANGES[field]
             if not lo <= value <= hi:
