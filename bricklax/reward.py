@@ -23,7 +23,10 @@ STRICT_POSITION_M = 0.010  # construction-grade tolerance reported beside the pa
 STRICT_ANGLE_DEG = 2.0
 SUCCESS_BONUS = 1.0
 
-_HALF_TURN_Z = jnp.array([0.0, 0.0, 0.0, 1.0])
+# the box's symmetries as quaternions: identity and half turns about x, y, z
+_BOX_SYMMETRIES = jnp.array(
+    [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
 
 
 class PlacementError(NamedTuple):
@@ -36,11 +39,12 @@ def placement_error(pos, quat, target_pos, target_quat) -> PlacementError:
     pos, quat = jnp.asarray(pos), jnp.asarray(quat)
     target_pos, target_quat = jnp.asarray(target_pos), jnp.asarray(target_quat)
     dist = jnp.linalg.norm(pos - target_pos, axis=-1)
-    rel = quat_mul(quat_conjugate(target_quat), quat)
-    err_a = jnp.abs(quat_to_rotvec(rel))
-    err_b = jnp.abs(quat_to_rotvec(quat_mul(_HALF_TURN_Z, rel)))  # the brick's symmetric twin
-    use_b = jnp.linalg.norm(err_b, axis=-1) < jnp.linalg.norm(err_a, axis=-1)
-    return PlacementError(dist, jnp.where(use_b[..., None], err_b, err_a))
+    rel = quat_mul(quat_conjugate(target_quat), quat)[..., None, :]  # (..., 1, 4)
+    # rel * s for each symmetry s: the brick's pose read through each of its twins
+    errs = jnp.abs(quat_to_rotvec(quat_mul(rel, _BOX_SYMMETRIES)))  # (..., 4, 3)
+    best = jnp.argmin(jnp.linalg.norm(errs, axis=-1), axis=-1)
+    angles = jnp.take_along_axis(errs, best[..., None, None], axis=-2)[..., 0, :]
+    return PlacementError(dist, angles)
 
 
 def is_success(

@@ -49,9 +49,15 @@ def test_per_axis_errors_are_about_the_target_axes():
     np.testing.assert_allclose(np.asarray(err.angles), [0.0, math.radians(4.0), 0.0], atol=1e-6)
 
 
-def test_half_turn_about_vertical_is_the_same_brick():
+def test_half_turns_give_the_same_brick():
     err = _err([0.0, 0.0, 0.0], angle_deg=178.0)
     np.testing.assert_allclose(np.asarray(err.angles), [0.0, 0.0, math.radians(2.0)], atol=1e-5)
+    # upside down (half turn about x) and then 3 deg about the vertical: 3 deg about z
+    flipped = _err([0.0, 0.0, 0.0], axis=(1, 0, 0), angle_deg=180.0)
+    np.testing.assert_allclose(np.asarray(flipped.angles), 0.0, atol=1e-5)
+    assert bool(reward.is_strict_success(flipped))
+    # 90 deg about z is no symmetry of a 230 x 113 brick
+    assert not bool(reward.is_success(_err([0.0, 0.0, 0.0], angle_deg=90.0)))
 
 
 def test_shaped_reward_hand_computed():
