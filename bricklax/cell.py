@@ -51,3 +51,9 @@ GRIPPER_CTRL_OPEN = 0.0
 GRIPPER_CTRL_CLOSED = 2 * GRIPPER_STROKE  # commands past the brick: squeezes at GRIPPER_FORCE
 GRIPPER_CTRL_ON_BRICK = GRIPPER_MAX_APERTURE - BRICK_SIZE[1]  # fingers just touching the brick
 POST_PICK_LIFT = 0.35  # tcp height above the pile's top face in the post_pick keyframe
+Q_HOME = np.zeros(6)  # arm straight up and forward: tool0 at TOOL0_AT_ZERO
+# Arm holding the brick POST_PICK_LIFT above the pile top, tool0 z = world -z, brick length along
+# world x; from the damped-least-squares IK in models/build_mjcf.py (which checks it on rebuild).
+Q_POST_PICK = np.array(
+    [-1.5707963265, 0.0851977683860, 0.456637462410, 0.0, 1.028961096, 1.570796329]
+)
