@@ -200,22 +200,10 @@ def build_brick() -> mujoco.MjSpec:
 
 def _add_brick_body(parent, spec, name: str, pos, mocap=False, free=False):
     body = parent.add_body(name=name, pos=pos, mocap=mocap)
+    geom = body.add_geom(default=spec.find_default("brick"), name=name)
     if free:
         body.add_freejoint(name=name)
-        body.mass = cell.BRICK_MASS
-        body.inertia = (
-            cell.BRICK_MASS
-            / 12.0
-            * np.array(
-                [
-                    cell.BRICK_SIZE[1] ** 2 + cell.BRICK_SIZE[2] ** 2,
-                    cell.BRICK_SIZE[0] ** 2 + cell.BRICK_SIZE[2] ** 2,
-                    cell.BRICK_SIZE[0] ** 2 + cell.BRICK_SIZE[1] ** 2,
-                ]
-            )
-        )
-        body.explicitinertial = True
-    body.add_geom(default=spec.find_default("brick"), name=name)
+        geom.mass = cell.BRICK_MASS  # uniform box inertia follows from the geom
     return body
 
 

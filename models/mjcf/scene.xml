@@ -132,7 +132,7 @@
     </body>
     <body name="brick_held">
       <joint name="brick_held" type="free"/>
-      <geom name="brick_held" class="brick"/>
+      <geom name="brick_held" class="brick" mass="2.9"/>
     </body>
     <body name="wall_brick_00" pos="0 0 -5" mocap="true">
       <geom name="wall_brick_00" class="brick"/>

@@ -1,0 +1,139 @@
+"""The robot cell model: where scene.xml lives, how to load it (MuJoCo and MJX), and its ids.
+
+Every index into MjModel/MjData arrays that the rest of bricklax needs is looked up here, by
+name, once; this is the only module that calls `mujoco.mj_name2id`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import weakref
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from bricklax import cell
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+HOME_KEY = "home"
+POST_PICK_KEY = "post_pick"
+GRASP_EQUALITY = "grasp"
+CAMERA = "d456"
+FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
+FINGER_PADS = ("left_pad_collision", "right_pad_collision")
+WALL_BRICK_NAMES = tuple(f"wall_brick_{i:02d}" for i in range(cell.N_WALL_BRICKS))
+
+# Which file each loaded model came from, so a missing name can be reported against it.
+_SOURCES: weakref.WeakKeyDictionary[mujoco.MjModel, Path] = weakref.WeakKeyDictionary()
+
+
+def scene_path() -> Path:
+    """models/mjcf/scene.xml: the cell bricklax simulates."""
+    return MODELS_DIR / "mjcf" / "scene.xml"
+
+
+def cell_urdf_path() -> Path:
+    """models/urdf/cell.urdf: the same arm and gripper, for the PyBullet reference."""
+    return MODELS_DIR / "urdf" / "cell.urdf"
+
+
+def load_model(path: str | Path | None = None) -> mujoco.MjModel:
+    """Compile an MJCF file (default: the scene) into an MjModel."""
+    path = Path(path) if path is not None else scene_path()
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no MuJoCo model at {path}; regenerate it with `python models/build_mjcf.py`"
+        )
+    mj_model = mujoco.MjModel.from_xml_path(str(path))
+    _SOURCES[mj_model] = path
+    return mj_model
+
+
+def load_mjx_model(mj_model: mujoco.MjModel) -> mjx.Model:
+    """The MJX (pure JAX backend) copy of `mj_model`, on the default device."""
+    return mjx.put_model(mj_model, impl="jax")
+
+
+def _frozen(values) -> np.ndarray:
+    array = np.asarray(values, dtype=np.int32)
+    array.flags.writeable = False
+    return array
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SceneIds:
+    """Indices into the scene's MjModel/MjData (and mjx) arrays; arrays index NumPy and JAX."""
+
+    arm_joints: np.ndarray  # (6,) joint ids of joint_1..joint_6
+    arm_qpos: np.ndarray  # (6,) their qpos addresses
+    arm_dofs: np.ndarray  # (6,) their dof (qvel) addresses
+    arm_actuators: np.ndarray  # (6,) position actuators, same order
+    gripper_actuator: int  # ctrl = total finger closing travel, metres
+    finger_joints: np.ndarray  # (2,) left (driven), right (coupled)
+    finger_qpos: np.ndarray  # (2,)
+    tcp_site: int  # tool centre point: brick centre when held
+    attachment_site: int  # tool0, where the gripper mounts
+    camera: int  # d456, looking straight down
+    brick_held_body: int
+    brick_held_geom: int
+    brick_held_qpos: int  # first of the free joint's 7 qpos (xyz, quat wxyz)
+    brick_held_dof: int  # first of its 6 dofs
+    wall_bodies: np.ndarray  # (N_WALL_BRICKS,) body ids of wall_brick_00..
+    wall_mocap: np.ndarray  # (N_WALL_BRICKS,) rows of mocap_pos / mocap_quat
+    wall_geoms: np.ndarray  # (N_WALL_BRICKS,)
+    floor_geom: int
+    pad_geoms: np.ndarray  # (2,) the fingertips that touch the brick
+    obstacle_geoms: np.ndarray  # what the held brick must not hit: floor, then wall bricks
+    grasp_eq: int  # weld holding brick_held at the tcp
+    home_key: int
+    post_pick_key: int
+
+
+def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
+    """Look every id bricklax needs up by name; a missing one raises KeyError naming it."""
+    source = _SOURCES.get(mj_model, "the given MjModel")
+
+    def find(kind: mujoco.mjtObj, name: str) -> int:
+        index = mujoco.mj_name2id(mj_model, kind, name)
+        if index < 0:
+            label = kind.name.removeprefix("mjOBJ_").lower()
+            raise KeyError(f"scene {source} has no {label} named {name!r}")
+        return int(index)
+
+    obj = mujoco.mjtObj
+    arm_joints = [find(obj.mjOBJ_JOINT, n) for n in cell.JOINT_NAMES]
+    finger_joints = [find(obj.mjOBJ_JOINT, n) for n in FINGER_JOINTS]
+    wall_bodies = [find(obj.mjOBJ_BODY, n) for n in WALL_BRICK_NAMES]
+    wall_geoms = [find(obj.mjOBJ_GEOM, n) for n in WALL_BRICK_NAMES]
+    for name, body in zip(WALL_BRICK_NAMES, wall_bodies, strict=True):
+        if mj_model.body_mocapid[body] < 0:
+            raise KeyError(f"scene {source}: body {name!r} is not a mocap body")
+    brick_joint = find(obj.mjOBJ_JOINT, "brick_held")
+    floor = find(obj.mjOBJ_GEOM, "floor")
+    return SceneIds(
+        arm_joints=_frozen(arm_joints),
+        arm_qpos=_frozen(mj_model.jnt_qposadr[arm_joints]),
+        arm_dofs=_frozen(mj_model.jnt_dofadr[arm_joints]),
+        arm_actuators=_frozen([find(obj.mjOBJ_ACTUATOR, n) for n in cell.JOINT_NAMES]),
+        gripper_actuator=find(obj.mjOBJ_ACTUATOR, "gripper"),
+        finger_joints=_frozen(finger_joints),
+        finger_qpos=_frozen(mj_model.jnt_qposadr[finger_joints]),
+        tcp_site=find(obj.mjOBJ_SITE, "tcp"),
+        attachment_site=find(obj.mjOBJ_SITE, "attachment_site"),
+        camera=find(obj.mjOBJ_CAMERA, CAMERA),
+        brick_held_body=find(obj.mjOBJ_BODY, "brick_held"),
+        brick_held_geom=find(obj.mjOBJ_GEOM, "brick_held"),
+        brick_held_qpos=int(mj_model.jnt_qposadr[brick_joint]),
+        brick_held_dof=int(mj_model.jnt_dofadr[brick_joint]),
+        wall_bodies=_frozen(wall_bodies),
+        wall_mocap=_frozen(mj_model.body_mocapid[wall_bodies]),
+        wall_geoms=_frozen(wall_geoms),
+        floor_geom=floor,
+        pad_geoms=_frozen([find(obj.mjOBJ_GEOM, n) for n in FINGER_PADS]),
+        obstacle_geoms=_frozen([floor, *wall_geoms]),
+        grasp_eq=find(obj.mjOBJ_EQUALITY, GRASP_EQUALITY),
+        home_key=find(obj.mjOBJ_KEY, HOME_KEY),
+        post_pick_key=find(obj.mjOBJ_KEY, POST_PICK_KEY),
+    )

@@ -1,0 +1,280 @@
+"""The cell models: kinematics against PyBullet, limits, drives, grip, keyframes, MJX, ids."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pybullet
+import pytest
+from mujoco import mjx
+
+from bricklax import cell, model
+
+TOOL_DOWN = np.diag([1.0, -1.0, -1.0])  # tool0 z = world -z, tool0 x (brick length) = world x
+PILE_TOP_Z = cell.PILE_POSITION[2] + cell.PILE_LAYERS * cell.BRICK_SIZE[2]
+
+
+@pytest.fixture(scope="module")
+def mj_model() -> mujoco.MjModel:
+    return model.load_model()
+
+
+@pytest.fixture(scope="module")
+def ids(mj_model) -> model.SceneIds:
+    return model.scene_ids(mj_model)
+
+
+def _at_key(mj_model, key: int) -> mujoco.MjData:
+    data = mujoco.MjData(mj_model)
+    mujoco.mj_resetDataKeyframe(mj_model, data, key)
+    mujoco.mj_forward(mj_model, data)
+    return data
+
+
+def _site_pose(data, site: int) -> tuple[np.ndarray, np.ndarray]:
+    return data.site_xpos[site].copy(), data.site_xmat[site].reshape(3, 3).copy()
+
+
+def _angle_deg(rot_a: np.ndarray, rot_b: np.ndarray) -> float:
+    cos = (np.trace(rot_a.T @ rot_b) - 1.0) / 2.0
+    return math.degrees(math.acos(np.clip(cos, -1.0, 1.0)))
+
+
+def _tcp_ik(mj_model, ids, q_seed, target_pos, target_mat=TOOL_DOWN) -> np.ndarray:
+    """Damped least squares on the tcp site pose; converges in a few dozen steps here."""
+    data = mujoco.MjData(mj_model)
+    data.qpos[ids.arm_qpos] = q_seed
+    jacp, jacr = np.zeros((3, mj_model.nv)), np.zeros((3, mj_model.nv))
+    for _ in range(100):
+        mujoco.mj_kinematics(mj_model, data)
+        mujoco.mj_comPos(mj_model, data)
+        pos, mat = _site_pose(data, ids.tcp_site)
+        quat_err, rot_err = np.zeros(4), np.zeros(3)
+        mujoco.mju_mat2Quat(quat_err, (target_mat @ mat.T).ravel())
+        mujoco.mju_quat2Vel(rot_err, quat_err, 1.0)
+        err = np.concatenate([target_pos - pos, rot_err])
+        mujoco.mj_jacSite(mj_model, data, jacp, jacr, ids.tcp_site)
+        jac = np.vstack([jacp, jacr])[:, ids.arm_dofs]
+        data.qpos[ids.arm_qpos] += jac.T @ np.linalg.solve(jac @ jac.T + 1e-8 * np.eye(6), err)
+    assert np.linalg.norm(err) < 1e-8, "IK did not converge"
+    return data.qpos[ids.arm_qpos].copy()
+
+
+# --- kinematics and limits --------------------------------------------------------------
+
+
+def test_forward_kinematics_matches_pybullet(mj_model, ids):
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        robot = pybullet.loadURDF(
+            str(model.cell_urdf_path()), useFixedBase=True, physicsClientId=client
+        )
+        joints = {}
+        for j in range(pybullet.getNumJoints(robot, physicsClientId=client)):
+            info = pybullet.getJointInfo(robot, j, physicsClientId=client)
+            joints[info[1].decode()] = j
+            joints[info[12].decode()] = j  # child link name -> its index
+        data = mujoco.MjData(mj_model)
+        rng = np.random.default_rng(0)
+        qs = np.vstack([np.zeros(6), rng.uniform(cell.JOINT_LOWER, cell.JOINT_UPPER, (199, 6))])
+        pos_err, rot_err = [], []
+        for q in qs:
+            data.qpos[ids.arm_qpos] = q
+            mujoco.mj_kinematics(mj_model, data)
+            for name, j in zip(cell.JOINT_NAMES, range(6), strict=True):
+                pybullet.resetJointState(robot, joints[name], q[j], physicsClientId=client)
+            for site, link in ((ids.attachment_site, "tool0"), (ids.tcp_site, "tcp")):
+                state = pybullet.getLinkState(
+                    robot, joints[link], computeForwardKinematics=True, physicsClientId=client
+                )
+                pb_mat = np.array(pybullet.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+                pos, mat = _site_pose(data, site)
+                pos_err.append(np.linalg.norm(pos - np.array(state[4])))
+                rot_err.append(_angle_deg(mat, pb_mat))
+            if not q.any():
+                tool0 = data.site_xpos[ids.attachment_site]
+                np.testing.assert_allclose(tool0, [1.030, 0.0, 1.260], atol=1e-9)
+                tcp_at_zero = cell.TOOL0_AT_ZERO + [cell.TCP_OFFSET, 0.0, 0.0]  # tool0 z = x
+                np.testing.assert_allclose(state[4], tcp_at_zero, atol=1e-6)
+    finally:
+        pybullet.disconnect(client)
+    assert max(pos_err) < 1e-3, f"tool0/tcp position differs by {max(pos_err):.2e} m"
+    assert max(rot_err) < 0.1, f"tool0/tcp orientation differs by {max(rot_err):.3f} deg"
+
+
+def test_joint_limits_and_sizes(mj_model, ids):
+    np.testing.assert_allclose(mj_model.jnt_range[ids.arm_joints, 0], cell.JOINT_LOWER)
+    np.testing.assert_allclose(mj_model.jnt_range[ids.arm_joints, 1], cell.JOINT_UPPER)
+    np.testing.assert_allclose(mj_model.actuator_ctrlrange[ids.arm_actuators, 0], cell.JOINT_LOWER)
+    np.testing.assert_allclose(mj_model.actuator_ctrlrange[ids.arm_actuators, 1], cell.JOINT_UPPER)
+    for urdf in ("irb2600.urdf", "cell.urdf"):
+        root = ET.parse(model.MODELS_DIR / "urdf" / urdf).getroot()
+        joints = {j.get("name"): j for j in root.iter("joint")}
+        for i, name in enumerate(cell.JOINT_NAMES):
+            limit = joints[name].find("limit")
+            assert float(limit.get("velocity")) == pytest.approx(cell.JOINT_MAX_SPEED[i])
+            assert float(limit.get("lower")) == pytest.approx(cell.JOINT_LOWER[i])
+            assert float(limit.get("upper")) == pytest.approx(cell.JOINT_UPPER[i])
+    for geom in (ids.brick_held_geom, *ids.wall_geoms):
+        np.testing.assert_allclose(mj_model.geom_size[geom], [0.115, 0.0565, 0.0295])
+    assert mj_model.body_mass[ids.brick_held_body] == pytest.approx(cell.BRICK_MASS)
+    assert mj_model.cam_fovy[ids.camera] == pytest.approx(cell.CAMERA_FOVY_DEG)
+    np.testing.assert_allclose(mj_model.cam_pos[ids.camera], cell.CAMERA_POSITION)
+
+
+def test_gripper_aperture_and_fingertip_height(mj_model, ids):
+    data = _at_key(mj_model, ids.home_key)
+    _, tool = _site_pose(data, ids.tcp_site)
+
+    def inner_faces() -> tuple[float, float]:
+        """Inner faces of the two pads along tool0 y, relative to the tcp."""
+        mujoco.mj_kinematics(mj_model, data)
+        faces = []
+        for geom in ids.pad_geoms:
+            centre = tool.T @ (data.geom_xpos[geom] - data.site_xpos[ids.tcp_site])
+            faces.append(abs(centre[1]) - mj_model.geom_size[geom][1])
+        return faces[0], faces[1]
+
+    data.qpos[ids.finger_qpos] = 0.0
+    assert sum(inner_faces()) == pytest.approx(cell.GRIPPER_MAX_APERTURE)  # fully open
+    data.qpos[ids.finger_qpos] = cell.GRIPPER_CTRL_ON_BRICK / 2
+    assert sum(inner_faces()) == pytest.approx(cell.BRICK_SIZE[1])  # touching the brick
+    for geom in ids.pad_geoms:  # pads centred on the brick's mid-height, none below its bottom
+        centre = tool.T @ (data.geom_xpos[geom] - data.site_xpos[ids.tcp_site])
+        assert centre[2] == pytest.approx(0.0, abs=1e-9)
+        assert centre[2] + mj_model.geom_size[geom][2] < cell.BRICK_HALF[2]
+    assert mj_model.actuator_forcerange[ids.gripper_actuator, 1] == pytest.approx(150.0)
+
+
+# --- drives, grip, keyframes (C engine) -------------------------------------------------
+
+
+def test_arm_tracks_a_step_command(mj_model, ids):
+    data = _at_key(mj_model, ids.post_pick_key)
+    step = 0.1  # rad on every joint at once
+    data.ctrl[ids.arm_actuators] += step
+    errors = []
+    for _ in range(int(1.0 / mj_model.opt.timestep)):
+        mujoco.mj_step(mj_model, data)
+        errors.append(data.qpos[ids.arm_qpos] - data.ctrl[ids.arm_actuators])
+    errors = np.array(errors)
+    settled = int(0.3 / mj_model.opt.timestep)
+    assert np.abs(errors[settled:]).max() < 1e-3, "not settled within 1 mrad after 0.3 s"
+    assert errors.max() < 0.1 * step, "overshoot above 10 %"
+    assert np.isfinite(data.qacc).all()
+
+
+def test_gripper_lifts_and_holds_a_free_brick(mj_model, ids):
+    """Weld off: the brick rests on the floor, the fingers close on it, the arm lifts it."""
+    pick = np.array([1.0, 0.0, cell.BRICK_HALF[2]])  # brick centre on the floor
+    q_pick = _tcp_ik(mj_model, ids, [0.0, 0.5, 0.3, 0.0, 0.8, 0.0], pick)
+    q_lift = _tcp_ik(mj_model, ids, q_pick, pick + [0.0, 0.0, 0.3])
+    data = mujoco.MjData(mj_model)
+    data.eq_active[ids.grasp_eq] = 0
+    data.qpos[ids.arm_qpos] = data.ctrl[ids.arm_actuators] = q_pick
+    data.qpos[ids.brick_held_qpos : ids.brick_held_qpos + 7] = [*pick, 1.0, 0.0, 0.0, 0.0]
+    data.ctrl[ids.gripper_actuator] = cell.GRIPPER_CTRL_OPEN
+    dt = mj_model.opt.timestep
+
+    def brick_in_tcp() -> np.ndarray:
+        pos, mat = _site_pose(data, ids.tcp_site)
+        return mat.T @ (data.xpos[ids.brick_held_body] - pos)
+
+    for _ in range(int(0.3 / dt)):  # settle on the floor, fingers open
+        mujoco.mj_step(mj_model, data)
+    data.ctrl[ids.gripper_actuator] = cell.GRIPPER_CTRL_CLOSED
+    for _ in range(int(1.0 / dt)):
+        mujoco.mj_step(mj_model, data)
+    assert data.actuator_force[ids.gripper_actuator] == pytest.approx(cell.GRIPPER_FORCE)
+    grasped = brick_in_tcp()
+    for i in range(int(1.0 / dt)):  # minimum-jerk lift by 0.3 m over 1 s
+        s = (i + 1) * dt
+        blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+        data.ctrl[ids.arm_actuators] = q_pick + blend * (q_lift - q_pick)
+        mujoco.mj_step(mj_model, data)
+    for _ in range(int(2.0 / dt)):  # hold
+        mujoco.mj_step(mj_model, data)
+    slip = np.linalg.norm(brick_in_tcp() - grasped)
+    assert data.xpos[ids.brick_held_body][2] > pick[2] + 0.29, "brick was not lifted"
+    assert slip < 5e-3, f"brick slipped {slip * 1e3:.1f} mm in the grip"
+
+
+def test_post_pick_keyframe(mj_model, ids):
+    key = mj_model.key(ids.post_pick_key)
+    np.testing.assert_allclose(key.qpos[ids.arm_qpos], cell.Q_POST_PICK, atol=1e-5)
+    np.testing.assert_allclose(key.ctrl[ids.arm_actuators], cell.Q_POST_PICK, atol=1e-5)
+    np.testing.assert_allclose(mj_model.key(ids.home_key).qpos[ids.arm_qpos], cell.Q_HOME)
+    data = _at_key(mj_model, ids.post_pick_key)
+    pos, mat = _site_pose(data, ids.tcp_site)
+    expected = [cell.PILE_POSITION[0], cell.PILE_POSITION[1], PILE_TOP_Z + cell.POST_PICK_LIFT]
+    np.testing.assert_allclose(pos, expected, atol=1e-3)
+    assert _angle_deg(mat, TOOL_DOWN) < 0.1  # tool down, brick length along world x
+    brick_mat = data.xmat[ids.brick_held_body].reshape(3, 3)
+    assert np.linalg.norm(data.xpos[ids.brick_held_body] - pos) < 1e-4  # qpos agrees with weld
+    assert _angle_deg(brick_mat, mat) < 0.01
+    for _ in range(int(1.0 / mj_model.opt.timestep)):
+        mujoco.mj_step(mj_model, data)
+    pos, mat = _site_pose(data, ids.tcp_site)
+    drift = np.linalg.norm(data.xpos[ids.brick_held_body] - pos)
+    assert drift < 2e-3, f"welded brick drifted {drift * 1e3:.2f} mm from the tcp"
+    assert np.linalg.norm(pos - expected) < 2e-3, "arm sagged away from post_pick"
+
+
+# --- MJX --------------------------------------------------------------------------------
+
+
+def test_mjx_steps_and_depth_rays(mj_model, ids):
+    mx = model.load_mjx_model(mj_model)
+    data = _at_key(mj_model, ids.post_pick_key)
+    dx = mjx.put_data(mj_model, data, impl="jax")
+
+    @jax.jit
+    def hundred_steps(d):
+        return jax.lax.fori_loop(0, 100, lambda _, x: mjx.step(mx, x), d)
+
+    out = hundred_steps(dx)
+    assert np.isfinite(np.asarray(out.qpos)).all() and np.isfinite(np.asarray(out.qvel)).all()
+    tcp = np.asarray(out.site_xpos[ids.tcp_site])
+    assert np.linalg.norm(np.asarray(out.xpos[ids.brick_held_body]) - tcp) < 2e-3
+
+    @jax.jit
+    def depth_down(d, mocap_pos):
+        d = mjx.kinematics(mx, d.replace(mocap_pos=mocap_pos))
+        origin, axis_z = d.cam_xpos[ids.camera], d.cam_xmat[ids.camera][:, 2]
+        return mjx.ray(mx, d, origin, -axis_z)  # MuJoCo cameras look along their -z
+
+    dist, geom = depth_down(out, out.mocap_pos)
+    assert int(geom) == ids.floor_geom
+    assert float(dist) == pytest.approx(cell.CAMERA_POSITION[2], abs=1e-4)
+    on_floor_under_camera = [cell.CAMERA_POSITION[0], cell.CAMERA_POSITION[1], cell.BRICK_HALF[2]]
+    brick_under = out.mocap_pos.at[ids.wall_mocap[0]].set(jnp.array(on_floor_under_camera))
+    dist, geom = depth_down(out, brick_under)
+    assert int(geom) == ids.wall_geoms[0]
+    assert float(dist) == pytest.approx(cell.CAMERA_POSITION[2] - cell.BRICK_SIZE[2], abs=1e-4)
+    assert jnp.all(jnp.isfinite(out.qacc))
+
+
+# --- the API's errors -------------------------------------------------------------------
+
+
+def test_missing_file_is_named(tmp_path):
+    path = tmp_path / "no_such_scene.xml"
+    with pytest.raises(FileNotFoundError, match="no_such_scene.xml"):
+        model.load_model(path)
+
+
+def test_missing_name_is_named(tmp_path):
+    spec = mujoco.MjSpec.from_file(str(model.scene_path()))
+    spec.meshdir = str(model.MODELS_DIR / "assets" / "irb2600" / "meshes")  # file moves to tmp
+    spec.delete(spec.site("tcp"))
+    path = Path(tmp_path) / "scene_without_tcp.xml"
+    path.write_text(spec.to_xml())
+    broken = model.load_model(path)
+    with pytest.raises(KeyError, match=r"scene_without_tcp\.xml has no site named 'tcp'"):
+        model.scene_ids(broken)
