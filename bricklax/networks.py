@@ -1,0 +1,294 @@
+"""Vision policy, SAC actor and twin critic (flax Linen, pure `apply` functions).
+
+Architecture (the paper's, layer sizes stated once here):
+
+    ImageEncoder   image uint8 (..., H, W, 4) RGB + depth -> x / 255
+                   Conv 3x3: 32 s2, 32 s1, 64 s2, 64 s1, 64 s2 (SAME padding, ReLU each)
+                   flatten -> Dense 128 -> LayerNorm -> tanh                  = 128-d feature
+    PolicyNetwork  [feature 128, state 17] -> Dense 256 ReLU -> Dense 256 ReLU -> Dense 6 "mean"
+                   action = tanh(mean) in [-1, 1]; `pre_tanh=True` returns mean itself
+    GaussianActor  "policy": a PolicyNetwork (identical parameter tree, so DAgger params drop in)
+                   "log_std": Dense 6 on the policy's 256-d penultimate features,
+                   kernel initialised to zero, bias to `init_log_std`; clipped to [-5, 2]
+    QNetwork       own ImageEncoder -> [feature 128, state 17, action 6]
+                   -> Dense 256 ReLU -> Dense 256 ReLU -> Dense 1
+    TwinQ          two QNetworks with separate parameters (nn.vmap, leading param axis 2),
+                   output (..., 2)
+
+At 64 x 64 the last conv map is 8 x 8 x 64, so the encoder's Dense 128 dominates the count
+(see `count_params`). Images of any size >= 16 px work; the flatten size follows from H, W.
+`dtype` sets the encoder's compute dtype (bfloat16 on GPU); parameters are always float32 and
+every head computes in float32.
+
+Parameter trees are the inner "params" dicts (no {"params": ...} wrapper), so
+`actor_params["policy"] = policy_params` is the whole DAgger -> SAC hand-over
+(`actor_from_policy` does it without mutating).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+Params = Mapping[str, Any]
+Observation = Mapping[str, jax.Array]
+
+STATE_DIM = 17
+ACTION_DIM = 6
+FEATURE_DIM = 128
+LOG_STD_MIN = -5.0
+LOG_STD_MAX = 2.0
+
+_CONV_CHANNELS = (32, 32, 64, 64, 64)
+_CONV_STRIDES = (2, 1, 2, 1, 2)
+_MIN_IMAGE_SIZE = 16
+
+
+class ImageEncoder(nn.Module):
+    """Five-layer CNN: RGB-D uint8 image (..., H, W, 4) -> (..., 128) float32 feature."""
+
+    feature_dim: int = FEATURE_DIM
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, image: jax.Array) -> jax.Array:
+        height, width = image.shape[-3], image.shape[-2]
+        if min(height, width) < _MIN_IMAGE_SIZE:
+            raise ValueError(
+                f"image is {height} x {width}: ImageEncoder needs at least "
+                f"{_MIN_IMAGE_SIZE} x {_MIN_IMAGE_SIZE} pixels"
+            )
+        x = image.astype(self.dtype) / 255.0
+        for channels, stride in zip(_CONV_CHANNELS, _CONV_STRIDES, strict=True):
+            x = nn.Conv(
+                channels,
+                (3, 3),
+                strides=(stride, stride),
+                padding="SAME",
+                dtype=self.dtype,
+                param_dtype=jnp.float32,
+            )(x)
+            x = nn.relu(x)
+        x = x.reshape(x.shape[:-3] + (-1,))
+        x = nn.Dense(self.feature_dim, dtype=self.dtype, param_dtype=jnp.float32)(x)
+        # LayerNorm + tanh in float32 keeps the feature bounded whatever the compute dtype.
+        x = nn.LayerNorm(dtype=jnp.float32, param_dtype=jnp.float32)(x.astype(jnp.float32))
+        return jnp.tanh(x)
+
+
+class PolicyNetwork(nn.Module):
+    """DAgger policy and SAC mean head: observation -> 6 actions tanh-bounded to [-1, 1]."""
+
+    hidden: Sequence[int] = (256, 256)
+    action_dim: int = ACTION_DIM
+    dtype: Any = jnp.float32
+
+    def setup(self):
+        self.encoder = ImageEncoder(dtype=self.dtype)
+        self.fc = [nn.Dense(width) for width in self.hidden]
+        self.mean = nn.Dense(self.action_dim)
+
+    def trunk(self, obs: Observation) -> jax.Array:
+        """Penultimate features (..., hidden[-1]) from image and state."""
+        x = jnp.concatenate([self.encoder(obs["image"]), obs["state"].astype(jnp.float32)], axis=-1)
+        for layer in self.fc:
+            x = nn.relu(layer(x))
+        return x
+
+    def head(self, features: jax.Array) -> jax.Array:
+        """Pre-tanh mean (..., action_dim) from penultimate features."""
+        return self.mean(features)
+
+    def __call__(self, obs: Observation, pre_tanh: bool = False) -> jax.Array:
+        mean = self.head(self.trunk(obs))
+        return mean if pre_tanh else jnp.tanh(mean)
+
+
+class GaussianActor(nn.Module):
+    """SAC actor: a PolicyNetwork mean (pre-tanh) and a log-std head on its penultimate features.
+
+    Returns (mean_pre_tanh, log_std), both (..., action_dim); log_std clipped to [-5, 2].
+    """
+
+    hidden: Sequence[int] = (256, 256)
+    action_dim: int = ACTION_DIM
+    dtype: Any = jnp.float32
+    init_log_std: float = -1.0
+
+    def setup(self):
+        self.policy = PolicyNetwork(self.hidden, self.action_dim, self.dtype)
+        # Zero kernel: at initialisation the std is the same everywhere (exp(init_log_std)).
+        self.log_std = nn.Dense(
+            self.action_dim,
+            kernel_init=nn.initializers.zeros,
+            bias_init=nn.initializers.constant(self.init_log_std),
+        )
+
+    def __call__(self, obs: Observation) -> tuple[jax.Array, jax.Array]:
+        features = self.policy.trunk(obs)
+        mean = self.policy.head(features)
+        log_std = jnp.clip(self.log_std(features), LOG_STD_MIN, LOG_STD_MAX)
+        return mean, log_std
+
+
+class QNetwork(nn.Module):
+    """Critic: own ImageEncoder, then [feature, state, action] -> scalar Q of shape (...)."""
+
+    hidden: Sequence[int] = (256, 256)
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, obs: Observation, action: jax.Array) -> jax.Array:
+        x = jnp.concatenate(
+            [
+                ImageEncoder(dtype=self.dtype, name="encoder")(obs["image"]),
+                obs["state"].astype(jnp.float32),
+                action.astype(jnp.float32),
+            ],
+            axis=-1,
+        )
+        for i, width in enumerate(self.hidden):
+            x = nn.relu(nn.Dense(width, name=f"fc_{i}")(x))
+        return nn.Dense(1, name="q")(x)[..., 0]
+
+
+class TwinQ(nn.Module):
+    """Two QNetworks with separate parameters (leading param axis 2); returns (..., 2)."""
+
+    hidden: Sequence[int] = (256, 256)
+    dtype: Any = jnp.float32
+    num_heads: int = 2
+
+    @nn.compact
+    def __call__(self, obs: Observation, action: jax.Array) -> jax.Array:
+        ensemble = nn.vmap(
+            QNetwork,
+            variable_axes={"params": 0},
+            split_rngs={"params": True},
+            in_axes=None,
+            out_axes=-1,
+            axis_size=self.num_heads,
+        )
+        return ensemble(self.hidden, self.dtype, name="heads")(obs, action)
+
+
+# ----- tanh-Gaussian policy distribution -------------------------------------------------------
+
+
+def _log_one_minus_tanh_sq(u: jax.Array) -> jax.Array:
+    """log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), stable for large |u|."""
+    return 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+
+
+def tanh_gaussian_log_prob(u: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.Array:
+    """log density of the action tanh(u), u ~ N(mean, exp(log_std)^2), summed over the last axis."""
+    z = (u - mean) * jnp.exp(-log_std)
+    normal = -0.5 * z**2 - log_std - 0.5 * jnp.log(2.0 * jnp.pi)
+    return jnp.sum(normal - _log_one_minus_tanh_sq(u), axis=-1)
+
+
+def sample_tanh_gaussian(
+    mean_pre_tanh: jax.Array, log_std: jax.Array, key: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Reparameterised sample: (action = tanh(mean + std * eps) in (-1, 1), log_prob (...))."""
+    eps = jax.random.normal(key, mean_pre_tanh.shape, mean_pre_tanh.dtype)
+    u = mean_pre_tanh + jnp.exp(log_std) * eps
+    return jnp.tanh(u), tanh_gaussian_log_prob(u, mean_pre_tanh, log_std)
+
+
+def deterministic_action(mean_pre_tanh: jax.Array) -> jax.Array:
+    """Evaluation action of the actor: tanh(mean), equal to PolicyNetwork's output."""
+    return jnp.tanh(mean_pre_tanh)
+
+
+# ----- init / apply conveniences ---------------------------------------------------------------
+
+
+def dummy_observation(image_shape: Sequence[int], state_dim: int = STATE_DIM) -> dict:
+    """Zero observation with one leading batch dim, for `init`."""
+    return {
+        "image": jnp.zeros((1, *image_shape), jnp.uint8),
+        "state": jnp.zeros((1, state_dim), jnp.float32),
+    }
+
+
+def init_policy(
+    key: jax.Array,
+    image_shape: Sequence[int] = (64, 64, 4),
+    state_dim: int = STATE_DIM,
+    module: PolicyNetwork | None = None,
+) -> Params:
+    """Parameters of `module` (default PolicyNetwork())."""
+    module = module or PolicyNetwork()
+    return module.init(key, dummy_observation(image_shape, state_dim))["params"]
+
+
+def apply_policy(
+    params: Params, obs: Observation, module: PolicyNetwork | None = None, pre_tanh: bool = False
+) -> jax.Array:
+    """Actions (..., 6) in [-1, 1] (or the pre-tanh mean)."""
+    return (module or PolicyNetwork()).apply({"params": params}, obs, pre_tanh=pre_tanh)
+
+
+def init_actor(
+    key: jax.Array,
+    image_shape: Sequence[int] = (64, 64, 4),
+    state_dim: int = STATE_DIM,
+    module: GaussianActor | None = None,
+    policy_params: Params | None = None,
+) -> Params:
+    """GaussianActor parameters {"policy": ..., "log_std": ...}; `policy_params` (DAgger) replace
+    the freshly initialised mean head when given."""
+    module = module or GaussianActor()
+    params = module.init(key, dummy_observation(image_shape, state_dim))["params"]
+    return params if policy_params is None else actor_from_policy(params, policy_params)
+
+
+def actor_from_policy(actor_params: Params, policy_params: Params) -> dict:
+    """New actor params whose mean head is `policy_params` (structure checked, log-std kept)."""
+    expected = jax.tree.structure(actor_params["policy"])
+    got = jax.tree.structure(policy_params)
+    if expected != got:
+        raise ValueError(
+            "policy params do not match the actor's mean head: build both with the same "
+            f"hidden sizes and action_dim (expected {expected}, got {got})"
+        )
+    return {**actor_params, "policy": policy_params}
+
+
+def apply_actor(
+    params: Params, obs: Observation, module: GaussianActor | None = None
+) -> tuple[jax.Array, jax.Array]:
+    """(mean_pre_tanh, log_std), each (..., 6)."""
+    return (module or GaussianActor()).apply({"params": params}, obs)
+
+
+def init_twin_q(
+    key: jax.Array,
+    image_shape: Sequence[int] = (64, 64, 4),
+    state_dim: int = STATE_DIM,
+    action_dim: int = ACTION_DIM,
+    module: TwinQ | None = None,
+) -> Params:
+    """TwinQ parameters; every leaf has a leading axis of size 2 (one slice per head)."""
+    module = module or TwinQ()
+    action = jnp.zeros((1, action_dim), jnp.float32)
+    return module.init(key, dummy_observation(image_shape, state_dim), action)["params"]
+
+
+def apply_twin_q(
+    params: Params, obs: Observation, action: jax.Array, module: TwinQ | None = None
+) -> jax.Array:
+    """Q values (..., 2)."""
+    return (module or TwinQ()).apply({"params": params}, obs, action)
+
+
+def count_params(params: Any) -> int:
+    """Number of scalars in a parameter pytree (arrays or `jax.eval_shape` structs)."""
+    return sum(math.prod(np.shape(leaf)) for leaf in jax.tree.leaves(params))

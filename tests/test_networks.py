@@ -1,0 +1,248 @@
+"""Networks: shapes, bounds, gradients, the DAgger -> SAC hand-over, tanh-Gaussian density."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bricklax import networks as N
+
+IMAGE = (24, 24, 4)
+
+# Everything jitted once per shape (eager dispatch of a CNN is slow). Inits take an RBG key:
+# on CPU, compiling threefry for every conv kernel's truncated normal costs seconds per init.
+init_policy = jax.jit(N.init_policy, static_argnums=(1,), static_argnames=("module",))
+init_actor = jax.jit(N.init_actor, static_argnums=(1,), static_argnames=("module",))
+init_twin_q = jax.jit(N.init_twin_q, static_argnums=(1,), static_argnames=("module",))
+apply_policy = jax.jit(N.apply_policy, static_argnames=("module", "pre_tanh"))
+apply_actor = jax.jit(N.apply_actor, static_argnames=("module",))
+apply_twin_q = jax.jit(N.apply_twin_q, static_argnames=("module",))
+
+
+def init_key(seed):
+    return jax.random.key(seed, impl="unsafe_rbg")
+
+
+def _obs(seed, lead, image_shape=IMAGE):
+    rng = np.random.default_rng(seed)
+    return {
+        "image": rng.integers(0, 256, (*lead, *image_shape), dtype=np.uint8),
+        "state": rng.normal(size=(*lead, N.STATE_DIM)).astype(np.float32),
+    }
+
+
+@pytest.fixture(scope="module")
+def params():
+    k = jax.random.split(init_key(0), 3)
+    return {
+        "policy": init_policy(k[0], IMAGE),
+        "actor": init_actor(k[1], IMAGE),
+        "q": init_twin_q(k[2], IMAGE),
+    }
+
+
+@pytest.mark.parametrize("lead", [(3,), (2, 5)])
+def test_output_shapes_and_bounds(params, lead):
+    obs = _obs(1, lead)
+    action = apply_policy(params["policy"], obs)
+    mean, log_std = apply_actor(params["actor"], obs)
+    q = apply_twin_q(params["q"], obs, action)
+    assert action.shape == (*lead, 6) and action.dtype == jnp.float32
+    assert mean.shape == log_std.shape == (*lead, 6)
+    assert q.shape == (*lead, 2)
+    assert bool(jnp.all(jnp.abs(action) <= 1.0))
+    assert bool(jnp.all((log_std >= N.LOG_STD_MIN) & (log_std <= N.LOG_STD_MAX)))
+    # Fresh log-std head: zero kernel, so exp(init_log_std) everywhere.
+    np.testing.assert_allclose(log_std, -1.0, atol=1e-6)
+
+
+def test_saturated_pre_tanh_still_bounded(params):
+    obs = _obs(2, (4,))
+    scaled = dict(params["policy"])
+    scaled["mean"] = {
+        "kernel": params["policy"]["mean"]["kernel"] * 1e4,
+        "bias": params["policy"]["mean"]["bias"],
+    }
+    pre = apply_policy(scaled, obs, pre_tanh=True)
+    action = apply_policy(scaled, obs)
+    assert float(jnp.max(jnp.abs(pre))) > 10.0
+    assert bool(jnp.all(jnp.abs(action) <= 1.0))
+    np.testing.assert_array_equal(action, jnp.tanh(pre))
+
+
+def test_gradients_finite_and_nonzero(params):
+    obs = _obs(3, (4,))
+    target = jnp.full((4, 6), 0.3)
+
+    def bc_loss(p):
+        return jnp.mean((apply_policy(p, obs) - target) ** 2)
+
+    def q_loss(p):
+        return jnp.mean(apply_twin_q(p, obs, target) ** 2)
+
+    for loss, p in [(bc_loss, params["policy"]), (q_loss, params["q"])]:
+        grads = jax.jit(jax.grad(loss))(p)
+        leaves = jax.tree.leaves(grads)
+        assert all(bool(jnp.all(jnp.isfinite(g))) for g in leaves)
+        conv = (
+            grads["encoder"]["Conv_0"]["kernel"]
+            if "encoder" in grads
+            else grads["heads"]["encoder"]["Conv_0"]["kernel"]
+        )
+        assert float(jnp.abs(conv).sum()) > 0.0  # gradient reaches the first conv layer
+
+
+def test_actor_gradients_through_tanh_gaussian_sample(params):
+    obs = _obs(3, (4,))
+
+    def sac_actor_loss(p):  # alpha * log_prob - Q stand-in, reparameterised
+        mean, log_std = N.apply_actor(p, obs)
+        action, log_prob = N.sample_tanh_gaussian(mean, log_std, jax.random.key(0))
+        return jnp.mean(0.2 * log_prob - jnp.sum(action, axis=-1))
+
+    grads = jax.jit(jax.grad(sac_actor_loss))(params["actor"])
+    assert all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grads))
+    assert float(jnp.abs(grads["log_std"]["kernel"]).sum()) > 0.0
+    assert float(jnp.abs(grads["policy"]["encoder"]["Conv_0"]["kernel"]).sum()) > 0.0
+
+
+def test_actor_mean_head_is_the_dagger_policy(params):
+    obs = _obs(4, (2, 3))
+    actor = init_actor(init_key(9), IMAGE, policy_params=params["policy"])
+    assert jax.tree.structure(actor["policy"]) == jax.tree.structure(params["policy"])
+    handed_over = N.actor_from_policy(params["actor"], params["policy"])
+    assert handed_over["policy"] is params["policy"]  # the plain assignment is the mapping
+    assert handed_over["log_std"] is params["actor"]["log_std"]
+    mean, _ = apply_actor(actor, obs)
+    np.testing.assert_array_equal(N.deterministic_action(mean), apply_policy(params["policy"], obs))
+    np.testing.assert_array_equal(mean, apply_policy(params["policy"], obs, pre_tanh=True))
+    # Equivalent hand-written mapping.
+    by_hand = dict(params["actor"])
+    by_hand["policy"] = params["policy"]
+    np.testing.assert_array_equal(apply_actor(by_hand, obs)[0], mean)
+
+
+def test_actor_from_policy_rejects_mismatched_tree(params):
+    small = jax.eval_shape(
+        lambda k: N.init_policy(k, IMAGE, module=N.PolicyNetwork(hidden=(64,))), init_key(0)
+    )
+    with pytest.raises(ValueError, match="same hidden sizes"):
+        N.actor_from_policy(params["actor"], small)
+
+
+def test_tanh_gaussian_log_prob_matches_independent_formula():
+    mean = jnp.array([[0.3, -1.2, 2.0], [0.0, 0.5, -0.1]])
+    log_std = jnp.array([[-0.5, 0.2, -2.0], [1.0, -5.0, 0.0]])
+    action, log_prob = N.sample_tanh_gaussian(mean, log_std, jax.random.key(5))
+    assert action.shape == mean.shape and log_prob.shape == (2,)
+    a = np.asarray(action, np.float64)
+    u = np.arctanh(a)
+    std = np.exp(np.asarray(log_std, np.float64))
+    normal = -0.5 * ((u - np.asarray(mean)) / std) ** 2 - np.log(std * np.sqrt(2 * np.pi))
+    expected = np.sum(normal - np.log(1.0 - a**2), axis=-1)
+    np.testing.assert_allclose(log_prob, expected, rtol=1e-4, atol=1e-3)
+
+
+def test_tanh_gaussian_density_integrates_to_histogram():
+    # 1-d: Monte-Carlo histogram of tanh(u) against exp(log_prob) at the bin centres.
+    mean, log_std = jnp.array([0.4]), jnp.array([-0.3])
+    keys = jax.random.split(jax.random.key(6), 200_000)
+    actions, _ = jax.jit(jax.vmap(lambda k: N.sample_tanh_gaussian(mean, log_std, k)))(keys)
+    hist, edges = np.histogram(np.asarray(actions[:, 0]), bins=40, range=(-0.95, 0.95))
+    density = hist / (len(keys) * (edges[1] - edges[0]))
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    u = jnp.arctanh(jnp.asarray(centres))[:, None]
+    predicted = np.exp(N.tanh_gaussian_log_prob(u, mean, log_std))
+    np.testing.assert_allclose(density, predicted, rtol=0.08, atol=0.02)
+    # Total mass of the density over (-1, 1) is 1 (trapezoid in u-space = change of variables).
+    grid = jnp.linspace(-8, 8, 20001)[:, None]
+    mass = np.trapezoid(
+        np.exp(N.tanh_gaussian_log_prob(grid, mean, log_std))
+        * (1 - np.tanh(np.asarray(grid[:, 0])) ** 2),
+        np.asarray(grid[:, 0]),
+    )
+    np.testing.assert_allclose(mass, 1.0, atol=1e-4)
+
+
+def test_log_prob_stable_when_saturated():
+    u = jnp.array([[30.0, -30.0]])
+    lp = N.tanh_gaussian_log_prob(u, jnp.zeros((1, 2)), jnp.zeros((1, 2)))
+    assert bool(jnp.isfinite(lp).all())
+
+
+def test_twin_q_heads_have_separate_params(params):
+    q = params["q"]
+    for leaf in jax.tree.leaves(q):
+        assert leaf.shape[0] == 2
+    kernel = q["heads"]["encoder"]["Conv_0"]["kernel"]
+    assert not np.allclose(kernel[0], kernel[1])
+    values = apply_twin_q(q, _obs(7, (5,)), jnp.zeros((5, 6)))
+    assert not np.allclose(values[:, 0], values[:, 1])
+    # Each head alone is one QNetwork.
+    head0 = jax.tree.map(lambda x: x[0], q["heads"])
+    single = jax.jit(N.QNetwork().apply)({"params": head0}, _obs(7, (5,)), jnp.zeros((5, 6)))
+    np.testing.assert_allclose(single, values[:, 0], rtol=1e-5, atol=1e-6)
+
+
+def test_critic_encoder_is_separate_from_actor(params):
+    actor_keys = set(params["actor"])
+    assert actor_keys == {"policy", "log_std"}
+    assert "encoder" in params["q"]["heads"]  # critic owns its encoder
+
+
+def test_bfloat16_encoder_runs():
+    module = N.PolicyNetwork(dtype=jnp.bfloat16)
+    p = init_policy(init_key(0), IMAGE, module=module)
+    assert all(leaf.dtype == jnp.float32 for leaf in jax.tree.leaves(p))
+    obs = _obs(1, (3,))
+    action = apply_policy(p, obs, module=module)
+    assert action.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(action)))
+    reference = apply_policy(p, obs)  # same params in float32
+    np.testing.assert_allclose(action, reference, atol=0.1)
+    twin = N.TwinQ(dtype=jnp.bfloat16)
+    qp = jax.eval_shape(lambda k: N.init_twin_q(k, IMAGE, module=twin), jax.random.key(2))
+    assert jax.eval_shape(lambda: N.apply_twin_q(qp, obs, action, module=twin)).dtype == jnp.float32
+
+
+def test_jit_vmap_and_scan(params):
+    obs = _obs(8, (4, 3))  # vmap over 4, batch of 3 inside
+    policy = jax.jit(jax.vmap(N.apply_policy, in_axes=(None, 0)))
+    batched = policy(params["policy"], obs)
+    flat = apply_policy(params["policy"], jax.tree.map(lambda x: x.reshape(12, *x.shape[2:]), obs))
+    np.testing.assert_allclose(batched.reshape(12, 6), flat, rtol=1e-5, atol=1e-6)
+
+    def step(carry, o):
+        mean, log_std = apply_actor(params["actor"], o)
+        key, sub = jax.random.split(carry)
+        action, log_prob = N.sample_tanh_gaussian(mean, log_std, sub)
+        return key, (action, log_prob)
+
+    _, (actions, log_probs) = jax.jit(lambda k: jax.lax.scan(step, k, obs))(jax.random.key(0))
+    assert actions.shape == (4, 3, 6) and log_probs.shape == (4, 3)
+    assert bool(jnp.all(jnp.abs(actions) <= 1.0))
+
+
+@pytest.mark.parametrize("size", [16, 64, 128])
+def test_image_sizes_and_parameter_counts(size):
+    # eval_shape traces without compiling: shapes and counts at full size cost nothing.
+    shape = (size, size, 4)
+    key = jax.random.key(0)
+    policy = jax.eval_shape(lambda k: N.init_policy(k, shape), key)
+    actor = jax.eval_shape(lambda k: N.init_actor(k, shape), key)
+    q = jax.eval_shape(lambda k: N.init_twin_q(k, shape), key)
+    n_policy, n_actor, n_q = (N.count_params(p) for p in (policy, actor, q))
+    print(f"{size}x{size}: policy {n_policy:,}  actor {n_actor:,}  twin Q {n_q:,}")
+    assert n_actor - n_policy == 256 * 6 + 6  # the log-std head only
+    # Per head: the policy's layers, plus the action input to fc_0, with a 1-way output.
+    assert n_q == 2 * (n_policy + 6 * 256 - (256 * 6 + 6) + (256 + 1))
+    if size == 64:
+        assert n_policy == 732_166 and n_q == 1_464_834
+        assert n_policy + n_actor + n_q < 5_000_000
+    obs = _obs(1, (2,), shape)
+    assert jax.eval_shape(N.apply_policy, policy, obs).shape == (2, 6)
+    assert jax.eval_shape(N.apply_twin_q, q, obs, jnp.zeros((2, 6))).shape == (2, 2)
+
+
+def test_too_small_image_is_refused():
+    with pytest.raises(ValueError, match="at least 16"):
+        init_policy(init_key(0), (8, 8, 4))
