@@ -8,7 +8,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import jax  # noqa: E402
 
-_DEFAULT_CACHE = Path(__file__).resolve().parents[1] / ".jax_cache"
+# outside the clone, so that CI runs on the same machine reuse what earlier runs compiled
+_DEFAULT_CACHE = Path.home() / ".cache" / "bricklax" / "jax"
 _CACHE = Path(os.environ.get("BRICKLAX_JAX_CACHE", _DEFAULT_CACHE))
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

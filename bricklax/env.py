@@ -1,0 +1,357 @@
+"""The batched bricklaying environment: one brick placement per episode, over MJX.
+
+A world is one wall design and one target brick k of it. At reset the bricks 0..k-1 of that
+design stand at their targets (mocap bodies: they differ per world, so they live in Data), and
+the arm is in the post-pick configuration holding brick k (the scripted pick's end state,
+`scripted_pick` gives the motion itself). Each step the policy sends 6 joint-angle targets in
+[-1, 1] (normalized over the joint ranges); the command is limited to the rated joint speeds
+and tracked by the position actuators for `substeps` physics steps.
+
+An episode ends on
+- success: the held brick at rest (speed below `rest_speed`, turn rate below `rest_rate`) within
+  the paper's tolerance (0.15 m, 7 deg about every axis): the policy has no release action, so
+  bringing the brick to a stop is how it says "here"; the strict (10 mm, 2 deg) success and the
+  errors are read at that same moment; with
+  `settle_steps > 0` the grasp weld is then released, the gripper opens and the brick settles
+  under physics for that many control steps before the episode ends (its settled error is
+  recorded); training configs skip the settling (`settle_steps = 0`),
+- collision: a contact of the held brick with a placed brick or the floor deeper than
+  `collision_depth` (resting on the course below at the target is contact, not collision),
+- the time limit `max_steps` (a truncation),
+- non-finite physics: counted in `metrics["nonfinite"]`, flagged in `info["invalid"]` so that
+  learners drop the transition, and the world is reset.
+Finished worlds are reset inside `step` with a new design and brick drawn from the pool; the
+returned state then holds the new episode's first observation while `reward`/`done` and the
+episode metrics describe the step that ended (brax's convention).
+
+Everything is a pure function of a `State` pytree (brax's), vmapped over worlds by the caller
+(`reset_batch`, `step_batch`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from bricklax import cell, designs, model, render, reward
+from bricklax.rotations import quat_to_rpy
+
+STATE_SIZE = 17  # 6 joints, target position + rpy, 5 design parameters
+ACTION_SIZE = 6
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Environment settings; validated on construction."""
+
+    image_height: int = 64
+    image_width: int = 64
+    render: bool = True  # False: image is all zeros (physics-only benchmarks, state policies)
+    substeps: int = 8  # physics steps per control step
+    max_steps: int = 50  # control steps before truncation
+    settle_steps: int = 0  # control steps of settling after a success (0: end at success)
+    collision_depth: float = 0.005  # m of penetration that counts as a collision
+    rest_speed: float = 0.02  # m/s: below this (and rest_rate) the held brick is at rest
+    rest_rate: float = 0.1  # rad/s
+    curriculum_max_brick: int = cell.N_WALL_BRICKS  # reset draws k uniformly in [0, this)
+
+    def __post_init__(self):
+        checks = {
+            "image_height": self.image_height >= 8,
+            "image_width": self.image_width >= 8,
+            "substeps": self.substeps >= 1,
+            "max_steps": self.max_steps >= 1,
+            "settle_steps": self.settle_steps >= 0,
+            "collision_depth": self.collision_depth > 0,
+            "rest_speed": self.rest_speed > 0,
+            "rest_rate": self.rest_rate > 0,
+            "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"EnvConfig.{name} = {getattr(self, name)!r} is invalid")
+
+
+def normalize_joints(q):
+    lo, hi = jnp.asarray(cell.JOINT_LOWER), jnp.asarray(cell.JOINT_UPPER)
+    return 2.0 * (q - lo) / (hi - lo) - 1.0
+
+
+def denormalize_joints(a):
+    lo, hi = jnp.asarray(cell.JOINT_LOWER), jnp.asarray(cell.JOINT_UPPER)
+    return lo + (jnp.clip(a, -1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
+
+
+class BrickEnv(Env):
+    """brax `Env` over MJX: `reset(rng)` draws a design from the pool, `step` places brick k."""
+
+    def __init__(
+        self, pool, config: EnvConfig = EnvConfig(), mj_model: mujoco.MjModel | None = None
+    ):
+        pool = np.asarray([d.params if isinstance(d, designs.Design) else d for d in pool], float)
+        if pool.ndim != 2 or pool.shape[1] != 5 or len(pool) == 0:
+            raise ValueError(f"the design pool must be a non-empty (P, 5) array, got {pool.shape}")
+        for row in pool:  # validates every design once, at the edge
+            designs.Design.from_params(row)
+        self.config = config
+        self.mj_model = mj_model if mj_model is not None else model.load_model()
+        self.ids = model.scene_ids(self.mj_model)
+        self.mjx_model = model.load_mjx_model(self.mj_model)
+        self.pool = jnp.asarray(pool, jnp.float32)
+        self.rays = render.camera_rays(config.image_height, config.image_width)
+        self.render_scene = render.build_render_scene(self.mj_model)
+        self.control_dt = float(self.mj_model.opt.timestep) * config.substeps
+        self.max_joint_step = jnp.asarray(cell.JOINT_MAX_SPEED * self.control_dt, jnp.float32)
+
+        key = self.mj_model.key(model.POST_PICK_KEY)
+        data0 = mujoco.MjData(self.mj_model)
+        mujoco.mj_resetDataKeyframe(self.mj_model, data0, key.id)
+        data0.mocap_pos[self.ids.wall_mocap] = _parked_positions()
+        mujoco.mj_forward(self.mj_model, data0)
+        self._data0 = mjx.put_data(self.mj_model, data0, impl="jax")
+        self._hold_grip = float(key.ctrl[self.ids.gripper_actuator])
+        lo, hi = self.mj_model.actuator_ctrlrange[self.ids.gripper_actuator]
+        # the gripper's open end is the ctrl limit farther from the holding command
+        self._open_grip = float(cell.GRIPPER_CTRL_OPEN)
+        self._parked = jnp.asarray(_parked_positions(), jnp.float32)
+
+    # --- brax Env interface -------------------------------------------------------------
+    @property
+    def observation_size(self) -> dict[str, tuple[int, ...]]:
+        return {"image": (self.config.image_height, self.config.image_width, 4), "state": (17,)}
+
+    @property
+    def action_size(self) -> int:
+        return ACTION_SIZE
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng: jax.Array) -> State:
+        """A world from the pool: random design and brick index, arm at the post-pick pose."""
+        data, info = self._reset_world(rng)
+        zero = jnp.zeros((), jnp.float32)
+        return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
+
+    def reset_to(self, rng: jax.Array, params, brick_index) -> State:
+        """A world for an explicit design 5-vector and brick index (evaluation, demos)."""
+        if not isinstance(params, jax.core.Tracer):  # concrete input: validate at the edge
+            designs.Design.from_params(np.asarray(params, float))
+        if not isinstance(brick_index, jax.core.Tracer) and not (
+            0 <= int(brick_index) < cell.N_WALL_BRICKS
+        ):
+            raise ValueError(
+                f"brick_index = {int(brick_index)} is outside [0, {cell.N_WALL_BRICKS - 1}]"
+            )
+        data, info = self._world(rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index))
+        zero = jnp.zeros((), jnp.float32)
+        return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        if action.shape[-1:] != (ACTION_SIZE,):
+            raise ValueError(f"action must have shape ({ACTION_SIZE},), got {action.shape}")
+        cfg, ids, info = self.config, self.ids, state.info
+        data = state.pipeline_state
+        settling = info["settle_left"] > 0
+
+        q = data.qpos[ids.arm_qpos]
+        q_goal = denormalize_joints(action.astype(jnp.float32))
+        q_cmd = q + jnp.clip(q_goal - q, -self.max_joint_step, self.max_joint_step)
+        q_cmd = jnp.where(settling, info["q_cmd"], q_cmd)  # the arm holds still while settling
+        grip = jnp.where(settling, self._open_grip, self._hold_grip)
+        ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
+        eq_active = data.eq_active.at[ids.grasp_eq].set(~settling)
+        data = data.replace(ctrl=ctrl, eq_active=eq_active)
+        data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+
+        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        err = self._placement_error(data, info)
+        success = reward.is_success(err) & self._at_rest(data) & ~settling & finite
+        collision = self._collision(data) & ~settling & ~success & finite
+        steps = info["steps"] + 1
+        timeout = (steps >= cfg.max_steps) & ~settling & ~success & ~collision & finite
+        r = jnp.where(settling | ~finite, 0.0, reward.placement_reward(err))
+
+        settle_left = jnp.where(
+            success, cfg.settle_steps, jnp.maximum(info["settle_left"] - 1, 0)
+        ).astype(jnp.int32)
+        settle_done = settling & (settle_left == 0)
+        placed = success & (cfg.settle_steps == 0)
+        done = placed | settle_done | collision | timeout | ~finite
+
+        # episode summaries, valid where `done`; the settled error is the error at the end
+        # of settling, or the success-step error when settling is off
+        ep_success = jnp.where(settling, info["succeeded"], success)
+        metrics = {
+            "success": ep_success.astype(jnp.float32),
+            "strict_success": jnp.where(
+                settling, info["strict"], reward.is_strict_success(err)
+            ).astype(jnp.float32),
+            "settled_success": (ep_success & reward.is_success(err)).astype(jnp.float32),
+            "settled_strict_success": (ep_success & reward.is_strict_success(err)).astype(
+                jnp.float32
+            ),
+            "collision": collision.astype(jnp.float32),
+            "timeout": timeout.astype(jnp.float32),
+            "nonfinite": (~finite).astype(jnp.float32),
+            "position_error": jnp.where(settling, info["final_pos_err"], err.position),
+            "angle_error_deg": jnp.where(
+                settling, info["final_ang_err"], jnp.rad2deg(jnp.max(err.angles))
+            ),
+            "settled_position_error": err.position,
+            "settled_angle_error_deg": jnp.rad2deg(jnp.max(err.angles)),
+            "episode_steps": steps.astype(jnp.float32),
+            "brick_index": info["brick_index"].astype(jnp.float32),
+        }
+        info = {
+            **info,
+            "steps": steps,
+            "q_cmd": q_cmd,
+            "settle_left": settle_left,
+            "succeeded": info["succeeded"] | success,
+            "strict": jnp.where(success, reward.is_strict_success(err), info["strict"]),
+            "final_pos_err": jnp.where(success, err.position, info["final_pos_err"]),
+            "final_ang_err": jnp.where(
+                success, jnp.rad2deg(jnp.max(err.angles)), info["final_ang_err"]
+            ),
+            "truncation": timeout.astype(jnp.float32),
+            "invalid": (~finite).astype(jnp.float32),
+        }
+
+        # auto-reset: a new world where done; physics selected first so that one render serves
+        rng, key = jax.random.split(info["rng"])
+        info["rng"] = rng
+        data_new, info_new = self._reset_world(key)
+        data = jax.tree.map(lambda a, b: jnp.where(done, a, b), data_new, data)
+        info = jax.tree.map(lambda a, b: jnp.where(done, a, b), info_new, info)
+        obs = self._observe(data, info)
+        return State(data, obs, r.astype(jnp.float32), done.astype(jnp.float32), metrics, info)
+
+    # --- pieces ---------------------------------------------------------------------------
+    def _reset_world(self, rng):
+        k_design, k_brick, k_world = jax.random.split(rng, 3)
+        params = self.pool[jax.random.randint(k_design, (), 0, self.pool.shape[0])]
+        brick = jax.random.randint(k_brick, (), 0, self.config.curriculum_max_brick)
+        return self._world(k_world, params, brick)
+
+    def _world(self, rng, params, brick_index):
+        ids = self.ids
+        pos, quat = designs.brick_targets_jax(params)
+        pos, quat = pos.astype(jnp.float32), quat.astype(jnp.float32)
+        placed = jnp.arange(cell.N_WALL_BRICKS) < brick_index
+        mocap_pos = self._data0.mocap_pos.at[ids.wall_mocap].set(
+            jnp.where(placed[:, None], pos, self._parked)
+        )
+        mocap_quat = self._data0.mocap_quat.at[ids.wall_mocap].set(quat)
+        data = self._data0.replace(mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+        data = mjx.forward(self.mjx_model, data)
+        q0 = data.qpos[ids.arm_qpos]
+        info = {
+            "rng": rng,
+            "design": params,
+            "brick_index": brick_index.astype(jnp.int32),
+            "target_pos": pos[brick_index],
+            "target_quat": quat[brick_index],
+            "steps": jnp.zeros((), jnp.int32),
+            "q_cmd": q0,
+            "settle_left": jnp.zeros((), jnp.int32),
+            "succeeded": jnp.zeros((), bool),
+            "strict": jnp.zeros((), bool),
+            "final_pos_err": jnp.zeros((), jnp.float32),
+            "final_ang_err": jnp.zeros((), jnp.float32),
+            "truncation": jnp.zeros((), jnp.float32),
+            "invalid": jnp.zeros((), jnp.float32),
+        }
+        return data, info
+
+    def held_brick_pose(self, data):
+        body = self.ids.brick_held_body
+        return data.xpos[body], data.xquat[body]
+
+    def _placement_error(self, data, info):
+        pos, quat = self.held_brick_pose(data)
+        return reward.placement_error(pos, quat, info["target_pos"], info["target_quat"])
+
+    def _at_rest(self, data):
+        dof = self.ids.brick_held_dof
+        lin, ang = data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6]
+        return (jnp.linalg.norm(lin) < self.config.rest_speed) & (
+            jnp.linalg.norm(ang) < self.config.rest_rate
+        )
+
+    def _collision(self, data):
+        contact = data._impl.contact
+        ids = self.ids
+        held = ids.brick_held_geom
+        involves_brick = (contact.geom1 == held) | (contact.geom2 == held)
+        other = jnp.where(contact.geom1 == held, contact.geom2, contact.geom1)
+        obstacle = jnp.isin(other, jnp.asarray(ids.obstacle_geoms))
+        deep = contact.dist < -self.config.collision_depth
+        return jnp.any(involves_brick & obstacle & deep)
+
+    def observe_state(self, data, info):
+        """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
+        q = normalize_joints(data.qpos[self.ids.arm_qpos])
+        rpy = quat_to_rpy(info["target_quat"])
+        return jnp.concatenate(
+            [q, info["target_pos"], rpy, designs.normalize_params(info["design"])]
+        ).astype(jnp.float32)
+
+    def _observe(self, data, info) -> dict[str, jax.Array]:
+        state = self.observe_state(data, info)
+        if not self.config.render:
+            image = jnp.zeros(self.observation_size["image"], jnp.uint8)
+        else:
+            cam = self.ids.camera
+            rgb, depth = render.render_rgbd(
+                self.render_scene, self.rays, data.geom_xpos, data.geom_xmat,
+                data.cam_xpos[cam], data.cam_xmat[cam],
+            )
+            image = render.to_uint8_image(rgb, depth)
+        return {"image": image, "state": state}
+
+
+def _parked_positions() -> np.ndarray:
+    """Where unplaced wall bricks wait: below the floor, spread out, never seen or touched."""
+    x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0
+    return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
+
+
+def _zero_metrics() -> dict[str, jax.Array]:
+    names = (
+        "success", "strict_success", "settled_success", "settled_strict_success", "collision",
+        "timeout", "nonfinite", "position_error", "angle_error_deg", "settled_position_error",
+        "settled_angle_error_deg", "episode_steps", "brick_index",
+    )
+    return {n: jnp.zeros((), jnp.float32) for n in names}
+
+
+def reset_batch(env: BrickEnv, rng: jax.Array, n_worlds: int) -> State:
+    """`n_worlds` independent worlds (vmapped reset)."""
+    return jax.vmap(env.reset)(jax.random.split(rng, n_worlds))
+
+
+def step_batch(env: BrickEnv, state: State, action: jax.Array) -> State:
+    """One control step of every world; `action` is (n_worlds, 6)."""
+    if action.ndim != 2 or action.shape[1] != ACTION_SIZE:
+        raise ValueError(f"actions must have shape (n_worlds, {ACTION_SIZE}), got {action.shape}")
+    return jax.vmap(env.step)(state, action)
+
+
+def episode_summary(metrics: dict[str, Any], done) -> dict[str, float]:
+    """Mean of each episode metric over the episodes that ended (done == 1)."""
+    done = np.asarray(done, bool)
+    n = int(done.sum())
+    out = {"episodes": float(n)}
+    for k, v in metrics.items():
+        v = np.asarray(v)
+        out[k] = float(v[done].mean()) if n else float("nan")
+    return out

@@ -1,0 +1,142 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bricklax import cell, designs, render
+from bricklax import env as E
+
+N_WORLDS = 4
+MAX_STEPS = 6
+
+
+@pytest.fixture(scope="module")
+def setup():
+    pool = designs.training_pool(3).designs
+    env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, max_steps=MAX_STEPS))
+    reset = jax.jit(lambda key: E.reset_batch(env, key, N_WORLDS))
+    step = jax.jit(lambda s, a: E.step_batch(env, s, a))
+    return pool, env, reset, step
+
+
+def _hold(state):
+    """Actions that command the current joint targets: the arm holds still."""
+    return jax.vmap(E.normalize_joints)(state.info["q_cmd"])
+
+
+def test_targets_are_the_designs_brick_poses(setup):
+    pool, env, reset, step = setup
+    state = reset(jax.random.PRNGKey(1))
+    params = np.asarray(state.info["design"])
+    assert len({tuple(p) for p in params.round(6)}) > 1  # worlds carry different designs
+    ids = env.ids
+    for w in range(N_WORLDS):
+        pos, quat = designs.brick_targets(params[w].astype(np.float64))
+        k = int(state.info["brick_index"][w])
+        np.testing.assert_allclose(state.info["target_pos"][w], pos[k], atol=1e-5)
+        np.testing.assert_allclose(state.info["target_quat"][w], quat[k], atol=1e-5)
+        mocap = np.asarray(state.pipeline_state.mocap_pos[w][ids.wall_mocap])
+        np.testing.assert_allclose(mocap[:k], pos[:k], atol=1e-5)  # bricks 0..k-1 are laid
+        assert np.all(mocap[k:, 2] < -1.0)  # the rest wait below the floor
+        # the 17-d state: joints, target position + rpy, normalized design
+        obs = np.asarray(state.obs["state"][w])
+        assert obs.shape == (E.STATE_SIZE,)
+        np.testing.assert_allclose(obs[6:9], pos[k], atol=1e-5)
+        np.testing.assert_allclose(obs[12:], designs.normalize_params(params[w]), atol=1e-5)
+
+
+def test_start_pose_holds_the_brick_at_the_post_pick_pose(setup):
+    pool, env, reset, step = setup
+    state = reset(jax.random.PRNGKey(2))
+    q = np.asarray(state.pipeline_state.qpos[:, env.ids.arm_qpos])
+    np.testing.assert_allclose(q, np.tile(cell.Q_POST_PICK, (N_WORLDS, 1)), atol=1e-5)
+    brick = np.asarray(state.pipeline_state.xpos[:, env.ids.brick_held_body])
+    tcp = np.asarray(state.pipeline_state.site_xpos[:, env.ids.tcp_site])
+    np.testing.assert_allclose(brick, tcp, atol=2e-3)
+
+
+def test_rollout_is_finite_deterministic_and_resets(setup):
+    pool, env, reset, step = setup
+
+    def rollout(seed):
+        state = reset(jax.random.PRNGKey(seed))
+        dones, rewards = [], []
+        for _ in range(MAX_STEPS + 2):
+            state = step(state, _hold(state))
+            dones.append(np.asarray(state.done))
+            rewards.append(np.asarray(state.reward))
+        return state, np.array(dones), np.array(rewards)
+
+    s1, d1, r1 = rollout(3)
+    s2, d2, r2 = rollout(3)
+    np.testing.assert_array_equal(r1, r2)
+    np.testing.assert_array_equal(np.asarray(s1.obs["image"]), np.asarray(s2.obs["image"]))
+    assert np.all(np.isfinite(r1))
+    assert np.all(np.isfinite(np.asarray(s1.pipeline_state.qpos)))
+    # holding still at the pile never succeeds: every world times out at MAX_STEPS, then restarts
+    assert d1[: MAX_STEPS - 1].sum() == 0
+    assert d1[MAX_STEPS - 1].all()
+    assert np.asarray(s1.info["steps"]).tolist() == [2] * N_WORLDS
+    assert r1.max() < 0  # far from the wall the shaped reward is negative
+
+
+def test_timeout_metrics(setup):
+    pool, env, reset, step = setup
+    state = reset(jax.random.PRNGKey(4))
+    for _ in range(MAX_STEPS):
+        state = step(state, _hold(state))
+    assert np.asarray(state.done).all()
+    assert np.asarray(state.metrics["timeout"]).all()
+    assert not np.asarray(state.metrics["success"]).any()
+    assert np.asarray(state.info["truncation"]).all() == 0  # reset world: flags start clear
+    summary = E.episode_summary(state.metrics, state.done)
+    assert summary["episodes"] == N_WORLDS and summary["timeout"] == 1.0
+
+
+def test_collision_ends_the_episode(setup):
+    pool, env, reset, step = setup
+    state = reset(jax.random.PRNGKey(5))
+    ids = env.ids
+    data = state.pipeline_state
+    # put a laid brick 3 cm inside the held brick: a deep contact on the next step
+    brick = data.xpos[:, ids.brick_held_body]
+    mocap = data.mocap_pos.at[:, ids.wall_mocap[0]].set(brick + jnp.array([0.0, 0.0, -0.03]))
+    state = state.replace(pipeline_state=data.replace(mocap_pos=mocap))
+    state = step(state, _hold(state))
+    assert np.asarray(state.done).all()
+    assert np.asarray(state.metrics["collision"]).all()
+    assert np.asarray(state.info["steps"]).tolist() == [0] * N_WORLDS  # auto-reset
+
+
+def test_image_sees_the_laid_bricks(setup):
+    pool, env, reset, step = setup
+    design = designs.Design("linear", 0.85, 0.0, 0.02)
+    state = jax.jit(env.reset_to)(jax.random.PRNGKey(0), jnp.asarray(design.params), 12)
+    img = np.asarray(state.obs["image"])
+    assert img.shape == (16, 16, 4) and img.dtype == np.uint8
+    depth = np.asarray(render.depth_from_uint8(img[..., 3]))
+    # two courses laid: something stands above the floor (2 m below the camera) in view
+    assert depth.min() < 2.0 - 0.1
+    assert np.isclose(np.median(depth), 2.0, atol=0.02)  # most of the view is floor
+
+
+def test_bad_input_is_an_error_before_compiling(setup):
+    pool, env, reset, step = setup
+    state = reset(jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match="shape"):
+        E.step_batch(env, state, jnp.zeros((N_WORLDS, 5)))
+    with pytest.raises(ValueError, match="angle"):
+        E.BrickEnv([[0.85, 40.0, 0.02, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="start"):
+        env.reset_to(jax.random.PRNGKey(0), np.array([2.0, 0.0, 0.02, 0.0, 0.0]), 0)
+    with pytest.raises(ValueError, match="brick_index"):
+        env.reset_to(jax.random.PRNGKey(0), designs.Design("linear", 0.85, 0.0, 0.02).params, 18)
+    with pytest.raises(ValueError, match="image_height"):
+        E.EnvConfig(image_height=2)
+
+
+def test_joint_normalization_round_trips():
+    q = np.random.default_rng(0).uniform(cell.JOINT_LOWER, cell.JOINT_UPPER, size=(16, 6))
+    a = np.asarray(E.normalize_joints(q))
+    assert np.all(np.abs(a) <= 1.0)
+    np.testing.assert_allclose(np.asarray(E.denormalize_joints(a)), q, atol=1e-5)
