@@ -1,0 +1,110 @@
+"""Env steps per second of the batched MJX environment, physics only and with the RGB-D image.
+
+    python benchmarks/env_throughput.py --worlds 64 256 1024 --steps 20
+    python benchmarks/env_throughput.py --worlds 1024 4096 16384 --steps 50   # on a GPU
+
+Each world count compiles one jitted `lax.scan` of `steps` control steps (the arm holding its
+pose, so every world runs the full physics, contacts, reset logic and render each step), runs
+it once to warm up, then times a second run. With `--reference`, the PyBullet reference env
+(when installed) is timed in the same run on this machine's CPU, and the ratio printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import jax
+import mujoco
+
+from bricklax import designs
+from bricklax import env as E
+
+
+def measure(pool, n_worlds: int, n_steps: int, image: int, render: bool) -> dict:
+    env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, render=render))
+
+    @jax.jit
+    def run(key):
+        state = E.reset_batch(env, key, n_worlds)
+
+        def body(s, _):
+            s = E.step_batch(env, s, jax.vmap(E.normalize_joints)(s.info["q_cmd"]))
+            return s, s.done.sum()
+
+        state, dones = jax.lax.scan(body, state, None, length=n_steps)
+        return state.obs["image"].sum(), dones.sum()
+
+    t0 = time.perf_counter()
+    jax.block_until_ready(run(jax.random.PRNGKey(0)))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(run(jax.random.PRNGKey(1)))
+    run_s = time.perf_counter() - t0
+    return {
+        "worlds": n_worlds,
+        "image": f"{image}x{image}" if render else "none",
+        "steps": n_steps,
+        "compile_s": round(compile_s, 1),
+        "run_s": round(run_s, 3),
+        "env_steps_per_s": round(n_worlds * n_steps / run_s, 1),
+        "physics_steps_per_s": round(n_worlds * n_steps * env.config.substeps / run_s, 1),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--worlds", type=int, nargs="+", default=[64, 256])
+    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--image", type=int, default=64)
+    parser.add_argument("--reference", action="store_true", help="also time the PyBullet env")
+    parser.add_argument("--out", type=Path, help="write the rows as JSON here")
+    args = parser.parse_args(argv)
+
+    pool = designs.training_pool(100).designs
+    dev = jax.devices()[0]
+    header = (
+        f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, "
+        f"mujoco {mujoco.__version__}, python {platform.python_version()}"
+    )
+    print(header, flush=True)
+    rows = []
+    for n in args.worlds:
+        for render in (False, True):
+            row = measure(pool, n, args.steps, args.image, render)
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    ref = None
+    if args.reference:
+        try:
+            from benchmarks.reference_throughput import measure_reference
+        except ImportError as exc:
+            print(f"reference env not available ({exc})", file=sys.stderr)
+        else:
+            ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
+
+    print(f"\n{header}")
+    print("| worlds | image | env steps/s | physics steps/s | compile s |")
+    print("|---:|---|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['worlds']} | {r['image']} | {r['env_steps_per_s']:,.0f} | "
+              f"{r['physics_steps_per_s']:,.0f} | {r['compile_s']} |")
+    if ref is not None:
+        best = {img: max(r["env_steps_per_s"] for r in rows if (r["image"] != "none") == img)
+                for img in (False, True)}
+        for cam in (False, True):
+            print(f"PyBullet reference, 1 process, camera={cam}: {ref[cam]:,.0f} steps/s; "
+                  f"MJX best / reference = {best[cam] / ref[cam]:.1f}x")
+    if args.out:
+        report = {"header": header, "rows": rows, "reference": ref}
+        args.out.write_text(json.dumps(report, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.exit(main())
