@@ -1,0 +1,562 @@
+"""The bricklaying task in PyBullet (the paper's simulator), as a Gymnasium env.
+
+It mirrors `bricklax.env.BrickEnv` one world at a time: the same cell (models/urdf/cell.urdf and
+brick.urdf), designs, brick targets, action normalization and rate limit, 0.005 s physics with 8
+substeps per control step, 17-d state, camera, reward, success (at rest), collision and time
+limit. It exists to check the MJX env against (tests/test_reference.py) and to time the paper's
+kind of setup (benchmarks/reference_throughput.py).
+
+The held brick hangs on the tcp link by a JOINT_FIXED constraint with the MJCF `grasp` weld's
+relative pose (brick centre at the tcp, brick axes = tcp axes). Placed bricks are static bodies
+at their targets; unplaced ones wait where the MJX env parks them. Only the held brick collides
+(with the floor and the wall bricks), as in scene.xml's contact pairs.
+
+Arm servo, two modes (`ReferenceConfig.servo`):
+* "matched" (default): MuJoCo's position actuator reproduced on PyBullet's rigid-body dynamics.
+  Each substep takes the actuator force clamp(kp (q_cmd - q) - kv qdot, +-effort), the mass
+  matrix from `calculateMassMatrix` plus the held brick's inertia through the tcp Jacobian, the
+  joint armature, Coriolis terms from `calculateInverseDynamics` and the brick's weight (the links
+  are gravity-compensated, as `gravcomp="1"` does in the MJCF), makes MuJoCo's implicitfast
+  velocity update, and has PyBullet's velocity motors (which converge to a target velocity within
+  one step) realise it. Needed because the MJX arm lags its command by about 15 ms at speed
+  (stiff servos on heavy links), which a tracking controller would not: the brick would be
+  centimetres apart. kp, kv, armature and effort are read from models/mjcf/scene.xml.
+* "position": plain `POSITION_CONTROL` (the paper's usual PyBullet setup) with gains that track
+  within one control step. Faster, but does not reproduce the MJX arm's lag.
+
+Fingers: PyBullet ignores the URDF mimic, so both finger joints are driven to the post-pick
+opening by their own position motors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pybullet as pb
+
+from bricklax import cell, designs, model, reward
+from bricklax.rotations import quat_to_rpy
+
+STATE_SIZE = 17
+ACTION_SIZE = 6
+TIMESTEP = 0.005  # s, scene.xml option/timestep
+GRAVITY = np.array([0.0, 0.0, -9.81])
+FINGER_OPENING = 0.0135  # m per finger in the post_pick keyframe: pads just touch the brick
+CAMERA_NEAR, CAMERA_FAR = 0.05, 5.0  # OpenGL clip planes; depth is clipped to DEPTH_MIN/MAX
+_VELOCITY_MOTOR_FORCE = 1e7  # N m: the velocity motors always reach their target
+_POSITION_GAIN, _VELOCITY_GAIN = 0.3, 1.0  # "position" servo: Bullet motor gains per substep
+_FLOOR_RGBA = (0.39, 0.39, 0.37, 1.0)
+_CLAY_RGBA = (0.7, 0.33, 0.22, 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReferenceConfig:
+    """Settings of the reference env; the defaults are `bricklax.env.EnvConfig`'s."""
+
+    image_height: int = 64
+    image_width: int = 64
+    render_camera: bool = True  # False: the image is all zeros (speed baseline without camera)
+    substeps: int = 8
+    max_steps: int = 50
+    collision_depth: float = 0.005
+    rest_speed: float = 0.02
+    rest_rate: float = 0.1
+    curriculum_max_brick: int = cell.N_WALL_BRICKS
+    servo: str = "matched"  # or "position"; see the module docstring
+
+    def __post_init__(self):
+        checks = {
+            "image_height": self.image_height >= 8,
+            "image_width": self.image_width >= 8,
+            "substeps": self.substeps >= 1,
+            "max_steps": self.max_steps >= 1,
+            "collision_depth": self.collision_depth > 0,
+            "rest_speed": self.rest_speed > 0,
+            "rest_rate": self.rest_rate > 0,
+            "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
+            "servo": self.servo in ("matched", "position"),
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"ReferenceConfig.{name} = {getattr(self, name)!r} is invalid")
+
+
+def normalize_joints(q) -> np.ndarray:
+    """NumPy twin of `bricklax.env.normalize_joints`."""
+    return 2.0 * (np.asarray(q) - cell.JOINT_LOWER) / (cell.JOINT_UPPER - cell.JOINT_LOWER) - 1.0
+
+
+def denormalize_joints(a) -> np.ndarray:
+    """NumPy twin of `bricklax.env.denormalize_joints`."""
+    a = np.clip(np.asarray(a, np.float64), -1.0, 1.0)
+    return cell.JOINT_LOWER + (a + 1.0) * 0.5 * (cell.JOINT_UPPER - cell.JOINT_LOWER)
+
+
+def parked_positions() -> np.ndarray:
+    """Where unplaced wall bricks wait (the MJX env's `_parked_positions`)."""
+    x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0
+    return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
+
+
+class ServoParams(NamedTuple):
+    """The MJCF arm actuators and joints, per joint_1..joint_6."""
+
+    kp: np.ndarray
+    kv: np.ndarray
+    armature: np.ndarray
+    effort: np.ndarray  # actuatorfrcrange upper bound
+
+
+def servo_params(scene=None) -> ServoParams:
+    """Read kp, kv, armature and the force limit of each arm joint from scene.xml."""
+    root = ET.parse(scene if scene is not None else model.scene_path()).getroot()
+    joints = {j.get("name"): j for j in root.iter("joint")}
+    actuators = {a.get("name"): a for a in root.iter("general")}
+    rows = []
+    for name in cell.JOINT_NAMES:
+        act, joint = actuators[name], joints[name]
+        gain = float(act.get("gainprm").split()[0])
+        bias = [float(v) for v in act.get("biasprm").split()]
+        if act.get("biastype") != "affine" or not np.isclose(bias[1], -gain):
+            raise ValueError(f"scene actuator {name!r} is not a position servo (affine, kp = -b1)")
+        frc = joint.get("actuatorfrcrange")
+        rows.append((gain, -bias[2], float(joint.get("armature", 0.0)),
+                     float(frc.split()[1]) if frc else np.inf))
+    kp, kv, arm, eff = (np.array(c) for c in zip(*rows, strict=True))
+    return ServoParams(kp, kv, arm, eff)
+
+
+@jax.jit
+def _score(pos, quat, target_pos, target_quat):
+    """The shared reward and success tests of one brick pose (bricklax.reward), jitted once."""
+    err = reward.placement_error(pos, quat, target_pos, target_quat)
+    return (
+        reward.placement_reward(err),
+        reward.is_success(err),
+        reward.is_strict_success(err),
+        err.position,
+        jnp.rad2deg(jnp.max(err.angles)),
+    )
+
+
+def _xyzw_to_wxyz(q) -> np.ndarray:
+    return np.array([q[3], q[0], q[1], q[2]])
+
+
+def _wxyz_to_xyzw(q) -> list[float]:
+    return [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
+
+
+class PyBulletBrickEnv(gym.Env):
+    """One brick placement per episode in PyBullet (p.DIRECT), the twin of `BrickEnv`.
+
+    `reset(seed, options)` draws a design from `pool` and a brick index k (or takes
+    `options["design"]` (a Design or 5-vector) and `options["brick_index"]`); `step(action)`
+    sends 6 joint targets in [-1, 1].
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, pool=None, config: ReferenceConfig = ReferenceConfig()):
+        if pool is None:
+            pool = designs.training_pool(10).designs
+        pool = np.asarray([d.params if isinstance(d, designs.Design) else d for d in pool], float)
+        if pool.ndim != 2 or pool.shape[1] != 5 or len(pool) == 0:
+            raise ValueError(f"the design pool must be a non-empty (P, 5) array, got {pool.shape}")
+        for row in pool:
+            designs.Design.from_params(row)
+        self.pool = pool
+        self.config = config
+        self.control_dt = TIMESTEP * config.substeps
+        self.max_joint_step = cell.JOINT_MAX_SPEED * self.control_dt
+        self.servo = servo_params()
+        h, w = config.image_height, config.image_width
+        self.observation_space = gym.spaces.Dict(
+            {
+                "image": gym.spaces.Box(0, 255, (h, w, 4), np.uint8),
+                "state": gym.spaces.Box(-np.inf, np.inf, (STATE_SIZE,), np.float32),
+            }
+        )
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_SIZE,), np.float32)
+        self._client = pb.connect(pb.DIRECT)
+        self._dynamics_client = None
+        self._build_world()
+        self._view = pb.computeViewMatrix(
+            cell.CAMERA_POSITION.tolist(),
+            (cell.CAMERA_POSITION - [0.0, 0.0, 1.0]).tolist(),
+            [0.0, 1.0, 0.0],  # image up = camera y = world +y (scene.xml camera: identity)
+        )
+        self._proj = pb.computeProjectionMatrixFOV(
+            cell.CAMERA_FOVY_DEG, w / h, CAMERA_NEAR, CAMERA_FAR
+        )
+        self._episode: dict[str, Any] = {}
+
+    # --- world ----------------------------------------------------------------------------
+    def _build_world(self):
+        c = self._client
+        pb.setGravity(*GRAVITY, physicsClientId=c)
+        pb.setTimeStep(TIMESTEP, physicsClientId=c)
+        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+        floor_vis = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=[10, 10, 0.01], visualFramePosition=[0, 0, -0.01],
+            rgbaColor=_FLOOR_RGBA, physicsClientId=c,
+        )
+        self.floor = pb.createMultiBody(0, plane, floor_vis, physicsClientId=c)
+        pb.changeDynamics(self.floor, -1, lateralFriction=1.0, physicsClientId=c)
+
+        self.robot = pb.loadURDF(
+            str(model.cell_urdf_path()), useFixedBase=True,
+            flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c,
+        )
+        index = {}
+        for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):
+            info = pb.getJointInfo(self.robot, j, physicsClientId=c)
+            index[info[1].decode()] = j
+            index[info[12].decode()] = j  # child link name -> link index
+            pb.setCollisionFilterGroupMask(self.robot, j, 0, 0, physicsClientId=c)
+        pb.setCollisionFilterGroupMask(self.robot, -1, 0, 0, physicsClientId=c)
+        self.arm_joints = [index[n] for n in cell.JOINT_NAMES]
+        self.finger_joints = [index[n] for n in model.FINGER_JOINTS]
+        self.tcp_link = index["tcp"]
+        self.tool0_link = index["tool0"]
+        movable = [
+            j for j in range(pb.getNumJoints(self.robot, physicsClientId=c))
+            if pb.getJointInfo(self.robot, j, physicsClientId=c)[2] != pb.JOINT_FIXED
+        ]
+        if movable != self.arm_joints + self.finger_joints:
+            raise ValueError(f"cell.urdf: unexpected movable joints {movable}")
+        self._zeros = [0.0] * len(movable)
+
+        brick_urdf = model.MODELS_DIR / "urdf" / "brick.urdf"
+        self.brick = pb.loadURDF(
+            str(brick_urdf), flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
+        )
+        pb.changeDynamics(self.brick, -1, linearDamping=0.0, angularDamping=0.0,
+                          physicsClientId=c)
+        dyn = pb.getDynamicsInfo(self.brick, -1, physicsClientId=c)
+        self.brick_mass = float(dyn[0])
+        self.brick_inertia = np.diag(dyn[2])
+        # the MJCF weld `grasp`: brick centre at the tcp, brick axes = tcp axes
+        self.grasp = pb.createConstraint(
+            self.robot, self.tcp_link, self.brick, -1, pb.JOINT_FIXED, [0, 0, 0],
+            [0, 0, 0], [0, 0, 0], physicsClientId=c,
+        )
+        pb.changeConstraint(self.grasp, maxForce=1e6, physicsClientId=c)
+
+        half = cell.BRICK_HALF.tolist()
+        box = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=_CLAY_RGBA,
+                                   physicsClientId=c)
+        self.wall = [
+            pb.createMultiBody(0, box, vis, basePosition=p.tolist(), physicsClientId=c)
+            for p in parked_positions()
+        ]
+        for b in self.wall:
+            pb.changeDynamics(b, -1, lateralFriction=1.0, physicsClientId=c)  # x 0.6 = 0.6
+        # the pile: visible only (scene.xml gives it no contacts)
+        top = cell.PILE_POSITION.copy()
+        self.pile = []
+        for i in range(cell.PILE_LAYERS):
+            pos = top + [0.0, 0.0, cell.BRICK_HALF[2] * (2 * i + 1)]
+            self.pile.append(
+                pb.createMultiBody(0, -1, vis, basePosition=pos.tolist(), physicsClientId=c)
+            )
+        self.obstacles = {self.floor, *self.wall}
+
+        # the arm with the brick rigidly on its tcp, for the matched servo's dynamics terms
+        self._dynamics_client = pb.connect(pb.DIRECT)
+        pb.setGravity(*GRAVITY, physicsClientId=self._dynamics_client)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "cell_with_brick.urdf"
+            path.write_text(_cell_with_brick_urdf(self.brick_mass, np.diag(self.brick_inertia)))
+            self._dynamics_robot = pb.loadURDF(
+                str(path), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=self._dynamics_client,
+            )
+
+    # --- gym API --------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        if "design" in options:
+            d = options["design"]
+            params = d.params if isinstance(d, designs.Design) else np.asarray(d, float)
+            designs.Design.from_params(params)
+        else:
+            params = self.pool[self.np_random.integers(len(self.pool))]
+        if "brick_index" in options:
+            k = int(options["brick_index"])
+            if not 0 <= k < cell.N_WALL_BRICKS:
+                raise ValueError(
+                    f"brick_index = {k} is outside [0, {cell.N_WALL_BRICKS - 1}]"
+                )
+        else:
+            k = int(self.np_random.integers(self.config.curriculum_max_brick))
+        return self.reset_to(params, k)
+
+    def reset_to(self, params, brick_index: int):
+        """An episode for an explicit design 5-vector and brick index (validated)."""
+        params = np.asarray(params, np.float64)
+        designs.Design.from_params(params)
+        k = int(brick_index)
+        if not 0 <= k < cell.N_WALL_BRICKS:
+            raise ValueError(f"brick_index = {k} is outside [0, {cell.N_WALL_BRICKS - 1}]")
+        c = self._client
+        pos, quat = designs.brick_targets(params)
+        parked = parked_positions()
+        for i, b in enumerate(self.wall):
+            where = pos[i] if i < k else parked[i]
+            pb.resetBasePositionAndOrientation(b, where.tolist(), _wxyz_to_xyzw(quat[i]),
+                                               physicsClientId=c)
+        for j, q in zip(self.arm_joints, cell.Q_POST_PICK, strict=True):
+            pb.resetJointState(self.robot, j, q, 0.0, physicsClientId=c)
+        for j in self.finger_joints:
+            pb.resetJointState(self.robot, j, FINGER_OPENING, 0.0, physicsClientId=c)
+        tcp = pb.getLinkState(self.robot, self.tcp_link, computeForwardKinematics=True,
+                              physicsClientId=c)
+        pb.resetBasePositionAndOrientation(self.brick, tcp[4], tcp[5], physicsClientId=c)
+        pb.resetBaseVelocity(self.brick, [0, 0, 0], [0, 0, 0], physicsClientId=c)
+        pb.setJointMotorControlArray(
+            self.robot, self.finger_joints, pb.POSITION_CONTROL,
+            targetPositions=[FINGER_OPENING] * 2, forces=[cell.GRIPPER_FORCE] * 2,
+            physicsClientId=c,
+        )
+        target_quat = np.asarray(quat[k])
+        self._episode = {
+            "design": params,
+            "brick_index": k,
+            "target_pos": np.asarray(pos[k]),
+            "target_quat": target_quat,
+            "target_rpy": np.asarray(quat_to_rpy(target_quat), np.float64),
+            "steps": 0,
+            "q_cmd": cell.Q_POST_PICK.copy(),
+        }
+        q, _ = self._arm_state()
+        err = self._score()
+        info = self._info(err, at_rest=True, collision=False, success=False)
+        return self._observe(q), info
+
+    def step(self, action):
+        action = np.asarray(action, np.float64)
+        if action.shape != (ACTION_SIZE,):
+            raise ValueError(f"action must have shape ({ACTION_SIZE},), got {action.shape}")
+        if not self._episode:
+            raise RuntimeError("call reset() before step()")
+        cfg, ep = self.config, self._episode
+        q, _ = self._arm_state()
+        q_goal = denormalize_joints(action)
+        q_cmd = q + np.clip(q_goal - q, -self.max_joint_step, self.max_joint_step)
+        ep["q_cmd"] = q_cmd
+        if cfg.servo == "position":
+            pb.setJointMotorControlArray(
+                self.robot, self.arm_joints, pb.POSITION_CONTROL, targetPositions=q_cmd,
+                forces=self.servo.effort * 10, positionGains=[_POSITION_GAIN] * ACTION_SIZE,
+                velocityGains=[_VELOCITY_GAIN] * ACTION_SIZE, physicsClientId=self._client,
+            )
+        for _ in range(cfg.substeps):
+            if cfg.servo == "matched":
+                self._matched_servo(q_cmd)
+            pb.stepSimulation(physicsClientId=self._client)
+        ep["steps"] += 1
+
+        q, _ = self._arm_state()
+        err = self._score()
+        at_rest = self._at_rest()
+        success = bool(err["pose_success"]) and at_rest
+        collision = self._collision() and not success
+        terminated = success or collision
+        truncated = ep["steps"] >= cfg.max_steps and not terminated
+        info = self._info(err, at_rest, collision, success)
+        return self._observe(q), float(err["reward"]), terminated, truncated, info
+
+    def close(self):
+        for client in (self._client, self._dynamics_client):
+            if client is not None and pb.isConnected(client):
+                pb.disconnect(client)
+        self._client = self._dynamics_client = None
+
+    # --- pieces ---------------------------------------------------------------------------
+    def _arm_state(self):
+        states = pb.getJointStates(self.robot, self.arm_joints, physicsClientId=self._client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def _matched_servo(self, q_cmd):
+        """One substep of MuJoCo's position actuators + armature, as implicitfast integrates."""
+        c, s = self._client, self.servo
+        states = pb.getJointStates(self.robot, self.arm_joints + self.finger_joints,
+                                   physicsClientId=c)
+        q8 = [st[0] for st in states]
+        v8 = [st[1] for st in states]
+        q, v = np.array(q8[:6]), np.array(v8[:6])
+        dyn, dc = self._dynamics_robot, self._dynamics_client
+        mass = np.array(pb.calculateMassMatrix(dyn, q8, physicsClientId=dc))[:6, :6]
+        # arm + brick Coriolis and gravity, less the links' gravity (compensated, gravcomp="1")
+        bias = np.subtract(
+            pb.calculateInverseDynamics(dyn, q8, v8, self._zeros, physicsClientId=dc),
+            pb.calculateInverseDynamics(self.robot, q8, self._zeros, self._zeros,
+                                        physicsClientId=c),
+        )[:6]
+        raw = s.kp * (q_cmd - q) - s.kv * v
+        force = np.clip(raw, -s.effort, s.effort)
+        # implicit in the actuator damping, which MuJoCo drops where the force is clamped
+        damping = np.where(np.abs(raw) < s.effort, s.kv, 0.0)
+        lhs = mass + np.diag(s.armature + TIMESTEP * damping)
+        v_new = v + TIMESTEP * np.linalg.solve(lhs, force - bias)
+        pb.setJointMotorControlArray(
+            self.robot, self.arm_joints, pb.VELOCITY_CONTROL, targetVelocities=v_new,
+            forces=[_VELOCITY_MOTOR_FORCE] * ACTION_SIZE, physicsClientId=c,
+        )
+
+    def brick_pose(self):
+        """Held brick centre (3,) and quaternion (4,), MuJoCo order (w, x, y, z)."""
+        pos, quat = pb.getBasePositionAndOrientation(self.brick, physicsClientId=self._client)
+        return np.array(pos), _xyzw_to_wxyz(quat)
+
+    def link_pose(self, name: str):
+        """World pose of the `tool0` or `tcp` link: position (3,), rotation matrix (3, 3)."""
+        link = {"tool0": self.tool0_link, "tcp": self.tcp_link}[name]
+        state = pb.getLinkState(self.robot, link, computeForwardKinematics=True,
+                                physicsClientId=self._client)
+        return np.array(state[4]), np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+
+    def set_joints(self, q):
+        """Put the arm at joint angles q (6,) without simulating (kinematics checks)."""
+        for j, qj in zip(self.arm_joints, q, strict=True):
+            pb.resetJointState(self.robot, j, float(qj), 0.0, physicsClientId=self._client)
+
+    def _score(self) -> dict[str, float]:
+        pos, quat = self.brick_pose()
+        ep = self._episode
+        r, ok, strict, pos_err, ang_err = _score(
+            pos.astype(np.float32), quat.astype(np.float32),
+            ep["target_pos"].astype(np.float32), ep["target_quat"].astype(np.float32),
+        )
+        return {"reward": float(r), "pose_success": bool(ok), "strict": bool(strict),
+                "position_error": float(pos_err), "angle_error_deg": float(ang_err),
+                "brick_pos": pos, "brick_quat": quat}
+
+    def _at_rest(self) -> bool:
+        lin, ang = pb.getBaseVelocity(self.brick, physicsClientId=self._client)
+        return bool(np.linalg.norm(lin) < self.config.rest_speed
+                    and np.linalg.norm(ang) < self.config.rest_rate)
+
+    def _collision(self) -> bool:
+        contacts = pb.getContactPoints(bodyA=self.brick, physicsClientId=self._client)
+        depth = self.config.collision_depth
+        return any(cp[2] in self.obstacles and -cp[8] > depth for cp in contacts)
+
+    def _info(self, err, at_rest, collision, success) -> dict[str, Any]:
+        ep = self._episode
+        return {
+            "success": success,
+            "strict_success": success and err["strict"],
+            "collision": collision,
+            "at_rest": at_rest,
+            "position_error": err["position_error"],
+            "angle_error_deg": err["angle_error_deg"],
+            "brick_pos": err["brick_pos"],
+            "brick_quat": err["brick_quat"],
+            "steps": ep["steps"],
+            "brick_index": ep["brick_index"],
+            "design": ep["design"],
+            "target_pos": ep["target_pos"],
+            "target_quat": ep["target_quat"],
+            "q_cmd": ep["q_cmd"].copy(),
+        }
+
+    def observe_state(self, q) -> np.ndarray:
+        """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
+        ep = self._episode
+        return np.concatenate(
+            [normalize_joints(q), ep["target_pos"], ep["target_rpy"],
+             designs.normalize_params(ep["design"])]
+        ).astype(np.float32)
+
+    def _observe(self, q) -> dict[str, np.ndarray]:
+        cfg = self.config
+        if cfg.render_camera:
+            rgb, depth = self.render_rgbd()
+            image = to_uint8_image(rgb, depth)
+        else:
+            image = np.zeros((cfg.image_height, cfg.image_width, 4), np.uint8)
+        return {"image": image, "state": self.observe_state(q)}
+
+    def render_rgbd(self):
+        """RGB (H, W, 3) in [0, 1] and metric z-depth (H, W), clipped as the MJX env does."""
+        h, w = self.config.image_height, self.config.image_width
+        _, _, rgba, buf, _ = pb.getCameraImage(
+            w, h, self._view, self._proj, renderer=pb.ER_TINY_RENDERER,
+            flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self._client,
+        )
+        rgb = np.asarray(rgba, np.float32).reshape(h, w, 4)[..., :3] / 255.0
+        buf = np.asarray(buf, np.float64).reshape(h, w)
+        near, far = CAMERA_NEAR, CAMERA_FAR
+        depth = far * near / (far - (far - near) * buf)  # OpenGL depth buffer -> z-depth
+        return rgb, np.clip(depth, cell.DEPTH_MIN, cell.DEPTH_MAX).astype(np.float32)
+
+
+def _cell_with_brick_urdf(mass: float, inertia) -> str:
+    """cell.urdf without visuals or collisions, plus the held brick fixed at the tcp."""
+    root = ET.parse(model.cell_urdf_path()).getroot()
+    for link in root.iter("link"):
+        for child in [*link.findall("visual"), *link.findall("collision")]:
+            link.remove(child)
+    brick = ET.SubElement(root, "link", name="held_brick")
+    inertial = ET.SubElement(brick, "inertial")
+    ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
+    ET.SubElement(inertial, "mass", value=repr(mass))
+    ixx, iyy, izz = (repr(float(i)) for i in inertia)
+    ET.SubElement(inertial, "inertia", ixx=ixx, iyy=iyy, izz=izz, ixy="0", ixz="0", iyz="0")
+    joint = ET.SubElement(root, "joint", name="tcp-held_brick", type="fixed")
+    ET.SubElement(joint, "origin", xyz="0 0 0", rpy="0 0 0")
+    ET.SubElement(joint, "parent", link="tcp")
+    ET.SubElement(joint, "child", link="held_brick")
+    return ET.tostring(root, encoding="unicode")
+
+
+def to_uint8_image(rgb, depth) -> np.ndarray:
+    """NumPy twin of `bricklax.render.to_uint8_image` (no JAX dispatch in the hot loop)."""
+    depth01 = (depth - cell.DEPTH_MIN) / (cell.DEPTH_MAX - cell.DEPTH_MIN)
+    img = np.concatenate([rgb, depth01[..., None]], axis=-1)
+    return np.round(np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
+class Replay(NamedTuple):
+    """Per control step of a replayed action sequence, up to the step that ended the episode."""
+
+    brick_pos: np.ndarray  # (T, 3)
+    brick_quat: np.ndarray  # (T, 4) w, x, y, z
+    joints: np.ndarray  # (T, 6)
+    rewards: np.ndarray  # (T,)
+    success: np.ndarray  # (T,) bool, at-rest success
+    collision: np.ndarray  # (T,) bool
+    terminated: bool
+    truncated: bool
+
+
+def replay_actions(env: PyBulletBrickEnv, actions, design, brick_index: int) -> Replay:
+    """Reset to (design, brick_index) and step `actions` (T, 6) until the episode ends."""
+    actions = np.asarray(actions, np.float64)
+    if actions.ndim != 2 or actions.shape[1] != ACTION_SIZE:
+        raise ValueError(f"actions must have shape (T, {ACTION_SIZE}), got {actions.shape}")
+    params = design.params if isinstance(design, designs.Design) else design
+    env.reset_to(params, brick_index)
+    rows = []
+    terminated = truncated = False
+    for a in actions:
+        _, r, terminated, truncated, info = env.step(a)
+        q, _ = env._arm_state()
+        rows.append((info["brick_pos"], info["brick_quat"], q, r, info["success"],
+                     info["collision"]))
+        if terminated or truncated:
+            break
+    pos, quat, q, r, ok, hit = (np.array(c) for c in zip(*rows, strict=True))
+    return Replay(pos, quat, q, r, ok.astype(bool), hit.astype(bool), terminated, truncated)
