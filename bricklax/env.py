@@ -273,8 +273,10 @@ class BrickEnv(Env):
         return data, info
 
     def held_brick_pose(self, data):
-        body = self.ids.brick_held_body
-        return data.xpos[body], data.xquat[body]
+        """Position and quaternion of the held brick from its free joint: after `mjx.step`
+        `xpos` is one substep old (kinematics run before the integration), `qpos` is not."""
+        adr = self.ids.brick_held_qpos
+        return data.qpos[adr : adr + 3], data.qpos[adr + 3 : adr + 7]
 
     def _placement_error(self, data, info):
         pos, quat = self.held_brick_pose(data)

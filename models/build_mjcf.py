@@ -98,7 +98,10 @@ def _strip_frame_inertia(spec: mujoco.MjSpec, names) -> None:
 
 def _set_option(spec: mujoco.MjSpec) -> None:
     spec.option.timestep = TIMESTEP
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # Euler, not implicitfast: with the servos at their force limits (every fast move starts
+    # there) MuJoCo C drops the clamped actuators' damping derivative and MJX keeps it, so
+    # implicitfast trajectories differ by centimetres; with Euler they agree to 1e-4 rad.
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
     spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
     spec.option.iterations = 20
     spec.option.ls_iterations = 10

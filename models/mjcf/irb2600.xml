@@ -1,7 +1,7 @@
 <mujoco model="irb2600">
   <compiler angle="radian" meshdir="../assets/irb2600/meshes"/>
 
-  <option timestep="0.005" impratio="10" integrator="implicitfast" iterations="20" ls_iterations="10"/>
+  <option timestep="0.005" impratio="10" iterations="20" ls_iterations="10"/>
 
   <size nkey="1"/>
 

@@ -1,7 +1,7 @@
 <mujoco model="onrobot_2fgp20">
   <compiler angle="radian"/>
 
-  <option timestep="0.005" impratio="10" integrator="implicitfast" iterations="20" ls_iterations="10"/>
+  <option timestep="0.005" impratio="10" iterations="20" ls_iterations="10"/>
 
   <default>
     <default class="2fgp20">
