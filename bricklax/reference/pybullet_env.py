@@ -16,8 +16,8 @@ Arm servo, two modes (`ReferenceConfig.servo`):
   Each substep takes the actuator force clamp(kp (q_cmd - q) - kv qdot, +-effort), the mass
   matrix from `calculateMassMatrix` plus the held brick's inertia through the tcp Jacobian, the
   joint armature, Coriolis terms from `calculateInverseDynamics` and the brick's weight (the links
-  are gravity-compensated, as `gravcomp="1"` does in the MJCF), makes MuJoCo's implicitfast
-  velocity update, and has PyBullet's velocity motors (which converge to a target velocity within
+  are gravity-compensated, as `gravcomp="1"` does in the MJCF), makes MuJoCo's (Euler) velocity
+  update, and has PyBullet's velocity motors (which converge to a target velocity within
   one step) realise it. Needed because the MJX arm lags its command by about 15 ms at speed
   (stiff servos on heavy links), which a tracking controller would not: the brick would be
   centimetres apart. kp, kv, armature and effort are read from models/mjcf/scene.xml.
@@ -389,7 +389,7 @@ class PyBulletBrickEnv(gym.Env):
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def _matched_servo(self, q_cmd):
-        """One substep of MuJoCo's position actuators + armature, as implicitfast integrates."""
+        """One substep of MuJoCo's position actuators + armature, as its Euler step integrates."""
         c, s = self._client, self.servo
         states = pb.getJointStates(self.robot, self.arm_joints + self.finger_joints,
                                    physicsClientId=c)
@@ -404,11 +404,9 @@ class PyBulletBrickEnv(gym.Env):
             pb.calculateInverseDynamics(self.robot, q8, self._zeros, self._zeros,
                                         physicsClientId=c),
         )[:6]
-        raw = s.kp * (q_cmd - q) - s.kv * v
-        force = np.clip(raw, -s.effort, s.effort)
-        # implicit in the actuator damping, which MuJoCo drops where the force is clamped
-        damping = np.where(np.abs(raw) < s.effort, s.kv, 0.0)
-        lhs = mass + np.diag(s.armature + TIMESTEP * damping)
+        force = np.clip(s.kp * (q_cmd - q) - s.kv * v, -s.effort, s.effort)
+        # scene.xml integrates with Euler: the actuator damping is explicit, as here
+        lhs = mass + np.diag(s.armature)
         v_new = v + TIMESTEP * np.linalg.solve(lhs, force - bias)
         pb.setJointMotorControlArray(
             self.robot, self.arm_joints, pb.VELOCITY_CONTROL, targetVelocities=v_new,
