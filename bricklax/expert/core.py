@@ -1,0 +1,331 @@
+"""The batched IK expert: waypoints, phase rule and damped-least-squares IK in JAX.
+
+The expert is a pure function of the env state (`expert_plan(env, data, info)`), so DAgger can
+label any state the policy visits. From the held brick's current pose it picks a phase:
+
+* approach: the brick is not yet straight above its target (horizontal error > `align_pos`,
+  or any angle error > `align_angle_deg`): go to the pre-place pose, the target raised by
+  `clearance`, the tool pointing straight down and the brick's long axis along the target yaw
+  or the target yaw + pi (the brick is symmetric), whichever joint goal is reached sooner;
+* descend: the brick is above its target: the next waypoint is `descent_speed * control_dt`
+  lower on the vertical through the target, the target itself for the last step, so the arm
+  stops exactly there and the env's at-rest success fires.
+
+Every waypoint is turned into a joint goal by damped-least-squares IK on the tcp site (the held
+brick's centre), `mjx.kinematics` + `mjx.com_pos` + `mjx.jac` over the arm dofs in a fixed-length
+`lax.scan`, clipped to the joint limits. The action moves all joints synchronously toward that
+goal: the joint step is scaled so that no joint exceeds its rated speed, a straight line in joint
+space that the env's own speed clip never bends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from bricklax import cell, reward
+from bricklax.env import BrickEnv, normalize_joints
+from bricklax.rotations import (
+    matrix_to_quat,
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_from_yaw,
+    quat_mul,
+    quat_to_matrix,
+    quat_to_rotvec,
+    quat_to_rpy,
+)
+
+APPROACH, DESCEND = 0, 1
+_FLIP_X = np.array([0.0, 1.0, 0.0, 0.0])  # half turn about x: tool z points down
+_WRIST_TURNS = np.array([False, False, False, True, False, True])  # joints free to turn 2 pi
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertConfig:
+    """Waypoint, phase and IK settings of the expert (both the JAX and the mink one)."""
+
+    clearance: float = 0.12  # m, pre-place height above the target
+    descent_speed: float = 0.30  # m/s, straight down from the pre-place pose
+    align_pos: float = 0.004  # m, horizontal error below which the brick is "above" its target
+    align_angle_deg: float = 1.0  # and every angle error below this
+    speed_fraction: float = 0.98  # of the rated joint speeds: the env's clip never bites
+    ik_iterations: int = 40
+    ik_damping: float = 0.02  # lambda of the DLS step (J^T (J J^T + lambda^2 I)^-1 e)
+    ik_max_step: float = 0.4  # rad, largest joint change of one IK iteration
+    reach_pos: float = 1e-3  # m: an IK residual above this (or reach_angle_deg) is unreachable
+    reach_angle_deg: float = 0.1
+
+
+class ExpertPlan(NamedTuple):
+    """What the expert decided for one state (leading batch axes under vmap)."""
+
+    action: jax.Array  # (6,) normalized joint targets in [-1, 1]
+    q_goal: jax.Array  # (6,) IK joint goal of the current waypoint
+    phase: jax.Array  # APPROACH or DESCEND
+    waypoint_pos: jax.Array  # (3,) tcp position the IK aimed at
+    waypoint_quat: jax.Array  # (4,)
+    ik_pos_err: jax.Array  # m, residual of q_goal
+    ik_ang_err: jax.Array  # rad
+    reachable: jax.Array  # bool: pre-place and current waypoint both solved within tolerance
+
+
+def tool_down_quat(yaw):
+    """tcp orientation: tool z straight down, tool x (the brick's long axis) at `yaw`."""
+    yaw = jnp.asarray(yaw)
+    return quat_mul(quat_from_yaw(yaw), jnp.broadcast_to(jnp.asarray(_FLIP_X, yaw.dtype),
+                                                         yaw.shape + (4,)))
+
+
+def target_yaw(target_quat):
+    return quat_to_rpy(target_quat)[..., 2]
+
+
+def pose_error(pos, quat, goal_pos, goal_quat):
+    """(position error vector, world-frame rotation vector taking quat to goal_quat)."""
+    rot = quat_to_rotvec(quat_mul(goal_quat, quat_conjugate(quat)))
+    return goal_pos - pos, rot
+
+
+def synchronous_step(q, q_goal, max_step):
+    """q moved toward q_goal on the joint-space line, no joint farther than its max_step."""
+    dq = q_goal - q
+    scale = jnp.min(jnp.where(jnp.abs(dq) > 1e-12, max_step / jnp.maximum(jnp.abs(dq), 1e-12),
+                              jnp.inf))
+    return q + dq * jnp.minimum(1.0, scale)
+
+
+def nearest_turn(q, q_ref):
+    """q with joint_4 and joint_6 moved by whole turns to the value nearest q_ref (same pose),
+    where that stays within the limits: DLS may wind the wrist the long way round."""
+    wrapped = q_ref + _wrap(q - q_ref)
+    lo, hi = jnp.asarray(cell.JOINT_LOWER, q.dtype), jnp.asarray(cell.JOINT_UPPER, q.dtype)
+    ok = _WRIST_TURNS & (wrapped >= lo) & (wrapped <= hi)
+    return jnp.where(ok, wrapped, q)
+
+
+def motion_time(q, q_goal):
+    """Seconds to reach q_goal at the rated joint speeds (the slowest joint decides)."""
+    t = jnp.abs(q_goal - q) / jnp.asarray(cell.JOINT_MAX_SPEED, q.dtype)
+    return jnp.max(t, axis=-1) + 1e-3 * jnp.sum(t, axis=-1)  # ties: the smaller motion
+
+
+class ArmChain:
+    """Forward kinematics and the tcp Jacobian of the arm's serial chain, read off the MjModel.
+
+    The same numbers as `mjx.kinematics` + `mjx.com_pos` + `mjx.jac` for the tcp site (the
+    tests check it), but only the 6 joints' chain: on a 2-core CPU `mjx.kinematics` of the
+    whole scene costs about 6 ms a call, this about 50 us, and the IK calls it 120 times a state.
+    """
+
+    def __init__(self, mj_model, ids):
+        site = int(ids.tcp_site)
+        chain, body = [], int(mj_model.site_bodyid[site])
+        while body != 0:
+            chain.append(body)
+            body = int(mj_model.body_parentid[body])
+        chain.reverse()
+        links = []
+        arm_joints = [int(j) for j in ids.arm_joints]
+        for body in chain:
+            joints = [j for j in range(mj_model.njnt) if mj_model.jnt_bodyid[j] == body]
+            if len(joints) > 1 or (joints and joints[0] not in arm_joints):
+                raise ValueError(f"body {body} on the tcp chain has non-arm joints {joints}")
+            links.append((
+                np.array(mj_model.body_pos[body]), np.array(mj_model.body_quat[body]),
+                arm_joints.index(joints[0]) if joints else -1,
+                np.array(mj_model.jnt_axis[joints[0]]) if joints else np.zeros(3),
+                np.array(mj_model.jnt_pos[joints[0]]) if joints else np.zeros(3),
+            ))
+        self.links = links
+        self.site_pos = np.array(mj_model.site_pos[site])
+        self.site_quat = np.array(mj_model.site_quat[site])
+
+    def tcp(self, q):
+        """tcp position (3,), rotation matrix (3, 3) and the (6, 6) [linear; angular] Jacobian
+        over the arm joints, all in the world frame."""
+        dtype = q.dtype
+        pos = jnp.zeros(3, dtype)
+        rot = jnp.eye(3, dtype=dtype)
+        anchors, axes = [None] * 6, [None] * 6
+        for body_pos, body_quat, k, axis, jnt_pos in self.links:
+            pos = pos + rot @ jnp.asarray(body_pos, dtype)
+            rot = rot @ quat_to_matrix(jnp.asarray(body_quat, dtype))
+            if k >= 0:
+                anchor = pos + rot @ jnp.asarray(jnt_pos, dtype)
+                world_axis = rot @ jnp.asarray(axis, dtype)
+                rot = quat_to_matrix(quat_from_axis_angle(world_axis, q[k])) @ rot
+                pos = anchor + quat_to_matrix(quat_from_axis_angle(world_axis, q[k])) @ (
+                    pos - anchor
+                )
+                anchors[k], axes[k] = anchor, world_axis
+        tcp_pos = pos + rot @ jnp.asarray(self.site_pos, dtype)
+        tcp_rot = rot @ quat_to_matrix(jnp.asarray(self.site_quat, dtype))
+        axes = jnp.stack(axes)
+        jacp = jnp.cross(axes, tcp_pos - jnp.stack(anchors))
+        return tcp_pos, tcp_rot, jnp.concatenate([jacp.T, axes.T], axis=0)
+
+
+class TcpIK:
+    """Damped-least-squares IK of the tcp site over the arm joints, in JAX (jit/vmap-able).
+
+    kinematics="chain" (default) uses `ArmChain`; "mjx" the scene's `mjx.kinematics` +
+    `mjx.com_pos` + `mjx.jac` (same result, slow on CPU, for cross-checks and GPUs).
+    """
+
+    def __init__(self, env: BrickEnv, config: ExpertConfig = ExpertConfig(),
+                 kinematics: str = "chain"):
+        if kinematics not in ("chain", "mjx"):
+            raise ValueError(f"kinematics = {kinematics!r} is not 'chain' or 'mjx'")
+        self.mx = env.mjx_model
+        self.ids = env.ids
+        self.config = config
+        self.kinematics = kinematics
+        self.chain = ArmChain(env.mj_model, env.ids)
+        self.site_body = int(env.mj_model.site_bodyid[env.ids.tcp_site])
+        self.lower = jnp.asarray(cell.JOINT_LOWER, jnp.float32)
+        self.upper = jnp.asarray(cell.JOINT_UPPER, jnp.float32)
+
+    def tcp_pose_jac(self, data: mjx.Data, q):
+        """tcp position, quaternion and (6, 6) Jacobian at arm joints q (rest of data as is)."""
+        if self.kinematics == "chain":
+            pos, rot, jac = self.chain.tcp(q)
+            return pos, matrix_to_quat(rot), jac
+        ids = self.ids
+        d = data.replace(qpos=data.qpos.at[ids.arm_qpos].set(q))
+        d = mjx.com_pos(self.mx, mjx.kinematics(self.mx, d))
+        pos = d.site_xpos[ids.tcp_site]
+        jacp, jacr = mjx.jac(self.mx, d, pos, self.site_body)
+        dofs = jnp.asarray(ids.arm_dofs)
+        jac = jnp.concatenate([jacp[dofs].T, jacr[dofs].T], axis=0)
+        return pos, matrix_to_quat(d.site_xmat[ids.tcp_site]), jac
+
+    def solve(self, data: mjx.Data, q_seed, goal_pos, goal_quat):
+        """Joints reaching the tcp goal from q_seed: (q, position residual, angle residual)."""
+        cfg = self.config
+        goal_pos = goal_pos.astype(jnp.float32)
+        goal_quat = goal_quat.astype(jnp.float32)
+        lam2 = cfg.ik_damping**2
+
+        def iterate(q, _):
+            pos, quat, jac = self.tcp_pose_jac(data, q)
+            e_pos, e_rot = pose_error(pos, quat, goal_pos, goal_quat)
+            e = jnp.concatenate([e_pos, e_rot])
+            dq = jac.T @ jnp.linalg.solve(jac @ jac.T + lam2 * jnp.eye(6, dtype=q.dtype), e)
+            dq = dq * jnp.minimum(1.0, cfg.ik_max_step / (jnp.max(jnp.abs(dq)) + 1e-12))
+            return jnp.clip(q + dq, self.lower, self.upper), None
+
+        q_seed = q_seed.astype(jnp.float32)
+        q, _ = jax.lax.scan(iterate, q_seed, None, length=cfg.ik_iterations)
+        q = nearest_turn(q, q_seed)
+        pos, quat, _ = self.tcp_pose_jac(data, q)
+        e_pos, e_rot = pose_error(pos, quat, goal_pos, goal_quat)
+        return q, jnp.linalg.norm(e_pos), jnp.linalg.norm(e_rot)
+
+    def within_tolerance(self, pos_err, ang_err):
+        cfg = self.config
+        return (pos_err < cfg.reach_pos) & (ang_err < np.deg2rad(cfg.reach_angle_deg))
+
+
+def waypoints(brick_pos, brick_quat, target_pos, target_quat, control_dt, config: ExpertConfig):
+    """The phase and the tcp goals the phase rule needs, from the held brick's pose.
+
+    Returns (phase, pre-place positions (2, 3) and quats (2, 4) for yaw and yaw + pi, the
+    descent waypoint position (3,) and quat (4,)). Pure jax.numpy: the mink reference shares it.
+    """
+    err = reward.placement_error(brick_pos, brick_quat, target_pos, target_quat)
+    horizontal = jnp.linalg.norm(brick_pos[:2] - target_pos[:2])
+    above = (horizontal < config.align_pos) & jnp.all(
+        err.angles < jnp.deg2rad(config.align_angle_deg)
+    ) & (brick_pos[2] >= target_pos[2] - 0.02)
+    phase = jnp.where(above, DESCEND, APPROACH)
+
+    yaw = target_yaw(target_quat)
+    yaws = jnp.stack([yaw, yaw + jnp.pi])
+    pre_pos = jnp.broadcast_to(target_pos + jnp.array([0.0, 0.0, config.clearance]), (2, 3))
+    pre_quat = tool_down_quat(yaws)
+
+    # descent: keep the candidate yaw the brick already shows (its long axis, tool x)
+    heading = quat_to_rpy(brick_quat)[2]
+    flip = jnp.abs(_wrap(heading - yaw)) > jnp.pi / 2
+    down_quat = tool_down_quat(jnp.where(flip, yaw + jnp.pi, yaw))
+    height = brick_pos[2] - target_pos[2]
+    step = config.descent_speed * control_dt
+    next_height = jnp.where(height > step, height - step, 0.0)
+    down_pos = target_pos + jnp.array([0.0, 0.0, 1.0]) * jnp.minimum(next_height, config.clearance)
+    return phase, pre_pos, pre_quat, down_pos, down_quat
+
+
+def _wrap(angle):
+    return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+def expert_plan(env: BrickEnv, data: mjx.Data, info, config: ExpertConfig = ExpertConfig(),
+                ik: TcpIK | None = None) -> ExpertPlan:
+    """The expert's decision for one world's state (vmap it for a batch)."""
+    ik = ik if ik is not None else TcpIK(env, config)
+    ids = env.ids
+    q = data.qpos[ids.arm_qpos].astype(jnp.float32)
+    brick_pos, brick_quat = env.held_brick_pose(data)
+    phase, pre_pos, pre_quat, down_pos, down_quat = waypoints(
+        brick_pos, brick_quat, info["target_pos"], info["target_quat"], env.control_dt, config
+    )
+    # three IK problems at once: pre-place for both yaws, and the descent waypoint
+    goal_pos = jnp.concatenate([pre_pos, down_pos[None]], axis=0)
+    goal_quat = jnp.concatenate([pre_quat, down_quat[None]], axis=0)
+    qs, pos_errs, ang_errs = jax.vmap(ik.solve, in_axes=(None, None, 0, 0))(
+        data, q, goal_pos, goal_quat
+    )
+    ok = ik.within_tolerance(pos_errs, ang_errs)
+    # pre-place yaw: the solved candidate reached sooner; an unsolved one only if both fail
+    times = jax.vmap(motion_time, in_axes=(None, 0))(q, qs[:2]) + jnp.where(ok[:2], 0.0, 1e3)
+    pick = jnp.argmin(times)
+    descend = phase == DESCEND
+    q_goal = jnp.where(descend, qs[2], qs[pick])
+    max_step = jnp.asarray(cell.JOINT_MAX_SPEED * env.control_dt * config.speed_fraction,
+                           jnp.float32)
+    q_next = synchronous_step(q, q_goal, max_step)
+    action = jnp.clip(normalize_joints(q_next), -1.0, 1.0)
+    return ExpertPlan(
+        action=action.astype(jnp.float32),
+        q_goal=q_goal,
+        phase=phase.astype(jnp.int32),
+        waypoint_pos=jnp.where(descend, goal_pos[2], goal_pos[pick]),
+        waypoint_quat=jnp.where(descend, goal_quat[2], goal_quat[pick]),
+        ik_pos_err=jnp.where(descend, pos_errs[2], pos_errs[pick]),
+        ik_ang_err=jnp.where(descend, ang_errs[2], ang_errs[pick]),
+        reachable=ok[pick] & jnp.where(descend, ok[2], True),
+    )
+
+
+def expert_action(env: BrickEnv, data: mjx.Data, info, config: ExpertConfig = ExpertConfig()):
+    """The expert's action (6,) in [-1, 1] for one world's state."""
+    return expert_plan(env, data, info, config).action
+
+
+class BatchedExpert:
+    """The expert over a batch of env states: `plan(states)` and `__call__(states) -> actions`,
+    each jitted once."""
+
+    def __init__(self, env: BrickEnv, config: ExpertConfig = ExpertConfig()):
+        self.env, self.config = env, config
+        self.ik = TcpIK(env, config)
+        one = lambda d, i: expert_plan(env, d, i, config, self.ik)  # noqa: E731
+        self._plan = jax.jit(jax.vmap(one))
+
+    def plan(self, states) -> ExpertPlan:
+        return self._plan(states.pipeline_state, states.info)
+
+    def __call__(self, states) -> jax.Array:
+        return self.plan(states).action
+
+
+def make_expert_policy(env: BrickEnv, config: ExpertConfig = ExpertConfig()):
+    """A jitted fn(states) -> actions (n_worlds, 6) for the batched env."""
+    expert = BatchedExpert(env, config)
+    return expert.__call__

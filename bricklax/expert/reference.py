@@ -1,0 +1,161 @@
+"""The mink reference expert: the same waypoints and phase rule, IK by mink's QP (CPU, one state).
+
+Ground truth for the batched JAX expert. mink solves each IK step as a QP (daqp) with a
+`FrameTask` on the tcp site, a `PostureTask` holding the finger joints (the held brick's free
+joint is left out of posture by mink; its dofs see no task and stay put), `ConfigurationLimit`
+and a `VelocityLimit` at the arm's rated speeds, iterated until the tcp error is below
+`tol_pos` / `tol_ang`.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import mink
+import mujoco
+import numpy as np
+
+from bricklax import cell
+from bricklax.env import BrickEnv
+from bricklax.expert.core import DESCEND, ExpertConfig, ExpertPlan, waypoints
+
+# the waypoint rule is shared with the JAX expert (float32, as there); jitted once per config
+_waypoints = functools.lru_cache(maxsize=None)(
+    lambda dt, config: jax.jit(lambda *poses: waypoints(*poses, dt, config))
+)
+_WRIST_TURNS = np.array([False, False, False, True, False, True])
+
+
+def nearest_turn(q, q_ref):
+    """NumPy `core.nearest_turn`: joint_4/joint_6 by whole turns nearest q_ref, within limits."""
+    wrapped = q_ref + (q - q_ref + np.pi) % (2 * np.pi) - np.pi
+    ok = _WRIST_TURNS & (wrapped >= cell.JOINT_LOWER) & (wrapped <= cell.JOINT_UPPER)
+    return np.where(ok, wrapped, q)
+
+
+def motion_time(q, q_goal):
+    t = np.abs(q_goal - q) / cell.JOINT_MAX_SPEED
+    return float(np.max(t) + 1e-3 * np.sum(t))
+
+
+def synchronous_step(q, q_goal, max_step):
+    dq = q_goal - q
+    big = np.abs(dq) > 1e-12
+    scale = np.min(max_step[big] / np.abs(dq[big])) if big.any() else np.inf
+    return q + dq * min(1.0, scale)
+
+
+class MinkIK:
+    """tcp IK with mink on the scene model; arm joints only."""
+
+    def __init__(self, mj_model: mujoco.MjModel, ids, dt: float = 0.04, max_iterations: int = 400,
+                 tol_pos: float = 1e-7, tol_ang: float = 1e-7):
+        self.model, self.ids = mj_model, ids
+        self.dt, self.max_iterations = dt, max_iterations
+        self.tol_pos, self.tol_ang = tol_pos, tol_ang
+        self.configuration = mink.Configuration(mj_model)
+        self.frame = mink.FrameTask("tcp", "site", position_cost=1.0, orientation_cost=1.0)
+        posture_cost = np.zeros(mj_model.nv)
+        finger_dofs = mj_model.jnt_dofadr[ids.finger_joints]
+        posture_cost[finger_dofs] = 1.0
+        self.posture = mink.PostureTask(mj_model, cost=posture_cost)
+        speeds = dict(zip(cell.JOINT_NAMES, cell.JOINT_MAX_SPEED, strict=True))
+        self.limits = [mink.ConfigurationLimit(mj_model), mink.VelocityLimit(mj_model, speeds)]
+        self.iterations = 0  # of the last solve
+
+    def tcp_pose(self):
+        data = self.configuration.data
+        site = self.ids.tcp_site
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, data.site_xmat[site])
+        return data.site_xpos[site].copy(), quat
+
+    def solve(self, qpos_full, goal_pos, goal_quat):
+        """Arm joints reaching the tcp goal from the state's qpos: (q, pos and ang residual)."""
+        ids = self.ids
+        qpos = np.array(qpos_full, np.float64)
+        self.configuration.update(qpos)
+        self.posture.set_target(qpos)
+        self.frame.set_target(
+            mink.SE3.from_rotation_and_translation(
+                mink.SO3(np.asarray(goal_quat, np.float64)), np.asarray(goal_pos, np.float64)
+            )
+        )
+        tasks = [self.frame, self.posture]
+        k = 0
+        for k in range(self.max_iterations):  # noqa: B007 (k is kept: iterations used)
+            err = self.frame.compute_error(self.configuration)
+            if np.linalg.norm(err[:3]) < self.tol_pos and np.linalg.norm(err[3:]) < self.tol_ang:
+                break
+            vel = mink.solve_ik(self.configuration, tasks, self.dt, "daqp", damping=1e-9,
+                                limits=self.limits)
+            self.configuration.integrate_inplace(vel, self.dt)
+        self.iterations = k
+        q = self.configuration.q[ids.arm_qpos].copy()
+        q = nearest_turn(q, qpos[ids.arm_qpos])
+        qpos[ids.arm_qpos] = q
+        self.configuration.update(qpos)
+        pos, quat = self.tcp_pose()
+        d_pos = np.linalg.norm(np.asarray(goal_pos) - pos)
+        rel = np.empty(3)
+        mujoco.mju_subQuat(rel, np.asarray(goal_quat, np.float64), quat)
+        return q, float(d_pos), float(np.linalg.norm(rel))
+
+
+class MinkExpert:
+    """The expert of `bricklax.expert.core` with mink IK: `plan(data, info)` for ONE world.
+
+    `data` is anything with qpos/xpos/xquat of the scene (mujoco.MjData, an unbatched mjx.Data);
+    `info` the env's per-world info (target_pos, target_quat).
+    """
+
+    def __init__(self, env: BrickEnv, config: ExpertConfig | None = None, **ik_kwargs):
+        self.env, self.config = env, config if config is not None else ExpertConfig()
+        self.ik = MinkIK(env.mj_model, env.ids, **ik_kwargs)
+
+    def plan(self, data, info) -> ExpertPlan:
+        cfg, ids = self.config, self.env.ids
+        qpos = np.asarray(data.qpos, np.float64)
+        q = qpos[ids.arm_qpos]
+        body = ids.brick_held_body
+        brick_pos = np.asarray(data.xpos[body], np.float64)
+        brick_quat = np.asarray(data.xquat[body], np.float64)
+        target_pos = np.asarray(info["target_pos"], np.float64)
+        target_quat = np.asarray(info["target_quat"], np.float64)
+        phase, pre_pos, pre_quat, down_pos, down_quat = (
+            np.asarray(x, np.float64)
+            for x in _waypoints(self.env.control_dt, cfg)(
+                brick_pos, brick_quat, target_pos, target_quat
+            )
+        )
+        goals_pos = [pre_pos[0], pre_pos[1], down_pos]
+        goals_quat = [pre_quat[0], pre_quat[1], down_quat]
+        descend = int(phase) == DESCEND
+        solved, ok = [], []
+        # the descent waypoint is only needed while descending; pre-place always (yaw choice)
+        for j in (0, 1, 2) if descend else (0, 1):
+            qj, e_pos, e_ang = self.ik.solve(qpos, goals_pos[j], goals_quat[j])
+            solved.append((qj, e_pos, e_ang))
+            ok.append(e_pos < cfg.reach_pos and e_ang < np.deg2rad(cfg.reach_angle_deg))
+        times = [motion_time(q, solved[j][0]) + (0.0 if ok[j] else 1e3) for j in (0, 1)]
+        pick = int(np.argmin(times))
+        use = 2 if descend else pick
+        q_goal, e_pos, e_ang = solved[use]
+        max_step = cell.JOINT_MAX_SPEED * self.env.control_dt * cfg.speed_fraction
+        q_next = synchronous_step(q, q_goal, max_step)
+        lo, hi = cell.JOINT_LOWER, cell.JOINT_UPPER
+        action = np.clip(2.0 * (q_next - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+        return ExpertPlan(
+            action=action,
+            q_goal=q_goal,
+            phase=np.int32(phase),
+            waypoint_pos=goals_pos[use],
+            waypoint_quat=goals_quat[use],
+            ik_pos_err=np.float64(e_pos),
+            ik_ang_err=np.float64(e_ang),
+            reachable=np.bool_(ok[pick] and (ok[2] if descend else True)),
+        )
+
+    def action(self, data, info) -> np.ndarray:
+        return self.plan(data, info).action
