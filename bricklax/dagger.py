@@ -1,0 +1,402 @@
+"""DAgger over thousands of parallel walls: behaviour cloning, then expert-relabelled rollouts.
+
+Phase 1 (behaviour cloning): the expert drives every world (beta = 1) until `bc_episodes`
+episodes have ended, in total across worlds; every visited observation is stored with the
+expert's action. Phase 2 (DAgger): the student drives (beta decays linearly from `beta_start`
+to 0 over the phase; the paper's schedule, pure student, is `beta_start = 0`), the expert
+labels every visited state, and the data are aggregated, until `dagger_episodes` more
+episodes have ended. A phase ends at the first chunk boundary where its count is reached.
+
+One jitted `iteration` = COLLECT `chunk_steps` control steps of all worlds into the on-device
+dataset (images as uint8), then UPDATE `updates_per_chunk` minibatch Adam steps of the MSE
+between the policy's tanh-bounded action and the expert's. The Python loop around it only
+logs, writes metrics.csv and checkpoints.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from bricklax import checkpoint, designs, networks, rollout
+from bricklax import env as E
+
+Teacher = Callable[[object], jax.Array]  # batched State -> expert actions (n_worlds, 6)
+
+METRIC_FIELDS = (
+    "episodes", "phase", "beta", "mean_return", "success_rate", "strict_success_rate",
+    "collision_rate", "timeout_rate", "loss", "dataset_size", "nonfinite", "iteration",
+    "env_steps_per_s", "wall_s",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class DaggerConfig:
+    """Everything a DAgger run depends on; validated on construction."""
+
+    n_worlds: int = 8
+    image_size: int = 24
+    bc_episodes: int = 1000
+    dagger_episodes: int = 700
+    beta_start: float = 0.0
+    chunk_steps: int = 25
+    updates_per_chunk: int = 64
+    batch_size: int = 128
+    learning_rate: float = 3e-4
+    dataset_capacity: int = 65_536
+    max_steps: int = 50
+    designs_per_template: int = 100
+    seed: int = 0
+    checkpoint_every_s: float = 180.0
+
+    def __post_init__(self):
+        positive = ("n_worlds", "chunk_steps", "updates_per_chunk", "batch_size",
+                    "dataset_capacity", "max_steps", "designs_per_template")
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"dagger.{name} = {getattr(self, name)} must be at least 1")
+        if self.image_size < 16:
+            raise ValueError(f"dagger.image_size = {self.image_size} must be at least 16 pixels")
+        if self.bc_episodes < 0 or self.dagger_episodes < 0:
+            raise ValueError("dagger.bc_episodes and dagger.dagger_episodes must be >= 0")
+        if not 0.0 <= self.beta_start <= 1.0:
+            raise ValueError(f"dagger.beta_start = {self.beta_start} is outside [0, 1]")
+        if self.learning_rate <= 0:
+            raise ValueError(f"dagger.learning_rate = {self.learning_rate} must be positive")
+        if self.dataset_capacity < self.n_worlds:
+            raise ValueError("dagger.dataset_capacity must hold at least one step of all worlds")
+
+    @property
+    def capacity(self) -> int:
+        """Dataset rows, rounded down to whole steps of all worlds (the ring's unit)."""
+        return (self.dataset_capacity // self.n_worlds) * self.n_worlds
+
+    def env_config(self) -> E.EnvConfig:
+        return E.EnvConfig(
+            image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps
+        )
+
+
+PRESETS = {
+    # a few minutes on a 2-core CPU
+    "cpu": DaggerConfig(n_worlds=8, image_size=24, bc_episodes=24, dagger_episodes=16,
+                        chunk_steps=20, updates_per_chunk=64, batch_size=64,
+                        dataset_capacity=4096),
+    # the paper's 1000 + 700 episodes over thousands of worlds on one GPU
+    "gpu": DaggerConfig(n_worlds=1024, image_size=64, bc_episodes=1000, dagger_episodes=700,
+                        chunk_steps=50, updates_per_chunk=512, batch_size=512,
+                        dataset_capacity=262_144),
+}
+
+
+class Dataset(NamedTuple):
+    """Ring buffer on the device: observations and expert labels."""
+
+    image: jax.Array  # (C, H, W, 4) uint8
+    state: jax.Array  # (C, 17) float32
+    label: jax.Array  # (C, 6) float32
+    size: jax.Array  # rows filled
+    ptr: jax.Array  # next row to write (a multiple of n_worlds)
+
+
+class DaggerState(NamedTuple):
+    params: dict
+    opt_state: optax.OptState
+    env_state: object
+    episode_return: jax.Array
+    data: Dataset
+    key: jax.Array
+
+
+def empty_dataset(cfg: DaggerConfig) -> Dataset:
+    c, s = cfg.capacity, cfg.image_size
+    return Dataset(
+        image=jnp.zeros((c, s, s, 4), jnp.uint8),
+        state=jnp.zeros((c, E.STATE_SIZE), jnp.float32),
+        label=jnp.zeros((c, E.ACTION_SIZE), jnp.float32),
+        size=jnp.zeros((), jnp.int32),
+        ptr=jnp.zeros((), jnp.int32),
+    )
+
+
+def dataset_add(data: Dataset, obs, label, keep) -> Dataset:
+    """Write one step of all worlds at `ptr`. Rows with keep == False (a non-finite state or
+    label) are written as zeros, i.e. "stand still at the normalized joint centre", never as
+    NaNs; the rollout counts and resets such worlds, so they are rare by construction."""
+    n = label.shape[0]
+    image = jnp.where(keep[:, None, None, None], obs["image"], 0)
+    state = jnp.where(keep[:, None], jnp.nan_to_num(obs["state"]), 0.0)
+    label = jnp.where(keep[:, None], jnp.nan_to_num(label), 0.0)
+    ptr = data.ptr
+    data = data._replace(
+        image=jax.lax.dynamic_update_slice_in_dim(data.image, image, ptr, 0),
+        state=jax.lax.dynamic_update_slice_in_dim(data.state, state, ptr, 0),
+        label=jax.lax.dynamic_update_slice_in_dim(data.label, label, ptr, 0),
+    )
+    cap = data.label.shape[0]
+    return data._replace(size=jnp.minimum(data.size + n, cap), ptr=(ptr + n) % cap)
+
+
+def bc_loss(params, module, obs, label):
+    """Mean squared error between the policy's action and the expert's, both in [-1, 1]."""
+    pred = networks.apply_policy(params, obs, module)
+    return jnp.mean(jnp.sum((pred - label) ** 2, axis=-1))
+
+
+def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module, tx):
+    """The jitted COLLECT + UPDATE step: (DaggerState, beta) -> (DaggerState, stats, loss)."""
+
+    def collect_step(carry, key):
+        ts, stats, beta = carry
+        state = ts.env_state
+        k_mix, k_next = jax.random.split(key)
+        label = jnp.clip(teacher(state), -1.0, 1.0)
+        student = networks.apply_policy(ts.params, state.obs, module)
+        use_teacher = jax.random.uniform(k_mix, (cfg.n_worlds,)) < beta
+        action = jnp.where(use_teacher[:, None], label, student)
+        keep = jnp.all(jnp.isfinite(label), -1) & jnp.all(jnp.isfinite(state.obs["state"]), -1)
+        data = dataset_add(ts.data, state.obs, label, keep)
+        state = E.step_batch(env, state, action)
+        s, ret = rollout.step_stats(state, ts.episode_return)
+        ts = ts._replace(env_state=state, episode_return=ret, data=data)
+        return (ts, stats.add(s), beta), None
+
+    def update_step(carry, key):
+        params, opt_state, data = carry
+        idx = jax.random.randint(key, (cfg.batch_size,), 0, jnp.maximum(data.size, 1))
+        obs = {"image": data.image[idx], "state": data.state[idx]}
+        loss, grads = jax.value_and_grad(bc_loss)(params, module, obs, data.label[idx])
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state, data), loss
+
+    @jax.jit
+    def iteration(ts: DaggerState, beta):
+        key, k_collect, k_update = jax.random.split(ts.key, 3)
+        (ts, stats, _), _ = jax.lax.scan(
+            collect_step, (ts, rollout.EpisodeStats.zeros(), beta),
+            jax.random.split(k_collect, cfg.chunk_steps),
+        )
+        (params, opt_state, _), losses = jax.lax.scan(
+            update_step, (ts.params, ts.opt_state, ts.data),
+            jax.random.split(k_update, cfg.updates_per_chunk),
+        )
+        ts = ts._replace(params=params, opt_state=opt_state, key=key)
+        return ts, stats, losses.mean()
+
+    return iteration
+
+
+def init_state(env: E.BrickEnv, cfg: DaggerConfig, module, tx) -> DaggerState:
+    key = jax.random.PRNGKey(cfg.seed)
+    k_params, k_env, key = jax.random.split(key, 3)
+    image_shape = (cfg.image_size, cfg.image_size, 4)
+    params = networks.init_policy(k_params, image_shape, module=module)
+    env_state = jax.jit(lambda k: E.reset_batch(env, k, cfg.n_worlds))(k_env)
+    return DaggerState(
+        params=params,
+        opt_state=tx.init(params),
+        env_state=env_state,
+        episode_return=jnp.zeros((cfg.n_worlds,), jnp.float32),
+        data=empty_dataset(cfg),
+        key=key,
+    )
+
+
+def beta_schedule(cfg: DaggerConfig, episodes_done: float) -> tuple[int, float]:
+    """(phase, beta) after `episodes_done` episodes: expert in phase 1, decaying mix in 2."""
+    if episodes_done < cfg.bc_episodes:
+        return 1, 1.0
+    frac = (episodes_done - cfg.bc_episodes) / max(cfg.dagger_episodes, 1)
+    return 2, cfg.beta_start * max(0.0, 1.0 - frac)
+
+
+def policy_fn(params, module):
+    """The trained policy as a rollout policy (deterministic)."""
+    return lambda key, state: networks.apply_policy(params, state.obs, module)
+
+
+class MetricsLog:
+    """metrics.csv in the run directory: one row per iteration, rewritten on resume."""
+
+    def __init__(self, path: Path, resume_iteration: int | None):
+        self.path = path
+        rows = []
+        if resume_iteration is not None and path.exists():
+            with path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= resume_iteration]
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+            writer.writeheader()
+            writer.writerows(rows)
+        self.rows = rows
+
+    def append(self, row: dict):
+        row = {k: row[k] for k in METRIC_FIELDS}
+        with self.path.open("a", newline="") as f:
+            csv.DictWriter(f, fieldnames=METRIC_FIELDS).writerow(row)
+        self.rows.append(row)
+
+
+def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = False,
+          log: Callable[[str], None] = print, pool=None) -> dict:
+    """Run both phases; returns a summary. `teacher_factory(env) -> Teacher`."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ckpt = checkpoint.Checkpointer(
+        run_dir / "checkpoints" / "dagger",
+        hint=f"nothing to resume: run `python train.py --phase dagger --run-dir {run_dir}`",
+    )
+    if pool is None:
+        pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
+    env = E.BrickEnv(pool, cfg.env_config())
+    module = networks.PolicyNetwork()
+    tx = optax.adam(cfg.learning_rate)
+    teacher = teacher_factory(env)
+    iteration_fn = make_iteration(env, teacher, cfg, module, tx)
+
+    ts = init_state(env, cfg, module, tx)
+    it, episodes = 0, 0.0
+    if resume:
+        if ckpt.latest_step() is None:
+            raise checkpoint.CheckpointError(
+                f"no DAgger checkpoint in {ckpt.directory} to resume: run "
+                f"`python train.py --phase dagger --run-dir {run_dir}` first"
+            )
+        ts, meta = restore_state(ckpt, ts)
+        it, episodes = int(meta["iteration"]), float(meta["episodes"])
+        log(f"resumed from iteration {it} ({episodes:.0f} episodes)")
+    checkpoint.save_json(run_dir / "dagger_config.json", dataclasses.asdict(cfg))
+    metrics = MetricsLog(run_dir / "metrics.csv", it if resume else None)
+
+    total = cfg.bc_episodes + cfg.dagger_episodes
+    t_start = time.perf_counter()
+    last_ckpt = time.perf_counter()
+    while episodes < total or it == 0:
+        phase, beta = beta_schedule(cfg, episodes)
+        t0 = time.perf_counter()
+        ts, stats, loss = iteration_fn(ts, jnp.float32(beta))
+        loss = float(loss)
+        dt = time.perf_counter() - t0
+        it += 1
+        rates = stats.rates()
+        episodes += rates["episodes"]
+        row = {
+            **rates, "episodes": episodes, "phase": phase, "beta": beta, "loss": loss,
+            "dataset_size": int(ts.data.size), "iteration": it,
+            "env_steps_per_s": cfg.n_worlds * cfg.chunk_steps / dt,
+            "wall_s": time.perf_counter() - t_start,
+        }
+        metrics.append(row)
+        log(
+            f"[dagger] it {it:4d} phase {phase} beta {beta:.2f} | episodes {episodes:6.0f}/{total}"
+            f" | loss {loss:.4f} | return {rates['mean_return']:7.3f} | success "
+            f"{rates['success_rate']:.2f} strict {rates['strict_success_rate']:.2f} | "
+            f"{row['env_steps_per_s']:,.0f} env steps/s"
+        )
+        if not np.isfinite(loss):
+            raise FloatingPointError(f"DAgger loss is {loss} at iteration {it}: stopping")
+        if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
+            save_state(ckpt, ts, it, episodes, cfg)
+            last_ckpt = time.perf_counter()
+    save_state(ckpt, ts, it, episodes, cfg)
+    save_policy(run_dir, ts.params, cfg)
+    plot_learning_curve(metrics.rows, run_dir / "learning_curve.png", "DAgger")
+    ckpt.close()
+    return {"iterations": it, "episodes": episodes, "params": ts.params,
+            "wall_s": time.perf_counter() - t_start}
+
+
+def save_state(ckpt: checkpoint.Checkpointer, ts: DaggerState, it: int, episodes: float, cfg):
+    """The whole training state (params, optimizer, worlds, dataset, key) as a flat leaf list;
+    empty arrays (MJX keeps some for unused features) are rebuilt from the template instead."""
+    leaves = [x for x in jax.tree.leaves(ts) if x.size > 0]
+    ckpt.save(it, {"leaves": leaves}, {"iteration": it, "episodes": episodes,
+                                       "config": dataclasses.asdict(cfg)})
+
+
+def restore_state(ckpt: checkpoint.Checkpointer, like: DaggerState):
+    """Restore a DaggerState saved by `save_state` into the structure of `like`."""
+    leaves, treedef = jax.tree.flatten(like)
+    stored = [x for x in leaves if x.size > 0]
+    restored, meta = ckpt.restore(like={"leaves": stored})
+    it = iter(restored["leaves"])
+    full = [next(it) if x.size > 0 else x for x in leaves]
+    return jax.tree.unflatten(treedef, full), meta
+
+
+POLICY_DIR = "policy_dagger"
+
+
+def save_policy(run_dir: Path, params, cfg: DaggerConfig):
+    """The trained policy alone, for SAC and evaluation: run_dir/policy_dagger."""
+    with checkpoint.Checkpointer(run_dir / POLICY_DIR, max_to_keep=1) as c:
+        c.save(0, {"params": params}, {"image_size": cfg.image_size, "source": "dagger"})
+
+
+def load_policy(run_dir: Path):
+    """(params, metadata) of a run's DAgger policy; a one-line error if there is none."""
+    path = Path(run_dir) / POLICY_DIR
+    c = checkpoint.Checkpointer(
+        path, hint=f"run `python train.py --phase dagger --run-dir {run_dir}` first"
+    )
+    if c.latest_step() is None:
+        raise checkpoint.CheckpointError(
+            f"no DAgger policy in {path}: run `python train.py --phase dagger --run-dir "
+            f"{run_dir}` first"
+        )
+    tree, meta = c.restore()
+    c.close()
+    return tree["params"], meta
+
+
+def plot_learning_curve(rows, out: Path, title: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not rows:
+        return
+    ep = [float(r["episodes"]) for r in rows]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, key, label in zip(
+        axes, ("mean_return", "success_rate", "loss"),
+        ("mean episodic reward", "success rate (0.15 m / 7 deg)", "BC loss (MSE)"), strict=True,
+    ):
+        ax.plot(ep, [float(r[key]) for r in rows], marker=".")
+        ax.set_xlabel("episodes")
+        ax.set_title(label)
+        ax.grid(alpha=0.3)
+    bc_end = [float(r["episodes"]) for r in rows if int(float(r["phase"])) == 1]
+    if bc_end:
+        for ax in axes:
+            ax.axvline(max(bc_end), color="grey", ls="--", lw=1)
+    fig.suptitle(f"{title}: phase 1 (expert drives) | phase 2 (student drives)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def config_from_args(preset: str, overrides: dict) -> DaggerConfig:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}: choose one of {sorted(PRESETS)}")
+    cfg = PRESETS[preset]
+    fields = {f.name for f in dataclasses.fields(DaggerConfig)}
+    bad = set(overrides) - fields
+    if bad:
+        raise ValueError(f"unknown DAgger setting(s) {sorted(bad)}")
+    return dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def describe(cfg: DaggerConfig) -> str:
+    return json.dumps(dataclasses.asdict(cfg))
