@@ -227,13 +227,6 @@ def test_replayed_trajectories_reach_the_same_success_decisions(parity):
     assert parity["successes"] >= N_EPISODES // 2  # the set exercises the success test
 
 
-@pytest.mark.xfail(
-    reason="MJX brick poses differ from PyBullet by 25-55 mm and rewards by up to 0.13 on this "
-    "set, while the same actions in the MuJoCo C engine (mj_step) agree with PyBullet within "
-    "about 5 mm / 0.016: MJX and C MuJoCo differ on the torque-saturated first steps "
-    "(under investigation)",
-    strict=False,
-)
 def test_replayed_trajectories_agree_per_step(parity):
     assert parity["pose"] < POSE_TOL, parity
     assert parity["reward"] < REWARD_TOL, parity
@@ -248,7 +241,10 @@ def test_depth_images_agree(ref, episodes, mjx_rollout):
     for e, (params, k, _) in enumerate(episodes[:6]):
         ref.reset(options={"design": params, "brick_index": k})
         _, depth = ref.render_rgbd()
-        fractions.append(np.mean(np.abs(depth - mjx_rollout["depth0"][e]) < 0.01))
+        # the arm is meshes in PyBullet and capsules in the proxy: compare everything else
+        scene = ~ref.robot_mask()
+        close = np.abs(depth - mjx_rollout["depth0"][e]) < 0.01
+        fractions.append(close[scene].mean())
     print("depth agreement", fractions)
     assert min(fractions) >= 0.95, fractions
 

@@ -194,9 +194,14 @@ class PyBulletBrickEnv(gym.Env):
             (cell.CAMERA_POSITION - [0.0, 0.0, 1.0]).tolist(),
             [0.0, 1.0, 0.0],  # image up = camera y = world +y (scene.xml camera: identity)
         )
-        self._proj = pb.computeProjectionMatrixFOV(
+        proj = list(pb.computeProjectionMatrixFOV(
             cell.CAMERA_FOVY_DEG, w / h, CAMERA_NEAR, CAMERA_FAR
-        )
+        ))
+        # TinyRenderer samples pixel corners, MuJoCo's camera rays pass through pixel centres:
+        # move the principal point half a pixel (measured: 92.7% -> 95.0% of depth pixels agree)
+        proj[8] += 1.0 / w
+        proj[9] += 1.0 / h
+        self._proj = proj
         self._episode: dict[str, Any] = {}
 
     # --- world ----------------------------------------------------------------------------
@@ -486,6 +491,16 @@ class PyBulletBrickEnv(gym.Env):
         else:
             image = np.zeros((cfg.image_height, cfg.image_width, 4), np.uint8)
         return {"image": image, "state": self.observe_state(q)}
+
+    def robot_mask(self):
+        """(H, W) bool: pixels where the camera sees the arm or gripper (their meshes here,
+        their collision capsules and boxes in the MJX proxy, so depth differs there)."""
+        h, w = self.config.image_height, self.config.image_width
+        seg = pb.getCameraImage(
+            w, h, self._view, self._proj, renderer=pb.ER_TINY_RENDERER,
+            physicsClientId=self._client,
+        )[4]
+        return (np.asarray(seg).reshape(h, w) & ((1 << 24) - 1)) == self.robot
 
     def render_rgbd(self):
         """RGB (H, W, 3) in [0, 1] and metric z-depth (H, W), clipped as the MJX env does."""
