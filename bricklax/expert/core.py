@@ -25,10 +25,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from mujoco import mjx
 
-from bricklax import cell, reward
+from bricklax import cell, designs, model, reward
 from bricklax.env import BrickEnv, normalize_joints
 from bricklax.rotations import (
     matrix_to_quat,
@@ -178,16 +179,17 @@ class TcpIK:
     `mjx.com_pos` + `mjx.jac` (same result, slow on CPU, for cross-checks and GPUs).
     """
 
-    def __init__(self, env: BrickEnv, config: ExpertConfig = ExpertConfig(),
+    def __init__(self, env: BrickEnv | mujoco.MjModel, config: ExpertConfig = ExpertConfig(),
                  kinematics: str = "chain"):
         if kinematics not in ("chain", "mjx"):
             raise ValueError(f"kinematics = {kinematics!r} is not 'chain' or 'mjx'")
-        self.mx = env.mjx_model
-        self.ids = env.ids
+        mj_model = env if isinstance(env, mujoco.MjModel) else env.mj_model
+        self.ids = model.scene_ids(mj_model)
+        self.mx = model.load_mjx_model(mj_model) if kinematics == "mjx" else None
         self.config = config
         self.kinematics = kinematics
-        self.chain = ArmChain(env.mj_model, env.ids)
-        self.site_body = int(env.mj_model.site_bodyid[env.ids.tcp_site])
+        self.chain = ArmChain(mj_model, self.ids)
+        self.site_body = int(mj_model.site_bodyid[self.ids.tcp_site])
         self.lower = jnp.asarray(cell.JOINT_LOWER, jnp.float32)
         self.upper = jnp.asarray(cell.JOINT_UPPER, jnp.float32)
 
@@ -329,3 +331,67 @@ def make_expert_policy(env: BrickEnv, config: ExpertConfig = ExpertConfig()):
     """A jitted fn(states) -> actions (n_worlds, 6) for the batched env."""
     expert = BatchedExpert(env, config)
     return expert.__call__
+
+
+# --- Reachability ----------------------------------------------------------------------------
+def solve_placement(ik: TcpIK, q_start, target_pos, target_quat, data=None):
+    """IK of a brick's pre-place pose (the yaw reached sooner from q_start) and then of its place
+    pose seeded there: (q_pre, q_place, worst position residual, worst angle residual)."""
+    cfg = ik.config
+    yaw = target_yaw(target_quat)
+    pre_pos = target_pos + jnp.array([0.0, 0.0, cfg.clearance], target_pos.dtype)
+    quats = tool_down_quat(jnp.stack([yaw, yaw + jnp.pi]))
+    qs, pos_errs, ang_errs = jax.vmap(ik.solve, in_axes=(None, None, None, 0))(
+        data, q_start, pre_pos, quats
+    )
+    ok = ik.within_tolerance(pos_errs, ang_errs)
+    times = jax.vmap(motion_time, in_axes=(None, 0))(q_start, qs) + jnp.where(ok, 0.0, 1e3)
+    pick = jnp.argmin(times)
+    q_place, pos_err, ang_err = ik.solve(data, qs[pick], target_pos, quats[pick])
+    return (qs[pick], q_place, jnp.maximum(pos_errs[pick], pos_err),
+            jnp.maximum(ang_errs[pick], ang_err))
+
+
+class ReachabilityCheck:
+    """`check(design) -> bool`: every brick's pre-place and place pose solved from the
+    post-pick configuration within the expert's tolerance (1 mm, 0.1 deg); jitted once."""
+
+    def __init__(self, mj_model: mujoco.MjModel | None = None,
+                 config: ExpertConfig = ExpertConfig()):
+        self.ik = TcpIK(mj_model if mj_model is not None else model.load_model(), config)
+
+        def residuals(params):
+            pos, quat = designs.brick_targets_jax(params.astype(jnp.float32))
+            q0 = jnp.asarray(cell.Q_POST_PICK, jnp.float32)
+            _, _, pos_err, ang_err = jax.vmap(
+                lambda p, q: solve_placement(self.ik, q0, p, q)
+            )(pos.astype(jnp.float32), quat.astype(jnp.float32))
+            return pos_err, ang_err
+
+        self.residuals = jax.jit(residuals)
+        self.targets_residuals = jax.jit(jax.vmap(
+            lambda p, q: solve_placement(self.ik, jnp.asarray(cell.Q_POST_PICK, jnp.float32),
+                                         p, q)[2:]
+        ))
+
+    def __call__(self, design) -> bool:
+        params = design.params if isinstance(design, designs.Design) else np.asarray(design)
+        pos_err, ang_err = self.residuals(jnp.asarray(params, jnp.float32))
+        return bool(np.all(np.asarray(self.ik.within_tolerance(pos_err, ang_err))))
+
+    def targets_reachable(self, target_pos, target_quat) -> np.ndarray:
+        """Per-target flags (n,) for explicit brick poses (n, 3), (n, 4)."""
+        pos_err, ang_err = self.targets_residuals(jnp.asarray(target_pos, jnp.float32),
+                                                  jnp.asarray(target_quat, jnp.float32))
+        return np.asarray(self.ik.within_tolerance(pos_err, ang_err))
+
+
+_REACHABILITY: list[ReachabilityCheck] = []
+
+
+def design_reachable(design) -> bool:
+    """True when the expert's IK solves every brick of `design` (pre-place and place poses)
+    within 1 mm and 0.1 deg and the joint limits; for `designs.sample_designs(reachable=...)`."""
+    if not _REACHABILITY:
+        _REACHABILITY.append(ReachabilityCheck())
+    return _REACHABILITY[0](design)

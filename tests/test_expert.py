@@ -1,0 +1,207 @@
+"""The IK expert: kinematics, IK accuracy, JAX vs mink agreement, reachability, placements."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from bricklax import cell, designs
+from bricklax import env as envlib
+from bricklax.expert import (
+    DESCEND,
+    BatchedExpert,
+    ExpertConfig,
+    ReachabilityCheck,
+    TcpIK,
+    tool_down_quat,
+)
+from bricklax.expert.core import ArmChain, solve_placement, target_yaw
+from bricklax.expert.reference import MinkExpert
+
+N_WORLDS = 6
+
+
+@pytest.fixture(scope="module")
+def pool():
+    return designs.training_pool(4, seed=3).designs
+
+
+@pytest.fixture(scope="module")
+def env(pool):
+    config = envlib.EnvConfig(image_height=16, image_width=16, render=False, max_steps=60)
+    return envlib.BrickEnv(pool, config)
+
+
+@pytest.fixture(scope="module")
+def expert(env):
+    return BatchedExpert(env)
+
+
+@pytest.fixture(scope="module")
+def mink_expert(env):
+    return MinkExpert(env)
+
+
+def test_arm_chain_matches_mujoco(env):
+    m, ids = env.mj_model, env.ids
+    data = mujoco.MjData(m)
+    chain = ArmChain(m, ids)
+    tcp = jax.jit(chain.tcp)
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        q = rng.uniform(cell.JOINT_LOWER, cell.JOINT_UPPER)
+        data.qpos[ids.arm_qpos] = q
+        mujoco.mj_forward(m, data)
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, data, jacp, jacr, ids.tcp_site)
+        pos, rot, jac = tcp(jnp.asarray(q, jnp.float32))
+        np.testing.assert_allclose(pos, data.site_xpos[ids.tcp_site], atol=2e-6)
+        np.testing.assert_allclose(rot, data.site_xmat[ids.tcp_site].reshape(3, 3), atol=2e-6)
+        np.testing.assert_allclose(jac, np.concatenate([jacp, jacr])[:, ids.arm_dofs], atol=5e-6)
+
+
+def test_arm_chain_matches_mjx_jacobian(env):
+    state = env.reset_to(jax.random.PRNGKey(0), env.pool[0], 3)
+    q = jnp.asarray(cell.Q_POST_PICK + 0.1, jnp.float32)
+    fast, slow = TcpIK(env), TcpIK(env, kinematics="mjx")
+    a = fast.tcp_pose_jac(state.pipeline_state, q)
+    b = jax.jit(slow.tcp_pose_jac)(state.pipeline_state, q)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(x, y, atol=5e-6)
+
+
+def _all_targets(pool):
+    pos, quat = zip(*(designs.brick_targets(d) for d in pool[:3]), strict=True)
+    return np.concatenate(pos).astype(np.float32), np.concatenate(quat).astype(np.float32)
+
+
+def test_ik_reaches_sampled_brick_poses(env, pool):
+    ik = TcpIK(env)
+    pos, quat = _all_targets(pool)
+    q0 = jnp.asarray(cell.Q_POST_PICK, jnp.float32)
+    q_pre, q_place, pos_err, ang_err = jax.jit(
+        jax.vmap(lambda p, r: solve_placement(ik, q0, p, r))
+    )(pos, quat)
+    assert float(jnp.max(pos_err)) < 1e-4
+    assert float(jnp.max(ang_err)) < 1e-3
+    for q in (q_pre, q_place):
+        q = np.asarray(q)
+        assert np.all(q >= cell.JOINT_LOWER) and np.all(q <= cell.JOINT_UPPER)
+
+
+def test_unreachable_target_is_flagged(env, pool, expert):
+    check = ReachabilityCheck(env.mj_model)
+    pos, quat = _all_targets(pool)
+    far = pos[:2] + np.array([3.0, 0.0, 0.0], np.float32)
+    flags = check.targets_reachable(np.concatenate([pos[:4], far]), quat[:6])
+    assert flags.tolist() == [True] * 4 + [False] * 2
+    assert check(pool[0]) and check(pool[1])
+    # the expert's plan carries the flag for a state whose target is out of reach
+    states = envlib.reset_batch(env, jax.random.PRNGKey(1), 2)
+    info = dict(states.info, target_pos=states.info["target_pos"] + jnp.array([3.0, 0.0, 0.0]))
+    plan = expert.plan(states.replace(info=info))
+    assert not np.any(np.asarray(plan.reachable))
+    assert np.all(np.abs(np.asarray(plan.action)) <= 1.0)
+
+
+def _agreement_states(env, pool, n=24, seed=0):
+    """Reset states (approach) and states hovering above the target (descent), mixed."""
+    rng = np.random.default_rng(seed)
+    ik = TcpIK(env)
+    solve = jax.jit(ik.solve)
+    states = []
+    for k in range(n):
+        params = pool[k % len(pool)].params
+        brick = int(rng.integers(cell.N_WALL_BRICKS))
+        state = env.reset_to(jax.random.PRNGKey(k), params, brick)
+        data = state.pipeline_state
+        if k % 2:  # put the arm straight above the target, a random height up
+            tpos, tquat = state.info["target_pos"], state.info["target_quat"]
+            yaw = target_yaw(tquat) + np.pi * rng.integers(2)
+            goal = tpos + jnp.array([0.0, 0.0, rng.uniform(0.0, 0.15)], jnp.float32)
+            q, _, _ = solve(data, jnp.asarray(cell.Q_POST_PICK, jnp.float32), goal,
+                            tool_down_quat(jnp.asarray(yaw, jnp.float32)))
+        else:  # a random arm configuration near the post-pick pose
+            q = jnp.asarray(cell.Q_POST_PICK + rng.normal(0.0, 0.15, 6), jnp.float32)
+        qpos = data.qpos.at[env.ids.arm_qpos].set(q)
+        data = jax.jit(lambda d, qp: envlib.mjx.kinematics(env.mjx_model, d.replace(qpos=qp)))(
+            data, qpos
+        )
+        # the held brick follows the tcp (welded there) in these synthetic states
+        tcp, rot = data.site_xpos[env.ids.tcp_site], data.site_xmat[env.ids.tcp_site]
+        from bricklax.rotations import matrix_to_quat
+
+        b = env.ids.brick_held_body
+        data = data.replace(xpos=data.xpos.at[b].set(tcp),
+                            xquat=data.xquat.at[b].set(matrix_to_quat(rot)))
+        states.append(state.replace(pipeline_state=data))
+    return states
+
+
+def test_jax_and_mink_experts_agree(env, pool, expert, mink_expert):
+    states = _agreement_states(env, pool)
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *states)
+    plan = expert.plan(batch)
+    phases = np.asarray(plan.phase)
+    assert 0 < np.sum(phases == DESCEND) < len(states)  # both phases exercised
+    for k, state in enumerate(states):
+        ref = mink_expert.plan(state.pipeline_state, state.info)
+        assert int(ref.phase) == phases[k]
+        assert bool(ref.reachable) and bool(plan.reachable[k])
+        dq = np.max(np.abs(np.asarray(plan.q_goal[k]) - ref.q_goal))
+        if dq > 1e-3:  # another IK branch: then the same tcp pose
+            chain = ArmChain(env.mj_model, env.ids)
+            p1, r1, _ = chain.tcp(plan.q_goal[k])
+            p2, r2, _ = chain.tcp(jnp.asarray(ref.q_goal, jnp.float32))
+            assert float(jnp.linalg.norm(p1 - p2)) < 1e-3
+            cos = (float(jnp.trace(r1.T @ r2)) - 1.0) / 2.0
+            assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 0.1
+        np.testing.assert_allclose(np.asarray(plan.action[k]), ref.action, atol=2e-3)
+
+
+@pytest.fixture(scope="module")
+def rollout(env, expert):
+    """N_WORLDS worlds run until each has finished one episode; one jitted step, one expert."""
+    step = jax.jit(lambda s, a: envlib.step_batch(env, s, a))
+    states = envlib.reset_batch(env, jax.random.PRNGKey(7), N_WORLDS)
+    first = None
+    finished = np.zeros(N_WORLDS, bool)
+    results = {}
+    actions = []
+    for _ in range(env.config.max_steps + 1):
+        action = expert(states)
+        actions.append(np.asarray(action))
+        if first is None:
+            first = (states, np.asarray(action))
+        states = step(states, action)
+        done = np.asarray(states.done) > 0
+        for j in np.where(done & ~finished)[0]:
+            results[j] = {k: float(v[j]) for k, v in states.metrics.items()}
+        finished |= done
+        if finished.all():
+            break
+    return results, np.stack(actions), first
+
+
+def test_expert_places_bricks(rollout):
+    results, _, _ = rollout
+    assert len(results) == N_WORLDS, "every world finishes an episode within max_steps"
+    success = [r["success"] for r in results.values()]
+    strict = [r["strict_success"] for r in results.values()]
+    assert all(s == 1.0 for s in success), results
+    assert sum(strict) >= N_WORLDS - 1, results
+    assert all(r["collision"] == 0.0 for r in results.values())
+
+
+def test_actions_in_range_and_deterministic(rollout, expert):
+    _, actions, (states, first_action) = rollout
+    assert actions.shape[-1] == 6
+    assert np.all(np.abs(actions) <= 1.0)
+    np.testing.assert_array_equal(np.asarray(expert(states)), first_action)
+
+
+def test_sample_designs_accepts_design_reachable():
+    check = ReachabilityCheck(config=ExpertConfig())
+    sample = designs.sample_designs(4, seed=5, reachable=check)
+    assert len(sample.designs) == 4
