@@ -248,8 +248,11 @@ class MetricsLog:
 
 
 def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = False,
-          log: Callable[[str], None] = print, pool=None) -> dict:
-    """Run both phases; returns a summary. `teacher_factory(env) -> Teacher`."""
+          log: Callable[[str], None] = print, pool=None, stop_after: int | None = None) -> dict:
+    """Run both phases; returns a summary. `teacher_factory(env) -> Teacher`.
+
+    `stop_after=N` returns after iteration N without the final save, as a kill would (tests).
+    """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     ckpt = checkpoint.Checkpointer(
@@ -308,6 +311,10 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
         if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
             save_state(ckpt, ts, it, episodes, cfg)
             last_ckpt = time.perf_counter()
+        if stop_after is not None and it >= stop_after:
+            ckpt.close()
+            return {"iterations": it, "episodes": episodes, "params": ts.params,
+                    "wall_s": time.perf_counter() - t_start}
     save_state(ckpt, ts, it, episodes, cfg)
     save_policy(run_dir, ts.params, cfg)
     plot_learning_curve(metrics.rows, run_dir / "learning_curve.png", "DAgger")

@@ -1,0 +1,135 @@
+import csv
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bricklax import checkpoint, dagger, designs
+from bricklax import env as E
+
+# one tiny configuration for every run in this file, so the jitted iteration compiles once
+# (later runs hit the persistent compilation cache)
+CFG = dagger.DaggerConfig(
+    n_worlds=4, image_size=16, bc_episodes=6, dagger_episodes=4, chunk_steps=20,
+    updates_per_chunk=48, batch_size=64, dataset_capacity=1024, max_steps=40,
+    designs_per_template=2, checkpoint_every_s=0.0,
+)
+
+
+def _teacher_factory(env):
+    from bricklax.expert import expert_action
+
+    one = lambda d, i: expert_action(env, d, i)  # noqa: E731
+    return lambda state: jax.vmap(one)(state.pipeline_state, state.info)
+
+
+def _read_metrics(run_dir):
+    with (run_dir / "metrics.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("dagger_full")
+    out = dagger.train(CFG, _teacher_factory, run_dir, log=print)
+    return run_dir, out
+
+
+def test_full_run_writes_its_outputs_and_learns(full_run):
+    run_dir, out = full_run
+    rows = _read_metrics(run_dir)
+    assert [int(r["iteration"]) for r in rows] == list(range(1, len(rows) + 1))
+    assert float(rows[-1]["episodes"]) >= CFG.bc_episodes + CFG.dagger_episodes
+    assert {int(r["phase"]) for r in rows} == {1, 2}
+    losses = [float(r["loss"]) for r in rows]
+    assert losses[-1] < 0.5 * losses[0]  # the regression onto the expert's actions learns
+    # phase 1 is the expert driving: its episodes succeed
+    bc = [r for r in rows if int(r["phase"]) == 1 and float(r["success_rate"]) > 0]
+    assert bc, "the expert never succeeded in phase 1"
+    assert (run_dir / "learning_curve.png").stat().st_size > 10_000
+    assert (run_dir / "dagger_config.json").exists()
+    params, meta = dagger.load_policy(run_dir)
+    assert meta["image_size"] == CFG.image_size
+    chex_equal = jax.tree.map(lambda a, b: np.array_equal(a, b), params, out["params"])
+    assert all(jax.tree.leaves(chex_equal))
+
+
+def test_trained_policy_beats_the_untrained_one(full_run):
+    run_dir, out = full_run
+    pool = designs.training_pool(CFG.designs_per_template, seed=CFG.seed).designs
+    env = E.BrickEnv(pool, CFG.env_config())
+    from bricklax import networks, rollout
+
+    module = networks.PolicyNetwork()
+    untrained = networks.init_policy(jax.random.PRNGKey(123), (CFG.image_size,) * 2 + (4,))
+
+    @jax.jit
+    def evaluate(params, key):
+        state = E.reset_batch(env, key, 8)
+        _, _, stats = rollout.rollout(
+            env, dagger.policy_fn(params, module), state, jnp.zeros(8), key, CFG.max_steps
+        )
+        return stats
+
+    key = jax.random.PRNGKey(7)
+    trained = evaluate(out["params"], key)
+    baseline = evaluate(untrained, key)
+    t, b = trained.rates(), baseline.rates()
+    print("trained", t, "untrained", b)
+    # closeness to the target: the trained policy's return beats the untrained one's
+    assert t["mean_return"] > b["mean_return"]
+    assert t["success_rate"] >= b["success_rate"]
+
+
+def test_resume_continues_to_the_same_parameters(full_run, tmp_path):
+    _, out = full_run
+    run_dir = tmp_path / "resumed"
+    # a run killed after two iterations (checkpoints every iteration, no final save)
+    dagger.train(CFG, _teacher_factory, run_dir, log=print, stop_after=2)
+    assert len(_read_metrics(run_dir)) == 2
+    resumed = dagger.train(CFG, _teacher_factory, run_dir, resume=True, log=print)
+    rows = _read_metrics(run_dir)
+    assert [int(r["iteration"]) for r in rows] == list(range(1, len(rows) + 1))  # no dup/loss
+    same = jax.tree.map(lambda a, b: np.allclose(a, b, atol=1e-6), resumed["params"],
+                        out["params"])
+    assert all(jax.tree.leaves(same))
+
+
+def test_resume_without_checkpoint_is_a_one_line_error(tmp_path):
+    with pytest.raises(checkpoint.CheckpointError, match="train.py --phase dagger"):
+        dagger.train(CFG, _teacher_factory, tmp_path / "empty", resume=True)
+    with pytest.raises(checkpoint.CheckpointError, match="--phase dagger"):
+        dagger.load_policy(tmp_path / "nothing")
+
+
+def test_config_validation_and_presets():
+    with pytest.raises(ValueError, match="n_worlds"):
+        dagger.DaggerConfig(n_worlds=0)
+    with pytest.raises(ValueError, match="beta_start"):
+        dagger.DaggerConfig(beta_start=1.5)
+    with pytest.raises(ValueError, match="unknown"):
+        dagger.config_from_args("cpu", {"n_wrlds": 3})
+    cfg = dagger.config_from_args("gpu", {"n_worlds": 512, "seed": None})
+    assert cfg.n_worlds == 512 and cfg.seed == dagger.PRESETS["gpu"].seed
+    assert dagger.beta_schedule(CFG, 0) == (1, 1.0)
+    assert dagger.beta_schedule(CFG, 6) == (2, 0.0)
+    cfg = dataclasses.replace(CFG, beta_start=0.5)
+    assert dagger.beta_schedule(cfg, 8) == (2, pytest.approx(0.25))
+
+
+def test_dataset_ring_buffer():
+    cfg = dataclasses.replace(CFG, dataset_capacity=8, n_worlds=4)
+    data = dagger.empty_dataset(cfg)
+    keep = jnp.array([True, True, False, True])
+    for step in range(3):
+        obs = {"image": jnp.full((4, 16, 16, 4), step, jnp.uint8),
+               "state": jnp.full((4, E.STATE_SIZE), float(step))}
+        label = jnp.full((4, E.ACTION_SIZE), float(step)).at[2].set(jnp.nan)
+        data = dagger.dataset_add(data, obs, label, keep)
+    assert int(data.size) == 8 and int(data.ptr) == 4
+    # the third step overwrote rows 0..3; row 2 was not kept: zeros, never NaN
+    np.testing.assert_array_equal(np.asarray(data.label[:4, 0]), [2.0, 2.0, 0.0, 2.0])
+    np.testing.assert_array_equal(np.asarray(data.label[4:, 0]), [1.0, 1.0, 0.0, 1.0])
+    assert np.all(np.isfinite(np.asarray(data.label)))
