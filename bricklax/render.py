@@ -108,46 +108,43 @@ def _safe(v):
     return jnp.where(jnp.abs(v) < 1e-12, jnp.where(v < 0, -1e-12, 1e-12), v)
 
 
-def _hit_distances(scene: RenderScene, o_l, d_l):
-    """Distance along each unit ray to each geom, _FAR where it misses. o_l (G,3), d_l (R,G,3)."""
-    size = scene.size[None]  # (1, G, 3)
-    o = jnp.broadcast_to(o_l[None], d_l.shape)
+def _hit_distance(kind, size, o, d):
+    """Distance along unit rays d (R, 3), from o (3,), both in one geom's frame; _FAR on a miss."""
+    o = jnp.broadcast_to(o, d.shape)
     # box: slab test
-    inv = 1.0 / _safe(d_l)
+    inv = 1.0 / _safe(d)
     t1, t2 = (-size - o) * inv, (size - o) * inv
     t_near = jnp.max(jnp.minimum(t1, t2), axis=-1)
     t_far = jnp.min(jnp.maximum(t1, t2), axis=-1)
     t_box = jnp.where((t_near <= t_far) & (t_near > 0), t_near, _FAR)
     # plane: local z is the normal; seen from its front only; size 0 means infinite
-    t_pl = -o[..., 2] / _safe(d_l[..., 2])
-    p_pl = o[..., :2] + t_pl[..., None] * d_l[..., :2]
-    inside = jnp.all((size[..., :2] <= 0) | (jnp.abs(p_pl) <= size[..., :2]), axis=-1)
-    t_plane = jnp.where((d_l[..., 2] < 0) & (t_pl > 0) & inside, t_pl, _FAR)
+    t_pl = -o[..., 2] / _safe(d[..., 2])
+    p_pl = o[..., :2] + t_pl[..., None] * d[..., :2]
+    inside = jnp.all((size[:2] <= 0) | (jnp.abs(p_pl) <= size[:2]), axis=-1)
+    t_plane = jnp.where((d[..., 2] < 0) & (t_pl > 0) & inside, t_pl, _FAR)
     # capsule: cylinder wall along local z, then the two end spheres
-    radius, half = size[..., 0], size[..., 1]
-    a = d_l[..., 0] ** 2 + d_l[..., 1] ** 2
-    b = o[..., 0] * d_l[..., 0] + o[..., 1] * d_l[..., 1]
+    radius, half = size[0], size[1]
+    a = d[..., 0] ** 2 + d[..., 1] ** 2
+    b = o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1]
     c = o[..., 0] ** 2 + o[..., 1] ** 2 - radius**2
     disc = b * b - a * c
     t_cyl = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(a, 1e-12)
-    z_cyl = o[..., 2] + t_cyl * d_l[..., 2]
+    z_cyl = o[..., 2] + t_cyl * d[..., 2]
     cyl_ok = (disc >= 0) & (a > 1e-12) & (t_cyl > 0) & (jnp.abs(z_cyl) <= half)
     t_cyl = jnp.where(cyl_ok, t_cyl, _FAR)
 
     def sphere(center_z):
-        oc = o - jnp.stack([jnp.zeros_like(center_z)] * 2 + [center_z], axis=-1)
-        bb = jnp.sum(oc * d_l, axis=-1)
+        oc = o - jnp.array([0.0, 0.0, 1.0], o.dtype) * center_z
+        bb = jnp.sum(oc * d, axis=-1)
         cc = jnp.sum(oc * oc, axis=-1) - radius**2
         dd = bb * bb - cc
         t = -bb - jnp.sqrt(jnp.maximum(dd, 0.0))
         return jnp.where((dd >= 0) & (t > 0), t, _FAR)
 
     t_caps = jnp.minimum(t_cyl, jnp.minimum(sphere(half), sphere(-half)))
-    t_sph = sphere(jnp.zeros_like(half))
-    kind = scene.kind[None]
-    return jnp.select(
-        [kind == PLANE, kind == BOX, kind == CAPSULE], [t_plane, t_box, t_caps], t_sph
-    )
+    t_sph = sphere(0.0)
+    kinds = [kind == PLANE, kind == BOX, kind == CAPSULE]
+    return jnp.select(kinds, [t_plane, t_box, t_caps], t_sph)
 
 
 def _local_normal(kind, size, p_l):
@@ -177,13 +174,21 @@ def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_
     centers = geom_xpos[scene.geom_ids]  # (G, 3)
     mats = geom_xmat[scene.geom_ids]  # (G, 3, 3) local -> world
     d_world = rays.flat @ cam_xmat.T  # (R, 3)
-    o_l = jnp.einsum("gji,gj->gi", mats, cam_pos[None] - centers)  # (G, 3)
-    d_l = jnp.einsum("gji,rj->rgi", mats, d_world)  # (R, G, 3)
-    t = _hit_distances(scene, o_l, d_l)  # (R, G)
-    best = jnp.argmin(t, axis=-1)
-    t_best = jnp.take_along_axis(t, best[:, None], axis=-1)[:, 0]
+
+    # one geom at a time, carrying the nearest hit: memory O(rays), not O(rays x geoms)
+    def nearest(carry, g):
+        t_best, best = carry
+        o_l = mats[g].T @ (cam_pos - centers[g])
+        t = _hit_distance(scene.kind[g], scene.size[g], o_l, d_world @ mats[g])
+        closer = t < t_best
+        return (jnp.where(closer, t, t_best), jnp.where(closer, g, best)), None
+
+    n_rays = d_world.shape[0]
+    init = (jnp.full((n_rays,), _FAR, d_world.dtype), jnp.zeros((n_rays,), jnp.int32))
+    (t_best, best), _ = jax.lax.scan(nearest, init, jnp.arange(scene.geom_ids.shape[0]))
     hit = t_best < _FAR
-    p_l = o_l[best] + t_best[:, None] * jnp.take_along_axis(d_l, best[:, None, None], axis=1)[:, 0]
+    o_best = jnp.einsum("rji,rj->ri", mats[best], cam_pos[None] - centers[best])
+    p_l = o_best + t_best[:, None] * jnp.einsum("rji,rj->ri", mats[best], d_world)
     n_local = _local_normal(scene.kind[best], scene.size[best], p_l)
     n_world = jnp.einsum("rij,rj->ri", mats[best], n_local)
     shade = _AMBIENT + _DIFFUSE * jnp.maximum(0.0, -n_world @ jnp.asarray(_LIGHT_DIR, jnp.float32))
