@@ -98,7 +98,7 @@ def main(argv=None) -> int:
                 for img in (False, True)}
         for cam in (False, True):
             print(f"PyBullet reference, 1 process, camera={cam}: {ref[cam]:,.0f} steps/s; "
-                  f"MJX best / reference = {best[cam] / ref[cam]:.1f}x")
+                  f"MJX best / reference = {best[cam] / ref[cam]:.3g}x")
     if args.out:
         report = {"header": header, "rows": rows, "reference": ref}
         args.out.write_text(json.dumps(report, indent=1))
