@@ -5,19 +5,21 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from bricklax import cell, designs
 from bricklax import env as envlib
 from bricklax.expert import (
     DESCEND,
     BatchedExpert,
-    ExpertConfig,
     ReachabilityCheck,
     TcpIK,
+    design_reachable,
     tool_down_quat,
 )
 from bricklax.expert.core import ArmChain, solve_placement, target_yaw
 from bricklax.expert.reference import MinkExpert
+from bricklax.rotations import matrix_to_quat
 
 N_WORLDS = 6
 
@@ -125,13 +127,11 @@ def _agreement_states(env, pool, n=24, seed=0):
         else:  # a random arm configuration near the post-pick pose
             q = jnp.asarray(cell.Q_POST_PICK + rng.normal(0.0, 0.15, 6), jnp.float32)
         qpos = data.qpos.at[env.ids.arm_qpos].set(q)
-        data = jax.jit(lambda d, qp: envlib.mjx.kinematics(env.mjx_model, d.replace(qpos=qp)))(
+        data = jax.jit(lambda d, qp: mjx.kinematics(env.mjx_model, d.replace(qpos=qp)))(
             data, qpos
         )
         # the held brick follows the tcp (welded there) in these synthetic states
         tcp, rot = data.site_xpos[env.ids.tcp_site], data.site_xmat[env.ids.tcp_site]
-        from bricklax.rotations import matrix_to_quat
-
         b = env.ids.brick_held_body
         data = data.replace(xpos=data.xpos.at[b].set(tcp),
                             xquat=data.xquat.at[b].set(matrix_to_quat(rot)))
@@ -202,6 +202,5 @@ def test_actions_in_range_and_deterministic(rollout, expert):
 
 
 def test_sample_designs_accepts_design_reachable():
-    check = ReachabilityCheck(config=ExpertConfig())
-    sample = designs.sample_designs(4, seed=5, reachable=check)
+    sample = designs.sample_designs(4, seed=5, reachable=design_reachable)
     assert len(sample.designs) == 4

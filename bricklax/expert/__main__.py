@@ -13,10 +13,12 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from mujoco import mjx
 
 from bricklax import designs
 from bricklax import env as envlib
 from bricklax.expert.core import BatchedExpert, ExpertConfig
+from bricklax.rotations import matrix_to_quat
 
 
 def measure(env: envlib.BrickEnv, params, bricks, seed: int = 0,
@@ -78,10 +80,8 @@ def agreement(n_cases: int, seed: int = 0):
     data = states.pipeline_state.replace(
         qpos=states.pipeline_state.qpos.at[:, env.ids.arm_qpos].set(q)
     )
-    data = jax.jit(jax.vmap(lambda d: envlib.mjx.kinematics(env.mjx_model, d)))(data)
+    data = jax.jit(jax.vmap(lambda d: mjx.kinematics(env.mjx_model, d)))(data)
     b, site = env.ids.brick_held_body, env.ids.tcp_site
-    from bricklax.rotations import matrix_to_quat
-
     data = data.replace(xpos=data.xpos.at[:, b].set(data.site_xpos[:, site]),
                         xquat=data.xquat.at[:, b].set(matrix_to_quat(data.site_xmat[:, site])))
     states = states.replace(pipeline_state=data)
