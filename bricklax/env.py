@@ -76,7 +76,8 @@ class EnvConfig:
         }
         for name, ok in checks.items():
             if not ok:
-                raise ValueError(f"EnvConfig.{name} = {getattr(self, name)!r} is invalid")
+                kind = type(self).__name__
+                raise ValueError(f"{kind}.{name} = {getattr(self, name)!r} is invalid")
 
 
 def normalize_joints(q):

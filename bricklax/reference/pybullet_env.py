@@ -43,6 +43,7 @@ import numpy as np
 import pybullet as pb
 
 from bricklax import cell, designs, model, reward
+from bricklax.env import EnvConfig
 from bricklax.rotations import quat_to_rpy
 
 STATE_SIZE = 17
@@ -58,35 +59,18 @@ _CLAY_RGBA = (0.7, 0.33, 0.22, 1.0)
 
 
 @dataclasses.dataclass(frozen=True)
-class ReferenceConfig:
-    """Settings of the reference env; the defaults are `bricklax.env.EnvConfig`'s."""
+class ReferenceConfig(EnvConfig):
+    """The MJX env's settings (`bricklax.env.EnvConfig`) plus the reference's own two."""
 
-    image_height: int = 64
-    image_width: int = 64
     render_camera: bool = True  # False: the image is all zeros (speed baseline without camera)
-    substeps: int = 8
-    max_steps: int = 50
-    collision_depth: float = 0.005
-    rest_speed: float = 0.02
-    rest_rate: float = 0.1
-    curriculum_max_brick: int = cell.N_WALL_BRICKS
     servo: str = "matched"  # or "position"; see the module docstring
 
     def __post_init__(self):
-        checks = {
-            "image_height": self.image_height >= 8,
-            "image_width": self.image_width >= 8,
-            "substeps": self.substeps >= 1,
-            "max_steps": self.max_steps >= 1,
-            "collision_depth": self.collision_depth > 0,
-            "rest_speed": self.rest_speed > 0,
-            "rest_rate": self.rest_rate > 0,
-            "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
-            "servo": self.servo in ("matched", "position"),
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise ValueError(f"ReferenceConfig.{name} = {getattr(self, name)!r} is invalid")
+        super().__post_init__()
+        if self.servo not in ("matched", "position"):
+            raise ValueError(f"ReferenceConfig.servo = {self.servo!r} is not matched/position")
+        if self.settle_steps:
+            raise ValueError("ReferenceConfig.settle_steps: the reference does not settle yet")
 
 
 def normalize_joints(q) -> np.ndarray:
