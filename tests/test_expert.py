@@ -5,7 +5,6 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from mujoco import mjx
 
 from bricklax import cell, designs
 from bricklax import env as envlib
@@ -15,11 +14,9 @@ from bricklax.expert import (
     ReachabilityCheck,
     TcpIK,
     design_reachable,
-    tool_down_quat,
 )
-from bricklax.expert.core import ArmChain, solve_placement, target_yaw
-from bricklax.expert.reference import MinkExpert
-from bricklax.rotations import matrix_to_quat
+from bricklax.expert.core import ArmChain, solve_placement
+from bricklax.expert.reference import MinkExpert, agreement_states
 
 N_WORLDS = 6
 
@@ -38,6 +35,12 @@ def env(pool):
 @pytest.fixture(scope="module")
 def expert(env):
     return BatchedExpert(env)
+
+
+@pytest.fixture(scope="module")
+def states0(env):
+    """N_WORLDS reset states (jitted reset: eager vmap of mjx.forward is slow)."""
+    return jax.jit(lambda key: envlib.reset_batch(env, key, N_WORLDS))(jax.random.PRNGKey(7))
 
 
 @pytest.fixture(scope="module")
@@ -63,12 +66,12 @@ def test_arm_chain_matches_mujoco(env):
         np.testing.assert_allclose(jac, np.concatenate([jacp, jacr])[:, ids.arm_dofs], atol=5e-6)
 
 
-def test_arm_chain_matches_mjx_jacobian(env):
-    state = env.reset_to(jax.random.PRNGKey(0), env.pool[0], 3)
+def test_arm_chain_matches_mjx_jacobian(env, states0):
+    data = jax.tree.map(lambda x: x[0], states0.pipeline_state)
     q = jnp.asarray(cell.Q_POST_PICK + 0.1, jnp.float32)
     fast, slow = TcpIK(env), TcpIK(env, kinematics="mjx")
-    a = fast.tcp_pose_jac(state.pipeline_state, q)
-    b = jax.jit(slow.tcp_pose_jac)(state.pipeline_state, q)
+    a = fast.tcp_pose_jac(data, q)
+    b = jax.jit(slow.tcp_pose_jac)(data, q)
     for x, y in zip(a, b, strict=True):
         np.testing.assert_allclose(x, y, atol=5e-6)
 
@@ -92,7 +95,7 @@ def test_ik_reaches_sampled_brick_poses(env, pool):
         assert np.all(q >= cell.JOINT_LOWER) and np.all(q <= cell.JOINT_UPPER)
 
 
-def test_unreachable_target_is_flagged(env, pool, expert):
+def test_unreachable_target_is_flagged(env, pool, expert, states0):
     check = ReachabilityCheck(env.mj_model)
     pos, quat = _all_targets(pool)
     far = pos[:2] + np.array([3.0, 0.0, 0.0], np.float32)
@@ -100,58 +103,26 @@ def test_unreachable_target_is_flagged(env, pool, expert):
     assert flags.tolist() == [True] * 4 + [False] * 2
     assert check(pool[0]) and check(pool[1])
     # the expert's plan carries the flag for a state whose target is out of reach
-    states = envlib.reset_batch(env, jax.random.PRNGKey(1), 2)
-    info = dict(states.info, target_pos=states.info["target_pos"] + jnp.array([3.0, 0.0, 0.0]))
-    plan = expert.plan(states.replace(info=info))
+    far_info = dict(states0.info, target_pos=states0.info["target_pos"] + jnp.array([3.0, 0, 0]))
+    plan = expert.plan(states0.replace(info=far_info))
     assert not np.any(np.asarray(plan.reachable))
     assert np.all(np.abs(np.asarray(plan.action)) <= 1.0)
 
 
-def _agreement_states(env, pool, n=24, seed=0):
-    """Reset states (approach) and states hovering above the target (descent), mixed."""
-    rng = np.random.default_rng(seed)
-    ik = TcpIK(env)
-    solve = jax.jit(ik.solve)
-    states = []
-    for k in range(n):
-        params = pool[k % len(pool)].params
-        brick = int(rng.integers(cell.N_WALL_BRICKS))
-        state = env.reset_to(jax.random.PRNGKey(k), params, brick)
-        data = state.pipeline_state
-        if k % 2:  # put the arm straight above the target, a random height up
-            tpos, tquat = state.info["target_pos"], state.info["target_quat"]
-            yaw = target_yaw(tquat) + np.pi * rng.integers(2)
-            goal = tpos + jnp.array([0.0, 0.0, rng.uniform(0.0, 0.15)], jnp.float32)
-            q, _, _ = solve(data, jnp.asarray(cell.Q_POST_PICK, jnp.float32), goal,
-                            tool_down_quat(jnp.asarray(yaw, jnp.float32)))
-        else:  # a random arm configuration near the post-pick pose
-            q = jnp.asarray(cell.Q_POST_PICK + rng.normal(0.0, 0.15, 6), jnp.float32)
-        qpos = data.qpos.at[env.ids.arm_qpos].set(q)
-        data = jax.jit(lambda d, qp: mjx.kinematics(env.mjx_model, d.replace(qpos=qp)))(
-            data, qpos
-        )
-        # the held brick follows the tcp (welded there) in these synthetic states
-        tcp, rot = data.site_xpos[env.ids.tcp_site], data.site_xmat[env.ids.tcp_site]
-        b = env.ids.brick_held_body
-        data = data.replace(xpos=data.xpos.at[b].set(tcp),
-                            xquat=data.xquat.at[b].set(matrix_to_quat(rot)))
-        states.append(state.replace(pipeline_state=data))
-    return states
-
-
-def test_jax_and_mink_experts_agree(env, pool, expert, mink_expert):
-    states = _agreement_states(env, pool)
-    batch = jax.tree.map(lambda *x: jnp.stack(x), *states)
+def test_jax_and_mink_experts_agree(env, pool, expert, mink_expert, states0):
+    batch = agreement_states(env, states0, pool, n=24)
+    n = batch.done.shape[0]
     plan = expert.plan(batch)
     phases = np.asarray(plan.phase)
-    assert 0 < np.sum(phases == DESCEND) < len(states)  # both phases exercised
-    for k, state in enumerate(states):
+    assert 0 < np.sum(phases == DESCEND) < n  # both phases exercised
+    chain = ArmChain(env.mj_model, env.ids)
+    for k in range(n):
+        state = jax.tree.map(lambda x, k=k: np.asarray(x[k]), batch)
         ref = mink_expert.plan(state.pipeline_state, state.info)
         assert int(ref.phase) == phases[k]
         assert bool(ref.reachable) and bool(plan.reachable[k])
         dq = np.max(np.abs(np.asarray(plan.q_goal[k]) - ref.q_goal))
         if dq > 1e-3:  # another IK branch: then the same tcp pose
-            chain = ArmChain(env.mj_model, env.ids)
             p1, r1, _ = chain.tcp(plan.q_goal[k])
             p2, r2, _ = chain.tcp(jnp.asarray(ref.q_goal, jnp.float32))
             assert float(jnp.linalg.norm(p1 - p2)) < 1e-3
@@ -161,10 +132,10 @@ def test_jax_and_mink_experts_agree(env, pool, expert, mink_expert):
 
 
 @pytest.fixture(scope="module")
-def rollout(env, expert):
+def rollout(env, expert, states0):
     """N_WORLDS worlds run until each has finished one episode; one jitted step, one expert."""
     step = jax.jit(lambda s, a: envlib.step_batch(env, s, a))
-    states = envlib.reset_batch(env, jax.random.PRNGKey(7), N_WORLDS)
+    states = states0
     first = None
     finished = np.zeros(N_WORLDS, bool)
     results = {}

@@ -13,12 +13,10 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from bricklax import designs
 from bricklax import env as envlib
 from bricklax.expert.core import BatchedExpert, ExpertConfig
-from bricklax.rotations import matrix_to_quat
 
 
 def measure(env: envlib.BrickEnv, params, bricks, seed: int = 0,
@@ -67,28 +65,19 @@ def summarize(episodes) -> str:
 
 
 def agreement(n_cases: int, seed: int = 0):
-    """Max |q_goal difference| (rad) between the JAX and mink experts over n random cases."""
-    from bricklax.expert.reference import MinkExpert
+    """|q_goal difference| (rad) between the JAX and mink experts on n random cases
+    (`reference.agreement_states`), and mink's time per state."""
+    from bricklax.expert.reference import MinkExpert, agreement_states
 
     pool = designs.training_pool(8, seed=seed).designs
     env = envlib.BrickEnv(pool, envlib.EnvConfig(image_height=16, image_width=16, render=False))
     expert, reference = BatchedExpert(env), MinkExpert(env)
-    states = envlib.reset_batch(env, jax.random.PRNGKey(seed), n_cases)
-    rng = np.random.default_rng(seed)
-    q = states.pipeline_state.qpos[:, env.ids.arm_qpos]
-    q = q + jnp.asarray(rng.normal(0.0, 0.2, q.shape), jnp.float32)
-    data = states.pipeline_state.replace(
-        qpos=states.pipeline_state.qpos.at[:, env.ids.arm_qpos].set(q)
-    )
-    data = jax.jit(jax.vmap(lambda d: mjx.kinematics(env.mjx_model, d)))(data)
-    b, site = env.ids.brick_held_body, env.ids.tcp_site
-    data = data.replace(xpos=data.xpos.at[:, b].set(data.site_xpos[:, site]),
-                        xquat=data.xquat.at[:, b].set(matrix_to_quat(data.site_xmat[:, site])))
-    states = states.replace(pipeline_state=data)
+    base = jax.jit(lambda key: envlib.reset_batch(env, key, 1))(jax.random.PRNGKey(seed))
+    states = agreement_states(env, base, pool, n_cases, seed)
     plan = expert.plan(states)
     diffs, t_ref = [], 0.0
     for k in range(n_cases):
-        one = jax.tree.map(lambda x, k=k: x[k], states)
+        one = jax.tree.map(lambda x, k=k: np.asarray(x[k]), states)
         t0 = time.time()
         ref = reference.plan(one.pipeline_state, one.info)
         t_ref += time.time() - t0

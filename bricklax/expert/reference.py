@@ -106,7 +106,7 @@ class MinkIK:
 class MinkExpert:
     """The expert of `bricklax.expert.core` with mink IK: `plan(data, info)` for ONE world.
 
-    `data` is anything with qpos/xpos/xquat of the scene (mujoco.MjData, an unbatched mjx.Data);
+    `data` is one world's scene data (an unbatched mjx.Data, or mujoco.MjData);
     `info` the env's per-world info (target_pos, target_quat).
     """
 
@@ -118,9 +118,7 @@ class MinkExpert:
         cfg, ids = self.config, self.env.ids
         qpos = np.asarray(data.qpos, np.float64)
         q = qpos[ids.arm_qpos]
-        body = ids.brick_held_body
-        brick_pos = np.asarray(data.xpos[body], np.float64)
-        brick_quat = np.asarray(data.xquat[body], np.float64)
+        brick_pos, brick_quat = (np.asarray(x, np.float64) for x in self.env.held_brick_pose(data))
         target_pos = np.asarray(info["target_pos"], np.float64)
         target_quat = np.asarray(info["target_quat"], np.float64)
         phase, pre_pos, pre_quat, down_pos, down_quat = (
@@ -159,3 +157,45 @@ class MinkExpert:
 
     def action(self, data, info) -> np.ndarray:
         return self.plan(data, info).action
+
+
+def agreement_states(env: BrickEnv, base, pool, n: int, seed: int = 0):
+    """n batched test states built from one world of `base` (a batch of env states): random
+    designs of `pool` and bricks; even cases with the arm near the post-pick pose (approach),
+    odd ones with the held brick straight above its target, up to 0.15 m (descent). Only what
+    the experts read is set: the arm and held-brick qpos, target_pos and target_quat."""
+    import jax.numpy as jnp
+
+    from bricklax import designs
+    from bricklax.expert.core import TcpIK, target_yaw, tool_down_quat
+    from bricklax.rotations import matrix_to_quat
+
+    rng = np.random.default_rng(seed)
+    ik = TcpIK(env)
+    targets = [designs.brick_targets(pool[k % len(pool)]) for k in range(n)]
+    bricks = rng.integers(0, cell.N_WALL_BRICKS, n)
+    t_pos = np.stack([t[0][b] for t, b in zip(targets, bricks, strict=True)]).astype(np.float32)
+    t_quat = np.stack([t[1][b] for t, b in zip(targets, bricks, strict=True)]).astype(np.float32)
+    heights = rng.uniform(0.0, 0.15, n).astype(np.float32)
+    flips = (np.pi * rng.integers(0, 2, n)).astype(np.float32)
+    noise = rng.normal(0.0, 0.15, (n, 6)).astype(np.float32)
+    above = np.arange(n) % 2 == 1
+
+    @jax.jit
+    def build(base):
+        one = jax.tree.map(lambda x: x[0], base)
+        states = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), one)
+        goal = jnp.asarray(t_pos) + jnp.stack([0 * heights, 0 * heights, heights], -1)
+        quat = tool_down_quat(target_yaw(jnp.asarray(t_quat)) + flips)
+        q0 = jnp.broadcast_to(jnp.asarray(cell.Q_POST_PICK, jnp.float32), (n, 6))
+        q_above = jax.vmap(ik.solve, in_axes=(None, 0, 0, 0))(None, q0, goal, quat)[0]
+        q = jnp.where(above[:, None], q_above, q0 + noise)
+        tcp_pos, tcp_rot, _ = jax.vmap(ik.chain.tcp)(q)
+        brick = jnp.concatenate([tcp_pos, matrix_to_quat(tcp_rot)], -1)  # welded at the tcp
+        adr = env.ids.brick_held_qpos
+        qpos = states.pipeline_state.qpos.at[:, env.ids.arm_qpos].set(q)
+        qpos = qpos.at[:, adr : adr + 7].set(brick)
+        info = dict(states.info, target_pos=jnp.asarray(t_pos), target_quat=jnp.asarray(t_quat))
+        return states.replace(pipeline_state=states.pipeline_state.replace(qpos=qpos), info=info)
+
+    return build(base)
