@@ -142,8 +142,12 @@ class BrickEnv(Env):
         zero = jnp.zeros((), jnp.float32)
         return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
 
-    def reset_to(self, rng: jax.Array, params, brick_index) -> State:
-        """A world for an explicit design 5-vector and brick index (evaluation, demos)."""
+    def reset_to(self, rng: jax.Array, params, brick_index, wall=None) -> State:
+        """A world for an explicit design 5-vector and brick index (evaluation, demos).
+
+        `wall = (pos (18, 3), quat (18, 4))` puts the placed bricks 0..k-1 at those poses (a
+        whole wall built brick by brick, each where it actually settled) instead of at their
+        targets; rows k.. are ignored."""
         if not isinstance(params, jax.core.Tracer):  # concrete input: validate at the edge
             designs.Design.from_params(np.asarray(params, float))
         if not isinstance(brick_index, jax.core.Tracer) and not (
@@ -152,7 +156,18 @@ class BrickEnv(Env):
             raise ValueError(
                 f"brick_index = {int(brick_index)} is outside [0, {cell.N_WALL_BRICKS - 1}]"
             )
-        data, info = self._world(rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index))
+        if wall is not None:
+            wall = (jnp.asarray(wall[0], jnp.float32), jnp.asarray(wall[1], jnp.float32))
+            if wall[0].shape[-2:] != (cell.N_WALL_BRICKS, 3) or wall[1].shape[-2:] != (
+                cell.N_WALL_BRICKS, 4
+            ):
+                raise ValueError(
+                    f"wall poses must be ({cell.N_WALL_BRICKS}, 3) positions and "
+                    f"({cell.N_WALL_BRICKS}, 4) quaternions, got {wall[0].shape}, {wall[1].shape}"
+                )
+        data, info = self._world(
+            rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index), wall
+        )
         zero = jnp.zeros((), jnp.float32)
         return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
 
@@ -243,15 +258,18 @@ class BrickEnv(Env):
         brick = jax.random.randint(k_brick, (), 0, self.config.curriculum_max_brick)
         return self._world(k_world, params, brick)
 
-    def _world(self, rng, params, brick_index):
+    def _world(self, rng, params, brick_index, wall=None):
         ids = self.ids
         pos, quat = designs.brick_targets_jax(params)
         pos, quat = pos.astype(jnp.float32), quat.astype(jnp.float32)
+        wall_pos, wall_quat = (pos, quat) if wall is None else wall
         placed = jnp.arange(cell.N_WALL_BRICKS) < brick_index
         mocap_pos = self._data0.mocap_pos.at[ids.wall_mocap].set(
-            jnp.where(placed[:, None], pos, self._parked)
+            jnp.where(placed[:, None], wall_pos, self._parked)
         )
-        mocap_quat = self._data0.mocap_quat.at[ids.wall_mocap].set(quat)
+        mocap_quat = self._data0.mocap_quat.at[ids.wall_mocap].set(
+            jnp.where(placed[:, None], wall_quat, quat)
+        )
         data = self._data0.replace(mocap_pos=mocap_pos, mocap_quat=mocap_quat)
         data = mjx.forward(self.mjx_model, data)
         q0 = data.qpos[ids.arm_qpos]

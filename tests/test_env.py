@@ -140,3 +140,17 @@ def test_joint_normalization_round_trips():
     a = np.asarray(E.normalize_joints(q))
     assert np.all(np.abs(a) <= 1.0)
     np.testing.assert_allclose(np.asarray(E.denormalize_joints(a)), q, atol=1e-5)
+
+
+def test_reset_to_places_the_wall_where_given(setup):
+    pool, env, reset, step = setup
+    params = jnp.asarray(pool[0].params, jnp.float32)
+    pos, quat = designs.brick_targets(np.asarray(pool[0].params, float))
+    built = pos + np.array([0.003, -0.002, 0.0])  # where bricks actually settled
+    state = env.reset_to(jax.random.PRNGKey(0), params, 5, wall=(built, quat))
+    mocap = np.asarray(state.pipeline_state.mocap_pos[env.ids.wall_mocap])
+    np.testing.assert_allclose(mocap[:5], built[:5], atol=1e-6)
+    assert np.all(mocap[5:, 2] < -1.0)
+    np.testing.assert_allclose(state.info["target_pos"], pos[5], atol=1e-5)  # target unchanged
+    with pytest.raises(ValueError, match="wall poses"):
+        env.reset_to(jax.random.PRNGKey(0), params, 5, wall=(built[:3], quat))
