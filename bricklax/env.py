@@ -22,7 +22,9 @@ An episode ends on
   learners drop the transition, and the world is reset.
 Finished worlds are reset inside `step` with a new design and brick drawn from the pool; the
 returned state then holds the new episode's first observation while `reward`/`done` and the
-episode metrics describe the step that ended (brax's convention).
+episode metrics describe the step that ended (brax's convention). With
+`EnvConfig(auto_reset=False)` (evaluation) the returned state is the terminal one; stepping a
+finished world further is the caller's business (the evaluator masks it).
 
 Everything is a pure function of a `State` pytree (brax's), vmapped over worlds by the caller
 (`reset_batch`, `step_batch`).
@@ -61,6 +63,7 @@ class EnvConfig:
     rest_speed: float = 0.02  # m/s: below this (and rest_rate) the held brick is at rest
     rest_rate: float = 0.1  # rad/s
     curriculum_max_brick: int = cell.N_WALL_BRICKS  # reset draws k uniformly in [0, this)
+    auto_reset: bool = True  # False: a finished world keeps its terminal state (evaluation)
 
     def __post_init__(self):
         checks = {
@@ -243,11 +246,12 @@ class BrickEnv(Env):
         }
 
         # auto-reset: a new world where done; physics selected first so that one render serves
-        rng, key = jax.random.split(info["rng"])
-        info["rng"] = rng
-        data_new, info_new = self._reset_world(key)
-        data = jax.tree.map(lambda a, b: jnp.where(done, a, b), data_new, data)
-        info = jax.tree.map(lambda a, b: jnp.where(done, a, b), info_new, info)
+        if cfg.auto_reset:
+            rng, key = jax.random.split(info["rng"])
+            info["rng"] = rng
+            data_new, info_new = self._reset_world(key)
+            data = jax.tree.map(lambda a, b: jnp.where(done, a, b), data_new, data)
+            info = jax.tree.map(lambda a, b: jnp.where(done, a, b), info_new, info)
         obs = self._observe(data, info)
         return State(data, obs, r.astype(jnp.float32), done.astype(jnp.float32), metrics, info)
 
