@@ -1,0 +1,1097 @@
+"""Evaluation on walls never seen in training: reports, plots, snapshots and videos.
+
+An evaluation is a list of designs (the unseen split, or a user's JSON file) and, per design,
+`episodes_per_design` brick targets: all 18 (the default: every brick once) or a fixed sample
+of that many distinct brick indices per design, drawn with `np.random.default_rng(seed)` design
+by design and sorted. Each (design, brick) pair is one episode from the post-pick pose with the
+bricks before it standing at their targets; with `full_wall` every design is built brick by
+brick in order instead, each brick's episode seeing the earlier bricks where they settled, and a
+wall stops at its first brick that does not settle within the paper's tolerance.
+
+Backends:
+* mjx: the batched env with `EnvConfig(auto_reset=False, settle_steps=...)`, episodes in chunks
+  of `worlds` worlds (the last one padded to the same shape). One jitted `lax.while_loop` over
+  control steps runs a chunk until every world is done; a world's state is frozen at its first
+  `done`, so its metrics are those of its episode. The policy is picked inside the program by
+  `lax.switch` (expert | random | network), so all three sources run the same compiled program
+  (the env step is what costs compile time: 60-100 s on a CPU). The arm and brick joint positions
+  of every step are recorded too (5 MB at 1,024 worlds): videos are rendered from them afterwards.
+* pybullet: the PyBullet reference (`bricklax.reference`), one episode at a time on the CPU.
+  The reference does not release and settle the brick, so `settled_success_rate` is None there.
+  The expert there is the batched JAX expert on one mirrored state: it reads only the arm joints
+  and the held brick's pose (its IK runs on the arm chain), which are copied from PyBullet into
+  an MJX Data of the scene; mink (`expert.reference.MinkExpert`) agrees with it on 498 of 500
+  cases and costs 12 ms a state instead of about 1.
+
+The report (`REPORT_KEYS`, JSON) gives the paper's success (0.15 m / 7 deg), the strict one
+(10 mm / 2 deg), the settled one (the pose after release and settling), the position and angle
+errors at the episode's end (success: the at-rest moment; otherwise the last step) as median and
+90th percentile over all episodes, the collision rate, and the same per template; `full_wall`
+adds `walls_completed_rate` and `bricks_placed_per_wall`. Beside it: a PNG of the error
+distributions and success per template, a snapshot grid of final placements (the paper's
+Figure 5), rendered with the env's ray caster from an oblique view, and optional GIF videos.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from bricklax import cell, checkpoint, designs, model, networks, render, reward, rollout
+from bricklax import env as E
+from bricklax.expert import BatchedExpert
+
+POLICIES = ("trained", "expert", "random")
+BACKENDS = ("mjx", "pybullet")
+POLICY_DIRS = ("policy_sac", "policy_dagger")  # a run directory's policies, preferred first
+DEFAULT_RUN_DIR = Path("runs/default")
+_BRANCH = {"expert": 0, "random": 1, "trained": 2}  # lax.switch index of each policy source
+
+METRIC_KEYS = (
+    "n_designs",
+    "n_episodes",
+    "success_rate",
+    "success_rate_strict",
+    "settled_success_rate",
+    "position_error_m",
+    "orientation_error_deg",
+    "collision_rate",
+)
+REPORT_KEYS = (
+    *METRIC_KEYS[:-1],
+    "per_template",
+    "collision_rate",
+    "policy",
+    "checkpoint",
+    "seed",
+    "device",
+    "wall_clock_s",
+)
+FULL_WALL_KEYS = ("walls_completed_rate", "bricks_placed_per_wall")
+EPISODE_FIELDS = (
+    "success",
+    "strict_success",
+    "settled_success",
+    "collision",
+    "timeout",
+    "nonfinite",
+    "position_error",
+    "angle_error_deg",
+    "settled_position_error",
+    "settled_angle_error_deg",
+    "episode_steps",
+)
+
+
+def train_command(run_dir) -> str:
+    return f"python train.py --phase dagger --run-dir {run_dir}"
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """Everything an evaluation depends on; validated on construction."""
+
+    policy: str = "trained"  # trained | expert | random
+    backend: str = "mjx"  # mjx | pybullet
+    n_designs: int = 200  # of the unseen split (ignored when designs come from a file)
+    episodes_per_design: int = cell.N_WALL_BRICKS
+    seed: int = 0
+    worlds: int = 1024  # mjx: worlds per chunk
+    image_size: int = 64  # camera side for expert/random (a trained policy sets its own)
+    max_steps: int = 50
+    settle_steps: int = 10  # mjx: control steps of release and settling after a success
+    full_wall: bool = False
+    video: int = 0  # episodes (walls with full_wall) recorded as GIF + PNG strip
+    snapshots: int = 12  # final placements in the snapshot grid
+    snapshot_size: int = 112  # pixels, snapshots and video frames
+    split_seed: int = 0  # the training pool's seed: the unseen split excludes that pool
+    train_designs_per_template: int = 100
+
+    def __post_init__(self):
+        if self.policy not in POLICIES:
+            raise ValueError(f"policy = {self.policy!r} is not one of {', '.join(POLICIES)}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend = {self.backend!r} is not one of {', '.join(BACKENDS)}")
+        checks = {
+            "n_designs": self.n_designs >= 1,
+            "episodes_per_design": 1 <= self.episodes_per_design <= cell.N_WALL_BRICKS,
+            "worlds": self.worlds >= 1,
+            "image_size": self.image_size >= 16,
+            "max_steps": self.max_steps >= 1,
+            "settle_steps": self.settle_steps >= 0,
+            "video": self.video >= 0,
+            "snapshots": self.snapshots >= 0,
+            "snapshot_size": self.snapshot_size >= 16,
+            "train_designs_per_template": self.train_designs_per_template >= 1,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"{name} = {getattr(self, name)!r} is out of range")
+        if self.full_wall and self.backend != "mjx":
+            raise ValueError(
+                "full-wall evaluation needs the mjx backend (the PyBullet reference stands "
+                "earlier bricks at their targets only)"
+            )
+
+    @property
+    def episode_steps(self) -> int:
+        """Control steps that bound every episode: the time limit plus the settling."""
+        return self.max_steps + (self.settle_steps if self.backend == "mjx" else 0)
+
+
+# --- Policies --------------------------------------------------------------------------------
+class Policy(NamedTuple):
+    """What acts: `source` trained | expert | random; a trained one has its network params."""
+
+    source: str
+    params: Any = None  # PolicyNetwork params (trained only)
+    image_size: int | None = None  # the camera side the network was trained on
+    checkpoint: str | None = None  # the policy directory it was read from
+    run_dir: Path | None = None  # where its run's outputs (and eval reports) live
+    trained_by: str | None = None  # the checkpoint's "source" metadata: dagger | sac
+
+
+def _has_steps(path: Path) -> bool:
+    return path.is_dir() and any(p.is_dir() and p.name.isdigit() for p in path.iterdir())
+
+
+def find_policy_dir(path: str | Path) -> Path:
+    """The policy directory of `path`: a run directory's policy_sac if present, else its
+    policy_dagger, or `path` itself when it is a policy (checkpoint) directory."""
+    path = Path(path)
+    for name in POLICY_DIRS:
+        if _has_steps(path / name):
+            return path / name
+    if _has_steps(path):
+        return path
+    run_dir = path.parent if path.name in POLICY_DIRS else path
+    raise checkpoint.CheckpointError(
+        f"no policy in {path} (looked for {', '.join(POLICY_DIRS)} and checkpoint steps): run "
+        f"`{train_command(run_dir)}` first"
+    )
+
+
+def load_policy(path: str | Path) -> Policy:
+    """A trained policy from a run directory or a policy directory (`checkpoint.Checkpointer`
+    tree {"params": PolicyNetwork params}, metadata {"image_size", "source"})."""
+    policy_dir = find_policy_dir(path)
+    run_dir = policy_dir.parent
+    with checkpoint.Checkpointer(policy_dir, hint=f"run `{train_command(run_dir)}` first") as ckpt:
+        tree, meta = ckpt.restore()
+    if not isinstance(tree, dict) or "params" not in tree or "image_size" not in meta:
+        raise checkpoint.CheckpointError(
+            f"{policy_dir} is not a policy checkpoint (needs params and image_size metadata): "
+            f"run `{train_command(run_dir)}` to write one"
+        )
+    params = jax.tree.map(jnp.asarray, tree["params"])
+    return Policy(
+        "trained",
+        params,
+        int(meta["image_size"]),
+        str(policy_dir),
+        run_dir,
+        str(meta.get("source", policy_dir.name.removeprefix("policy_"))),
+    )
+
+
+def split_of_run(run_dir: Path | None) -> dict[str, int]:
+    """The training pool a run used (seed, designs per template), from its dagger_config.json,
+    so that the unseen split excludes exactly those designs; {} when unknown."""
+    path = None if run_dir is None else Path(run_dir) / "dagger_config.json"
+    if path is None or not path.exists():
+        return {}
+    cfg = checkpoint.load_json(path)
+    return {
+        "split_seed": int(cfg["seed"]),
+        "train_designs_per_template": int(cfg["designs_per_template"]),
+    }
+
+
+def placeholder_params(image_size: int):
+    """Zero PolicyNetwork params of the right shapes (the network branch is compiled, unused)."""
+    shapes = jax.eval_shape(
+        lambda k: networks.init_policy(k, (image_size, image_size, 4)), jax.random.PRNGKey(0)
+    )
+    return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+
+# --- Designs and episodes --------------------------------------------------------------------
+def eval_designs(cfg: EvalConfig, designs_file: str | Path | None = None) -> list[designs.Design]:
+    """The designs to evaluate: a user's JSON file (validated, one-line errors), or the first
+    `n_designs` of the unseen split (linear and curvilinear alternating)."""
+    if designs_file is None:
+        return list(
+            designs.unseen_split(
+                cfg.n_designs,
+                seed=cfg.split_seed,
+                n_train_per_template=cfg.train_designs_per_template,
+            ).designs
+        )
+    path = Path(designs_file)
+    if not path.is_file():
+        raise ValueError(f"designs file {path} does not exist")
+    found = designs.load_designs(path)
+    if not found:
+        raise ValueError(f"designs file {path} holds no designs")
+    return found
+
+
+def episode_cases(n_designs: int, per_design: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(design index, brick index) of every episode, design-major: every brick in order, or
+    `per_design` distinct bricks per design drawn with default_rng(seed), sorted."""
+    n = cell.N_WALL_BRICKS
+    if per_design == n:
+        bricks = [np.arange(n)] * n_designs
+    else:
+        rng = np.random.default_rng(seed)
+        bricks = [np.sort(rng.choice(n, per_design, replace=False)) for _ in range(n_designs)]
+    design = np.repeat(np.arange(n_designs), per_design)
+    return design, np.concatenate(bricks).astype(np.int32)
+
+
+def showcase(design_idx: np.ndarray, brick_idx: np.ndarray, n: int) -> list[int]:
+    """n episode ids to show: round robin over designs, each design's highest brick first (the
+    most wall in the picture)."""
+    per = {}
+    for e in np.lexsort((-brick_idx, design_idx)):
+        per.setdefault(int(design_idx[e]), []).append(int(e))
+    queues = [per[d] for d in sorted(per)]
+    out = []
+    for rank in range(max(map(len, queues), default=0)):
+        out.extend(q[rank] for q in queues if rank < len(q))
+    return out[:n]
+
+
+# --- MJX backend -----------------------------------------------------------------------------
+class Outcome(NamedTuple):
+    """One chunk of episodes, after every world is done (host arrays after device_get)."""
+
+    metrics: dict  # episode metrics (n,) at each world's first done
+    done: jax.Array  # (n,) bool
+    traj: jax.Array  # (T + 1, n, nq) joint positions, [0] at reset, frozen after done
+    brick_pos: jax.Array  # (n, 3) final pose of the episode's brick (where it settled)
+    brick_quat: jax.Array  # (n, 4)
+    steps: jax.Array  # control steps the loop ran
+
+
+def make_policy_fn(env: E.BrickEnv):
+    """fn(branch, params, key, states) -> actions (n, 6): expert, random or network, chosen by
+    `branch` (`_BRANCH`) inside one program."""
+    expert = BatchedExpert(env)
+    module = networks.PolicyNetwork()
+    branches = (
+        lambda params, key, states: expert(states),
+        lambda params, key, states: rollout.random_policy(key, states),
+        lambda params, key, states: networks.apply_policy(params, states.obs, module),
+    )
+
+    def act(branch, params, key, states):
+        return jax.lax.switch(branch, branches, params, key, states).astype(jnp.float32)
+
+    return act
+
+
+def make_episode_runner(env: E.BrickEnv, n_steps: int):
+    """The jitted episode loop: (branch, params, key, states) -> Outcome. Steps every world
+    until all are done (at most `n_steps`), freezing each world at its first done."""
+    act = make_policy_fn(env)
+
+    def freeze(done, new, old):
+        return jax.tree.map(
+            lambda a, b: jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), b, a),
+            new,
+            old,
+        )
+
+    @jax.jit
+    def run(branch, params, key, states):
+        n = states.done.shape[0]
+        qpos = states.pipeline_state.qpos
+        traj = jnp.zeros((n_steps + 1, *qpos.shape), qpos.dtype).at[0].set(qpos)
+
+        def cond(carry):
+            t, _, done, _, _ = carry
+            return (t < n_steps) & ~jnp.all(done)
+
+        def body(carry):
+            t, states, done, key, traj = carry
+            key, k_act = jax.random.split(key)
+            new = E.step_batch(env, states, act(branch, params, k_act, states))
+            states = freeze(done, new, states)
+            done = done | (new.done > 0)
+            traj = traj.at[t + 1].set(states.pipeline_state.qpos)
+            return t + 1, states, done, key, traj
+
+        init = (jnp.zeros((), jnp.int32), states, jnp.zeros((n,), bool), key, traj)
+        t, states, done, _, traj = jax.lax.while_loop(cond, body, init)
+        pos, quat = jax.vmap(env.held_brick_pose)(states.pipeline_state)
+        return Outcome(states.metrics, done, traj, pos, quat, t)
+
+    return run
+
+
+def make_reset(env: E.BrickEnv):
+    """Jitted batched `reset_to` with explicit wall poses (targets, or where bricks settled)."""
+    return jax.jit(jax.vmap(lambda key, p, k, wp, wq: env.reset_to(key, p, k, (wp, wq))))
+
+
+def _pad(x: np.ndarray, size: int) -> np.ndarray:
+    if len(x) == size:
+        return x
+    return np.concatenate([x, np.repeat(x[-1:], size - len(x), axis=0)])
+
+
+class Episodes(NamedTuple):
+    """Every episode of an evaluation, host arrays in episode order."""
+
+    design: np.ndarray  # (N,) index into the design list
+    brick: np.ndarray  # (N,)
+    metrics: dict[str, np.ndarray]  # EPISODE_FIELDS, (N,) float
+    final_qpos: np.ndarray  # (N, nq) joint positions at the episode's end
+    traj: dict[int, np.ndarray]  # episode id -> (T_e + 1, nq), for the recorded episodes
+
+
+def _episode_rows(out, take: np.ndarray) -> dict[str, np.ndarray]:
+    return {k: np.asarray(out.metrics[k], np.float64)[take] for k in EPISODE_FIELDS}
+
+
+def _trajectory(out, j: int) -> np.ndarray:
+    steps = int(out.metrics["episode_steps"][j])
+    return np.asarray(out.traj[: steps + 1, j])
+
+
+def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print):
+    """Per-brick episodes in the batched env; returns (Episodes, wall poses (D, 18, 3/4), None)."""
+    env, reset, run, branch, params = _mjx_setup(cfg, policy, design_list)
+    design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
+    targets = [designs.brick_targets(d) for d in design_list]
+    wall_pos = np.stack([t[0] for t in targets]).astype(np.float32)
+    wall_quat = np.stack([t[1] for t in targets]).astype(np.float32)
+    params5 = np.stack([d.params for d in design_list]).astype(np.float32)
+    recorded = set(showcase(design_idx, brick_idx, cfg.video))
+
+    n_ep = len(design_idx)
+    chunk = min(cfg.worlds, n_ep)
+    n_chunks = math.ceil(n_ep / chunk)
+    rows, final_qpos, traj = [], [], {}
+    key = jax.random.PRNGKey(cfg.seed)
+    for c in range(n_chunks):
+        t0 = time.perf_counter()
+        ids = np.arange(c * chunk, min((c + 1) * chunk, n_ep))
+        d, b = _pad(design_idx[ids], chunk), _pad(brick_idx[ids], chunk)
+        k_reset, k_run = jax.random.split(jax.random.fold_in(key, c))
+        states = reset(jax.random.split(k_reset, chunk), params5[d], b, wall_pos[d], wall_quat[d])
+        out = jax.device_get(run(branch, params, k_run, states))
+        take = np.arange(len(ids))
+        rows.append(_episode_rows(out, take))
+        final_qpos.append(np.asarray(out.traj[int(out.steps), take]))
+        for j, e in enumerate(ids):
+            if int(e) in recorded:
+                traj[int(e)] = _trajectory(out, j)
+        ok = rows[-1]["success"]
+        log(
+            f"[eval] chunk {c + 1}/{n_chunks}: {len(ids)} episodes, success {ok.mean():.3f}, "
+            f"{int(out.steps)} steps, {time.perf_counter() - t0:.1f} s"
+        )
+    metrics = {k: np.concatenate([r[k] for r in rows]) for k in EPISODE_FIELDS}
+    episodes = Episodes(design_idx, brick_idx, metrics, np.concatenate(final_qpos), traj)
+    return episodes, (wall_pos, wall_quat), None
+
+
+def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print):
+    """Whole walls: bricks 0..17 in order per design, batched over designs, each episode's wall
+    the poses where the earlier bricks settled; a wall stops at its first brick that does not
+    settle within the paper's tolerance. Returns (Episodes, settled wall poses, bricks placed)."""
+    env, reset, run, branch, params = _mjx_setup(cfg, policy, design_list)
+    n_d, n_b = len(design_list), cell.N_WALL_BRICKS
+    targets = [designs.brick_targets(d) for d in design_list]
+    wall_pos = np.stack([t[0] for t in targets]).astype(np.float32)
+    wall_quat = np.stack([t[1] for t in targets]).astype(np.float32)
+    params5 = np.stack([d.params for d in design_list]).astype(np.float32)
+    placed = np.zeros(n_d, np.int32)
+    alive = np.ones(n_d, bool)
+    recorded_walls = set(range(min(cfg.video, n_d)))
+    per_episode = []  # (design, brick, rows-of-one, final qpos, traj or None)
+
+    chunk = min(cfg.worlds, n_d)
+    n_chunks = math.ceil(n_d / chunk)
+    key = jax.random.PRNGKey(cfg.seed)
+    for c in range(n_chunks):
+        ids = np.arange(c * chunk, min((c + 1) * chunk, n_d))
+        d = _pad(ids, chunk)
+        for k in range(n_b):
+            live = alive[ids]
+            if not live.any():
+                break
+            t0 = time.perf_counter()
+            k_reset, k_run = jax.random.split(jax.random.fold_in(key, c * n_b + k))
+            bricks = np.full(chunk, k, np.int32)
+            states = reset(
+                jax.random.split(k_reset, chunk), params5[d], bricks, wall_pos[d], wall_quat[d]
+            )
+            out = jax.device_get(run(branch, params, k_run, states))
+            rows = _episode_rows(out, np.arange(len(ids)))
+            for j, design in enumerate(ids):
+                if not live[j]:
+                    continue
+                one = {f: rows[f][j] for f in EPISODE_FIELDS}
+                tr = _trajectory(out, j) if design in recorded_walls else None
+                per_episode.append((design, k, one, np.asarray(out.traj[int(out.steps), j]), tr))
+                if one["settled_success"] > 0:
+                    wall_pos[design, k] = out.brick_pos[j]
+                    wall_quat[design, k] = out.brick_quat[j]
+                    placed[design] += 1
+                else:
+                    alive[design] = False
+            log(
+                f"[eval] walls {ids[0]}-{ids[-1]}, brick {k:2d}: {int(live.sum())} walls "
+                f"building, {int(alive[ids].sum())} placed it, {time.perf_counter() - t0:.1f} s"
+            )
+    per_episode.sort(key=lambda r: (r[0], r[1]))
+    metrics = {f: np.array([r[2][f] for r in per_episode]) for f in EPISODE_FIELDS}
+    traj = {e: r[4] for e, r in enumerate(per_episode) if r[4] is not None}
+    episodes = Episodes(
+        np.array([r[0] for r in per_episode]),
+        np.array([r[1] for r in per_episode], np.int32),
+        metrics,
+        np.stack([r[3] for r in per_episode]),
+        traj,
+    )
+    return episodes, (wall_pos, wall_quat), placed
+
+
+def _mjx_setup(cfg: EvalConfig, policy: Policy, design_list):
+    size = policy.image_size if policy.source == "trained" else cfg.image_size
+    env_cfg = E.EnvConfig(
+        image_height=size,
+        image_width=size,
+        max_steps=cfg.max_steps,
+        settle_steps=cfg.settle_steps,
+        auto_reset=False,
+    )
+    env = E.BrickEnv(design_list, env_cfg)
+    params = policy.params if policy.source == "trained" else placeholder_params(size)
+    branch = jnp.int32(_BRANCH[policy.source])
+    return env, make_reset(env), make_episode_runner(env, cfg.episode_steps), branch, params
+
+
+# --- PyBullet backend ------------------------------------------------------------------------
+def _mirror_qpos(base_qpos: np.ndarray, ids, q, brick_pos, brick_quat) -> np.ndarray:
+    """The scene's qpos with the arm joints and the held brick's pose set (fingers as held)."""
+    qpos = base_qpos.copy()
+    qpos[ids.arm_qpos] = q
+    adr = ids.brick_held_qpos
+    qpos[adr : adr + 3], qpos[adr + 3 : adr + 7] = brick_pos, brick_quat
+    return qpos
+
+
+def _host_policy(policy: Policy, design_list, seed: int):
+    """fn(obs, qpos, info) -> action (6,) for one PyBullet state."""
+    if policy.source == "random":
+        rng = np.random.default_rng(seed)
+        return lambda obs, qpos, info: rng.uniform(-1.0, 1.0, E.ACTION_SIZE)
+    if policy.source == "trained":
+        apply = jax.jit(lambda p, o: networks.apply_policy(p, o)[0])
+        return lambda obs, qpos, info: np.asarray(
+            apply(policy.params, {"image": obs["image"][None], "state": obs["state"][None]})
+        )
+    from mujoco import mjx
+
+    from bricklax.expert import expert_plan
+
+    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=16, image_width=16, render=False))
+    data0 = mjx.put_data(benv.mj_model, mujoco.MjData(benv.mj_model), impl="jax")
+    plan = jax.jit(
+        lambda data, qpos, tp, tq: (
+            expert_plan(benv, data.replace(qpos=qpos), {"target_pos": tp, "target_quat": tq}).action
+        )
+    )
+    return lambda obs, qpos, info: np.asarray(
+        plan(
+            data0,
+            jnp.asarray(qpos, jnp.float32),
+            jnp.asarray(info["target_pos"], jnp.float32),
+            jnp.asarray(info["target_quat"], jnp.float32),
+        )
+    )
+
+
+def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
+    """Per-brick episodes in the PyBullet reference, one at a time."""
+    from bricklax.reference import pybullet_env as ref
+
+    size = policy.image_size if policy.source == "trained" else cfg.image_size
+    ref_cfg = ref.ReferenceConfig(
+        image_height=size,
+        image_width=size,
+        max_steps=cfg.max_steps,
+        render_camera=policy.source == "trained",
+    )
+    env = ref.PyBulletBrickEnv([d.params for d in design_list], ref_cfg)
+    mj_model = model.load_model()
+    ids = model.scene_ids(mj_model)
+    base_qpos = np.array(mj_model.key(model.POST_PICK_KEY).qpos)
+    act = _host_policy(policy, design_list, cfg.seed)
+    design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
+    recorded = set(showcase(design_idx, brick_idx, cfg.video))
+    rows = {f: [] for f in EPISODE_FIELDS}
+    final_qpos, traj = [], {}
+    t0 = time.perf_counter()
+    try:
+        for e, (d, k) in enumerate(zip(design_idx, brick_idx, strict=True)):
+            obs, info = env.reset_to(design_list[d].params, int(k))
+            qs = [
+                _mirror_qpos(
+                    base_qpos, ids, joints_from_obs(obs), info["brick_pos"], info["brick_quat"]
+                )
+            ]
+            terminated = truncated = False
+            while not (terminated or truncated):
+                action = act(obs, qs[-1], info)
+                obs, _, terminated, truncated, info = env.step(action)
+                qs.append(
+                    _mirror_qpos(
+                        base_qpos, ids, joints_from_obs(obs), info["brick_pos"], info["brick_quat"]
+                    )
+                )
+            values = {
+                "success": info["success"],
+                "strict_success": info["strict_success"],
+                "settled_success": math.nan,
+                "collision": info["collision"],
+                "timeout": truncated,
+                "nonfinite": False,
+                "position_error": info["position_error"],
+                "angle_error_deg": info["angle_error_deg"],
+                "settled_position_error": math.nan,
+                "settled_angle_error_deg": math.nan,
+                "episode_steps": info["steps"],
+            }
+            for f in EPISODE_FIELDS:
+                rows[f].append(float(values[f]))
+            final_qpos.append(qs[-1])
+            if e in recorded:
+                traj[e] = np.stack(qs)
+            if (e + 1) % max(1, len(design_idx) // 10) == 0 or e + 1 == len(design_idx):
+                log(
+                    f"[eval] pybullet: {e + 1}/{len(design_idx)} episodes, success "
+                    f"{np.mean(rows['success']):.3f}, {time.perf_counter() - t0:.1f} s"
+                )
+    finally:
+        env.close()
+    metrics = {f: np.array(v) for f, v in rows.items()}
+    targets = [designs.brick_targets(d) for d in design_list]
+    walls = (np.stack([t[0] for t in targets]), np.stack([t[1] for t in targets]))
+    return Episodes(design_idx, brick_idx, metrics, np.stack(final_qpos), traj), walls, None
+
+
+def joints_from_obs(obs) -> np.ndarray:  # noqa: N802 (reads as "env denormalize")
+    """Arm joint angles from an observation's normalized state (float32, about 1e-6 rad)."""
+    q = np.asarray(obs["state"][:6], np.float64)
+    return cell.JOINT_LOWER + (q + 1.0) * 0.5 * (cell.JOINT_UPPER - cell.JOINT_LOWER)
+
+
+# --- Report ----------------------------------------------------------------------------------
+def _rate(x: np.ndarray):
+    x = x[~np.isnan(x)] if len(x) else x
+    return float(np.mean(x)) if len(x) else None
+
+
+def _spread(x: np.ndarray):
+    if not len(x):
+        return {"median": None, "p90": None}
+    return {"median": float(np.median(x)), "p90": float(np.percentile(x, 90))}
+
+
+def _block(ep: Episodes, mask: np.ndarray, settled: bool) -> dict:
+    m = {k: v[mask] for k, v in ep.metrics.items()}
+    return {
+        "n_designs": int(len(np.unique(ep.design[mask]))),
+        "n_episodes": int(mask.sum()),
+        "success_rate": _rate(m["success"]),
+        "success_rate_strict": _rate(m["strict_success"]),
+        "settled_success_rate": _rate(m["settled_success"]) if settled else None,
+        "position_error_m": _spread(m["position_error"]),
+        "orientation_error_deg": _spread(m["angle_error_deg"]),
+        "collision_rate": _rate(m["collision"]),
+    }
+
+
+def _placed_block(placed: np.ndarray) -> dict:
+    if not len(placed):
+        return {"walls_completed_rate": None, "bricks_placed_per_wall": None}
+    return {
+        "walls_completed_rate": float(np.mean(placed == cell.N_WALL_BRICKS)),
+        "bricks_placed_per_wall": {
+            "mean": float(np.mean(placed)),
+            "median": float(np.median(placed)),
+            "min": int(placed.min()),
+            "max": int(placed.max()),
+            "per_wall": [int(p) for p in placed],
+        },
+    }
+
+
+def build_report(
+    cfg: EvalConfig,
+    policy: Policy,
+    design_list,
+    ep: Episodes,
+    placed,
+    device: str,
+    wall_clock_s: float,
+) -> dict:
+    """The report dict: `REPORT_KEYS` (+ `FULL_WALL_KEYS` with full_wall), JSON-ready."""
+    settled = cfg.backend == "mjx"
+    templates = np.array([design_list[d].template for d in ep.design])
+    overall = _block(ep, np.ones(len(ep.design), bool), settled)
+    per_template = {t: _block(ep, templates == t, settled) for t in designs.TEMPLATES}
+    if placed is not None:
+        wall_t = np.array([d.template for d in design_list])
+        for t in designs.TEMPLATES:
+            per_template[t].update(_placed_block(placed[wall_t == t]))
+    report = {k: overall[k] for k in METRIC_KEYS[:-1]}
+    report["per_template"] = per_template
+    report["collision_rate"] = overall["collision_rate"]
+    report.update(
+        {
+            "policy": policy.source
+            if policy.trained_by is None
+            else f"{policy.source} ({policy.trained_by})",
+            "checkpoint": policy.checkpoint,
+            "seed": cfg.seed,
+            "device": device,
+            "wall_clock_s": float(wall_clock_s),
+        }
+    )
+    if placed is not None:
+        report.update(_placed_block(placed))
+    return report
+
+
+def device_name(backend: str) -> str:
+    dev = jax.devices()[0]
+    where = f"{dev.device_kind} ({dev.platform})"
+    if backend == "pybullet":
+        from importlib.metadata import version
+
+        return f"PyBullet {version('pybullet')} on the CPU, policy on {where}"
+    return f"MJX on {where}"
+
+
+class Evaluation(NamedTuple):
+    report: dict
+    episodes: Episodes
+    designs: list
+    walls: tuple  # (D, 18, 3), (D, 18, 4): targets, or where bricks settled (full wall)
+    placed: np.ndarray | None
+
+
+def evaluate(
+    cfg: EvalConfig,
+    policy: Policy,
+    design_list: Sequence[designs.Design],
+    log: Callable[[str], None] = print,
+) -> Evaluation:
+    """Run every episode of `design_list` under `policy` and build the report."""
+    if policy.source != cfg.policy:
+        raise ValueError(
+            f"policy {policy.source!r} does not match EvalConfig.policy {cfg.policy!r}"
+        )
+    design_list = list(design_list)
+    t0 = time.perf_counter()
+    if cfg.backend == "pybullet":
+        runner = run_pybullet
+    else:
+        runner = run_mjx_full_wall if cfg.full_wall else run_mjx
+    ep, walls, placed = runner(cfg, policy, design_list, log)
+    wall = time.perf_counter() - t0
+    report = build_report(cfg, policy, design_list, ep, placed, device_name(cfg.backend), wall)
+    return Evaluation(report, ep, design_list, walls, placed)
+
+
+# --- Tables ----------------------------------------------------------------------------------
+def _pct(x):
+    return "n/a" if x is None else f"{100 * x:.1f}%"
+
+
+def _num(x, scale=1.0, fmt="{:.2f}"):
+    return "n/a" if x is None else fmt.format(scale * x)
+
+
+_ROWS = (
+    ("designs", lambda b: str(b["n_designs"])),
+    ("episodes", lambda b: str(b["n_episodes"])),
+    ("success (0.15 m, 7 deg)", lambda b: _pct(b["success_rate"])),
+    ("strict (10 mm, 2 deg)", lambda b: _pct(b["success_rate_strict"])),
+    ("settled success", lambda b: _pct(b["settled_success_rate"])),
+    ("collision", lambda b: _pct(b["collision_rate"])),
+    ("position error median [mm]", lambda b: _num(b["position_error_m"]["median"], 1e3)),
+    ("position error p90 [mm]", lambda b: _num(b["position_error_m"]["p90"], 1e3)),
+    ("angle error median [deg]", lambda b: _num(b["orientation_error_deg"]["median"])),
+    ("angle error p90 [deg]", lambda b: _num(b["orientation_error_deg"]["p90"])),
+)
+_WALL_ROWS = (
+    ("walls completed", lambda b: _pct(b.get("walls_completed_rate"))),
+    (
+        "bricks placed per wall",
+        lambda b: _num((b.get("bricks_placed_per_wall") or {}).get("mean"), 1.0, "{:.1f}"),
+    ),
+)
+
+
+def _rows(report: dict):
+    return _ROWS + (_WALL_ROWS if "walls_completed_rate" in report else ())
+
+
+def format_report(report: dict) -> str:
+    """The report as a fixed-width table: all episodes, then each template."""
+    cols = [report, report["per_template"]["linear"], report["per_template"]["curvilinear"]]
+    lines = [
+        f"policy {report['policy']}, checkpoint {report['checkpoint'] or '-'}, seed "
+        f"{report['seed']}, {report['device']}, {report['wall_clock_s']:.0f} s",
+        f"{'':28s}{'all':>12s}{'linear':>12s}{'curvilinear':>12s}",
+    ]
+    for name, get in _rows(report):
+        lines.append(f"{name:28s}" + "".join(f"{get(c):>12s}" for c in cols))
+    return "\n".join(lines)
+
+
+def format_compare(a: dict, b: dict, names: Sequence[str]) -> str:
+    """Two reports side by side (all episodes, then success per template)."""
+    lines = [
+        f"A: {names[0]}: policy {a['policy']}, checkpoint {a['checkpoint'] or '-'}, "
+        f"{a['n_episodes']} episodes, {a['device']}",
+        f"B: {names[1]}: policy {b['policy']}, checkpoint {b['checkpoint'] or '-'}, "
+        f"{b['n_episodes']} episodes, {b['device']}",
+        f"{'':34s}{'A':>12s}{'B':>12s}",
+    ]
+    rows = list(_rows(a) if "walls_completed_rate" in a else _rows(b))
+    for t in designs.TEMPLATES:
+        rows.append((f"{t} success", lambda r, t=t: _pct(r["per_template"][t]["success_rate"])))
+        rows.append(
+            (f"{t} strict", lambda r, t=t: _pct(r["per_template"][t]["success_rate_strict"]))
+        )
+    for name, get in rows:
+        cells = []
+        for r in (a, b):
+            try:
+                cells.append(get(r))
+            except (KeyError, TypeError):
+                cells.append("n/a")
+        lines.append(f"{name:34s}" + "".join(f"{c:>12s}" for c in cells))
+    return "\n".join(lines)
+
+
+def find_report(path: str | Path) -> Path:
+    """A saved report: the file itself, or <dir>/eval/report.json, or <dir>/report.json."""
+    path = Path(path)
+    for p in (path, path / "eval" / "report.json", path / "report.json"):
+        if p.is_file():
+            return p
+    raise ValueError(
+        f"no report at {path} (looked for {path}/eval/report.json and {path}/report.json): "
+        f"run `python eval.py --checkpoint {path}` first"
+    )
+
+
+def load_report(path: str | Path) -> dict:
+    p = find_report(path)
+    try:
+        report = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{p} is not valid JSON ({exc})") from None
+    missing = [k for k in REPORT_KEYS if k not in report]
+    if missing:
+        raise ValueError(f"{p} is not an eval report (missing {', '.join(missing)})")
+    return report
+
+
+# --- Pictures --------------------------------------------------------------------------------
+_HIGHLIGHT = (0.95, 0.8, 0.15)  # the episode's brick
+_HIDDEN = np.array([0.0, 0.0, -50.0])  # unplaced wall bricks: far below the floor
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """Camera-to-world rotation (columns: camera x right, y up, z backwards) of a camera at
+    `eye` looking at `target` (MuJoCo cameras look along -z)."""
+    z = np.asarray(eye, float) - np.asarray(target, float)
+    z /= np.linalg.norm(z)
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def wall_camera(wall_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An oblique view of a wall from outside the cell, the robot behind it."""
+    centre = wall_pos.mean(axis=0) + np.array([0.0, 0.0, 0.12])
+    out = np.array([centre[0], centre[1], 0.0])
+    out /= max(np.linalg.norm(out), 1e-6)
+    side = np.array([-out[1], out[0], 0.0])
+    eye = centre + 1.2 * out - 0.7 * side + np.array([0.0, 0.0, 0.9])
+    return eye, look_at(eye, centre)
+
+
+class SceneRenderer:
+    """RGB images of scene states (qpos + wall poses) from any viewpoint: MuJoCo kinematics on
+    the host, the env's JAX ray caster for the pixels (jitted over a fixed batch of frames)."""
+
+    def __init__(self, size: int, fovy_deg: float = 50.0, batch: int = 8):
+        self.model = model.load_model()
+        self.data = mujoco.MjData(self.model)
+        self.ids = model.scene_ids(self.model)
+        self.key = self.model.key(model.POST_PICK_KEY).id
+        scene = render.build_render_scene(self.model)
+        held = list(np.asarray(scene.geom_ids)).index(self.ids.brick_held_geom)
+        scene = scene._replace(rgb=scene.rgb.at[held].set(jnp.asarray(_HIGHLIGHT)))
+        rays = render.camera_rays(size, size, fovy_deg)
+        self.batch = batch
+        self._render = jax.jit(
+            jax.vmap(
+                lambda xpos, xmat, cp, cx: render.render_rgbd(scene, rays, xpos, xmat, cp, cx)[0]
+            )
+        )
+
+    def poses(self, qpos, wall_pos, wall_quat, n_placed: int):
+        m, d, ids = self.model, self.data, self.ids
+        mujoco.mj_resetDataKeyframe(m, d, self.key)
+        d.qpos[:] = qpos
+        for i, row in enumerate(ids.wall_mocap):
+            d.mocap_pos[row] = wall_pos[i] if i < n_placed else _HIDDEN + [i, 0.0, 0.0]
+            d.mocap_quat[row] = wall_quat[i]
+        mujoco.mj_kinematics(m, d)
+        return d.geom_xpos.copy(), d.geom_xmat.reshape(-1, 3, 3).copy()
+
+    def render(self, frames) -> np.ndarray:
+        """frames: list of (qpos, wall_pos, wall_quat, n_placed, cam_pos, cam_xmat) ->
+        uint8 (n, H, W, 3)."""
+        out = []
+        for start in range(0, len(frames), self.batch):
+            part = frames[start : start + self.batch]
+            poses = [self.poses(*f[:4]) for f in part]
+            args = [
+                np.stack(x)
+                for x in zip(
+                    *[(*p, f[4], f[5]) for p, f in zip(poses, part, strict=True)], strict=True
+                )
+            ]
+            n = len(part)
+            args = [_pad(a.astype(np.float32), self.batch) for a in args]
+            rgb = np.asarray(self._render(*args))[:n]
+            out.append(np.round(np.clip(rgb, 0, 1) * 255).astype(np.uint8))
+        return np.concatenate(out) if out else np.zeros((0, 1, 1, 3), np.uint8)
+
+
+def snapshot_frames(ev: Evaluation, n: int):
+    """(frames, titles) of the final placements to show: per-brick episodes by `showcase`, or
+    the finished walls (full wall)."""
+    ep, (wall_pos, wall_quat) = ev.episodes, ev.walls
+    frames, titles = [], []
+    if ev.placed is None:
+        picks = showcase(ep.design, ep.brick, n)
+    else:  # each wall's last episode: its settled bricks plus the last brick's end pose
+        last = {}
+        for e, d in enumerate(ep.design):
+            last[int(d)] = e
+        picks = [last[d] for d in sorted(last)][:n]
+    for e in picks:
+        d, k = int(ep.design[e]), int(ep.brick[e])
+        eye, rot = wall_camera(designs.brick_targets(ev.designs[d])[0])
+        frames.append((ep.final_qpos[e], wall_pos[d], wall_quat[d], k, eye, rot))
+        m = {f: ep.metrics[f][e] for f in EPISODE_FIELDS}
+        verdict = (
+            "success"
+            if m["success"] > 0
+            else ("collision" if m["collision"] > 0 else "timeout" if m["timeout"] > 0 else "fail")
+        )
+        head = f"wall {d} ({ev.designs[d].template[:3]}), " + (
+            f"{ev.placed[d]}/18 placed" if ev.placed is not None else f"brick {k}"
+        )
+        settled = (
+            ""
+            if np.isnan(m["settled_success"])
+            else (
+                f"; settled {1e3 * m['settled_position_error']:.0f} mm, "
+                f"{m['settled_angle_error_deg']:.1f} deg"
+            )
+        )
+        titles.append(
+            f"{head}\n{verdict} {1e3 * m['position_error']:.0f} mm, "
+            f"{m['angle_error_deg']:.1f} deg{settled}"
+        )
+    return frames, titles
+
+
+def video_frames(ev: Evaluation, n: int, stride: int = 1) -> list[tuple[str, list]]:
+    """(name, frames) per recorded video: one episode each, or one whole wall (full wall)."""
+    ep, (wall_pos, wall_quat) = ev.episodes, ev.walls
+    groups: dict[str, list[int]] = {}
+    for e in sorted(ep.traj):
+        d, k = int(ep.design[e]), int(ep.brick[e])
+        name = f"wall{d:03d}" if ev.placed is not None else f"wall{d:03d}_brick{k:02d}"
+        groups.setdefault(name, []).append(e)
+    videos = []
+    for name, eps in list(groups.items())[:n]:
+        frames = []
+        for e in eps:
+            d, k = int(ep.design[e]), int(ep.brick[e])
+            eye, rot = wall_camera(designs.brick_targets(ev.designs[d])[0])
+            frames += [(q, wall_pos[d], wall_quat[d], k, eye, rot) for q in ep.traj[e][::stride]]
+        videos.append((name, frames))
+    return videos
+
+
+def save_gif(path: Path, images: np.ndarray, frame_ms: float) -> None:
+    from PIL import Image
+
+    pil = [Image.fromarray(im) for im in images]
+    pil[0].save(path, save_all=True, append_images=pil[1:], duration=int(frame_ms), loop=0)
+
+
+def save_strip(path: Path, images: np.ndarray, n: int = 8) -> None:
+    from PIL import Image
+
+    pick = np.linspace(0, len(images) - 1, min(n, len(images))).round().astype(int)
+    Image.fromarray(np.concatenate(list(images[pick]), axis=1)).save(path)
+
+
+def plot_report(ev: Evaluation, out: Path) -> None:
+    """Error distributions (position, orientation) and success per template, one PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep, report = ev.episodes, ev.report
+    templates = np.array([ev.designs[d].template for d in ep.design])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for ax, key, scale, unit, tols in (
+        (
+            axes[0],
+            "position_error",
+            1e3,
+            "mm",
+            (reward.STRICT_POSITION_M * 1e3, reward.SUCCESS_POSITION_M * 1e3),
+        ),
+        (
+            axes[1],
+            "angle_error_deg",
+            1.0,
+            "deg",
+            (reward.STRICT_ANGLE_DEG, reward.SUCCESS_ANGLE_DEG),
+        ),
+    ):
+        values = np.maximum(ep.metrics[key] * scale, 1e-3)
+        bins = np.logspace(-3, np.log10(max(values.max(), 10.0)) + 0.1, 40)
+        for t in designs.TEMPLATES:
+            if np.any(templates == t):
+                ax.hist(values[templates == t], bins=bins, alpha=0.6, label=t)
+        for tol, style in zip(tols, (":", "--"), strict=True):
+            ax.axvline(tol, color="k", ls=style, lw=1)
+        ax.set_xscale("log")
+        ax.set_xlabel(
+            f"{key.replace('_deg', '').replace('_', ' ')} at episode end [{unit}]"
+            "  (dotted: strict, dashed: paper)"
+        )
+        ax.set_ylabel("episodes")
+        ax.legend()
+    names = ("success_rate", "success_rate_strict", "settled_success_rate", "collision_rate")
+    width = 0.38
+    x = np.arange(len(names))
+    for i, t in enumerate(designs.TEMPLATES):
+        block = report["per_template"][t]
+        vals = [np.nan if block[k] is None else block[k] for k in names]
+        bars = axes[2].bar(
+            x + (i - 0.5) * width, vals, width, label=f"{t} ({block['n_episodes']} ep.)"
+        )
+        axes[2].bar_label(bars, fmt="%.2f", fontsize=7)
+    axes[2].set_xticks(x, ["success", "strict", "settled", "collision"])
+    axes[2].set_ylim(0, 1.1)
+    axes[2].legend(fontsize=8)
+    axes[2].set_title("per template")
+    fig.suptitle(
+        f"{report['policy']} on {report['n_designs']} designs, "
+        f"{report['n_episodes']} episodes: success {_pct(report['success_rate'])}, "
+        f"strict {_pct(report['success_rate_strict'])}"
+    )
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def plot_snapshots(images: np.ndarray, titles: Sequence[str], out: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = min(4, len(images))
+    rows = math.ceil(len(images) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.4 * rows), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for ax, im, t in zip(axes.flat, images, titles, strict=False):
+        ax.imshow(im)
+        ax.set_title(t, fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def write_outputs(ev: Evaluation, cfg: EvalConfig, out: Path, log=print) -> list[Path]:
+    """report JSON at `out`; beside it <stem>_config.json, <stem>_errors.png,
+    <stem>_snapshots.png and <stem>_<video>.gif / .png. Returns the paths written."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stem = out.parent / out.stem
+    written = [out, Path(f"{stem}_config.json"), Path(f"{stem}_errors.png")]
+    checkpoint.save_json(out, ev.report)
+    checkpoint.save_json(written[1], dataclasses.asdict(cfg))
+    plot_report(ev, written[2])
+    renderer = None
+    if cfg.snapshots or cfg.video:
+        renderer = SceneRenderer(cfg.snapshot_size)
+    if cfg.snapshots:
+        frames, titles = snapshot_frames(ev, cfg.snapshots)
+        path = Path(f"{stem}_snapshots.png")
+        plot_snapshots(
+            renderer.render(frames),
+            titles,
+            path,
+            f"final placements: {ev.report['policy']} (yellow: the episode's brick)",
+        )
+        written.append(path)
+    for name, frames in video_frames(ev, cfg.video, stride=2 if cfg.full_wall else 1):
+        images = renderer.render(frames)
+        gif, strip = Path(f"{stem}_{name}.gif"), Path(f"{stem}_{name}.png")
+        frame_ms = 1e3 * 0.005 * 8 * (2 if cfg.full_wall else 1)
+        save_gif(gif, images, frame_ms)
+        save_strip(strip, images)
+        written += [gif, strip]
+        log(f"[eval] video {gif} ({len(images)} frames)")
+    return written
+
+
+def default_out(cfg: EvalConfig, policy: Policy, designs_file: str | Path | None) -> Path:
+    """Where a report goes by default: <run_dir>/eval/report[_<designs>][_full_wall]
+    [_pybullet].json, run_dir being the checkpoint's run, or runs/<policy> for expert/random."""
+    run_dir = policy.run_dir if policy.run_dir is not None else Path("runs") / policy.source
+    name = "report"
+    if designs_file is not None:
+        name += f"_{Path(designs_file).stem}"
+    if cfg.full_wall:
+        name += "_full_wall"
+    if cfg.backend == "pybullet":
+        name += "_pybullet"
+    return Path(run_dir) / "eval" / f"{name}.json"
