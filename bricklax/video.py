@@ -92,9 +92,9 @@ VIEWS = {
         width=160,
     ),
     # 3/4 view from the front right: arm, pile (behind, at -y) and the wall all in frame
-    "oblique": View(eye=(2.9, -2.5, 2.0), target=(0.45, -0.2, 0.45), fovy_deg=42.0),
-    # from the side of the pile, looking along +y over the pile at the arm and the wall
-    "pile": View(eye=(1.6, -2.6, 1.3), target=(0.2, -0.5, 0.35), fovy_deg=50.0),
+    "oblique": View(eye=(2.3, -2.0, 1.7), target=(0.45, -0.2, 0.5), fovy_deg=48.0),
+    # close-up of the pile, for the scripted pick
+    "pile": View(eye=(1.3, -2.1, 1.1), target=(0.0, -0.9, 0.35), fovy_deg=40.0),
 }
 
 
