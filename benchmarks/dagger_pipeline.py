@@ -11,6 +11,7 @@ samples/s. Until eval.py exists this is the DAgger number in benchmarks/RESULTS.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -19,7 +20,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from bricklax import dagger, designs, networks, rollout
+from bricklax import dagger, designs, networks
 from bricklax import env as E
 
 
@@ -31,17 +32,31 @@ def teacher_factory(env):
 
 
 def evaluate(cfg, params, pool, n_worlds, seed):
-    env = E.BrickEnv(pool, cfg.env_config())
+    """One episode per world (no auto-reset), design and brick drawn from `pool`."""
+    env = E.BrickEnv(pool, dataclasses.replace(cfg.env_config(), auto_reset=False))
     module = networks.PolicyNetwork()
 
     @jax.jit
     def run(key):
         state = E.reset_batch(env, key, n_worlds)
-        _, _, stats = rollout.rollout(env, dagger.policy_fn(params, module), state,
-                                      jnp.zeros(n_worlds), key, cfg.max_steps)
-        return stats
 
-    return run(jax.random.PRNGKey(seed)).rates()
+        def body(carry, _):
+            state, finished, acc = carry
+            state = E.step_batch(env, state, networks.apply_policy(params, state.obs, module))
+            first = (state.done > 0) & ~finished
+            m = state.metrics
+            acc = {k: acc[k] + jnp.sum(jnp.where(first, m[k], 0.0)) for k in acc}
+            return (state, finished | first, acc), None
+
+        acc = {k: jnp.zeros(()) for k in ("success", "strict_success", "collision", "timeout")}
+        (_, finished, acc), _ = jax.lax.scan(
+            body, (state, jnp.zeros(n_worlds, bool), acc), None, length=cfg.max_steps + 1
+        )
+        return finished.sum(), acc
+
+    n, acc = run(jax.random.PRNGKey(seed))
+    n = int(n)
+    return {"episodes": n, **{f"{k}_rate": float(v) / max(n, 1) for k, v in acc.items()}}
 
 
 def main(argv=None) -> int:
@@ -51,8 +66,15 @@ def main(argv=None) -> int:
     p.add_argument("--unseen", type=int, default=200)
     p.add_argument("--eval-worlds", type=int, default=2048)
     p.add_argument("--out", type=Path)
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="DaggerConfig overrides, e.g. --set updates_per_chunk=1024")
     args = p.parse_args(argv)
-    cfg = dagger.config_from_args(args.preset, {})
+    types = {f.name: f.type for f in dataclasses.fields(dagger.DaggerConfig)}
+    overrides = {}
+    for item in args.set:
+        k, _, v = item.partition("=")
+        overrides[k] = {"int": int, "float": float}.get(types.get(k, "int"), int)(v)
+    cfg = dagger.config_from_args(args.preset, overrides)
     dev = jax.devices()[0]
     print(f"device {dev.device_kind}, jax {jax.__version__}, config {dagger.describe(cfg)}",
           flush=True)

@@ -3,10 +3,13 @@
     python benchmarks/env_throughput.py --worlds 64 256 1024 --steps 20
     python benchmarks/env_throughput.py --worlds 1024 4096 16384 --steps 50   # on a GPU
 
-Each world count compiles one jitted `lax.scan` of `steps` control steps (the arm holding its
-pose, so every world runs the full physics, contacts, reset logic and render each step), runs
-it once to warm up, then times a second run. With `--reference`, the PyBullet reference env
-(when installed) is timed in the same run on this machine's CPU, and the ratio printed.
+Each (world count, variant) compiles one jitted `lax.scan` of `steps` control steps (the arm
+holding its pose, so every world runs the full physics, contacts, reset logic and render each
+step), runs it once to warm up, then times a second run. Variants: wall contacts as MJX
+pairs ("physics") or by the analytic box test ("analytic"), with or without the image, and
+with the policy CNN run on every observation ("+policy"). With `--reference`, the PyBullet
+reference env (when installed) is timed in the same run on this machine's CPU, and the ratio
+printed.
 """
 
 from __future__ import annotations
@@ -21,19 +24,39 @@ from pathlib import Path
 import jax
 import mujoco
 
-from bricklax import designs
+from bricklax import designs, networks
 from bricklax import env as E
 
+VARIANTS = {
+    # name: (wall contacts, render the image, run the policy CNN on it)
+    "physics": ("physics", False, False),
+    "physics+image": ("physics", True, False),
+    "analytic": ("analytic", False, False),
+    "analytic+image": ("analytic", True, False),
+    "analytic+image+policy": ("analytic", True, True),
+}
 
-def measure(pool, n_worlds: int, n_steps: int, image: int, render: bool) -> dict:
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, render=render))
+
+def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict:
+    contacts, render, policy = VARIANTS[variant]
+    env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, render=render,
+                                       wall_contacts=contacts))
+    params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4))
+
+    def act(s):
+        hold = jax.vmap(E.normalize_joints)(s.info["q_cmd"])
+        if not policy:
+            return hold
+        # the CNN runs on every observation; its output is mixed in at zero weight so that the
+        # arm still holds its pose (every world keeps running the full physics)
+        return hold + 0.0 * networks.apply_policy(params, s.obs)
 
     @jax.jit
     def run(key):
         state = E.reset_batch(env, key, n_worlds)
 
         def body(s, _):
-            s = E.step_batch(env, s, jax.vmap(E.normalize_joints)(s.info["q_cmd"]))
+            s = E.step_batch(env, s, act(s))
             return s, s.done.sum()
 
         state, dones = jax.lax.scan(body, state, None, length=n_steps)
@@ -45,14 +68,17 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, render: bool) -> dict
     t0 = time.perf_counter()
     jax.block_until_ready(run(jax.random.PRNGKey(1)))
     run_s = time.perf_counter() - t0
+    stats = jax.devices()[0].memory_stats() or {}
     return {
         "worlds": n_worlds,
+        "variant": variant,
         "image": f"{image}x{image}" if render else "none",
         "steps": n_steps,
         "compile_s": round(compile_s, 1),
         "run_s": round(run_s, 3),
         "env_steps_per_s": round(n_worlds * n_steps / run_s, 1),
         "physics_steps_per_s": round(n_worlds * n_steps * env.config.substeps / run_s, 1),
+        "peak_gib": round(stats.get("peak_bytes_in_use", 0) / 2**30, 2),
     }
 
 
@@ -61,6 +87,7 @@ def main(argv=None) -> int:
     parser.add_argument("--worlds", type=int, nargs="+", default=[64, 256])
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--image", type=int, default=64)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--reference", action="store_true", help="also time the PyBullet env")
     parser.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = parser.parse_args(argv)
@@ -74,8 +101,11 @@ def main(argv=None) -> int:
     print(header, flush=True)
     rows = []
     for n in args.worlds:
-        for render in (False, True):
-            row = measure(pool, n, args.steps, args.image, render)
+        for variant in args.variants:
+            try:
+                row = measure(pool, n, args.steps, args.image, variant)
+            except Exception as exc:  # noqa: BLE001 - out of memory at a size is a result
+                row = {"worlds": n, "variant": variant, "error": str(exc).splitlines()[0][:160]}
             rows.append(row)
             print(json.dumps(row), flush=True)
     ref = None
@@ -88,11 +118,15 @@ def main(argv=None) -> int:
             ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
 
     print(f"\n{header}")
-    print("| worlds | image | env steps/s | physics steps/s | compile s |")
-    print("|---:|---|---:|---:|---:|")
+    print("| worlds | variant | env steps/s | physics steps/s | peak GiB | compile s |")
+    print("|---:|---|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['worlds']} | {r['image']} | {r['env_steps_per_s']:,.0f} | "
-              f"{r['physics_steps_per_s']:,.0f} | {r['compile_s']} |")
+        if "error" in r:
+            print(f"| {r['worlds']} | {r['variant']} | {r['error']} | | | |")
+            continue
+        print(f"| {r['worlds']} | {r['variant']} | {r['env_steps_per_s']:,.0f} | "
+              f"{r['physics_steps_per_s']:,.0f} | {r['peak_gib']} | {r['compile_s']} |")
+    rows = [r for r in rows if "error" not in r]
     if ref is not None:
         best = {img: max(r["env_steps_per_s"] for r in rows if (r["image"] != "none") == img)
                 for img in (False, True)}

@@ -43,7 +43,8 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from bricklax import cell, designs, model, render, reward
-from bricklax.rotations import quat_to_rpy
+from bricklax import contact as contact_lib
+from bricklax.rotations import quat_to_matrix, quat_to_rpy
 
 STATE_SIZE = 17  # 6 joints, target position + rpy, 5 design parameters
 ACTION_SIZE = 6
@@ -64,6 +65,11 @@ class EnvConfig:
     rest_rate: float = 0.1  # rad/s
     curriculum_max_brick: int = cell.N_WALL_BRICKS  # reset draws k uniformly in [0, this)
     auto_reset: bool = True  # False: a finished world keeps its terminal state (evaluation)
+    # "physics": MJX contact pairs between the held brick and every wall brick (collisions read
+    # from the contacts, settling possible); "analytic": those pairs are dropped and collisions
+    # with the wall are the separating-axis depth of the two boxes (bricklax.contact), much
+    # cheaper per substep; no settling (the released brick would fall through the wall)
+    wall_contacts: str = "physics"
 
     def __post_init__(self):
         checks = {
@@ -76,11 +82,17 @@ class EnvConfig:
             "rest_speed": self.rest_speed > 0,
             "rest_rate": self.rest_rate > 0,
             "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
+            "wall_contacts": self.wall_contacts in ("physics", "analytic"),
         }
         for name, ok in checks.items():
             if not ok:
                 kind = type(self).__name__
                 raise ValueError(f"{kind}.{name} = {getattr(self, name)!r} is invalid")
+        if self.wall_contacts == "analytic" and self.settle_steps > 0:
+            raise ValueError(
+                "settle_steps > 0 needs wall_contacts='physics': with analytic wall contacts a "
+                "released brick has nothing to rest on"
+            )
 
 
 def normalize_joints(q):
@@ -105,7 +117,9 @@ class BrickEnv(Env):
         for row in pool:  # validates every design once, at the edge
             designs.Design.from_params(row)
         self.config = config
-        self.mj_model = mj_model if mj_model is not None else model.load_model()
+        if mj_model is None:
+            mj_model = model.load_model(wall_pairs=config.wall_contacts == "physics")
+        self.mj_model = mj_model
         self.ids = model.scene_ids(self.mj_model)
         self.mjx_model = model.load_mjx_model(self.mj_model)
         self.pool = jnp.asarray(pool, jnp.float32)
@@ -125,6 +139,9 @@ class BrickEnv(Env):
         # the gripper's open end is the ctrl limit farther from the holding command
         self._open_grip = float(cell.GRIPPER_CTRL_OPEN)
         self._parked = jnp.asarray(_parked_positions(), jnp.float32)
+        self._wall_geom_rot = np.stack(
+            [_quat_mat(self.mj_model.geom_quat[g]) for g in self.ids.wall_geoms]
+        ).astype(np.float32)
 
     # --- brax Env interface -------------------------------------------------------------
     @property
@@ -194,7 +211,7 @@ class BrickEnv(Env):
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         err = self._placement_error(data, info)
         success = reward.is_success(err) & self._at_rest(data) & ~settling & finite
-        collision = self._collision(data) & ~settling & ~success & finite
+        collision = self._collision(data, info) & ~settling & ~success & finite
         steps = info["steps"] + 1
         timeout = (steps >= cfg.max_steps) & ~settling & ~success & ~collision & finite
         r = jnp.where(settling | ~finite, 0.0, reward.placement_reward(err))
@@ -274,8 +291,7 @@ class BrickEnv(Env):
         mocap_quat = self._data0.mocap_quat.at[ids.wall_mocap].set(
             jnp.where(placed[:, None], wall_quat, quat)
         )
-        data = self._data0.replace(mocap_pos=mocap_pos, mocap_quat=mocap_quat)
-        data = mjx.forward(self.mjx_model, data)
+        data = self._place_wall(mocap_pos, mocap_quat)
         q0 = data.qpos[ids.arm_qpos]
         info = {
             "rng": rng,
@@ -295,6 +311,29 @@ class BrickEnv(Env):
         }
         return data, info
 
+    def _place_wall(self, mocap_pos, mocap_quat):
+        """The post-pick data with the wall bricks moved: the wall bodies are mocap roots, so
+        their body and geom frames are the mocap poses (composed with the geoms' fixed offsets)
+        and nothing else in the forward kinematics changes; contacts and constraint rows are
+        recomputed by the next `mjx.step`. This replaces an `mjx.forward` per reset, which the
+        auto-reset would pay in every world at every step (tests check it equals one)."""
+        ids, m = self.ids, self.mj_model
+        rot = quat_to_matrix(mocap_quat[ids.wall_mocap])
+        geom_rot = jnp.asarray(self._wall_geom_rot)
+        d = self._data0
+        return d.replace(
+            mocap_pos=mocap_pos,
+            mocap_quat=mocap_quat,
+            xpos=d.xpos.at[ids.wall_bodies].set(mocap_pos[ids.wall_mocap]),
+            xquat=d.xquat.at[ids.wall_bodies].set(mocap_quat[ids.wall_mocap]),
+            xmat=d.xmat.at[ids.wall_bodies].set(rot),
+            geom_xpos=d.geom_xpos.at[ids.wall_geoms].set(
+                mocap_pos[ids.wall_mocap]
+                + jnp.einsum("bij,bj->bi", rot, jnp.asarray(m.geom_pos[ids.wall_geoms]))
+            ),
+            geom_xmat=d.geom_xmat.at[ids.wall_geoms].set(rot @ geom_rot),
+        )
+
     def held_brick_pose(self, data):
         """Position and quaternion of the held brick from its free joint: after `mjx.step`
         `xpos` is one substep old (kinematics run before the integration), `qpos` is not."""
@@ -312,7 +351,7 @@ class BrickEnv(Env):
             jnp.linalg.norm(ang) < self.config.rest_rate
         )
 
-    def _collision(self, data):
+    def _collision(self, data, info):
         contact = data._impl.contact
         ids = self.ids
         held = ids.brick_held_geom
@@ -320,7 +359,22 @@ class BrickEnv(Env):
         other = jnp.where(contact.geom1 == held, contact.geom2, contact.geom1)
         obstacle = jnp.isin(other, jnp.asarray(ids.obstacle_geoms))
         deep = contact.dist < -self.config.collision_depth
-        return jnp.any(involves_brick & obstacle & deep)
+        hit = jnp.any(involves_brick & obstacle & deep)
+        if self.config.wall_contacts == "analytic":
+            hit = hit | (jnp.max(self.wall_penetration(data)) > self.config.collision_depth)
+        return hit
+
+    def wall_penetration(self, data):
+        """(18,) overlap depth of the held brick with each wall brick (m; parked bricks are
+        metres away, so negative), by the separating-axis test on the two boxes."""
+        pos, quat = self.held_brick_pose(data)
+        half = 0.5 * jnp.asarray(cell.BRICK_SIZE, jnp.float32)
+        wall_pos = data.mocap_pos[self.ids.wall_mocap]
+        wall_rot = quat_to_matrix(data.mocap_quat[self.ids.wall_mocap])
+        depth = contact_lib.box_penetration(
+            pos[None], quat_to_matrix(quat)[None], half, wall_pos, wall_rot, half
+        )
+        return depth
 
     def observe_state(self, data, info):
         """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
@@ -342,6 +396,12 @@ class BrickEnv(Env):
             )
             image = render.to_uint8_image(rgb, depth)
         return {"image": image, "state": state}
+
+
+def _quat_mat(quat) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
+    return mat.reshape(3, 3)
 
 
 def _parked_positions() -> np.ndarray:

@@ -39,14 +39,25 @@ def cell_urdf_path() -> Path:
     return MODELS_DIR / "urdf" / "cell.urdf"
 
 
-def load_model(path: str | Path | None = None) -> mujoco.MjModel:
-    """Compile an MJCF file (default: the scene) into an MjModel."""
+def load_model(path: str | Path | None = None, wall_pairs: bool = True) -> mujoco.MjModel:
+    """Compile an MJCF file (default: the scene) into an MjModel.
+
+    `wall_pairs=False` drops the contact pairs between the held brick and the wall bricks (the
+    environment then detects those collisions analytically, `bricklax.contact`); the held
+    brick keeps its floor and finger-pad contacts."""
     path = Path(path) if path is not None else scene_path()
     if not path.is_file():
         raise FileNotFoundError(
             f"no MuJoCo model at {path}; regenerate it with `python models/build_mjcf.py`"
         )
-    mj_model = mujoco.MjModel.from_xml_path(str(path))
+    if wall_pairs:
+        mj_model = mujoco.MjModel.from_xml_path(str(path))
+    else:
+        spec = mujoco.MjSpec.from_file(str(path))
+        for pair in list(spec.pairs):
+            if pair.geomname1 in WALL_BRICK_NAMES or pair.geomname2 in WALL_BRICK_NAMES:
+                spec.delete(pair)
+        mj_model = spec.compile()
     _SOURCES[mj_model] = path
     return mj_model
 

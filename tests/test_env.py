@@ -154,3 +154,38 @@ def test_reset_to_places_the_wall_where_given(setup):
     np.testing.assert_allclose(state.info["target_pos"], pos[5], atol=1e-5)  # target unchanged
     with pytest.raises(ValueError, match="wall poses"):
         env.reset_to(jax.random.PRNGKey(0), params, 5, wall=(built[:3], quat))
+
+
+def test_reset_kinematics_equal_a_forward_pass(setup):
+    """The wall is placed without an mjx.forward; every frame it changes matches one."""
+    pool, env, reset, step = setup
+    from mujoco import mjx
+
+    state = env.reset_to(jax.random.PRNGKey(0), jnp.asarray(pool[1].params, jnp.float32), 9)
+    data = state.pipeline_state
+    full = jax.jit(mjx.forward)(env.mjx_model, data)
+    for name in ("xpos", "xquat", "xmat", "geom_xpos", "geom_xmat", "site_xpos", "cam_xpos"):
+        np.testing.assert_allclose(
+            getattr(data, name), getattr(full, name), atol=2e-5, err_msg=name
+        )
+
+
+def test_analytic_wall_contacts_detect_the_same_collision(setup):
+    pool, env, reset, step = setup
+    cfg = E.EnvConfig(
+        image_height=16, image_width=16, max_steps=MAX_STEPS, wall_contacts="analytic"
+    )
+    fast = E.BrickEnv(pool, cfg)
+    assert fast.mj_model.npair == 3  # floor and the two finger pads
+    state = fast.reset_to(jax.random.PRNGKey(0), jnp.asarray(pool[0].params, jnp.float32), 3)
+    data = state.pipeline_state
+    brick = data.qpos[fast.ids.brick_held_qpos : fast.ids.brick_held_qpos + 3]
+    hold = E.normalize_joints(state.info["q_cmd"])
+    one_step = jax.jit(fast.step)
+    for depth, hit in ((0.03, True), (-0.01, False)):  # 3 cm inside; 1 cm below, apart
+        below = brick - jnp.array([0.0, 0.0, cell.BRICK_SIZE[2] - depth])
+        mocap = data.mocap_pos.at[fast.ids.wall_mocap[0]].set(below)
+        s = one_step(state.replace(pipeline_state=data.replace(mocap_pos=mocap)), hold)
+        assert bool(s.metrics["collision"]) is hit
+    with pytest.raises(ValueError, match="settle_steps"):
+        E.EnvConfig(wall_contacts="analytic", settle_steps=5)
