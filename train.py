@@ -1,8 +1,11 @@
 """Train a bricklaying policy: `python train.py --phase dagger`, then `--phase sac`.
 
-    python train.py --phase dagger                       # CPU preset, a few minutes
-    python train.py --phase dagger --preset gpu          # the paper's 1000 + 700 episodes
-    python train.py --phase dagger --resume              # continue a killed run
+python train.py --phase dagger                       # CPU preset, a few minutes
+python train.py --phase dagger --preset gpu          # the paper's 1000 + 700 episodes
+python train.py --phase dagger --resume              # continue a killed run
+python train.py --phase sac                          # fine-tune runs/default's DAgger policy
+python train.py --phase sac --from runs/d --run-dir runs/s   # DAgger policy from another run
+python train.py --phase sac --baseline               # SAC from scratch into runs/baseline
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from pathlib import Path
 
 PHASES = {
     "dagger": "behaviour cloning on expert demonstrations, then DAgger",
-    "sac": "SAC fine-tuning from the DAgger checkpoint, or from scratch with --baseline (issue 7)",
+    "sac": "SAC fine-tuning from the DAgger checkpoint, or from scratch with --baseline",
 }
 
 
@@ -27,14 +30,34 @@ def parse_args(argv=None):
     p = _OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--phase", choices=sorted(PHASES), required=True)
     p.add_argument("--preset", choices=("cpu", "gpu"), default="cpu")
-    p.add_argument("--run-dir", type=Path, default=Path("runs/default"))
+    p.add_argument(
+        "--run-dir",
+        type=Path,
+        help="run directory (default runs/default; runs/baseline with --baseline)",
+    )
     p.add_argument("--worlds", type=int, dest="n_worlds", help="parallel worlds")
     p.add_argument("--bc-episodes", type=int, help="phase 1 episodes (expert drives)")
     p.add_argument("--dagger-episodes", type=int, help="phase 2 episodes (student drives)")
     p.add_argument("--image-size", type=int, help="square image side in pixels")
     p.add_argument("--seed", type=int)
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
-    return p.parse_args(argv)
+    sac = p.add_argument_group("--phase sac")
+    sac.add_argument(
+        "--from",
+        type=Path,
+        dest="from_dir",
+        help="DAgger run directory holding policy_dagger (default: --run-dir)",
+    )
+    sac.add_argument(
+        "--baseline",
+        action="store_true",
+        help="SAC from scratch (same architecture and budget, no DAgger policy)",
+    )
+    sac.add_argument("--episodes", type=int, help="SAC episodes in total, across worlds")
+    args = p.parse_args(argv)
+    if args.run_dir is None:
+        args.run_dir = Path("runs/baseline" if args.baseline else "runs/default")
+    return args
 
 
 def run_dagger(args) -> int:
@@ -43,34 +66,77 @@ def run_dagger(args) -> int:
     from bricklax import dagger
     from bricklax.expert import expert_action
 
-    overrides = {k: getattr(args, k) for k in
-                 ("n_worlds", "bc_episodes", "dagger_episodes", "image_size", "seed")}
+    overrides = {
+        k: getattr(args, k)
+        for k in ("n_worlds", "bc_episodes", "dagger_episodes", "image_size", "seed")
+    }
     cfg = dagger.config_from_args(args.preset, overrides)
-    print(f"[dagger] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}",
-          flush=True)
+    print(
+        f"[dagger] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}", flush=True
+    )
 
     def teacher_factory(env):
         one = lambda d, i: expert_action(env, d, i)  # noqa: E731
         return lambda state: jax.vmap(one)(state.pipeline_state, state.info)
 
-    out = dagger.train(cfg, teacher_factory, args.run_dir, resume=args.resume,
-                       log=lambda s: print(s, flush=True))
-    print(f"[dagger] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes in "
-          f"{out['wall_s']:.0f} s; policy in {args.run_dir / dagger.POLICY_DIR}, metrics in "
-          f"{args.run_dir / 'metrics.csv'}")
+    out = dagger.train(
+        cfg, teacher_factory, args.run_dir, resume=args.resume, log=lambda s: print(s, flush=True)
+    )
+    print(
+        f"[dagger] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes in "
+        f"{out['wall_s']:.0f} s; policy in {args.run_dir / dagger.POLICY_DIR}, metrics in "
+        f"{args.run_dir / 'metrics.csv'}"
+    )
+    return 0
+
+
+def run_sac(args) -> int:
+    import jax
+
+    from bricklax import dagger, sac
+
+    overrides = {k: getattr(args, k) for k in ("n_worlds", "episodes", "image_size", "seed")}
+    policy = None
+    if not args.baseline:
+        source = args.from_dir or args.run_dir
+        if not (source / dagger.POLICY_DIR).is_dir():
+            raise ValueError(
+                f"no DAgger policy in {source / dagger.POLICY_DIR}: run `python train.py --phase "
+                f"dagger --run-dir {source}` first (or pass --baseline for SAC from scratch)"
+            )
+        policy, meta = dagger.load_policy(source)
+        if args.image_size not in (None, meta["image_size"]):
+            raise ValueError(
+                f"--image-size {args.image_size} does not match the DAgger policy's "
+                f"{meta['image_size']} px in {source}"
+            )
+        overrides["image_size"] = meta["image_size"]
+    cfg = sac.config_from_args(args.preset, overrides)
+    print(f"[sac] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}", flush=True)
+    out = sac.train(
+        cfg,
+        args.run_dir,
+        policy_params=policy,
+        resume=args.resume,
+        log=lambda s: print(s, flush=True),
+    )
+    print(
+        f"[sac] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes, "
+        f"{out['grad_steps']} gradient steps in {out['wall_s']:.0f} s; policy in "
+        f"{args.run_dir / sac.POLICY_DIR}, metrics in {args.run_dir / 'metrics_sac.csv'}"
+    )
     return 0
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    if args.phase != "dagger":
-        print(f"train.py: phase {args.phase!r} ({PHASES[args.phase]}) is not built yet",
-              file=sys.stderr)
+    if args.phase == "dagger" and (args.baseline or args.from_dir or args.episodes):
+        print("train.py: --baseline, --from and --episodes belong to --phase sac", file=sys.stderr)
         return 2
     from bricklax.checkpoint import CheckpointError
 
     try:
-        return run_dagger(args)
+        return run_dagger(args) if args.phase == "dagger" else run_sac(args)
     except (ValueError, CheckpointError) as exc:
         print(f"train.py: {exc}", file=sys.stderr)
         return 2

@@ -228,22 +228,23 @@ def policy_fn(params, module):
 class MetricsLog:
     """metrics.csv in the run directory: one row per iteration, rewritten on resume."""
 
-    def __init__(self, path: Path, resume_iteration: int | None):
+    def __init__(self, path: Path, resume_iteration: int | None, fields=METRIC_FIELDS):
         self.path = path
+        self.fields = tuple(fields)
         rows = []
         if resume_iteration is not None and path.exists():
             with path.open() as f:
                 rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= resume_iteration]
         with path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+            writer = csv.DictWriter(f, fieldnames=self.fields)
             writer.writeheader()
             writer.writerows(rows)
         self.rows = rows
 
     def append(self, row: dict):
-        row = {k: row[k] for k in METRIC_FIELDS}
+        row = {k: row[k] for k in self.fields}
         with self.path.open("a", newline="") as f:
-            csv.DictWriter(f, fieldnames=METRIC_FIELDS).writerow(row)
+            csv.DictWriter(f, fieldnames=self.fields).writerow(row)
         self.rows.append(row)
 
 

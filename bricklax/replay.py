@@ -8,7 +8,8 @@ stored twice (a 64 x 64 RGB-D transition costs 16 KiB + 112 bytes).
 Auto-reset boundaries (brax convention: after a `done` step the env already returns the next
 episode's first observation, which is what row t + 1 holds):
 - terminal end (success, collision): the target must not bootstrap, so `discount` = 0 and row
-  t + 1 (the new episode's first observation) only fills the unused `next_obs` slot;
+  t + 1 (the new episode's first observation) only fills the unused `next_obs` slot; `absorbing`
+  marks the terminal ends whose cost goes on (the caller passes collisions: see sac.py);
 - truncation (time limit) and non-finite physics (`invalid`): the terminal observation is not
   stored, and bootstrapping from the new episode's observation would be wrong while a zero
   discount would teach the critic that the (unobserved) time limit ends the task; such rows get
@@ -36,6 +37,7 @@ class ReplayBuffer(NamedTuple):
     reward: jax.Array  # (T, N) float32
     discount: jax.Array  # (T, N) float32: 0 where the episode ended terminally at this step
     weight: jax.Array  # (T, N) float32: 1 for a trainable transition, 0 for truncation/invalid
+    absorbing: jax.Array  # (T, N) float32: 1 where a terminal end's last reward repeats forever
     size: jax.Array  # rows filled, <= T
     ptr: jax.Array  # next row to write
 
@@ -49,6 +51,7 @@ class Batch(NamedTuple):
     discount: jax.Array
     next_obs: dict
     weight: jax.Array
+    absorbing: jax.Array
 
 
 def rows_for(capacity: int, n_worlds: int) -> int:
@@ -67,6 +70,7 @@ def init(rows: int, n_worlds: int, image_shape, state_dim: int, action_dim: int)
         reward=z(),
         discount=z(),
         weight=z(),
+        absorbing=z(),
         size=jnp.zeros((), jnp.int32),
         ptr=jnp.zeros((), jnp.int32),
     )
@@ -80,9 +84,10 @@ def _finite_or_zero(x):
     return jnp.where(jnp.isfinite(x), x, 0.0)
 
 
-def add(buf: ReplayBuffer, obs, action, reward, done, truncation, invalid):
+def add(buf: ReplayBuffer, obs, action, reward, done, truncation, invalid, absorbing=None):
     """Write one step of all worlds at `ptr`: `obs` is the observation the action was taken in,
-    the rest is what `step` returned for it. Returns (buffer, non-finite rows in this step)."""
+    the rest is what `step` returned for it (`absorbing`: terminal ends whose last reward repeats,
+    default none). Returns (buffer, non-finite rows in this step)."""
     finite = (
         jnp.all(jnp.isfinite(obs["state"]), -1)
         & jnp.all(jnp.isfinite(action), -1)
@@ -97,6 +102,7 @@ def add(buf: ReplayBuffer, obs, action, reward, done, truncation, invalid):
         "reward": _finite_or_zero(reward),
         "discount": jnp.where(ended & ~cut, 0.0, 1.0),
         "weight": (finite & ~cut).astype(jnp.float32),
+        "absorbing": ended & ~cut & (jnp.zeros_like(ended) if absorbing is None else absorbing > 0),
     }
     ptr = buf.ptr
     new = {k: getattr(buf, k).at[ptr].set(v.astype(getattr(buf, k).dtype)) for k, v in row.items()}
@@ -123,4 +129,5 @@ def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int) -> Batch:
         discount=buf.discount[t, w],
         next_obs={"image": buf.image[t1, w], "state": buf.state[t1, w]},
         weight=buf.weight[t, w] * usable,
+        absorbing=buf.absorbing[t, w],
     )

@@ -21,6 +21,12 @@ the replay ring (actions sampled from the actor), then UPDATE `updates_per_chunk
 of `batch_size` transitions: the update-to-data ratio is
 updates_per_chunk * batch_size / (chunk_steps * n_worlds) samples per transition.
 
+Collisions are absorbing. The per-step reward is negative (distance and orientation terms), so
+with a plain terminal target ending an episode early by crashing beats placing slowly: measured
+on an H100, fine-tuning then drove 99.8% of episodes into collisions. With `absorbing_collisions`
+the target at a collision is r / (1 - gamma), the value of staying at the crash pose forever (the
+absorbing-state view of a failure), while success stays a true terminal (r + 1, then nothing).
+
 Keeping the DAgger policy: fine-tuning adds `bc_weight` * mean|Q| * ||tanh(mean) - DAgger
 action||^2 to the actor loss (the TD3+BC normalisation: dimensionless weight, scale of Q taken
 out), and the actor starts with a low std (`init_log_std`).
@@ -90,6 +96,7 @@ class SacConfig:
     init_alpha: float = 0.01
     init_log_std: float = -2.5
     bc_weight: float = 0.5  # fine-tuning only; the baseline uses 0
+    absorbing_collisions: bool = True
     max_steps: int = 50
     designs_per_template: int = 100
     seed: int = 0
@@ -209,11 +216,13 @@ def critic_loss(
     gamma: float,
 ):
     """0.5 * sum over both heads of (Q(s, a) - y)^2, weighted mean over the batch, with
-    y = r + gamma * discount * (min_i Q_target_i(s', a') - alpha log pi(a'|s')), a' ~ pi(s')."""
+    y = r + gamma * discount * (min_i Q_target_i(s', a') - alpha log pi(a'|s')), a' ~ pi(s'),
+    and y = r / (1 - gamma) where the batch marks an absorbing end."""
     mean, log_std = actor_apply(actor_params, batch.next_obs)
     next_action, next_log_prob = networks.sample_tanh_gaussian(mean, log_std, key)
     next_q = jnp.min(q_apply(target_params, batch.next_obs, next_action), axis=-1)
     target = batch.reward + gamma * batch.discount * (next_q - alpha * next_log_prob)
+    target = jnp.where(batch.absorbing > 0, batch.reward / (1.0 - gamma), target)
     target = jax.lax.stop_gradient(target)
     q = q_apply(critic_params, batch.obs, batch.action)
     loss = _weighted_mean(0.5 * jnp.sum((q - target[..., None]) ** 2, axis=-1), batch.weight)
@@ -388,6 +397,7 @@ def make_iteration(env: E.BrickEnv, cfg: SacConfig):
         mean, log_std = actor_apply(ts.learner.actor, state.obs)
         action, _ = networks.sample_tanh_gaussian(mean, log_std, key)
         nxt = E.step_batch(env, state, action)
+        absorbing = nxt.metrics["collision"] if cfg.absorbing_collisions else None
         buf, n_bad = replay.add(
             ts.buffer,
             state.obs,
@@ -396,6 +406,7 @@ def make_iteration(env: E.BrickEnv, cfg: SacConfig):
             nxt.done,
             nxt.info["truncation"],
             nxt.info["invalid"],
+            absorbing,
         )
         s, ret = rollout.step_stats(nxt, ts.episode_return)
         ts = ts._replace(env_state=nxt, episode_return=ret, buffer=buf)

@@ -15,17 +15,17 @@ def _obs(t):
     return {"image": image, "state": state}
 
 
-def _add(buf, t, done=(0, 0, 0), trunc=(0, 0, 0), invalid=(0, 0, 0), reward=None):
+def _add(buf, t, done=(0, 0, 0), trunc=(0, 0, 0), invalid=(0, 0, 0), reward=None, absorb=None):
     reward = jnp.full((N,), float(t)) if reward is None else reward
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-    return replay.add(
-        buf, _obs(t), jnp.full((N, A), 0.1 * t), reward, f(done), f(trunc), f(invalid)
-    )
+    absorb = None if absorb is None else f(absorb)
+    action = jnp.full((N, A), 0.1 * t)
+    return replay.add(buf, _obs(t), action, reward, f(done), f(trunc), f(invalid), absorb)
 
 
 def test_round_trip_next_obs_is_the_next_row_of_the_same_world():
     buf = replay.init(4, N, IMG, S, A)
-    assert replay.nbytes(buf) == 4 * N * (16 + 4 * (S + A + 3)) + 8
+    assert replay.nbytes(buf) == 4 * N * (16 + 4 * (S + A + 4)) + 8
     for t in range(3):
         buf, bad = _add(buf, t)
         assert int(bad) == 0
@@ -58,7 +58,8 @@ def test_ring_wraps_and_keeps_successors():
 def test_auto_reset_boundaries_and_nonfinite_rows():
     buf = replay.init(4, N, IMG, S, A)
     # step 0: world 0 ends terminally, world 1 is truncated, world 2 is invalid physics
-    buf, bad = _add(buf, 0, done=(1, 1, 1), trunc=(0, 1, 0), invalid=(0, 0, 1))
+    # (all three flagged as collisions: only the terminal one is absorbing)
+    buf, bad = _add(buf, 0, done=(1, 1, 1), trunc=(0, 1, 0), invalid=(0, 0, 1), absorb=(1, 1, 1))
     assert int(bad) == 0
     # step 1: a NaN reward in world 1 is stored as zero with weight 0 and counted
     buf, bad = _add(buf, 1, reward=jnp.array([1.0, jnp.nan, 1.0]))
@@ -66,6 +67,8 @@ def test_auto_reset_boundaries_and_nonfinite_rows():
     buf, _ = _add(buf, 2)
     np.testing.assert_array_equal(np.asarray(buf.discount[0]), [0.0, 1.0, 1.0])
     np.testing.assert_array_equal(np.asarray(buf.weight[0]), [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(buf.absorbing[0]), [1.0, 0.0, 0.0])
+    assert float(buf.absorbing[1:].sum()) == 0.0
     np.testing.assert_array_equal(np.asarray(buf.weight[1]), [1.0, 0.0, 1.0])
     np.testing.assert_array_equal(np.asarray(buf.reward[1]), [1.0, 0.0, 1.0])
     for leaf in (buf.state, buf.action, buf.reward):
@@ -75,6 +78,7 @@ def test_auto_reset_boundaries_and_nonfinite_rows():
     terminal = code == 0  # world 0's terminal step: the stored successor is the new episode's
     assert terminal.any() and np.all(np.asarray(b.discount)[terminal] == 0.0)
     assert np.all(np.asarray(b.discount)[~terminal] == 1.0)
+    np.testing.assert_array_equal(np.asarray(b.absorbing), terminal)
     dropped = np.isin(code, [1, 2, 11])  # truncated, invalid, NaN reward: never trained on
     assert dropped.any() and np.all(np.asarray(b.weight)[dropped] == 0.0)
     assert np.all(np.asarray(b.weight)[~dropped] == 1.0)

@@ -1,0 +1,196 @@
+"""DAgger -> SAC fine-tuning against SAC from scratch at the same budget (the paper's Figure 3).
+
+    python benchmarks/sac_pipeline.py --preset gpu --out-dir runs/bench_sac
+    python benchmarks/sac_pipeline.py --preset cpu --out-dir /tmp/bench_sac \\
+        --dagger-set bc_episodes=4 dagger_episodes=4 n_worlds=4 --sac-set episodes=4 n_worlds=4
+
+Runs, in this process and with train.py's code path: DAgger (`out-dir/dagger_sac`), SAC
+fine-tuning from its policy into the same run directory (as `--phase dagger` then `--phase sac`
+with one `--run-dir`), and the baseline, SAC from scratch with the same config and episode budget
+(`out-dir/baseline`). Times each phase, evaluates the three policies with deterministic actions
+(one episode per world, no auto-reset) on the training pool and on `--unseen` held-out designs,
+and writes `sac_vs_baseline.png` (reward and success against episodes, both runs) and
+`summary.json` into `--out-dir`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.dagger_pipeline import teacher_factory  # noqa: E402
+from bricklax import dagger, designs, networks, sac  # noqa: E402
+from bricklax import env as E  # noqa: E402
+
+
+def make_evaluator(cfg, pool, n_worlds: int, seed: int):
+    """params -> rates of one deterministic episode per world on `pool` (one compile for any
+    params of this shape): success, strict success, collision, timeout, mean return."""
+    env = E.BrickEnv(pool, dataclasses.replace(cfg.env_config(), auto_reset=False))
+    module = networks.PolicyNetwork()
+    names = ("success", "strict_success", "collision", "timeout")
+
+    @jax.jit
+    def run(params):
+        state = E.reset_batch(env, jax.random.PRNGKey(seed), n_worlds)
+
+        def body(carry, _):
+            state, finished, ret, acc = carry
+            state = E.step_batch(env, state, networks.apply_policy(params, state.obs, module))
+            live = ~finished
+            ret = ret + jnp.where(live, state.reward, 0.0)
+            first = (state.done > 0) & live
+            acc = {k: acc[k] + jnp.sum(jnp.where(first, state.metrics[k], 0.0)) for k in acc}
+            return (state, finished | first, ret, acc), None
+
+        init = (
+            state,
+            jnp.zeros(n_worlds, bool),
+            jnp.zeros(n_worlds),
+            {k: jnp.zeros(()) for k in names},
+        )
+        (_, finished, ret, acc), _ = jax.lax.scan(body, init, None, length=cfg.max_steps)
+        return finished.sum(), ret.mean(), acc
+
+    def evaluate(params) -> dict:
+        n, ret, acc = run(params)
+        n = max(int(n), 1)
+        return {
+            "episodes": int(n),
+            "mean_return": float(ret),
+            **{f"{k}_rate": float(v) / n for k, v in acc.items()},
+        }
+
+    return evaluate
+
+
+def _overrides(pairs) -> dict:
+    out = {}
+    for pair in pairs or ():
+        key, _, value = pair.partition("=")
+        out[key] = json.loads(value)
+    return out
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def plot_comparison(runs: dict[str, Path], out: Path, dagger_episodes: float | None):
+    """Reward and success against SAC episodes, one line per run (the paper's Figure 3)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for label, run_dir in runs.items():
+        rows = _rows(run_dir / "metrics_sac.csv")
+        ep = [float(r["episodes"]) for r in rows]
+        for ax, key in zip(axes, ("mean_return", "success_rate"), strict=True):
+            ax.plot(ep, [float(r[key]) for r in rows], marker=".", label=label)
+    for ax, title in zip(
+        axes, ("mean episodic reward", "success rate (0.15 m / 7 deg)"), strict=True
+    ):
+        ax.set_xlabel("SAC episodes (all worlds)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    note = f" (after {dagger_episodes:.0f} DAgger episodes)" if dagger_episodes else ""
+    fig.suptitle(f"DAgger + SAC{note} against SAC from scratch, same budget")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="gpu", choices=sorted(sac.PRESETS))
+    p.add_argument("--out-dir", type=Path, default=Path("runs/bench_sac"))
+    p.add_argument("--dagger-set", nargs="*", metavar="KEY=VALUE", help="DaggerConfig fields")
+    p.add_argument("--sac-set", nargs="*", metavar="KEY=VALUE", help="SacConfig fields")
+    p.add_argument("--unseen", type=int, default=200, help="held-out designs to evaluate on")
+    p.add_argument("--eval-worlds", type=int, default=1024)
+    p.add_argument("--skip-baseline", action="store_true")
+    args = p.parse_args(argv)
+
+    dcfg = dagger.config_from_args(args.preset, _overrides(args.dagger_set))
+    scfg = sac.config_from_args(
+        args.preset, {"image_size": dcfg.image_size, **_overrides(args.sac_set)}
+    )
+    dev = jax.devices()[0]
+    log = lambda s: print(s, flush=True)  # noqa: E731
+    log(
+        f"device {dev.device_kind}, jax {jax.__version__}\n dagger {dagger.describe(dcfg)}\n"
+        f" sac {dagger.describe(scfg)}"
+    )
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    main_dir, base_dir = args.out_dir / "dagger_sac", args.out_dir / "baseline"
+    res = {
+        "device": dev.device_kind,
+        "jax": jax.__version__,
+        "dagger_config": vars(dcfg),
+        "sac_config": vars(scfg),
+        "phases": {},
+    }
+
+    def timed(name, fn):
+        t0 = time.perf_counter()
+        out = fn()
+        res["phases"][name] = {
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "episodes": out["episodes"],
+            "iterations": out["iterations"],
+        }
+        if "grad_steps" in out:
+            res["phases"][name]["grad_steps"] = out["grad_steps"]
+        log(f"== {name}: {res['phases'][name]}")
+        return out
+
+    d_out = timed("dagger", lambda: dagger.train(dcfg, teacher_factory, main_dir, log=log))
+    policies = {"dagger": d_out["params"]}
+    s_out = timed(
+        "sac_finetune", lambda: sac.train(scfg, main_dir, policy_params=d_out["params"], log=log)
+    )
+    policies["dagger_sac"] = s_out["params"]
+    runs = {"DAgger + SAC": main_dir}
+    if not args.skip_baseline:
+        b_out = timed("sac_baseline", lambda: sac.train(scfg, base_dir, log=log))
+        policies["sac_baseline"] = b_out["params"]
+        runs["SAC from scratch"] = base_dir
+    total = sum(v["wall_s"] for k, v in res["phases"].items() if k != "sac_baseline")
+    res["dagger_plus_sac_s"] = round(total, 1)
+
+    t0 = time.perf_counter()
+    pools = {
+        "train_pool": designs.training_pool(dcfg.designs_per_template, seed=dcfg.seed).designs,
+        "unseen": designs.unseen_split(
+            args.unseen, seed=dcfg.seed, n_train_per_template=dcfg.designs_per_template
+        ).designs,
+    }
+    res["eval"] = {}
+    for pool_name, pool in pools.items():
+        evaluate = make_evaluator(scfg, pool, args.eval_worlds, seed=1)
+        res["eval"][pool_name] = {name: evaluate(params) for name, params in policies.items()}
+        log(f"== eval {pool_name}: {json.dumps(res['eval'][pool_name])}")
+    res["eval_s"] = round(time.perf_counter() - t0, 1)
+    plot_comparison(runs, args.out_dir / "sac_vs_baseline.png", d_out["episodes"])
+    (args.out_dir / "summary.json").write_text(json.dumps(res, indent=1, default=str))
+    log(json.dumps({k: res[k] for k in ("phases", "dagger_plus_sac_s", "eval")}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
