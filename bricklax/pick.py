@@ -14,8 +14,10 @@ waypoints only, so MuJoCo, MJX and the PyBullet reference can all replay the sam
 
 Every move follows a quintic time scaling (zero speed and acceleration at both ends) whose
 duration is the slowest joint's at `speed_fraction` of its rated speed, and, on the straight
-moves, no less than `cartesian_speed` allows. Pile poses are solved by the expert's
-damped-least-squares IK (`TcpIK`), seeded at Q_POST_PICK so every solution is on its branch.
+moves, no less than `cartesian_speed` allows. Pile poses are solved by mink (the
+reference expert's IK: a tcp FrameTask under joint and speed limits), point by point along each
+straight move, seeded at Q_POST_PICK so every solution is on its branch. NumPy and MuJoCo
+only: no JAX, nothing to compile, and nothing imported from the expert above.
 
 `simulate_pick` plays a trajectory in MuJoCo C with the `grasp` weld off: the brick starts on
 the pile and only the finger pads' friction lifts it. The picked brick is a fifth one on top of
@@ -30,8 +32,6 @@ import dataclasses
 import weakref
 from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 
@@ -47,7 +47,7 @@ _PILE_CONTACT_BIT = 2  # contype/conaffinity bit shared only by the pile top and
 class PickConfig:
     """Heights, speeds and dwell times of the scripted pick."""
 
-    approach_height: float = 0.12  # m, tcp above the grasp pose before the descent
+    approach_height: float = 0.15  # m, tcp above the grasp pose before the descent
     retreat_height: float = 0.12  # m, straight up from the start pose (0: no retreat)
     speed_fraction: float = 0.8  # of the rated joint speeds
     cartesian_speed: float = 0.3  # m/s, peak tcp speed of the straight moves
@@ -99,30 +99,77 @@ def post_pick_tcp() -> np.ndarray:
 
 
 class _PickIK:
-    """The expert's TcpIK, jitted over a batch of tcp goals from one seed."""
+    """tcp IK for the pile poses with mink (a `FrameTask` on the tcp site, joint limits, rated
+    speeds per iteration; the finger joints held by a posture task), and tcp kinematics by
+    MuJoCo: NumPy only, so the pick needs no compile and sits below the expert."""
 
-    def __init__(self, mj_model: mujoco.MjModel):
-        from bricklax.expert.core import TcpIK  # floor 3: imported only when a pick is planned
+    def __init__(self, mj_model: mujoco.MjModel, max_iterations: int = 300):
+        import mink
 
-        self.ik = TcpIK(mj_model)
-        solve = lambda q, p, quat: self.ik.solve(None, q, p, quat)  # noqa: E731
-        self._solve = jax.jit(jax.vmap(solve, in_axes=(None, 0, 0)))
-        self._fk = jax.jit(lambda q: self.ik.chain.tcp(q)[:2])
+        self.mink, self.ids = mink, model.scene_ids(mj_model)
+        self.max_iterations = max_iterations
+        self.configuration = mink.Configuration(mj_model)
+        site = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_SITE, self.ids.tcp_site)
+        self.frame = mink.FrameTask(site, "site", position_cost=1.0, orientation_cost=1.0)
+        posture_cost = np.zeros(mj_model.nv)
+        posture_cost[mj_model.jnt_dofadr[self.ids.finger_joints]] = 1.0
+        self.posture = mink.PostureTask(mj_model, cost=posture_cost)
+        speeds = dict(zip(cell.JOINT_NAMES, cell.JOINT_MAX_SPEED, strict=True))
+        self.limits = [mink.ConfigurationLimit(mj_model), mink.VelocityLimit(mj_model, speeds)]
+        self.qpos0 = mj_model.key(model.POST_PICK_KEY).qpos.copy()
+        self.data = mujoco.MjData(mj_model)
+        self.mj_model = mj_model
 
-    def solve(self, q_seed, pos, quat):
-        pos = np.atleast_2d(pos)
-        quat = np.broadcast_to(quat, (len(pos), 4))
-        q, e_pos, e_ang = self._solve(
-            jnp.asarray(q_seed, jnp.float32),
-            jnp.asarray(pos, jnp.float32),
-            jnp.asarray(quat, jnp.float32),
+    def tcp(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """tcp position (3,) and quaternion (4,) at arm joints q."""
+        self.data.qpos[:] = self.qpos0
+        self.data.qpos[self.ids.arm_qpos] = q
+        mujoco.mj_kinematics(self.mj_model, self.data)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, self.data.site_xmat[self.ids.tcp_site])
+        return self.data.site_xpos[self.ids.tcp_site].copy(), quat
+
+    def solve_one(self, q_seed, pos, quat, dt: float = 0.04):
+        """Arm joints reaching the tcp goal from q_seed: (q, position and angle residual)."""
+        mink = self.mink
+        qpos = self.qpos0.copy()
+        qpos[self.ids.arm_qpos] = q_seed
+        self.configuration.update(qpos)
+        self.posture.set_target(qpos)
+        goal = mink.SE3.from_rotation_and_translation(
+            mink.SO3(np.asarray(quat, float)), np.asarray(pos, float)
         )
-        ok = np.asarray(self.ik.within_tolerance(e_pos, e_ang))
-        return np.asarray(q, float), ok, np.asarray(e_pos), np.asarray(e_ang)
+        self.frame.set_target(goal)
+        for _ in range(self.max_iterations):
+            err = self.frame.compute_error(self.configuration)
+            if np.linalg.norm(err[:3]) < 1e-7 and np.linalg.norm(err[3:]) < 1e-7:
+                break
+            vel = mink.solve_ik(
+                self.configuration,
+                [self.frame, self.posture],
+                dt,
+                "daqp",
+                damping=1e-9,
+                limits=self.limits,
+            )
+            self.configuration.integrate_inplace(vel, dt)
+        q = self.configuration.q[self.ids.arm_qpos].copy()
+        tcp_pos, tcp_quat = self.tcp(q)
+        rel = np.zeros(3)
+        mujoco.mju_subQuat(rel, np.asarray(quat, float), tcp_quat)
+        return q, float(np.linalg.norm(tcp_pos - pos)), float(np.linalg.norm(rel))
 
-    def tcp(self, q):
-        pos, rot = self._fk(jnp.asarray(q, jnp.float32))
-        return np.asarray(pos, float), np.asarray(rot, float)
+    def solve(self, q_seed, points, quat):
+        """Joints (n, 6) for tcp points (n, 3) at one orientation, each seeded by the one before
+        (the first by q_seed); ok (n,) where within 1 mm and 0.1 deg, and the residuals."""
+        q, out, e_pos, e_ang = np.asarray(q_seed, float), [], [], []
+        for point in np.atleast_2d(points):
+            q, dp, da = self.solve_one(q, point, quat)
+            out.append(q)
+            e_pos.append(dp)
+            e_ang.append(da)
+        e_pos, e_ang = np.array(e_pos), np.array(e_ang)
+        return np.array(out), (e_pos < 1e-3) & (e_ang < np.deg2rad(0.1)), e_pos, e_ang
 
 
 _IK_CACHE: weakref.WeakKeyDictionary[mujoco.MjModel, _PickIK] = weakref.WeakKeyDictionary()
@@ -130,7 +177,7 @@ _DEFAULT_MODEL: list[mujoco.MjModel] = []
 
 
 def _pick_ik(mj_model: mujoco.MjModel | None) -> _PickIK:
-    """One jitted IK per model (the scene's by default), so repeated picks compile once."""
+    """One IK per model (the scene's by default)."""
     if mj_model is None:
         if not _DEFAULT_MODEL:
             _DEFAULT_MODEL.append(model.load_model())
@@ -141,7 +188,7 @@ def _pick_ik(mj_model: mujoco.MjModel | None) -> _PickIK:
 
 
 def _vertical_line(ik: _PickIK, q_seed, start, stop, quat, n: int, what: str):
-    """Joint waypoints (n, 6) on the straight tcp line start -> stop, each solved from q_seed."""
+    """Joint waypoints (n, 6) on the straight tcp line start -> stop, solved from q_seed on."""
     points = np.linspace(start, stop, n)
     q, ok, e_pos, e_ang = ik.solve(q_seed, points, quat)
     if not ok.all():
@@ -200,10 +247,7 @@ def scripted_pick(
     moves = []  # (phase, joint targets (T, 6))
     q = q_start
     if cfg.retreat_height > 0:
-        start_pos, start_rot = ik.tcp(q_start)
-        from bricklax.rotations import matrix_to_quat
-
-        start_quat = np.asarray(matrix_to_quat(jnp.asarray(start_rot)), float)
+        start_pos, start_quat = ik.tcp(q_start)
         line = np.linspace(start_pos, start_pos + [0.0, 0.0, cfg.retreat_height], n)
         q_line, ok, _, _ = ik.solve(q_start, line, start_quat)
         if ok.all():  # a start the IK cannot hold its pose from skips the retreat
@@ -257,6 +301,12 @@ def scripted_pick(
     return PickTrajectory(
         q_all, grip.astype(float), phase.astype(np.int32), q_start, cfg.control_dt, grasp, top
     )
+
+
+def tcp_path(q, mj_model: mujoco.MjModel | None = None) -> np.ndarray:
+    """tcp positions (T, 3) of joint configurations (T, 6)."""
+    ik = _pick_ik(mj_model)
+    return np.stack([ik.tcp(qi)[0] for qi in np.atleast_2d(q)])
 
 
 # --- MuJoCo C simulation -----------------------------------------------------------------

@@ -92,7 +92,7 @@ VIEWS = {
         width=160,
     ),
     # 3/4 view from the front right: arm, pile (behind, at -y) and the wall all in frame
-    "oblique": View(eye=(2.3, -2.0, 1.7), target=(0.45, -0.2, 0.5), fovy_deg=48.0),
+    "oblique": View(eye=(2.3, -2.0, 1.7), target=(0.4, -0.15, 0.55), fovy_deg=38.0),
     # close-up of the pile, for the scripted pick
     "pile": View(eye=(1.3, -2.1, 1.1), target=(0.0, -0.9, 0.35), fovy_deg=40.0),
 }

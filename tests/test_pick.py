@@ -38,6 +38,10 @@ def test_joint_speeds_within_limits(q_start):
     assert np.all(_speeds(traj) <= cell.JOINT_MAX_SPEED * config.speed_fraction + 1e-9)
     assert np.all((traj.q >= cell.JOINT_LOWER) & (traj.q <= cell.JOINT_UPPER))
     np.testing.assert_array_equal(traj.q[-1], cell.Q_POST_PICK)
+    # near the pile the open fingers (pads 18 mm below the tcp) pass well above its top brick
+    tcp = pick.tcp_path(traj.q[traj.phase_slice("transfer")])
+    near = np.linalg.norm(tcp[:, :2] - cell.PILE_POSITION[:2], axis=1) < 0.25
+    assert tcp[near, 2].min() > traj.grasp_pos[2] + cell.BRICK_HALF[2] + 0.05
 
 
 def test_descent_and_lift_are_vertical_over_the_pile(picked):
