@@ -58,6 +58,7 @@ class DaggerConfig:
     designs_per_template: int = 100
     seed: int = 0
     checkpoint_every_s: float = 180.0
+    wall_contacts: str = "physics"  # EnvConfig.wall_contacts ("analytic": cheaper steps)
 
     def __post_init__(self):
         positive = ("n_worlds", "chunk_steps", "updates_per_chunk", "batch_size",
@@ -73,6 +74,10 @@ class DaggerConfig:
             raise ValueError(f"dagger.beta_start = {self.beta_start} is outside [0, 1]")
         if self.learning_rate <= 0:
             raise ValueError(f"dagger.learning_rate = {self.learning_rate} must be positive")
+        if self.wall_contacts not in ("physics", "analytic"):
+            raise ValueError(
+                f"dagger.wall_contacts = {self.wall_contacts!r}: choose 'physics' or 'analytic'"
+            )
         if self.dataset_capacity < self.n_worlds:
             raise ValueError("dagger.dataset_capacity must hold at least one step of all worlds")
 
@@ -83,7 +88,8 @@ class DaggerConfig:
 
     def env_config(self) -> E.EnvConfig:
         return E.EnvConfig(
-            image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps
+            image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps,
+            wall_contacts=self.wall_contacts,
         )
 
 
@@ -95,7 +101,7 @@ PRESETS = {
     # the paper's 1000 + 700 episodes over thousands of worlds on one GPU
     "gpu": DaggerConfig(n_worlds=1024, image_size=64, bc_episodes=1000, dagger_episodes=700,
                         chunk_steps=50, updates_per_chunk=512, batch_size=512,
-                        dataset_capacity=262_144),
+                        dataset_capacity=262_144, wall_contacts="analytic"),
 }
 
 
