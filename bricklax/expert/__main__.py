@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import designs, pick, video
+from bricklax import cell, designs, pick, video
 from bricklax import env as envlib
 from bricklax.expert.core import BatchedExpert, ExpertConfig
 
@@ -125,8 +125,8 @@ def demo(
     (MuJoCo C, friction grasp, weld off), then the expert's placement in the env (one world,
     no auto-reset, settling on) on the wall of the poses where bricks 0..k-1 settled.
     Frames every `every` control steps; returns the per-brick reports and the video path."""
-    if not 1 <= n_bricks <= designs.cell.N_WALL_BRICKS:
-        raise ValueError(f"n_bricks = {n_bricks} is outside [1, {designs.cell.N_WALL_BRICKS}]")
+    if not 1 <= n_bricks <= cell.N_WALL_BRICKS:
+        raise ValueError(f"n_bricks = {n_bricks} is outside [1, {cell.N_WALL_BRICKS}]")
     if every < 1:
         raise ValueError(f"every = {every} must be >= 1")
     config = envlib.EnvConfig(
@@ -151,7 +151,7 @@ def demo(
     pick_config = pick.PickConfig(control_dt=env.control_dt)
 
     wall_pos, wall_quat = (np.asarray(a, np.float32) for a in designs.brick_targets(design))
-    q_start = designs.cell.Q_HOME
+    q_start = cell.Q_HOME
     frames, reports = [], []
     key = jax.random.PRNGKey(seed)
     t_start = time.time()
@@ -260,6 +260,10 @@ def main(argv=None) -> int:
             parser.error(
                 f"--design-index {args.design_index}: {args.designs} holds {len(walls)} designs"
             )
+        if not 1 <= args.bricks <= cell.N_WALL_BRICKS:
+            parser.error(f"--bricks {args.bricks}: a wall has 1 to {cell.N_WALL_BRICKS} bricks")
+        if args.every < 1 or args.size < 8:
+            parser.error("--every must be >= 1 and --size >= 8")
         if Path(args.out).suffix.lower() == ".mp4" and not video.mp4_available():
             parser.error(
                 "--out .mp4 needs imageio and imageio-ffmpeg (not installed); "
