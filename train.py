@@ -93,7 +93,7 @@ def run_dagger(args) -> int:
 def run_sac(args) -> int:
     import jax
 
-    from bricklax import dagger, sac
+    from bricklax import checkpoint, dagger, sac
 
     overrides = {k: getattr(args, k) for k in ("n_worlds", "episodes", "image_size", "seed")}
     policy = None
@@ -111,6 +111,10 @@ def run_sac(args) -> int:
                 f"{meta['image_size']} px in {source}"
             )
         overrides["image_size"] = meta["image_size"]
+        dagger_cfg = source / "dagger_config.json"
+        if dagger_cfg.exists():  # fine-tune on the DAgger run's training pool and time limit
+            d = checkpoint.load_json(dagger_cfg)
+            overrides.update({k: d[k] for k in ("designs_per_template", "max_steps") if k in d})
     cfg = sac.config_from_args(args.preset, overrides)
     print(f"[sac] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}", flush=True)
     out = sac.train(

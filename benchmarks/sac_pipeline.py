@@ -97,7 +97,7 @@ def plot_comparison(runs: dict[str, Path], out: Path, dagger_episodes: float | N
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
     for label, run_dir in runs.items():
-        rows = _rows(run_dir / "metrics_sac.csv")
+        rows = sac.episode_rows(_rows(run_dir / "metrics_sac.csv"))
         ep = [float(r["episodes"]) for r in rows]
         for ax, key in zip(axes, ("mean_return", "success_rate"), strict=True):
             ax.plot(ep, [float(r[key]) for r in rows], marker=".", label=label)

@@ -50,6 +50,7 @@ from bricklax import env as E
 
 METRIC_FIELDS = (
     "episodes",
+    "new_episodes",
     "phase",
     "mean_return",
     "success_rate",
@@ -519,13 +520,15 @@ def train(
         dt = time.perf_counter() - t0
         it += 1
         rates = stats.rates()
-        episodes += rates["episodes"]
+        new_episodes = rates["episodes"]
+        episodes += new_episodes
         grad_steps = int(ts.learner.grad_steps)
         phase = "warmup" if grad_steps - cfg.updates_per_chunk < int(warmup) else "sac"
         row = {
             **rates,
             **m,
             "episodes": episodes,
+            "new_episodes": new_episodes,
             "phase": phase,
             "grad_steps": grad_steps,
             "replay_size": int(ts.buffer.size) * cfg.n_worlds,
@@ -591,6 +594,11 @@ def load_policy(run_dir: Path):
     return tree["params"], meta
 
 
+def episode_rows(rows) -> list[dict]:
+    """The metrics rows of iterations in which episodes ended (their return and success exist)."""
+    return [r for r in rows if float(r.get("new_episodes", 1)) > 0]
+
+
 def plot_learning_curve(rows, out: Path, title: str, cfg: SacConfig):
     import matplotlib
 
@@ -599,7 +607,7 @@ def plot_learning_curve(rows, out: Path, title: str, cfg: SacConfig):
 
     if not rows:
         return
-    ep = [float(r["episodes"]) for r in rows]
+    ended = episode_rows(rows)
     keys = (
         ("mean_return", "mean episodic reward"),
         ("success_rate", "success rate"),
@@ -608,7 +616,8 @@ def plot_learning_curve(rows, out: Path, title: str, cfg: SacConfig):
     )
     fig, axes = plt.subplots(1, len(keys), figsize=(16, 3.6))
     for ax, (key, label) in zip(axes, keys, strict=True):
-        ax.plot(ep, [float(r[key]) for r in rows], marker=".")
+        shown = ended if key in ("mean_return", "success_rate") else rows
+        ax.plot([float(r["episodes"]) for r in shown], [float(r[key]) for r in shown], marker=".")
         ax.set_xlabel("episodes")
         ax.set_title(label)
         ax.grid(alpha=0.3)

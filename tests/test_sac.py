@@ -146,11 +146,12 @@ def test_config_validation_and_presets():
 
 # ----- end to end on the CPU: a tiny DAgger run, SAC fine-tuning from it, the baseline ---------
 
-# the DAgger config of tests/test_dagger.py (its compiled iteration is then in the cache)
+# the shapes of tests/test_dagger.py's config (its compiled iteration is then in the cache), one
+# round of episodes per phase
 DCFG = dagger.DaggerConfig(
     n_worlds=4,
     image_size=16,
-    bc_episodes=6,
+    bc_episodes=4,
     dagger_episodes=4,
     chunk_steps=20,
     updates_per_chunk=48,
