@@ -101,6 +101,7 @@ class BrickReport:
     place_steps: int
     success: bool
     strict_success: bool
+    settled_success: bool  # still within the paper's tolerance after release and settling
     collision: bool
     timeout: bool
     position_error_mm: float  # at the success step (or the end)
@@ -192,6 +193,7 @@ def demo(
             place_steps=t,
             success=m["success"] > 0,
             strict_success=m["strict_success"] > 0,
+            settled_success=m["settled_success"] > 0,
             collision=m["collision"] > 0,
             timeout=m["timeout"] > 0 or not finished,
             position_error_mm=1e3 * m["position_error"],
@@ -200,10 +202,12 @@ def demo(
             settled_angle_error_deg=m["settled_angle_error_deg"],
         )
         reports.append(report)
+        moved_off = report.success and not report.settled_success
         log(
             f"brick {k:2d}: pick {traj.steps} steps (hand-over {report.pick_error_mm:.2f} mm), "
             f"place {t} steps: {'success' if report.success else 'FAILED'}"
             f"{' (strict)' if report.strict_success else ''}"
+            f"{' but moved off after release' if moved_off else ''}"
             f"{' collision' if report.collision else ''}{' timeout' if report.timeout else ''}"
             f"; error {report.position_error_mm:.2f} mm {report.angle_error_deg:.2f} deg, settled"
             f" {report.settled_position_error_mm:.2f} mm {report.settled_angle_error_deg:.2f} deg"
@@ -212,7 +216,9 @@ def demo(
     path = video.write_video(frames, out, fps=1.0 / (env.control_dt * every))
     log(
         f"{len(frames)} frames ({cam.height} x {cam.width}, {view} view) -> {path}; "
-        f"{sum(r.success for r in reports)}/{n_bricks} placed, {time.time() - t_start:.0f} s"
+        f"{sum(r.success for r in reports)}/{n_bricks} placed "
+        f"({sum(r.settled_success for r in reports)} still in tolerance after settling), "
+        f"{time.time() - t_start:.0f} s"
     )
     return reports, path
 
