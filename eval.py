@@ -153,7 +153,10 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    args = parse_args(argv)
+    try:
+        args = parse_args(argv)
+    except SystemExit as exc:  # bad flags (one line printed) or --help
+        return int(exc.code or 0)
     from bricklax.checkpoint import CheckpointError
 
     try:

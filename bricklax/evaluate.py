@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bricklax import cell, checkpoint, designs, model, networks, render, reward, rollout
+from bricklax import cell, checkpoint, designs, model, networks, render, reward, rollout, video
 from bricklax import env as E
 from bricklax.expert import BatchedExpert
 
@@ -362,7 +362,11 @@ class Episodes(NamedTuple):
 
 
 def _episode_rows(out, take: np.ndarray) -> dict[str, np.ndarray]:
-    return {k: np.asarray(out.metrics[k], np.float64)[take] for k in EPISODE_FIELDS}
+    rows = {k: np.asarray(out.metrics[k], np.float64)[take] for k in EPISODE_FIELDS}
+    # the env reads the strict test at the episode's last step even when it timed out (brick
+    # within 10 mm / 2 deg but still moving): strict success is a success first
+    rows["strict_success"] = rows["strict_success"] * rows["success"]
+    return rows
 
 
 def _trajectory(out, j: int) -> np.ndarray:
@@ -819,39 +823,31 @@ def load_report(path: str | Path) -> dict:
 
 # --- Pictures --------------------------------------------------------------------------------
 _HIGHLIGHT = (0.95, 0.8, 0.15)  # the episode's brick
+_SKY = (0.62, 0.74, 0.86)
 _HIDDEN = np.array([0.0, 0.0, -50.0])  # unplaced wall bricks: far below the floor
 
 
-def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """Camera-to-world rotation (columns: camera x right, y up, z backwards) of a camera at
-    `eye` looking at `target` (MuJoCo cameras look along -z)."""
-    z = np.asarray(eye, float) - np.asarray(target, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(up, z)
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(z, x), z], axis=1)
-
-
 def wall_camera(wall_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """An oblique view of a wall from outside the cell, the robot behind it."""
-    centre = wall_pos.mean(axis=0) + np.array([0.0, 0.0, 0.12])
+    """(position, camera-to-world rotation) of an oblique view of a wall from outside the cell,
+    the robot behind it (a `video.View` per wall; its pose is traced, so one compile serves all)."""
+    centre = wall_pos.mean(axis=0) + np.array([0.0, 0.0, 0.1])
     out = np.array([centre[0], centre[1], 0.0])
     out /= max(np.linalg.norm(out), 1e-6)
     side = np.array([-out[1], out[0], 0.0])
-    eye = centre + 1.2 * out - 0.7 * side + np.array([0.0, 0.0, 0.9])
-    return eye, look_at(eye, centre)
+    eye = centre + 1.4 * out - 0.7 * side + np.array([0.0, 0.0, 1.0])
+    return video.View(eye=tuple(eye), target=tuple(centre)).pose()
 
 
 class SceneRenderer:
     """RGB images of scene states (qpos + wall poses) from any viewpoint: MuJoCo kinematics on
     the host, the env's JAX ray caster for the pixels (jitted over a fixed batch of frames)."""
 
-    def __init__(self, size: int, fovy_deg: float = 50.0, batch: int = 8):
+    def __init__(self, size: int, fovy_deg: float = 55.0, batch: int = 8):
         self.model = model.load_model()
         self.data = mujoco.MjData(self.model)
         self.ids = model.scene_ids(self.model)
         self.key = self.model.key(model.POST_PICK_KEY).id
-        scene = render.build_render_scene(self.model)
+        scene = video.video_scene(self.model)
         held = list(np.asarray(scene.geom_ids)).index(self.ids.brick_held_geom)
         scene = scene._replace(rgb=scene.rgb.at[held].set(jnp.asarray(_HIGHLIGHT)))
         rays = render.camera_rays(size, size, fovy_deg)
@@ -888,6 +884,8 @@ class SceneRenderer:
             n = len(part)
             args = [_pad(a.astype(np.float32), self.batch) for a in args]
             rgb = np.asarray(self._render(*args))[:n]
+            sky = np.all(rgb <= 0.0, axis=-1, keepdims=True)  # no geom hit: above the horizon
+            rgb = np.where(sky, np.asarray(_SKY, np.float32), rgb)
             out.append(np.round(np.clip(rgb, 0, 1) * 255).astype(np.uint8))
         return np.concatenate(out) if out else np.zeros((0, 1, 1, 3), np.uint8)
 
@@ -949,20 +947,6 @@ def video_frames(ev: Evaluation, n: int, stride: int = 1) -> list[tuple[str, lis
             frames += [(q, wall_pos[d], wall_quat[d], k, eye, rot) for q in ep.traj[e][::stride]]
         videos.append((name, frames))
     return videos
-
-
-def save_gif(path: Path, images: np.ndarray, frame_ms: float) -> None:
-    from PIL import Image
-
-    pil = [Image.fromarray(im) for im in images]
-    pil[0].save(path, save_all=True, append_images=pil[1:], duration=int(frame_ms), loop=0)
-
-
-def save_strip(path: Path, images: np.ndarray, n: int = 8) -> None:
-    from PIL import Image
-
-    pick = np.linspace(0, len(images) - 1, min(n, len(images))).round().astype(int)
-    Image.fromarray(np.concatenate(list(images[pick]), axis=1)).save(path)
 
 
 def plot_report(ev: Evaluation, out: Path) -> None:
@@ -1076,8 +1060,8 @@ def write_outputs(ev: Evaluation, cfg: EvalConfig, out: Path, log=print) -> list
         images = renderer.render(frames)
         gif, strip = Path(f"{stem}_{name}.gif"), Path(f"{stem}_{name}.png")
         frame_ms = 1e3 * 0.005 * 8 * (2 if cfg.full_wall else 1)
-        save_gif(gif, images, frame_ms)
-        save_strip(strip, images)
+        video.write_gif(images, gif, fps=1e3 / frame_ms)
+        video.write_strip(images, strip, ncols=8, max_frames=16)
         written += [gif, strip]
         log(f"[eval] video {gif} ({len(images)} frames)")
     return written

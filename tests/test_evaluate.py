@@ -1,0 +1,232 @@
+"""eval.py and bricklax.evaluate on the CPU: a handful of episodes through one compiled program.
+
+Every MJX run here has the same shape (WORLDS worlds, IMAGE px, the same EnvConfig), so the
+episode loop compiles once per session (the policy is chosen inside it) and later runs hit the
+persistent compilation cache.
+"""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+import eval as eval_cli
+from bricklax import checkpoint, dagger, designs, networks
+from bricklax import evaluate as ev
+
+IMAGE = 16
+N_DESIGNS = 2  # one linear, one curvilinear
+PER_DESIGN = 2
+WORLDS = N_DESIGNS * PER_DESIGN
+BASE = ev.EvalConfig(
+    n_designs=N_DESIGNS,
+    episodes_per_design=PER_DESIGN,
+    worlds=WORLDS,
+    image_size=IMAGE,
+    seed=3,
+    snapshots=2,
+    snapshot_size=32,
+)
+FLAGS = [
+    "--unseen",
+    str(N_DESIGNS),
+    "--episodes-per-design",
+    str(PER_DESIGN),
+    "--worlds",
+    str(WORLDS),
+    "--image-size",
+    str(IMAGE),
+    "--seed",
+    "3",
+    "--snapshots",
+    "2",
+    "--snapshot-size",
+    "32",
+]
+
+
+def _evaluate(policy, **changes):
+    cfg = ev.dataclasses.replace(BASE, policy=policy.source, **changes)
+    return ev.evaluate(cfg, policy, ev.eval_designs(cfg))
+
+
+def _assert_report_keys(report, full_wall=False):
+    expected = set(ev.REPORT_KEYS) | (set(ev.FULL_WALL_KEYS) if full_wall else set())
+    assert set(report) == expected
+    for block in report["per_template"].values():
+        assert set(ev.METRIC_KEYS) <= set(block)
+    for key in ("position_error_m", "orientation_error_deg"):
+        assert set(report[key]) == {"median", "p90"}
+    json.dumps(report)  # JSON-ready
+
+
+@pytest.fixture(scope="module")
+def expert_eval():
+    return _evaluate(ev.Policy("expert"))
+
+
+def test_episode_cases_every_brick_or_a_fixed_sample():
+    d, b = ev.episode_cases(3, 18, seed=0)
+    assert np.array_equal(d, np.repeat(np.arange(3), 18))
+    assert np.array_equal(b, np.tile(np.arange(18), 3))
+    d, b = ev.episode_cases(3, 4, seed=5)
+    d2, b2 = ev.episode_cases(3, 4, seed=5)
+    assert np.array_equal(b, b2) and len(b) == 12
+    for k in range(3):
+        bricks = b[d == k]
+        assert len(set(bricks)) == 4 and np.all(np.diff(bricks) > 0)
+
+
+def test_unseen_designs_alternate_templates_and_exclude_training():
+    cfg = ev.EvalConfig(n_designs=6, train_designs_per_template=10)
+    found = ev.eval_designs(cfg)
+    assert [d.template for d in found] == ["linear", "curvilinear"] * 3
+    train = designs.training_pool(10, seed=0).designs
+    assert not {tuple(d.params) for d in found} & {tuple(t.params) for t in train}
+
+
+def test_expert_places_every_brick(expert_eval):
+    r = expert_eval.report
+    print(ev.format_report(r))
+    _assert_report_keys(r)
+    assert r["n_designs"] == N_DESIGNS and r["n_episodes"] == WORLDS
+    assert r["success_rate"] == 1.0
+    assert r["success_rate_strict"] >= 0.75
+    assert r["settled_success_rate"] >= 0.75
+    assert r["collision_rate"] == 0.0
+    assert r["position_error_m"]["p90"] < 0.01
+    for t in designs.TEMPLATES:
+        assert r["per_template"][t]["n_episodes"] == PER_DESIGN
+
+
+def test_random_policy_scores_zero():
+    r = _evaluate(ev.Policy("random")).report
+    print(ev.format_report(r))
+    _assert_report_keys(r)
+    assert r["success_rate"] == 0.0 and r["settled_success_rate"] == 0.0
+
+
+def test_cli_expert_same_seed_same_report_and_its_pictures(expert_eval, tmp_path, capsys):
+    out = tmp_path / "expert.json"
+    assert eval_cli.main([*FLAGS, "--policy", "expert", "--out", str(out), "--video", "1"]) == 0
+    saved = json.loads(out.read_text())
+    again = dict(expert_eval.report)
+    saved.pop("wall_clock_s"), again.pop("wall_clock_s")
+    assert saved == json.loads(json.dumps(again))  # the same seed gives the same report
+    for suffix in ("_errors.png", "_snapshots.png"):
+        assert (tmp_path / f"expert{suffix}").stat().st_size > 10_000
+    assert json.loads((tmp_path / "expert_config.json").read_text())["policy"] == "expert"
+    gifs = list(tmp_path.glob("expert_wall*.gif"))
+    assert len(gifs) == 1 and gifs[0].with_suffix(".png").exists()
+    text = capsys.readouterr().out
+    assert "success (0.15 m, 7 deg)" in text
+    # --compare reads saved reports (files or run dirs)
+    capsys.readouterr()
+    assert eval_cli.main(["--compare", str(out), str(out)]) == 0
+    assert "linear success" in capsys.readouterr().out
+
+
+def _tiny_trained_checkpoint(run_dir):
+    """A few behaviour-cloning steps on a made-up batch, saved as DAgger saves its policy."""
+    import optax
+
+    params = networks.init_policy(jax.random.PRNGKey(0), (IMAGE, IMAGE, 4))
+    rng = np.random.default_rng(0)
+    obs = {
+        "image": rng.integers(0, 255, (8, IMAGE, IMAGE, 4), dtype=np.uint8),
+        "state": rng.uniform(-1, 1, (8, 17)).astype(np.float32),
+    }
+    label = rng.uniform(-1, 1, (8, 6)).astype(np.float32)
+    tx = optax.adam(1e-3)
+    opt = tx.init(params)
+    module = networks.PolicyNetwork()
+    for _ in range(3):
+        grads = jax.grad(dagger.bc_loss)(params, module, obs, label)
+        updates, opt = tx.update(grads, opt, params)
+        params = optax.apply_updates(params, updates)
+    cfg = dagger.DaggerConfig(image_size=IMAGE)
+    dagger.save_policy(run_dir, params, cfg)
+    checkpoint.save_json(run_dir / "dagger_config.json", ev.dataclasses.asdict(cfg))
+    return params
+
+
+def test_cli_tiny_trained_checkpoint_every_key(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    _tiny_trained_checkpoint(run_dir)
+    assert eval_cli.main([*FLAGS, "--checkpoint", str(run_dir)]) == 0
+    report = json.loads((run_dir / "eval" / "report.json").read_text())  # the default place
+    _assert_report_keys(report)
+    assert report["policy"] == "trained (dagger)"
+    assert report["checkpoint"].endswith("policy_dagger")
+    assert report["n_episodes"] == WORLDS and 0.0 <= report["success_rate"] <= 1.0
+    assert (run_dir / "eval" / "report_snapshots.png").exists()
+    assert "policy trained (dagger)" in capsys.readouterr().out
+
+
+def test_policy_directory_prefers_sac(tmp_path):
+    for name in ("policy_dagger", "policy_sac"):
+        (tmp_path / name / "0").mkdir(parents=True)
+    assert ev.find_policy_dir(tmp_path).name == "policy_sac"
+    assert ev.find_policy_dir(tmp_path / "policy_dagger").name == "policy_dagger"
+
+
+def _one_line_error(capsys, argv):
+    code = eval_cli.main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    return err
+
+
+def test_bad_designs_and_missing_checkpoint_exit_2_with_one_line(tmp_path, capsys):
+    good = {
+        "template": "linear",
+        "start": 0.8,
+        "angle": 0.0,
+        "spacing": 0.02,
+        "amplitude": 0.0,
+        "wave": 0.0,
+    }
+    cases = {
+        "broken.json": ("[{", "not valid JSON"),
+        "zigzag.json": (json.dumps([{**good, "template": "zigzag"}]), "zigzag"),
+        "far.json": (json.dumps([{**good, "start": 3.0}]), "design.start = 3.0"),
+        "missing.json": (
+            json.dumps([{k: v for k, v in good.items() if k != "spacing"}]),
+            "spacing",
+        ),
+        "empty.json": ("[]", "holds no designs"),
+    }
+    for name, (text, expected) in cases.items():
+        (tmp_path / name).write_text(text)
+        err = _one_line_error(capsys, ["--policy", "expert", "--designs", str(tmp_path / name)])
+        assert expected in err and name in err, err
+    err = _one_line_error(capsys, ["--policy", "expert", "--designs", str(tmp_path / "no.json")])
+    assert "does not exist" in err
+    err = _one_line_error(capsys, ["--checkpoint", str(tmp_path / "nothing")])
+    assert "python train.py --phase dagger --run-dir" in err
+    err = _one_line_error(capsys, ["--episodes-per-design", "19", "--policy", "expert"])
+    assert "episodes_per_design" in err
+    err = _one_line_error(capsys, ["--compare", str(tmp_path), str(tmp_path)])
+    assert "no report" in err
+    err = _one_line_error(capsys, ["--policy", "nope"])
+    assert "invalid choice" in err
+
+
+def test_pybullet_backend_expert_smoke():
+    cfg = ev.EvalConfig(
+        policy="expert",
+        backend="pybullet",
+        n_designs=2,
+        episodes_per_design=1,
+        image_size=IMAGE,
+        seed=1,
+        snapshots=0,
+    )
+    result = ev.evaluate(cfg, ev.Policy("expert"), ev.eval_designs(cfg))
+    r = result.report
+    print(ev.format_report(r))
+    _assert_report_keys(r)
+    assert r["n_episodes"] == 2 and r["success_rate"] == 1.0
+    assert r["settled_success_rate"] is None  # the reference does not release and settle
+    assert r["device"].startswith("PyBullet")
