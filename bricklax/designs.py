@@ -16,9 +16,13 @@ Geometry (world frame of `bricklax.cell`: robot base at the origin, z up, +x ahe
   so `wave` is the number of sine periods over the nominal wall span L0.
 * Bricks are laid along P by ARC LENGTH with pitch p = 0.230 m + spacing (`spacing` is the gap
   between neighbouring end faces along the curve). Course c brick i is centred at signed arc
-  length s = (i - (N - 1) / 2) p + (p / 2 if c is odd) from the anchor (running bond), at height
+  length s = (i - (N - 1) / 2) p + (p / 4 if c is odd) from the anchor (quarter bond), at height
   z = 0.0295 + 0.059 c, its long axis along the curve tangent (yaw only). Order: course by
-  course, i ascending; N = cell.BRICKS_PER_COURSE, cell.COURSES courses.
+  course, i ascending; N = cell.BRICKS_PER_COURSE, cell.COURSES courses. Why a quarter and not
+  a half pitch: with whole bricks only, a half-pitch (running) bond leaves the end brick of
+  every other course with its centre p / 2 - 0.115 m = spacing / 2 past the end of the course
+  below, and it tips over when released (seen in the expert demo); a quarter pitch keeps every
+  centre over the brick below while the joints still stagger.
 
 Ranges (`RANGES`): start [0.75, 0.95] m, angle [-25, 25] deg, spacing [0.012, 0.030] m;
 curvilinear amplitude [0.03, 0.12] m and wave [0.25, 0.60]; linear walls have amplitude = 0 and
@@ -179,7 +183,7 @@ def brick_arc_lengths(spacing, xp=np):
     pitch = cell.BRICK_SIZE[0] + spacing
     i = xp.tile(xp.arange(n), courses)
     c = xp.repeat(xp.arange(courses), n)
-    return (i - (n - 1) / 2.0) * pitch + (c % 2) * (pitch / 2.0)
+    return (i - (n - 1) / 2.0) * pitch + (c % 2) * (pitch / 4.0)
 
 
 def brick_layout(params, xp=np):

@@ -181,7 +181,7 @@ def test_curvilinear_walls_follow_the_sine_by_arc_length():
         arc = np.array([quad(speed, 0.0, x, epsabs=1e-12)[0] for x in u])
         pitch = cell.BRICK_SIZE[0] + design.spacing
         expected = (np.tile(np.arange(N), C) - (N - 1) / 2) * pitch
-        expected += np.repeat(np.arange(C) % 2, N) * pitch / 2
+        expected += np.repeat(np.arange(C) % 2, N) * pitch / 4
         np.testing.assert_allclose(arc, expected, atol=1e-6)
         tangent = d[None] + (design.amplitude * k * np.cos(k * u))[:, None] * n[None]
         yaw = 2 * np.arctan2(quat[:, 3], quat[:, 0])
@@ -190,7 +190,7 @@ def test_curvilinear_walls_follow_the_sine_by_arc_length():
         assert np.all(quat[:, 1:3] == 0.0)  # yaw only
 
 
-def test_courses_stack_59_mm_apart_with_half_pitch_offset():
+def test_courses_stack_59_mm_apart_with_quarter_pitch_offset():
     design = D.Design("linear", 0.8, 10.0, 0.02)
     pos, _ = D.brick_targets(design)
     z = pos[:, 2].reshape(C, N)
@@ -198,7 +198,7 @@ def test_courses_stack_59_mm_apart_with_half_pitch_offset():
     anchor, d, _ = frame(design)
     u = ((pos[:, :2] - anchor) @ d).reshape(C, N)
     pitch = 0.230 + design.spacing
-    np.testing.assert_allclose(u[1] - u[0], pitch / 2, atol=1e-12)
+    np.testing.assert_allclose(u[1] - u[0], pitch / 4, atol=1e-12)
     np.testing.assert_allclose(u[2], u[0], atol=1e-12)
     np.testing.assert_allclose(np.diff(u, axis=1), pitch, atol=1e-12)
 
@@ -387,3 +387,13 @@ def test_cli_bad_input_exits_nonzero_with_one_line(tmp_path, case):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and expected in lines[0], done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_every_upper_brick_has_its_centre_over_the_course_below():
+    """Statics of the bond: a released brick whose centre is not over a brick below tips."""
+    half = 0.5 * cell.BRICK_SIZE[0]
+    for design in corner_designs():
+        s = D.brick_arc_lengths(design.spacing).reshape(C, N)
+        for c in range(1, C):
+            over = np.abs(s[c][:, None] - s[c - 1][None, :]) < half - 0.02  # 2 cm margin
+            assert over.any(axis=1).all(), (design, c)
