@@ -230,3 +230,16 @@ def test_pybullet_backend_expert_smoke():
     assert r["n_episodes"] == 2 and r["success_rate"] == 1.0
     assert r["settled_success_rate"] is None  # the reference does not release and settle
     assert r["device"].startswith("PyBullet")
+
+
+def test_full_wall_stops_each_wall_at_its_first_failure():
+    # 4 walls in one chunk of WORLDS worlds (the compiled shape above); random fails brick 0
+    result = _evaluate(ev.Policy("random"), n_designs=WORLDS, full_wall=True, snapshots=0)
+    r = result.report
+    _assert_report_keys(r, full_wall=True)
+    assert r["n_episodes"] == WORLDS and r["n_designs"] == WORLDS  # one brick tried per wall
+    assert r["walls_completed_rate"] == 0.0
+    assert r["bricks_placed_per_wall"]["per_wall"] == [0] * WORLDS
+    assert set(result.episodes.brick) == {0}
+    for t in designs.TEMPLATES:
+        assert r["per_template"][t]["bricks_placed_per_wall"]["mean"] == 0.0
