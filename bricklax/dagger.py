@@ -319,12 +319,11 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
             save_state(ckpt, ts, it, episodes, cfg)
             last_ckpt = time.perf_counter()
         if stop_after is not None and it >= stop_after:
-            ckpt.close()
-            return {"iterations": it, "episodes": episodes, "params": ts.params,
-                    "wall_s": time.perf_counter() - t_start}
-    save_state(ckpt, ts, it, episodes, cfg)
-    save_policy(run_dir, ts.params, cfg)
-    plot_learning_curve(metrics.rows, run_dir / "learning_curve.png", "DAgger")
+            break
+    else:  # the schedule ran to its end: final checkpoint, policy and curve
+        save_state(ckpt, ts, it, episodes, cfg)
+        save_policy(run_dir, ts.params, cfg)
+        plot_learning_curve(metrics.rows, run_dir / "learning_curve.png", "DAgger")
     ckpt.close()
     return {"iterations": it, "episodes": episodes, "params": ts.params,
             "wall_s": time.perf_counter() - t_start}

@@ -247,6 +247,7 @@ class BrickEnv(Env):
             "episode_steps": steps.astype(jnp.float32),
             "brick_index": info["brick_index"].astype(jnp.float32),
         }
+        assert tuple(metrics) == METRIC_NAMES  # trace-time check: reset and step agree
         info = {
             **info,
             "steps": steps,
@@ -410,13 +411,15 @@ def _parked_positions() -> np.ndarray:
     return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
 
 
+METRIC_NAMES = (
+    "success", "strict_success", "settled_success", "settled_strict_success", "collision",
+    "timeout", "nonfinite", "position_error", "angle_error_deg", "settled_position_error",
+    "settled_angle_error_deg", "episode_steps", "brick_index",
+)  # the keys of State.metrics, the same at reset and after every step
+
+
 def _zero_metrics() -> dict[str, jax.Array]:
-    names = (
-        "success", "strict_success", "settled_success", "settled_strict_success", "collision",
-        "timeout", "nonfinite", "position_error", "angle_error_deg", "settled_position_error",
-        "settled_angle_error_deg", "episode_steps", "brick_index",
-    )
-    return {n: jnp.zeros((), jnp.float32) for n in names}
+    return {n: jnp.zeros((), jnp.float32) for n in METRIC_NAMES}
 
 
 def reset_batch(env: BrickEnv, rng: jax.Array, n_worlds: int) -> State:
