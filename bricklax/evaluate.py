@@ -24,12 +24,14 @@ Backends:
   cases and costs 12 ms a state instead of about 1.
 
 The report (`REPORT_KEYS`, JSON) gives the paper's success (0.15 m / 7 deg), the strict one
-(10 mm / 2 deg), the settled one (the pose after release and settling), the position and angle
-errors at the episode's end (success: the at-rest moment; otherwise the last step) as median and
-90th percentile over all episodes, the collision rate, and the same per template; `full_wall`
-adds `walls_completed_rate` and `bricks_placed_per_wall`. Beside it: a PNG of the error
-distributions and success per template, a snapshot grid of final placements (the paper's
-Figure 5), rendered with the env's ray caster from an oblique view, and optional GIF videos.
+(10 mm / 2 deg, counted only where the episode succeeded: the env's strict flag also fires at
+a timeout with the brick close but still moving), the settled one (the pose after release and
+settling), the position and angle errors at the episode's end (success: the at-rest moment;
+otherwise the last step) as median and 90th percentile over all episodes, the collision rate,
+and the same per template; `full_wall` adds `walls_completed_rate` and
+`bricks_placed_per_wall`. Beside it: a PNG of the error distributions and success per template,
+a snapshot grid of final placements (the paper's Figure 5), rendered with the env's ray caster
+from an oblique view per wall, and optional GIF videos with PNG strips (`bricklax.video`).
 """
 
 from __future__ import annotations
