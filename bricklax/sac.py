@@ -29,7 +29,13 @@ absorbing-state view of a failure), while success stays a true terminal (r + 1, 
 
 Keeping the DAgger policy: fine-tuning adds `bc_weight` * mean|Q| * ||tanh(mean) - DAgger
 action||^2 to the actor loss (the TD3+BC normalisation: dimensionless weight, scale of Q taken
-out), and the actor starts with a low std (`init_log_std`).
+out), the actor starts with a low std (`init_log_std`) and learns slowly. Measured on an H100
+(1024 worlds, benchmarks/sac_pipeline.py) with bc_weight 0.5, init_log_std -2.5 and actor rate
+1e-4, fine-tuning took the DAgger policy's deterministic success from 18.5% to 0% on the
+training pool (all time-outs). Success needs the brick at rest, and a std of e^-2.5 (0.08 of each
+joint's normalized range per step) keeps the arm moving: the collected episodes never succeed, so
+the +1 never reaches the critic. The defaults (2.0, -4.0, 3e-5) are the response, not yet
+measured on a GPU.
 """
 
 from __future__ import annotations
@@ -88,15 +94,15 @@ class SacConfig:
     updates_per_chunk: int = 40
     batch_size: int = 128
     replay_capacity: int = 65_536  # transitions (rounded down to whole steps of all worlds)
-    actor_learning_rate: float = 1e-4
+    actor_learning_rate: float = 3e-5
     critic_learning_rate: float = 3e-4
     alpha_learning_rate: float = 3e-4
     gamma: float = 0.99
     tau: float = 0.005
     target_entropy: float = -6.0
     init_alpha: float = 0.01
-    init_log_std: float = -2.5
-    bc_weight: float = 0.5  # fine-tuning only; the baseline uses 0
+    init_log_std: float = -4.0
+    bc_weight: float = 2.0  # fine-tuning only; the baseline uses 0
     absorbing_collisions: bool = True
     max_steps: int = 50
     designs_per_template: int = 100
