@@ -14,16 +14,18 @@ warm-up (a random actor gains nothing from it) and no BC term.
 
 Counting. An *episode* is one world's episode that ended (success, collision or time limit;
 non-finite resets are not counted), summed over worlds, as in DAgger; the run ends at the first
-iteration boundary where `episodes` are done. A *step* in `critic_warmup_steps` is one gradient
-step (one minibatch update of critics, actor and alpha). An env step is one control step of one
-world. One jitted iteration = COLLECT `chunk_steps` control steps of all `n_worlds` worlds into
-the replay ring (actions sampled from the actor), then UPDATE `updates_per_chunk` gradient steps
-of `batch_size` transitions: the update-to-data ratio is
-updates_per_chunk * batch_size / (chunk_steps * n_worlds) samples per transition.
+iteration boundary where `episodes` are done (worlds start together, so episodes end in waves
+of about `n_worlds`: at 1024 worlds a budget of 1300 stops at about 2048). A *step* in
+`critic_warmup_steps` is one gradient step (one minibatch update of critics, actor and alpha).
+An env step is one control step of one world. One jitted iteration = COLLECT `chunk_steps`
+control steps of all `n_worlds` worlds into the replay ring (actions sampled from the actor),
+then UPDATE `updates_per_chunk` gradient steps of `batch_size` transitions: the update-to-data
+ratio is updates_per_chunk * batch_size / (chunk_steps * n_worlds) samples per transition.
 
 Collisions are absorbing. The per-step reward is negative (distance and orientation terms), so
 with a plain terminal target ending an episode early by crashing beats placing slowly: measured
-on an H100, fine-tuning then drove 99.8% of episodes into collisions. With `absorbing_collisions`
+on an H100, fine-tuning then drove 99.8% of evaluation episodes into collisions (mean return up
+from -41 to -18); with the absorbing target below, 0%. With `absorbing_collisions`
 the target at a collision is r / (1 - gamma), the value of staying at the crash pose forever (the
 absorbing-state view of a failure), while success stays a true terminal (r + 1, then nothing).
 
@@ -32,10 +34,10 @@ action||^2 to the actor loss (the TD3+BC normalisation: dimensionless weight, sc
 out), the actor starts with a low std (`init_log_std`) and learns slowly. Measured on an H100
 (1024 worlds, benchmarks/sac_pipeline.py) with bc_weight 0.5, init_log_std -2.5 and actor rate
 1e-4, fine-tuning took the DAgger policy's deterministic success from 18.5% to 0% on the
-training pool (all time-outs). Success needs the brick at rest, and a std of e^-2.5 (0.08 of each
-joint's normalized range per step) keeps the arm moving: the collected episodes never succeed, so
-the +1 never reaches the critic. The defaults (2.0, -4.0, 3e-5) are the response, not yet
-measured on a GPU.
+training pool (all time-outs), and no collected episode succeeded. A likely cause (not yet
+isolated): success needs the brick at rest, a std of e^-2.5 (0.08 of each joint's normalized
+range per step) keeps the arm moving, so the +1 rarely reaches the critic while the actor follows
+a young critic. The defaults (2.0, -4.0, 3e-5) are the response, not yet measured on a GPU.
 """
 
 from __future__ import annotations
