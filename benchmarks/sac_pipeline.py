@@ -127,9 +127,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     dcfg = dagger.config_from_args(args.preset, _overrides(args.dagger_set))
-    scfg = sac.config_from_args(
-        args.preset, {"image_size": dcfg.image_size, **_overrides(args.sac_set)}
-    )
+    # SAC fine-tunes on DAgger's image size, training pool and time limit unless told otherwise
+    shared = {k: getattr(dcfg, k) for k in ("image_size", "designs_per_template", "max_steps")}
+    scfg = sac.config_from_args(args.preset, {**shared, **_overrides(args.sac_set)})
     dev = jax.devices()[0]
     log = lambda s: print(s, flush=True)  # noqa: E731
     log(
