@@ -228,9 +228,9 @@ class BrickEnv(Env):
         ep_success = jnp.where(settling, info["succeeded"], success)
         metrics = {
             "success": ep_success.astype(jnp.float32),
-            "strict_success": jnp.where(
-                settling, info["strict"], reward.is_strict_success(err)
-            ).astype(jnp.float32),
+            "strict_success": (
+                ep_success & jnp.where(settling, info["strict"], reward.is_strict_success(err))
+            ).astype(jnp.float32),  # strict is a kind of success: never without one
             "settled_success": (ep_success & reward.is_success(err)).astype(jnp.float32),
             "settled_strict_success": (ep_success & reward.is_strict_success(err)).astype(
                 jnp.float32
