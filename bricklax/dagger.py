@@ -54,7 +54,7 @@ class DaggerConfig:
     batch_size: int = 128
     learning_rate: float = 3e-4
     dataset_capacity: int = 65_536
-    max_steps: int = 50
+    max_steps: int = 64
     designs_per_template: int = 100
     seed: int = 0
     checkpoint_every_s: float = 180.0

@@ -58,7 +58,7 @@ class EnvConfig:
     image_width: int = 64
     render: bool = True  # False: image is all zeros (physics-only benchmarks, state policies)
     substeps: int = 8  # physics steps per control step
-    max_steps: int = 50  # control steps before truncation
+    max_steps: int = 64  # control steps before truncation (2.56 s; README: why not 50)
     settle_steps: int = 0  # control steps of settling after a success (0: end at success)
     collision_depth: float = 0.005  # m of penetration that counts as a collision
     rest_speed: float = 0.02  # m/s: below this (and rest_rate) the held brick is at rest

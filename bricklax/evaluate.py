@@ -110,7 +110,7 @@ class EvalConfig:
     seed: int = 0
     worlds: int = 1024  # mjx: worlds per chunk
     image_size: int = 64  # camera side for expert/random (a trained policy sets its own)
-    max_steps: int = 50
+    max_steps: int = 64
     settle_steps: int = 10  # mjx: control steps of release and settling after a success
     full_wall: bool = False
     video: int = 0  # episodes (walls with full_wall) recorded as GIF + PNG strip
