@@ -53,7 +53,7 @@ class ExpertConfig:
 
     clearance: float = 0.12  # m, pre-place height above the target
     # m/s of the descent waypoint below the brick; the servos lag, so the brick moves at about
-    # 60% of it (0.30 took 18 control steps for the 0.12 m, 0.50 takes 11)
+    # 60% of it (0.30 took 18 control steps for the 0.12 m, 0.50 takes about 12)
     descent_speed: float = 0.50
     align_pos: float = 0.004  # m, horizontal error below which the brick is "above" its target
     align_angle_deg: float = 1.0  # and every angle error below this
