@@ -106,7 +106,7 @@ class SacConfig:
     init_log_std: float = -4.0
     bc_weight: float = 2.0  # fine-tuning only; the baseline uses 0
     absorbing_collisions: bool = True
-    max_steps: int = 50
+    max_steps: int = E.EnvConfig.max_steps  # the env's time limit (DAgger uses the same)
     designs_per_template: int = 100
     seed: int = 0
     checkpoint_every_s: float = 180.0
