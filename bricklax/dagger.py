@@ -9,7 +9,7 @@ episodes have ended. A phase ends at the first chunk boundary where its count is
 
 One jitted `iteration` = COLLECT `chunk_steps` control steps of all worlds into the on-device
 dataset (images as uint8), then UPDATE `updates_per_chunk` minibatch Adam steps of the MSE
-between the policy's tanh-bounded action and the expert's. The Python loop around it only
+between the policy's joint step and the expert's (`bc_loss`). The Python loop around it only
 logs, writes metrics.csv and checkpoints.
 """
 
@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax import checkpoint, designs, networks, rollout
+from bricklax import checkpoint, config, designs, networks, rollout
 from bricklax import env as E
 
 Teacher = Callable[[object], jax.Array]  # batched State -> expert actions (n_worlds, 6)
@@ -99,8 +99,11 @@ PRESETS = {
                         chunk_steps=20, updates_per_chunk=64, batch_size=64,
                         dataset_capacity=4096),
     # the paper's 1000 + 700 episodes over thousands of worlds on one GPU
+    # (chunk_steps 50 / 512 updates ran 2 iterations and reached 0.5% success on an H100;
+    # 10 / 400 reached 18.5%: with 1,024 worlds the 1,700 episodes take few env steps, and the
+    # number of gradient steps between them decides)
     "gpu": DaggerConfig(n_worlds=1024, image_size=64, bc_episodes=1000, dagger_episodes=700,
-                        chunk_steps=50, updates_per_chunk=512, batch_size=512,
+                        chunk_steps=10, updates_per_chunk=400, batch_size=512,
                         dataset_capacity=262_144, wall_contacts="analytic"),
 }
 
@@ -154,9 +157,12 @@ def dataset_add(data: Dataset, obs, label, keep) -> Dataset:
 
 
 def bc_loss(params, module, obs, label):
-    """Mean squared error between the policy's action and the expert's, both in [-1, 1]."""
-    pred = networks.apply_policy(params, obs, module)
-    return jnp.mean(jnp.sum((pred - label) ** 2, axis=-1))
+    """Mean squared error between the policy's joint step and the expert's, both as unit
+    steps in [-1, 1] (`networks.action_to_unit`: the expert's action seen from the current
+    joints), so that the loss weighs what the env will execute."""
+    pred = networks.apply_policy(params, obs, module, unit=True)
+    target = networks.action_to_unit(obs["state"], label)
+    return jnp.mean(jnp.sum((pred - target) ** 2, axis=-1))
 
 
 def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module, tx):
@@ -401,14 +407,7 @@ def plot_learning_curve(rows, out: Path, title: str):
 
 
 def config_from_args(preset: str, overrides: dict) -> DaggerConfig:
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}: choose one of {sorted(PRESETS)}")
-    cfg = PRESETS[preset]
-    fields = {f.name for f in dataclasses.fields(DaggerConfig)}
-    bad = set(overrides) - fields
-    if bad:
-        raise ValueError(f"unknown DAgger setting(s) {sorted(bad)}")
-    return dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    return config.from_preset(PRESETS, preset, overrides, "DAgger")
 
 
 def describe(cfg: DaggerConfig) -> str:

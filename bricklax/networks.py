@@ -6,7 +6,10 @@ Architecture (the paper's, layer sizes stated once here):
                    Conv 3x3: 32 s2, 32 s1, 64 s2, 64 s1, 64 s2 (SAME padding, ReLU each)
                    flatten -> Dense 128 -> LayerNorm -> tanh                  = 128-d feature
     PolicyNetwork  [feature 128, state 17] -> Dense 256 ReLU -> Dense 256 ReLU -> Dense 6 "mean"
-                   action = tanh(mean) in [-1, 1]; `pre_tanh=True` returns mean itself
+                   unit = tanh(mean) in [-1, 1]^6, the joint *step* as a fraction of
+                   ACTION_STEP; action = clip(joints + ACTION_STEP * unit, -1, 1), the 6
+                   normalized joint-angle targets the env takes (`unit_to_action`);
+                   `unit=True` returns unit, `pre_tanh=True` the mean itself
     GaussianActor  "policy": a PolicyNetwork (identical parameter tree, so DAgger params drop in)
                    "log_std": Dense 6 on the policy's 256-d penultimate features,
                    kernel initialised to zero, bias to `init_log_std`; clipped to [-5, 2]
@@ -19,6 +22,13 @@ At 64 x 64 the last conv map is 8 x 8 x 64, so the encoder's Dense 128 dominates
 (see `count_params`). Images of any size >= 16 px work; the flatten size follows from H, W.
 `dtype` sets the encoder's compute dtype (bfloat16 on GPU); parameters are always float32 and
 every head computes in float32.
+
+Why the output is a bounded step from the current joints: the env moves each joint toward its
+target by at most the rated speed times the control step, so every target farther than that is
+the same command as one at that distance. `ACTION_STEP` (1.25 x that distance, per joint) keeps
+every distinct command reachable, and the network regresses a direction and speed in
+[-1, 1] instead of reproducing the absolute joint angles (already in its input) to the
+precision a placement needs; standing still, which is how a brick is placed, is unit = 0.
 
 Parameter trees are the inner "params" dicts (no {"params": ...} wrapper), so
 `actor_params["policy"] = policy_params` is the whole DAgger -> SAC hand-over
@@ -36,6 +46,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bricklax import cell
+
 Params = Mapping[str, Any]
 Observation = Mapping[str, jax.Array]
 
@@ -44,6 +56,12 @@ ACTION_DIM = 6
 FEATURE_DIM = 128
 LOG_STD_MIN = -5.0
 LOG_STD_MAX = 2.0
+
+CONTROL_DT = 0.04  # s, the env's default control step (8 physics steps of 5 ms)
+# per joint, in normalized action units: 1.25 x the largest joint step the env executes
+ACTION_STEP = (
+    1.25 * 2.0 * cell.JOINT_MAX_SPEED * CONTROL_DT / (cell.JOINT_UPPER - cell.JOINT_LOWER)
+).astype(np.float32)
 
 _CONV_CHANNELS = (32, 32, 64, 64, 64)
 _CONV_STRIDES = (2, 1, 2, 1, 2)
@@ -105,9 +123,24 @@ class PolicyNetwork(nn.Module):
         """Pre-tanh mean (..., action_dim) from penultimate features."""
         return self.mean(features)
 
-    def __call__(self, obs: Observation, pre_tanh: bool = False) -> jax.Array:
+    def __call__(self, obs: Observation, pre_tanh: bool = False, unit: bool = False) -> jax.Array:
         mean = self.head(self.trunk(obs))
-        return mean if pre_tanh else jnp.tanh(mean)
+        if pre_tanh:
+            return mean
+        return jnp.tanh(mean) if unit else unit_to_action(obs["state"], jnp.tanh(mean))
+
+
+def unit_to_action(state: jax.Array, unit: jax.Array) -> jax.Array:
+    """Env action (normalized joint targets) of a unit step: clip(joints + ACTION_STEP * unit)."""
+    joints = state[..., :ACTION_DIM].astype(jnp.float32)
+    return jnp.clip(joints + jnp.asarray(ACTION_STEP) * unit, -1.0, 1.0)
+
+
+def action_to_unit(state: jax.Array, action: jax.Array) -> jax.Array:
+    """The unit step (in [-1, 1]) that commands `action` from the current joints (clipped: a
+    target farther than ACTION_STEP is the same command as one at ACTION_STEP)."""
+    joints = state[..., :ACTION_DIM].astype(jnp.float32)
+    return jnp.clip((action - joints) / jnp.asarray(ACTION_STEP), -1.0, 1.0)
 
 
 class GaussianActor(nn.Module):
@@ -203,7 +236,8 @@ def sample_tanh_gaussian(
 
 
 def deterministic_action(mean_pre_tanh: jax.Array) -> jax.Array:
-    """Evaluation action of the actor: tanh(mean), equal to PolicyNetwork's output."""
+    """The actor's deterministic unit step tanh(mean), PolicyNetwork's `unit=True` output
+    (`unit_to_action` makes it an env action)."""
     return jnp.tanh(mean_pre_tanh)
 
 
@@ -230,10 +264,16 @@ def init_policy(
 
 
 def apply_policy(
-    params: Params, obs: Observation, module: PolicyNetwork | None = None, pre_tanh: bool = False
+    params: Params,
+    obs: Observation,
+    module: PolicyNetwork | None = None,
+    pre_tanh: bool = False,
+    unit: bool = False,
 ) -> jax.Array:
-    """Actions (..., 6) in [-1, 1] (or the pre-tanh mean)."""
-    return (module or PolicyNetwork()).apply({"params": params}, obs, pre_tanh=pre_tanh)
+    """Env actions (..., 6) in [-1, 1]; `unit=True`: the unit steps; `pre_tanh`: the mean."""
+    return (module or PolicyNetwork()).apply(
+        {"params": params}, obs, pre_tanh=pre_tanh, unit=unit
+    )
 
 
 def init_actor(

@@ -12,6 +12,10 @@ frozen actor's entropy says nothing new); then normal SAC. The baseline (`policy
 is plain SAC from a fresh actor with the same architecture, config and episode budget: no
 warm-up (a random actor gains nothing from it) and no BC term.
 
+Actions. The actor samples unit steps tanh(u) in [-1, 1]^6 (the PolicyNetwork's output space,
+`networks.unit_to_action` turns them into the env's joint targets); the replay stores them and
+the critics score them, so the tanh-Gaussian log-density is the policy's true one.
+
 Counting. An *episode* is one world's episode that ended (success, collision or time limit;
 non-finite resets are not counted), summed over worlds, as in DAgger; the run ends at the first
 iteration boundary where `episodes` are done (worlds start together, so episodes end in waves
@@ -53,7 +57,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax import checkpoint, dagger, designs, networks, replay, rollout
+from bricklax import checkpoint, config, dagger, designs, networks, replay, rollout
 from bricklax import env as E
 
 METRIC_FIELDS = (
@@ -397,15 +401,15 @@ def make_iteration(env: E.BrickEnv, cfg: SacConfig):
     policy_m = networks.PolicyNetwork()
     actor_apply = lambda p, obs: networks.apply_actor(p, obs, actor_m)  # noqa: E731
     q_apply = lambda p, obs, a: networks.apply_twin_q(p, obs, a, q_m)  # noqa: E731
-    prior_apply = lambda p, obs: networks.apply_policy(p, obs, policy_m)  # noqa: E731
+    prior_apply = lambda p, obs: networks.apply_policy(p, obs, policy_m, unit=True)  # noqa: E731
     update = make_update(actor_apply, q_apply, prior_apply, cfg, make_optimizers(cfg))
 
     def collect_step(carry, key):
         ts, stats, bad = carry
         state = ts.env_state
         mean, log_std = actor_apply(ts.learner.actor, state.obs)
-        action, _ = networks.sample_tanh_gaussian(mean, log_std, key)
-        nxt = E.step_batch(env, state, action)
+        action, _ = networks.sample_tanh_gaussian(mean, log_std, key)  # a unit step
+        nxt = E.step_batch(env, state, networks.unit_to_action(state.obs["state"], action))
         absorbing = nxt.metrics["collision"] if cfg.absorbing_collisions else None
         buf, n_bad = replay.add(
             ts.buffer,
@@ -641,10 +645,4 @@ def plot_learning_curve(rows, out: Path, title: str, cfg: SacConfig):
 
 def config_from_args(preset: str, overrides: dict) -> SacConfig:
     """A preset with the given (non-None) fields replaced; unknown names are an error."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}: choose one of {sorted(PRESETS)}")
-    known = {f.name for f in dataclasses.fields(SacConfig)}
-    if unknown := sorted(set(overrides) - known):
-        raise ValueError(f"unknown SAC setting(s) {unknown}")
-    set_ = {k: v for k, v in overrides.items() if v is not None}
-    return dataclasses.replace(PRESETS[preset], **set_)
+    return config.from_preset(PRESETS, preset, overrides, "SAC")

@@ -14,7 +14,7 @@ IMAGE = (24, 24, 4)
 init_policy = jax.jit(N.init_policy, static_argnums=(1,), static_argnames=("module",))
 init_actor = jax.jit(N.init_actor, static_argnums=(1,), static_argnames=("module",))
 init_twin_q = jax.jit(N.init_twin_q, static_argnums=(1,), static_argnames=("module",))
-apply_policy = jax.jit(N.apply_policy, static_argnames=("module", "pre_tanh"))
+apply_policy = jax.jit(N.apply_policy, static_argnames=("module", "pre_tanh", "unit"))
 apply_actor = jax.jit(N.apply_actor, static_argnames=("module",))
 apply_twin_q = jax.jit(N.apply_twin_q, static_argnames=("module",))
 
@@ -65,9 +65,29 @@ def test_saturated_pre_tanh_still_bounded(params):
     }
     pre = apply_policy(scaled, obs, pre_tanh=True)
     action = apply_policy(scaled, obs)
+    unit = apply_policy(scaled, obs, unit=True)
     assert float(jnp.max(jnp.abs(pre))) > 10.0
     assert bool(jnp.all(jnp.abs(action) <= 1.0))
-    np.testing.assert_array_equal(action, jnp.tanh(pre))
+    np.testing.assert_array_equal(unit, jnp.tanh(pre))
+    # the env action is the unit step from the current joints, at most ACTION_STEP away
+    joints = obs["state"][..., :6]
+    np.testing.assert_allclose(action, jnp.clip(joints + N.ACTION_STEP * unit, -1, 1), atol=1e-6)
+    assert bool(jnp.all(jnp.abs(action - jnp.clip(joints, -1, 1)) <= N.ACTION_STEP + 1e-6))
+
+
+def test_unit_steps_cover_every_command_the_env_executes():
+    """ACTION_STEP exceeds the env's per-step joint limit, and action_to_unit inverts
+    unit_to_action wherever the target is within reach."""
+    from bricklax import cell
+
+    env_step = 2.0 * cell.JOINT_MAX_SPEED * N.CONTROL_DT / (cell.JOINT_UPPER - cell.JOINT_LOWER)
+    assert np.all(N.ACTION_STEP > env_step)
+    state = jnp.zeros((5, 17)).at[:, :6].set(jnp.linspace(-0.6, 0.6, 5)[:, None])
+    unit = jnp.linspace(-1, 1, 30).reshape(5, 6)
+    back = N.action_to_unit(state, N.unit_to_action(state, unit))
+    np.testing.assert_allclose(back, unit, atol=1e-5)
+    far = N.action_to_unit(state, jnp.ones((5, 6)))  # beyond one step: a full-speed step
+    assert bool(jnp.all(far[:4] == 1.0))
 
 
 def test_gradients_finite_and_nonzero(params):
@@ -114,7 +134,9 @@ def test_actor_mean_head_is_the_dagger_policy(params):
     assert handed_over["policy"] is params["policy"]  # the plain assignment is the mapping
     assert handed_over["log_std"] is params["actor"]["log_std"]
     mean, _ = apply_actor(actor, obs)
-    np.testing.assert_array_equal(N.deterministic_action(mean), apply_policy(params["policy"], obs))
+    np.testing.assert_array_equal(
+        N.deterministic_action(mean), apply_policy(params["policy"], obs, unit=True)
+    )
     np.testing.assert_array_equal(mean, apply_policy(params["policy"], obs, pre_tanh=True))
     # Equivalent hand-written mapping.
     by_hand = dict(params["actor"])

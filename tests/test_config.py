@@ -1,0 +1,33 @@
+import dataclasses
+
+import pytest
+
+from bricklax import config
+
+
+@dataclasses.dataclass(frozen=True)
+class Cfg:
+    a: int = 1
+    b: float = 2.0
+
+    def __post_init__(self):
+        if self.a < 0:
+            raise ValueError("a must be >= 0")
+
+
+PRESETS = {"small": Cfg(), "big": Cfg(a=10)}
+
+
+def test_overrides_replace_only_given_fields():
+    cfg = config.from_preset(PRESETS, "big", {"b": 5.0, "a": None}, "Test")
+    assert cfg == Cfg(a=10, b=5.0)
+    assert PRESETS["big"] == Cfg(a=10)  # presets are never mutated
+
+
+def test_bad_input_is_one_clear_error():
+    with pytest.raises(ValueError, match="unknown preset 'huge'"):
+        config.from_preset(PRESETS, "huge", {}, "Test")
+    with pytest.raises(ValueError, match=r"unknown Test setting\(s\) \['c'\]"):
+        config.from_preset(PRESETS, "small", {"c": 1}, "Test")
+    with pytest.raises(ValueError, match="a must be"):  # the config validates its values
+        config.from_preset(PRESETS, "small", {"a": -1}, "Test")
