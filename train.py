@@ -6,6 +6,7 @@ python train.py --phase dagger --resume              # continue a killed run
 python train.py --phase sac                          # fine-tune runs/default's DAgger policy
 python train.py --phase sac --from runs/d --run-dir runs/s   # DAgger policy from another run
 python train.py --phase sac --baseline               # SAC from scratch into runs/baseline
+python train.py --phase dagger --preset gpu --devices 4     # data-parallel over 4 GPUs
 """
 
 from __future__ import annotations
@@ -41,6 +42,12 @@ def parse_args(argv=None):
     p.add_argument("--image-size", type=int, help="square image side in pixels")
     p.add_argument("--seed", type=int)
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument(
+        "--devices",
+        type=int,
+        help="data-parallel over the first N devices, worlds split evenly (0: all devices; "
+        "default: one device, no sharding)",
+    )
     sac = p.add_argument_group("--phase sac")
     sac.add_argument(
         "--from",
@@ -80,7 +87,12 @@ def run_dagger(args) -> int:
         return lambda state: jax.vmap(one)(state.pipeline_state, state.info)
 
     out = dagger.train(
-        cfg, teacher_factory, args.run_dir, resume=args.resume, log=lambda s: print(s, flush=True)
+        cfg,
+        teacher_factory,
+        args.run_dir,
+        resume=args.resume,
+        log=lambda s: print(s, flush=True),
+        devices=args.devices,
     )
     print(
         f"[dagger] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes in "
@@ -123,6 +135,7 @@ def run_sac(args) -> int:
         policy_params=policy,
         resume=args.resume,
         log=lambda s: print(s, flush=True),
+        devices=args.devices,
     )
     print(
         f"[sac] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes, "

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax import checkpoint, config, designs, networks, rollout
+from bricklax import checkpoint, config, designs, networks, parallel, rollout
 from bricklax import env as E
 
 Teacher = Callable[[object], jax.Array]  # batched State -> expert actions (n_worlds, 6)
@@ -156,6 +156,40 @@ def dataset_add(data: Dataset, obs, label, keep) -> Dataset:
     return data._replace(size=jnp.minimum(data.size + n, cap), ptr=(ptr + n) % cap)
 
 
+def dataset_add_time_major(data: Dataset, obs, label, keep) -> Dataset:
+    """`dataset_add` for a dataset held time-major, (C / n_worlds, n_worlds, ...): the layout
+    of the data-parallel path, where one step of all worlds is one row and each world's rows
+    stay on the device that steps it (a flat write at `ptr` would gather the whole dataset)."""
+    n = label.shape[0]
+    image = jnp.where(keep[:, None, None, None], obs["image"], 0)
+    state = jnp.where(keep[:, None], jnp.nan_to_num(obs["state"]), 0.0)
+    label = jnp.where(keep[:, None], jnp.nan_to_num(label), 0.0)
+    ptr, row = data.ptr, data.ptr // n
+    data = data._replace(
+        image=data.image.at[row].set(image),
+        state=data.state.at[row].set(state),
+        label=data.label.at[row].set(label),
+    )
+    cap = data.label.shape[0] * n
+    return data._replace(size=jnp.minimum(data.size + n, cap), ptr=(ptr + n) % cap)
+
+
+def time_major(data: Dataset, n_worlds: int) -> Dataset:
+    """The flat (C, ...) dataset viewed as (C / n_worlds, n_worlds, ...) (same rows)."""
+    return data._replace(
+        **{k: getattr(data, k).reshape(-1, n_worlds, *getattr(data, k).shape[1:])
+           for k in ("image", "state", "label")}
+    )
+
+
+def flat(data: Dataset) -> Dataset:
+    """The inverse of `time_major`: the (C, ...) layout of checkpoints and of one device."""
+    return data._replace(
+        **{k: getattr(data, k).reshape(-1, *getattr(data, k).shape[2:])
+           for k in ("image", "state", "label")}
+    )
+
+
 def bc_loss(params, module, obs, label):
     """Mean squared error between the policy's joint step and the expert's, both as unit
     steps in [-1, 1] (`networks.action_to_unit`: the expert's action seen from the current
@@ -165,8 +199,12 @@ def bc_loss(params, module, obs, label):
     return jnp.mean(jnp.sum((pred - target) ** 2, axis=-1))
 
 
-def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module, tx):
-    """The jitted COLLECT + UPDATE step: (DaggerState, beta) -> (DaggerState, stats, loss)."""
+def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module, tx,
+                   mesh=None, shardings=None):
+    """The jitted COLLECT + UPDATE step: (DaggerState, beta) -> (DaggerState, stats, loss).
+
+    With a `mesh` (bricklax.parallel) and the placed state's `shardings` the carry keeps them,
+    minibatches are split over the mesh and the outputs are pinned to the inputs' shardings."""
 
     def collect_step(carry, key):
         ts, stats, beta = carry
@@ -177,21 +215,29 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
         use_teacher = jax.random.uniform(k_mix, (cfg.n_worlds,)) < beta
         action = jnp.where(use_teacher[:, None], label, student)
         keep = jnp.all(jnp.isfinite(label), -1) & jnp.all(jnp.isfinite(state.obs["state"]), -1)
-        data = dataset_add(ts.data, state.obs, label, keep)
+        add = dataset_add if mesh is None else dataset_add_time_major
+        data = add(ts.data, state.obs, label, keep)
         state = E.step_batch(env, state, action)
         s, ret = rollout.step_stats(state, ts.episode_return)
         ts = ts._replace(env_state=state, episode_return=ret, data=data)
+        if shardings is not None:
+            ts = parallel.constrain(ts, shardings)
         return (ts, stats.add(s), beta), None
 
     def update_step(carry, key):
         params, opt_state, data = carry
         idx = jax.random.randint(key, (cfg.batch_size,), 0, jnp.maximum(data.size, 1))
-        obs = {"image": data.image[idx], "state": data.state[idx]}
-        loss, grads = jax.value_and_grad(bc_loss)(params, module, obs, data.label[idx])
+        if mesh is None:
+            obs, label = {"image": data.image[idx], "state": data.state[idx]}, data.label[idx]
+        else:  # the same rows from the time-major dataset; a data-parallel loss, whose
+            # gradient mean becomes an all-reduce
+            t, w = idx // cfg.n_worlds, idx % cfg.n_worlds
+            obs = {"image": data.image[t, w], "state": data.state[t, w]}
+            obs, label = parallel.constrain_batch((obs, data.label[t, w]), mesh)
+        loss, grads = jax.value_and_grad(bc_loss)(params, module, obs, label)
         updates, opt_state = tx.update(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state, data), loss
 
-    @jax.jit
     def iteration(ts: DaggerState, beta):
         key, k_collect, k_update = jax.random.split(ts.key, 3)
         (ts, stats, _), _ = jax.lax.scan(
@@ -205,7 +251,53 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
         ts = ts._replace(params=params, opt_state=opt_state, key=key)
         return ts, stats, losses.mean()
 
-    return iteration
+    if shardings is None:
+        return jax.jit(iteration)
+    rep = parallel.replicated(mesh)
+    return jax.jit(iteration, out_shardings=(shardings, rep, rep))
+
+
+def place_state(ts: DaggerState, cfg: DaggerConfig, mesh) -> DaggerState:
+    """Worlds and episode returns sharded over the mesh, the dataset time-major with its world
+    axis sharded; params, optimizer state and key replicated."""
+    return DaggerState(
+        params=parallel.replicate(ts.params, mesh),
+        opt_state=parallel.replicate(ts.opt_state, mesh),
+        env_state=parallel.shard(ts.env_state, mesh, cfg.n_worlds),
+        episode_return=parallel.shard(ts.episode_return, mesh, cfg.n_worlds),
+        data=parallel.shard(time_major(ts.data, cfg.n_worlds), mesh, cfg.n_worlds, axis=1),
+        key=parallel.replicate(ts.key, mesh),
+    )
+
+
+def disk_layout(cfg: DaggerConfig, mesh):
+    """(to_disk, from_disk) for a placed DaggerState: checkpoints hold the flat dataset (rows
+    sharded, so they restore on any device count); identities without a mesh."""
+    if mesh is None:
+        return (lambda ts: ts), (lambda ts: ts)
+    n = cfg.n_worlds
+
+    def relayout(fn, data, size, axis):
+        out = parallel.tree_shardings(jax.eval_shape(fn, data), mesh, size, axis)
+        return jax.jit(fn, out_shardings=out)(data)
+
+    def to_disk(ts):
+        return ts._replace(data=relayout(flat, ts.data, cfg.capacity, 0))
+
+    def from_disk(ts):
+        return ts._replace(data=relayout(lambda d: time_major(d, n), ts.data, n, 1))
+
+    return to_disk, from_disk
+
+
+def check_devices(cfg, devices: int | None, batch_size: int):
+    """The mesh for `devices` (None: none) after one-line checks of the divisibility."""
+    n = parallel.resolve(devices)
+    if n is None:
+        return None
+    parallel.check_divisible("n_worlds", cfg.n_worlds, n)
+    parallel.check_divisible("batch_size", batch_size, n)
+    return parallel.make_mesh(n)
 
 
 def init_state(env: E.BrickEnv, cfg: DaggerConfig, module, tx) -> DaggerState:
@@ -261,11 +353,15 @@ class MetricsLog:
 
 
 def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = False,
-          log: Callable[[str], None] = print, pool=None, stop_after: int | None = None) -> dict:
+          log: Callable[[str], None] = print, pool=None, stop_after: int | None = None,
+          devices: int | None = None) -> dict:
     """Run both phases; returns a summary. `teacher_factory(env) -> Teacher`.
 
     `stop_after=N` returns after iteration N without the final save, as a kill would (tests).
+    `devices=N` runs data-parallel over the first N devices (0: all; bricklax.parallel);
+    None (the default) is the plain single-device path.
     """
+    mesh = check_devices(cfg, devices, cfg.batch_size)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     ckpt = checkpoint.Checkpointer(
@@ -281,6 +377,14 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     iteration_fn = make_iteration(env, teacher, cfg, module, tx)
 
     ts = init_state(env, cfg, module, tx)
+    to_disk, from_disk = disk_layout(cfg, mesh)
+    if mesh is not None:
+        ts = place_state(ts, cfg, mesh)
+        iteration_fn = make_iteration(
+            env, teacher, cfg, module, tx, mesh, parallel.shardings_of(ts)
+        )
+        log(f"[dagger] data-parallel over {mesh.devices.size} devices: "
+            f"{cfg.n_worlds // mesh.devices.size} worlds each")
     it, episodes = 0, 0.0
     if resume:
         if ckpt.latest_step() is None:
@@ -288,7 +392,8 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
                 f"no DAgger checkpoint in {ckpt.directory} to resume: run "
                 f"`python train.py --phase dagger --run-dir {run_dir}` first"
             )
-        ts, meta = restore_state(ckpt, ts)
+        ts, meta = restore_state(ckpt, to_disk(ts))
+        ts = from_disk(ts)
         it, episodes = int(meta["iteration"]), float(meta["episodes"])
         log(f"resumed from iteration {it} ({episodes:.0f} episodes)")
     checkpoint.save_json(run_dir / "dagger_config.json", dataclasses.asdict(cfg))
@@ -322,13 +427,13 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
         if not np.isfinite(loss):
             raise FloatingPointError(f"DAgger loss is {loss} at iteration {it}: stopping")
         if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
-            save_state(ckpt, ts, it, episodes, cfg)
+            save_state(ckpt, to_disk(ts), it, episodes, cfg)
             last_ckpt = time.perf_counter()
         if stop_after is not None and it >= stop_after:
             break
     else:  # the schedule ran to its end: final checkpoint, policy and curve
-        save_state(ckpt, ts, it, episodes, cfg)
-        save_policy(run_dir, ts.params, cfg)
+        save_state(ckpt, to_disk(ts), it, episodes, cfg)
+        save_policy(run_dir, ts.params if mesh is None else jax.device_get(ts.params), cfg)
         plot_learning_curve(metrics.rows, run_dir / "learning_curve.png", "DAgger")
     ckpt.close()
     return {"iterations": it, "episodes": episodes, "params": ts.params,

@@ -57,7 +57,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax import checkpoint, config, dagger, designs, networks, replay, rollout
+from bricklax import checkpoint, config, dagger, designs, networks, parallel, replay, rollout
 from bricklax import env as E
 
 METRIC_FIELDS = (
@@ -394,9 +394,12 @@ def modules(cfg: SacConfig):
     return networks.GaussianActor(init_log_std=cfg.init_log_std), networks.TwinQ()
 
 
-def make_iteration(env: E.BrickEnv, cfg: SacConfig):
+def make_iteration(env: E.BrickEnv, cfg: SacConfig, mesh=None, shardings=None):
     """The jitted COLLECT + UPDATE step: (SacState, warmup_steps, bc_weight) ->
-    (SacState, EpisodeStats, mean update metrics, non-finite replay rows)."""
+    (SacState, EpisodeStats, mean update metrics, non-finite replay rows).
+
+    With a `mesh` (bricklax.parallel) and the placed state's `shardings` the carry keeps them,
+    minibatches are split over the mesh and the outputs are pinned to the inputs' shardings."""
     actor_m, q_m = modules(cfg)
     policy_m = networks.PolicyNetwork()
     actor_apply = lambda p, obs: networks.apply_actor(p, obs, actor_m)  # noqa: E731
@@ -423,16 +426,19 @@ def make_iteration(env: E.BrickEnv, cfg: SacConfig):
         )
         s, ret = rollout.step_stats(nxt, ts.episode_return)
         ts = ts._replace(env_state=nxt, episode_return=ret, buffer=buf)
+        if shardings is not None:
+            ts = parallel.constrain(ts, shardings)
         return (ts, stats.add(s), bad + n_bad), None
 
     def update_step(carry, key):
         ln, buf, warmup, bc_weight = carry
         k_sample, k_update = jax.random.split(key)
         batch = replay.sample(buf, k_sample, cfg.batch_size)
+        if mesh is not None:  # data-parallel losses: the gradient means become all-reduces
+            batch = parallel.constrain_batch(batch, mesh)
         ln, metrics = update(ln, batch, k_update, warmup, bc_weight)
         return (ln, buf, warmup, bc_weight), metrics
 
-    @jax.jit
     def iteration(ts: SacState, warmup_steps, bc_weight):
         key, k_collect, k_update = jax.random.split(ts.key, 3)
         (ts, stats, bad), _ = jax.lax.scan(
@@ -449,7 +455,22 @@ def make_iteration(env: E.BrickEnv, cfg: SacConfig):
         metrics["nonfinite_updates"] = metrics["nonfinite_updates"] * cfg.updates_per_chunk
         return ts._replace(learner=ln, key=key), stats, metrics, bad
 
-    return iteration
+    if shardings is None:
+        return jax.jit(iteration)
+    rep = parallel.replicated(mesh)
+    return jax.jit(iteration, out_shardings=(shardings, rep, rep, rep))
+
+
+def place_state(ts: SacState, cfg: SacConfig, mesh) -> SacState:
+    """Worlds, episode returns and the replay's world axis (axis 1 of the time-major ring)
+    sharded over the mesh; the learner and the key replicated."""
+    return SacState(
+        learner=parallel.replicate(ts.learner, mesh),
+        env_state=parallel.shard(ts.env_state, mesh, cfg.n_worlds),
+        episode_return=parallel.shard(ts.episode_return, mesh, cfg.n_worlds),
+        buffer=parallel.shard(ts.buffer, mesh, cfg.n_worlds, axis=1),
+        key=parallel.replicate(ts.key, mesh),
+    )
 
 
 def init_state(env: E.BrickEnv, cfg: SacConfig, policy_params=None) -> SacState:
@@ -477,12 +498,15 @@ def train(
     log: Callable[[str], None] = print,
     pool=None,
     stop_after: int | None = None,
+    devices: int | None = None,
 ) -> dict:
     """SAC from `policy_params` (the DAgger policy), or from scratch (the baseline) when None.
 
     Writes metrics_sac.csv, learning_curve_sac.png, sac_config.json, checkpoints/sac and the
     final policy_sac into `run_dir`. `stop_after=N` returns after iteration N without the final
-    save, as a kill would (tests)."""
+    save, as a kill would (tests). `devices=N` runs data-parallel over the first N devices (0:
+    all; bricklax.parallel); None (the default) is the plain single-device path."""
+    mesh = dagger.check_devices(cfg, devices, cfg.batch_size)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     baseline = policy_params is None
@@ -504,6 +528,11 @@ def train(
     warmup = jnp.int32(0 if baseline else cfg.critic_warmup_steps)
 
     ts = init_state(env, cfg, policy_params)
+    if mesh is not None:
+        ts = place_state(ts, cfg, mesh)
+        iteration_fn = make_iteration(env, cfg, mesh, parallel.shardings_of(ts))
+        log(f"[sac] data-parallel over {mesh.devices.size} devices: "
+            f"{cfg.n_worlds // mesh.devices.size} worlds each")
     mib = replay.nbytes(ts.buffer) / 2**20
     log(
         f"[sac] {'baseline (from scratch)' if baseline else 'fine-tuning the DAgger policy'}; "
@@ -567,7 +596,9 @@ def train(
             ckpt.close()
             return _summary(ts, it, episodes, t_start)
     dagger.save_state(ckpt, ts, it, episodes, cfg)
-    save_policy(run_dir, ts.learner.actor["policy"], cfg, baseline)
+    policy = ts.learner.actor["policy"]
+    # replicated arrays to host numpy: policy_sac then loads on any number of devices
+    save_policy(run_dir, policy if mesh is None else jax.device_get(policy), cfg, baseline)
     plot_learning_curve(
         metrics.rows,
         run_dir / "learning_curve_sac.png",

@@ -1,0 +1,230 @@
+"""Data-parallel training (bricklax.parallel) on 4 CPU devices, checked against 1 device.
+
+JAX fixes its device count at its first import, so the 4-device runs happen in a subprocess
+started with XLA_FLAGS=--xla_force_host_platform_device_count=4; this file is also that
+subprocess's script (`python tests/test_parallel.py MODE DIR`). The 1-device reference runs in
+a second subprocess on the plain path (`devices=None`), which then resumes the 4-device run's
+checkpoint. Compiled programs go to the persistent cache of tests/conftest.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+RTOL, ATOL = 1e-4, 1e-5  # the parameters after 2 iterations (96 Adam steps); see _compare
+ITERATIONS = 2
+
+
+def _dagger_cfg():
+    from bricklax import dagger
+
+    # short chunks: contact physics amplifies the last-bit differences between the 1- and the
+    # 4-device programs (1 world per device changes XLA's loop and dot blocking), so compared
+    # runs stay a few control steps long
+    return dagger.DaggerConfig(
+        n_worlds=4, image_size=16, bc_episodes=6, dagger_episodes=4, chunk_steps=2,
+        updates_per_chunk=8, batch_size=64, dataset_capacity=1024, max_steps=40,
+        designs_per_template=2, checkpoint_every_s=0.0,
+    )
+
+
+def _sac_cfg():
+    from bricklax import sac
+
+    return sac.SacConfig(
+        n_worlds=4, image_size=16, episodes=4, critic_warmup_steps=2, chunk_steps=4,
+        updates_per_chunk=4, batch_size=16, replay_capacity=128, max_steps=40,
+        designs_per_template=2, checkpoint_every_s=0.0,
+    )
+
+
+def _teacher_factory(env):
+    import jax
+
+    from bricklax.expert import expert_action
+
+    one = lambda d, i: expert_action(env, d, i)  # noqa: E731
+    return lambda state: jax.vmap(one)(state.pipeline_state, state.info)
+
+
+def _save_leaves(path: Path, tree):
+    import jax
+    import numpy as np
+
+    np.savez(path, *[np.asarray(x) for x in jax.tree.leaves(tree)])
+
+
+# ----- the subprocess side ---------------------------------------------------------------------
+
+
+def _worker(mode: str, out: Path) -> None:
+    """Runs in a subprocess; writes its results under `out`."""
+    import jax
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    import conftest  # noqa: F401  (the persistent compilation cache)
+
+    from bricklax import checkpoint, dagger, parallel, sac
+
+    report = {"devices": len(jax.devices())}
+    t0 = time.perf_counter()
+    if mode == "four":  # 4 devices: errors, DAgger (checkpointed), SAC smoke
+        assert len(jax.devices()) == 4, jax.devices()
+        errors = {}
+        for name, call in {
+            "worlds": lambda: dagger.train(
+                dagger.DaggerConfig(n_worlds=6, batch_size=8), _teacher_factory, out / "bad",
+                devices=4,
+            ),
+            "too_many": lambda: dagger.train(_dagger_cfg(), _teacher_factory, out / "bad",
+                                             devices=5),
+            "replay": lambda: parallel.shard({"x": jax.numpy.zeros((3, 6))}, parallel.make_mesh(4),
+                                             6, axis=1),
+        }.items():
+            try:
+                call()
+                errors[name] = None
+            except ValueError as e:
+                errors[name] = str(e)
+        report["errors"] = errors
+        res = dagger.train(_dagger_cfg(), _teacher_factory, out / "dagger4", log=print,
+                           stop_after=ITERATIONS, devices=4)
+        _save_leaves(out / "dagger4.npz", res["params"])
+        report["dagger_s"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        res = sac.train(_sac_cfg(), out / "sac4", log=print, stop_after=1, devices=4)
+        report["sac_grad_steps"] = res["grad_steps"]
+        report["sac_s"] = time.perf_counter() - t1
+    elif mode == "one":  # 1 device: the plain path, then resume the 4-device checkpoint
+        assert len(jax.devices()) == 1, jax.devices()
+        res = dagger.train(_dagger_cfg(), _teacher_factory, out / "dagger1", log=print,
+                           stop_after=ITERATIONS)
+        _save_leaves(out / "dagger1.npz", res["params"])
+        report["dagger_s"] = time.perf_counter() - t0
+        # the 4-device run's checkpoint, restored into this process's 1-device template
+        ckpt = checkpoint.Checkpointer(out / "dagger4" / "checkpoints" / "dagger")
+        report["restored_step"] = ckpt.latest_step()
+        ckpt.close()
+        res = dagger.train(_dagger_cfg(), _teacher_factory, out / "dagger4", log=print,
+                           resume=True, stop_after=ITERATIONS + 1)
+        report["resumed_iterations"] = res["iterations"]
+        _save_leaves(out / "resumed.npz", res["params"])
+    else:
+        raise SystemExit(f"unknown mode {mode!r}")
+    (out / f"{mode}.json").write_text(json.dumps(report))
+
+
+# ----- the pytest side -------------------------------------------------------------------------
+
+
+def _run(mode: str, out: Path, n_devices: int) -> dict:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
+    flags = env.get("XLA_FLAGS", "").replace("--xla_force_host_platform_device_count=4", "")
+    if n_devices > 1:
+        flags += f" --xla_force_host_platform_device_count={n_devices}"
+    env["XLA_FLAGS"] = flags.strip()
+    proc = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), mode, str(out)],
+        env=env, cwd=ROOT, capture_output=True, text=True, timeout=900,
+    )
+    print(proc.stdout[-4000:])
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return json.loads((out / f"{mode}.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("parallel")
+    four = _run("four", out, 4)  # first: "one" resumes its checkpoint
+    one = _run("one", out, 1)
+    print("4 devices", four, "\n1 device", one)
+    return out, four, one
+
+
+def _compare(a_path: Path, b_path: Path):
+    import numpy as np
+
+    a, b = np.load(a_path), np.load(b_path)
+    assert a.files == b.files and a.files
+    worst = 0.0
+    for k in a.files:
+        np.testing.assert_allclose(a[k], b[k], rtol=RTOL, atol=ATOL, err_msg=k)
+        worst = max(worst, float(np.max(np.abs(a[k] - b[k]))))
+    print(f"largest parameter difference {worst:.3g}")
+    return worst
+
+
+def test_dagger_on_4_devices_equals_1_device(runs):
+    out, four, one = runs
+    assert four["devices"] == 4 and one["devices"] == 1
+    _compare(out / "dagger4.npz", out / "dagger1.npz")
+
+
+def test_checkpoint_written_on_4_devices_restores_on_1(runs):
+    out, _, one = runs
+    assert one["restored_step"] == ITERATIONS
+    assert one["resumed_iterations"] == ITERATIONS + 1
+    import numpy as np
+
+    resumed = np.load(out / "resumed.npz")
+    before = np.load(out / "dagger4.npz")
+    assert all(np.all(np.isfinite(resumed[k])) for k in resumed.files)
+    assert any(not np.array_equal(resumed[k], before[k]) for k in resumed.files)  # it trained
+
+
+def test_indivisible_worlds_and_too_many_devices_are_one_line_errors(runs):
+    _, four, _ = runs
+    errors = four["errors"]
+    for name in ("worlds", "too_many", "replay"):
+        assert errors[name] and "\n" not in errors[name], (name, errors[name])
+    assert "n_worlds = 6 is not divisible by 4 devices" in errors["worlds"]
+    assert "--devices 5" in errors["too_many"]
+    assert "is not divisible by 4 devices" in errors["replay"]
+
+
+def test_time_major_dataset_holds_the_same_rows():
+    """The data-parallel path's (C / n, n, ...) dataset writes what the flat ring writes."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from bricklax import dagger
+    from bricklax import env as E
+
+    cfg = _dagger_cfg()
+    n = cfg.n_worlds
+    flat, tm = dagger.empty_dataset(cfg), dagger.time_major(dagger.empty_dataset(cfg), n)
+    assert tm.image.shape == (cfg.capacity // n, n, 16, 16, 4)
+    keep = jnp.array([True, False, True, True])
+    for step in range(3):
+        obs = {"image": jnp.full((n, 16, 16, 4), step, jnp.uint8),
+               "state": jnp.arange(n * E.STATE_SIZE, dtype=jnp.float32).reshape(n, -1) + step}
+        label = jnp.full((n, E.ACTION_SIZE), float(step)).at[3].set(jnp.nan)
+        flat = dagger.dataset_add(flat, obs, label, keep)
+        tm = dagger.dataset_add_time_major(tm, obs, label, keep)
+    for a, b in zip(flat, dagger.flat(tm), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for a, b in zip(dagger.time_major(flat, n), tm, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_default_path_places_nothing():
+    """devices=None resolves to no mesh: the existing single-device code path."""
+    from bricklax import dagger, parallel
+
+    assert parallel.resolve(None) is None
+    assert dagger.check_devices(_dagger_cfg(), None, 64) is None
+    assert parallel.resolve(0) == parallel.resolve(1) == 1  # this process has one CPU device
+    with pytest.raises(ValueError, match="--devices 2: this process sees 1"):
+        parallel.resolve(2)
+
+
+if __name__ == "__main__":
+    _worker(sys.argv[1], Path(sys.argv[2]))
