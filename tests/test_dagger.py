@@ -43,8 +43,10 @@ def test_full_run_writes_its_outputs_and_learns(full_run):
     assert [int(r["iteration"]) for r in rows] == list(range(1, len(rows) + 1))
     assert float(rows[-1]["episodes"]) >= CFG.bc_episodes + CFG.dagger_episodes
     assert {int(r["phase"]) for r in rows} == {1, 2}
-    losses = [float(r["loss"]) for r in rows]
-    assert losses[-1] < 0.5 * losses[0]  # the regression onto the expert's actions learns
+    # the regression onto the expert's steps learns: within phase 1 (expert states only) the
+    # loss falls; in phase 2 it rises again as the student's own, harder states are aggregated
+    bc_losses = [float(r["loss"]) for r in rows if int(r["phase"]) == 1]
+    assert bc_losses[-1] < 0.5 * bc_losses[0], bc_losses
     # phase 1 is the expert driving: its episodes succeed
     bc = [r for r in rows if int(r["phase"]) == 1 and float(r["success_rate"]) > 0]
     assert bc, "the expert never succeeded in phase 1"
