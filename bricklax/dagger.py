@@ -433,7 +433,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
             break
     else:  # the schedule ran to its end: final checkpoint, policy and curve
         save_state(ckpt, to_disk(ts), it, episodes, cfg)
-        save_policy(run_dir, ts.params if mesh is None else jax.device_get(ts.params), cfg)
+        save_policy(run_dir, ts.params if mesh is None else parallel.to_host(ts.params), cfg)
         plot_learning_curve(metrics.rows, run_dir / "learning_curve.png", "DAgger")
     ckpt.close()
     return {"iterations": it, "episodes": episodes, "params": ts.params,

@@ -90,6 +90,12 @@ def shardings_of(tree):
     return jax.tree.map(lambda x: x.sharding, tree)
 
 
+def to_host(tree):
+    """Replicated arrays as host (numpy) arrays, read from this process's first local copy
+    (so it also works when the mesh spans several hosts), for files any device count reads."""
+    return jax.tree.map(lambda x: jax.device_get(x.addressable_data(0)), tree)
+
+
 def constrain_batch(tree, mesh: Mesh):
     """Inside jit: a minibatch (leading batch axis) split over the mesh, so the loss and its
     gradient are computed data-parallel and reduced across devices."""

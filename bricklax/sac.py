@@ -598,7 +598,7 @@ def train(
     dagger.save_state(ckpt, ts, it, episodes, cfg)
     policy = ts.learner.actor["policy"]
     # replicated arrays to host numpy: policy_sac then loads on any number of devices
-    save_policy(run_dir, policy if mesh is None else jax.device_get(policy), cfg, baseline)
+    save_policy(run_dir, policy if mesh is None else parallel.to_host(policy), cfg, baseline)
     plot_learning_curve(
         metrics.rows,
         run_dir / "learning_curve_sac.png",
