@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -65,6 +66,31 @@ def _save_leaves(path: Path, tree):
 # ----- the subprocess side ---------------------------------------------------------------------
 
 
+def _gradient_difference() -> float:
+    """Largest |difference| between the BC gradient of one 64-row batch split over the 4
+    devices (the mean becomes an all-reduce) and the same gradient on one device."""
+    import jax
+    import numpy as np
+
+    from bricklax import dagger, networks, parallel
+    from bricklax import env as E
+
+    module, mesh = networks.PolicyNetwork(), parallel.make_mesh(4)
+    k_p, k_i, k_s, k_l = jax.random.split(jax.random.PRNGKey(5), 4)
+    params = networks.init_policy(k_p, (16, 16, 4), module=module)
+    obs = {"image": jax.random.randint(k_i, (64, 16, 16, 4), 0, 256).astype(np.uint8),
+           "state": jax.random.uniform(k_s, (64, E.STATE_SIZE), minval=-1, maxval=1)}
+    label = jax.random.uniform(k_l, (64, E.ACTION_SIZE), minval=-1, maxval=1)
+    grad = jax.jit(jax.grad(lambda p, o, y: dagger.bc_loss(p, module, o, y)))
+    one = grad(params, obs, label)
+    batch = parallel.shard((obs, label), mesh, 64)
+    four = grad(parallel.replicate(params, mesh), *batch)
+    assert batch[1].sharding.spec == parallel.sharded(mesh).spec
+    diffs = jax.tree.map(lambda a, b: float(np.max(np.abs(np.asarray(a) - np.asarray(b)))),
+                         one, four)
+    return max(jax.tree.leaves(diffs))
+
+
 def _worker(mode: str, out: Path) -> None:
     """Runs in a subprocess; writes its results under `out`."""
     import jax
@@ -99,6 +125,13 @@ def _worker(mode: str, out: Path) -> None:
                            stop_after=ITERATIONS, devices=4)
         _save_leaves(out / "dagger4.npz", res["params"])
         report["dagger_s"] = time.perf_counter() - t0
+        # resume a copy on 4 devices (restore into the sharded template): one more iteration,
+        # the same one the 1-device process runs from the same checkpoint
+        shutil.copytree(out / "dagger4", out / "dagger4b")
+        res = dagger.train(_dagger_cfg(), _teacher_factory, out / "dagger4b", log=print,
+                           resume=True, stop_after=ITERATIONS + 1, devices=4)
+        _save_leaves(out / "resumed4.npz", res["params"])
+        report["grad_max_diff"] = _gradient_difference()
         t1 = time.perf_counter()
         res = sac.train(_sac_cfg(), out / "sac4", log=print, stop_after=1, devices=4)
         report["sac_grad_steps"] = res["grad_steps"]
@@ -166,6 +199,18 @@ def test_dagger_on_4_devices_equals_1_device(runs):
     out, four, one = runs
     assert four["devices"] == 4 and one["devices"] == 1
     _compare(out / "dagger4.npz", out / "dagger1.npz")
+
+
+def test_data_parallel_gradient_equals_the_1_device_gradient(runs):
+    _, four, _ = runs
+    print("largest gradient difference", four["grad_max_diff"])
+    assert four["grad_max_diff"] < 1e-6
+
+
+def test_one_iteration_from_the_same_checkpoint_agrees_on_4_and_1_devices(runs):
+    """Both processes resume the 4-device checkpoint and run one more iteration."""
+    out, _, _ = runs
+    _compare(out / "resumed4.npz", out / "resumed.npz")
 
 
 def test_checkpoint_written_on_4_devices_restores_on_1(runs):
