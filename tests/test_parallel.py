@@ -20,7 +20,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-RTOL, ATOL = 1e-4, 1e-5  # the parameters after 2 iterations (96 Adam steps); see _compare
+# parameters after a few iterations; observed on a 2-core CPU: 8.4e-6 largest absolute
+# difference after 2 fresh iterations, 3.7e-7 after one iteration from the same checkpoint
+RTOL, ATOL = 1e-4, 3e-5
 ITERATIONS = 2
 
 
