@@ -53,8 +53,9 @@ class ExpertConfig:
 
     clearance: float = 0.12  # m, pre-place height above the target
     # m/s of the descent waypoint below the brick; the servos lag, so the brick moves at about
-    # 60% of it (0.30 took 18 control steps for the 0.12 m, 0.50 takes about 12)
-    descent_speed: float = 0.50
+    # 60% of it (18 control steps for the 0.12 m). 0.50 (12 steps) made the wrist lag past the
+    # 1 deg alignment gate on some bricks: the phase rule sent the brick back up, over and over
+    descent_speed: float = 0.30
     align_pos: float = 0.004  # m, horizontal error below which the brick is "above" its target
     align_angle_deg: float = 1.0  # and every angle error below this
     speed_fraction: float = 0.98  # of the rated joint speeds: the env's clip never bites
