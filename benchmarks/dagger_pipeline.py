@@ -5,7 +5,7 @@
 Trains with `train.py`'s code path (the batched expert as teacher), then rolls the trained
 policy out on the training pool and on `--unseen` held-out designs (designs.unseen_split), every
 world once per brick draw, and prints success rates with episode counts, wall-clock times and
-samples/s. Until eval.py exists this is the DAgger number in benchmarks/RESULTS.md.
+samples/s (`eval.py` gives the full report of a saved policy).
 """
 
 from __future__ import annotations
@@ -25,38 +25,62 @@ from bricklax import env as E
 
 
 def teacher_factory(env):
-    from bricklax.expert import expert_action
+    from bricklax.expert import make_expert_policy
 
-    one = lambda d, i: expert_action(env, d, i)  # noqa: E731
-    return lambda state: jax.vmap(one)(state.pipeline_state, state.info)
+    return make_expert_policy(env)
 
 
-def evaluate(cfg, params, pool, n_worlds, seed):
-    """One episode per world (no auto-reset), design and brick drawn from `pool`."""
+def make_evaluator(cfg, pool, n_worlds: int, seed: int):
+    """params -> rates of one deterministic episode per world on `pool` (one compile for any
+    params of this shape): success, strict success, collision, timeout, mean return."""
     env = E.BrickEnv(pool, dataclasses.replace(cfg.env_config(), auto_reset=False))
     module = networks.PolicyNetwork()
+    names = ("success", "strict_success", "collision", "timeout")
 
     @jax.jit
-    def run(key):
-        state = E.reset_batch(env, key, n_worlds)
+    def run(params):
+        state = E.reset_batch(env, jax.random.PRNGKey(seed), n_worlds)
 
         def body(carry, _):
-            state, finished, acc = carry
+            state, finished, ret, acc = carry
             state = E.step_batch(env, state, networks.apply_policy(params, state.obs, module))
-            first = (state.done > 0) & ~finished
-            m = state.metrics
-            acc = {k: acc[k] + jnp.sum(jnp.where(first, m[k], 0.0)) for k in acc}
-            return (state, finished | first, acc), None
+            live = ~finished
+            ret = ret + jnp.where(live, state.reward, 0.0)
+            first = (state.done > 0) & live
+            acc = {k: acc[k] + jnp.sum(jnp.where(first, state.metrics[k], 0.0)) for k in acc}
+            return (state, finished | first, ret, acc), None
 
-        acc = {k: jnp.zeros(()) for k in ("success", "strict_success", "collision", "timeout")}
-        (_, finished, acc), _ = jax.lax.scan(
-            body, (state, jnp.zeros(n_worlds, bool), acc), None, length=cfg.max_steps + 1
+        init = (
+            state,
+            jnp.zeros(n_worlds, bool),
+            jnp.zeros(n_worlds),
+            {k: jnp.zeros(()) for k in names},
         )
-        return finished.sum(), acc
+        (_, finished, ret, acc), _ = jax.lax.scan(body, init, None, length=cfg.max_steps)
+        return finished.sum(), ret.mean(), acc
 
-    n, acc = run(jax.random.PRNGKey(seed))
-    n = int(n)
-    return {"episodes": n, **{f"{k}_rate": float(v) / max(n, 1) for k, v in acc.items()}}
+    def evaluate(params) -> dict:
+        n, ret, acc = run(params)
+        n = max(int(n), 1)
+        return {
+            "episodes": int(n),
+            "mean_return": float(ret),
+            **{f"{k}_rate": float(v) / n for k, v in acc.items()},
+        }
+
+    return evaluate
+
+
+def parse_overrides(pairs) -> dict:
+    """KEY=VALUE config overrides: VALUE read as JSON (numbers, true/false), else a string."""
+    out = {}
+    for pair in pairs or ():
+        key, _, value = pair.partition("=")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
 
 
 def main(argv=None) -> int:
@@ -69,11 +93,7 @@ def main(argv=None) -> int:
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="DaggerConfig overrides, e.g. --set updates_per_chunk=1024")
     args = p.parse_args(argv)
-    types = {f.name: f.type for f in dataclasses.fields(dagger.DaggerConfig)}
-    overrides = {}
-    for item in args.set:
-        k, _, v = item.partition("=")
-        overrides[k] = {"int": int, "float": float}.get(types.get(k, "int"), int)(v)
+    overrides = parse_overrides(args.set)
     cfg = dagger.config_from_args(args.preset, overrides)
     dev = jax.devices()[0]
     print(f"device {dev.device_kind}, jax {jax.__version__}, config {dagger.describe(cfg)}",
@@ -88,8 +108,8 @@ def main(argv=None) -> int:
     res = {
         "device": dev.device_kind, "train_s": round(train_s, 1),
         "iterations": out["iterations"], "episodes": out["episodes"],
-        "train_pool": evaluate(cfg, out["params"], train_pool, args.eval_worlds, 1),
-        "unseen": evaluate(cfg, out["params"], unseen, args.eval_worlds, 2),
+        "train_pool": make_evaluator(cfg, train_pool, args.eval_worlds, 1)(out["params"]),
+        "unseen": make_evaluator(cfg, unseen, args.eval_worlds, 2)(out["params"]),
     }
     res["eval_s"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(res, indent=1))

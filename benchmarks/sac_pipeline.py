@@ -17,70 +17,22 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dagger_pipeline import teacher_factory  # noqa: E402
-from bricklax import dagger, designs, networks, sac  # noqa: E402
-from bricklax import env as E  # noqa: E402
-
-
-def make_evaluator(cfg, pool, n_worlds: int, seed: int):
-    """params -> rates of one deterministic episode per world on `pool` (one compile for any
-    params of this shape): success, strict success, collision, timeout, mean return."""
-    env = E.BrickEnv(pool, dataclasses.replace(cfg.env_config(), auto_reset=False))
-    module = networks.PolicyNetwork()
-    names = ("success", "strict_success", "collision", "timeout")
-
-    @jax.jit
-    def run(params):
-        state = E.reset_batch(env, jax.random.PRNGKey(seed), n_worlds)
-
-        def body(carry, _):
-            state, finished, ret, acc = carry
-            state = E.step_batch(env, state, networks.apply_policy(params, state.obs, module))
-            live = ~finished
-            ret = ret + jnp.where(live, state.reward, 0.0)
-            first = (state.done > 0) & live
-            acc = {k: acc[k] + jnp.sum(jnp.where(first, state.metrics[k], 0.0)) for k in acc}
-            return (state, finished | first, ret, acc), None
-
-        init = (
-            state,
-            jnp.zeros(n_worlds, bool),
-            jnp.zeros(n_worlds),
-            {k: jnp.zeros(()) for k in names},
-        )
-        (_, finished, ret, acc), _ = jax.lax.scan(body, init, None, length=cfg.max_steps)
-        return finished.sum(), ret.mean(), acc
-
-    def evaluate(params) -> dict:
-        n, ret, acc = run(params)
-        n = max(int(n), 1)
-        return {
-            "episodes": int(n),
-            "mean_return": float(ret),
-            **{f"{k}_rate": float(v) / n for k, v in acc.items()},
-        }
-
-    return evaluate
-
-
-def _overrides(pairs) -> dict:
-    out = {}
-    for pair in pairs or ():
-        key, _, value = pair.partition("=")
-        out[key] = json.loads(value)
-    return out
+from benchmarks.dagger_pipeline import (  # noqa: E402
+    make_evaluator,
+    parse_overrides,
+    teacher_factory,
+)
+from bricklax import dagger, designs, sac  # noqa: E402
 
 
 def _rows(path: Path) -> list[dict]:
@@ -126,10 +78,10 @@ def main(argv=None) -> int:
     p.add_argument("--skip-baseline", action="store_true")
     args = p.parse_args(argv)
 
-    dcfg = dagger.config_from_args(args.preset, _overrides(args.dagger_set))
+    dcfg = dagger.config_from_args(args.preset, parse_overrides(args.dagger_set))
     # SAC fine-tunes on DAgger's image size, training pool and time limit unless told otherwise
     shared = {k: getattr(dcfg, k) for k in ("image_size", "designs_per_template", "max_steps")}
-    scfg = sac.config_from_args(args.preset, {**shared, **_overrides(args.sac_set)})
+    scfg = sac.config_from_args(args.preset, {**shared, **parse_overrides(args.sac_set)})
     dev = jax.devices()[0]
     log = lambda s: print(s, flush=True)  # noqa: E731
     log(
