@@ -211,7 +211,7 @@ class BrickEnv(Env):
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         err = self._placement_error(data, info)
         success = reward.is_success(err) & self._at_rest(data) & ~settling & finite
-        collision = self._collision(data, info) & ~settling & ~success & finite
+        collision = self._collision(data) & ~settling & ~success & finite
         steps = info["steps"] + 1
         timeout = (steps >= cfg.max_steps) & ~settling & ~success & ~collision & finite
         r = jnp.where(settling | ~finite, 0.0, reward.placement_reward(err))
@@ -352,7 +352,7 @@ class BrickEnv(Env):
             jnp.linalg.norm(ang) < self.config.rest_rate
         )
 
-    def _collision(self, data, info):
+    def _collision(self, data):
         contact = data._impl.contact
         ids = self.ids
         held = ids.brick_held_geom
