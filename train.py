@@ -71,7 +71,7 @@ def run_dagger(args) -> int:
     import jax
 
     from bricklax import dagger
-    from bricklax.expert import expert_action
+    from bricklax.expert import make_expert_policy
 
     overrides = {
         k: getattr(args, k)
@@ -82,13 +82,9 @@ def run_dagger(args) -> int:
         f"[dagger] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}", flush=True
     )
 
-    def teacher_factory(env):
-        one = lambda d, i: expert_action(env, d, i)  # noqa: E731
-        return lambda state: jax.vmap(one)(state.pipeline_state, state.info)
-
     out = dagger.train(
         cfg,
-        teacher_factory,
+        make_expert_policy,
         args.run_dir,
         resume=args.resume,
         log=lambda s: print(s, flush=True),

@@ -19,10 +19,9 @@ CFG = dagger.DaggerConfig(
 
 
 def _teacher_factory(env):
-    from bricklax.expert import expert_action
+    from bricklax.expert import make_expert_policy
 
-    one = lambda d, i: expert_action(env, d, i)  # noqa: E731
-    return lambda state: jax.vmap(one)(state.pipeline_state, state.info)
+    return make_expert_policy(env)
 
 
 def _read_metrics(run_dir):
