@@ -11,10 +11,11 @@ HALF = 0.5 * np.asarray(cell.BRICK_SIZE)
 
 
 def _two_bricks():
+    size = " ".join(str(h) for h in HALF)
     xml = f"""
     <mujoco><worldbody>
-      <body name="a"><freejoint/><geom name="a" type="box" size="{HALF[0]} {HALF[1]} {HALF[2]}"/></body>
-      <body name="b"><freejoint/><geom name="b" type="box" size="{HALF[0]} {HALF[1]} {HALF[2]}"/></body>
+      <body name="a"><freejoint/><geom name="a" type="box" size="{size}"/></body>
+      <body name="b"><freejoint/><geom name="b" type="box" size="{size}"/></body>
     </worldbody></mujoco>"""
     m = mujoco.MjModel.from_xml_string(xml)
     m.geom_margin[:] = 0.05  # report near misses too
