@@ -32,43 +32,70 @@ def teacher_factory(env):
 
 def make_evaluator(cfg, pool, n_worlds: int, seed: int):
     """params -> rates of one deterministic episode per world on `pool` (one compile for any
-    params of this shape): success, strict success, collision, timeout, mean return."""
+    params of this shape): success, strict success, collision, timeout, mean return, and what
+    the failures looked like: for time-outs the final position / angle error, the brick's
+    speed and the share that sat inside the paper's tolerance (kept from success only by not
+    coming to rest); for collisions the mean step at which they happened."""
     env = E.BrickEnv(pool, dataclasses.replace(cfg.env_config(), auto_reset=False))
     module = networks.PolicyNetwork()
     names = ("success", "strict_success", "collision", "timeout")
+    dof = env.ids.brick_held_dof
 
     @jax.jit
     def run(params):
         state = E.reset_batch(env, jax.random.PRNGKey(seed), n_worlds)
 
         def body(carry, _):
-            state, finished, ret, acc = carry
+            state, finished, ret, acc, last = carry
             state = E.step_batch(env, state, networks.apply_policy(params, state.obs, module))
             live = ~finished
             ret = ret + jnp.where(live, state.reward, 0.0)
             first = (state.done > 0) & live
             acc = {k: acc[k] + jnp.sum(jnp.where(first, state.metrics[k], 0.0)) for k in acc}
-            return (state, finished | first, ret, acc), None
+            speed = jnp.linalg.norm(state.pipeline_state.qvel[:, dof:dof + 3], axis=-1)
+            now = {"pos": state.metrics["position_error"],
+                   "ang": state.metrics["angle_error_deg"], "speed": speed,
+                   "steps": state.metrics["episode_steps"],
+                   "timeout": state.metrics["timeout"], "collision": state.metrics["collision"]}
+            last = {k: jnp.where(first, now[k], last[k]) for k in last}
+            return (state, finished | first, ret, acc, last), None
 
-        init = (
-            state,
-            jnp.zeros(n_worlds, bool),
-            jnp.zeros(n_worlds),
-            {k: jnp.zeros(()) for k in names},
-        )
-        (_, finished, ret, acc), _ = jax.lax.scan(body, init, None, length=cfg.max_steps)
-        return finished.sum(), ret.mean(), acc
+        zeros = jnp.zeros(n_worlds)
+        init = (state, jnp.zeros(n_worlds, bool), zeros, {k: jnp.zeros(()) for k in names},
+                {k: zeros for k in ("pos", "ang", "speed", "steps", "timeout", "collision")})
+        (_, finished, ret, acc, last), _ = jax.lax.scan(body, init, None, length=cfg.max_steps)
+        return finished.sum(), ret.mean(), acc, last
 
     def evaluate(params) -> dict:
-        n, ret, acc = run(params)
+        n, ret, acc, last = run(params)
         n = max(int(n), 1)
-        return {
+        out = {
             "episodes": int(n),
             "mean_return": float(ret),
             **{f"{k}_rate": float(v) / n for k, v in acc.items()},
         }
+        return {**out, **failure_summary(last)}
 
     return evaluate
+
+
+def failure_summary(last) -> dict:
+    """Medians over the time-outs, and the mean collision step, of the terminal readings."""
+    import numpy as np
+
+    last = {k: np.asarray(v) for k, v in last.items()}
+    out = {}
+    timeouts = last["timeout"] > 0
+    if timeouts.any():
+        t = {k: v[timeouts] for k, v in last.items()}
+        out["timeout_pos_err_m"] = float(np.median(t["pos"]))
+        out["timeout_ang_err_deg"] = float(np.median(t["ang"]))
+        out["timeout_speed_m_s"] = float(np.median(t["speed"]))
+        out["timeout_in_tolerance"] = float(np.mean((t["pos"] < 0.15) & (t["ang"] < 7.0)))
+    collisions = last["collision"] > 0
+    if collisions.any():
+        out["collision_mean_step"] = float(last["steps"][collisions].mean())
+    return out
 
 
 def parse_overrides(pairs) -> dict:
