@@ -4,7 +4,8 @@
         --variant base --variant more_updates:updates_per_chunk=2000 \\
         --variant few_worlds:n_worlds=256,updates_per_chunk=800
 
-Each `--variant NAME[:KEY=VALUE,...]` is the preset with those DaggerConfig fields replaced.
+Each `--variant NAME[:KEY=VALUE,...]` is the preset with those DaggerConfig fields replaced;
+keys written `expert.FIELD` set the teacher's ExpertConfig instead (e.g. expert.align_pos_low).
 Every variant trains with train.py's code path (run directory `--work-dir/NAME`, outside
 `--out-dir` since it holds the dataset checkpoint), then its deterministic policy runs one
 episode per world on the training pool and on `--unseen` held-out designs (the evaluators are
@@ -28,12 +29,9 @@ import jax
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dagger_pipeline import (  # noqa: E402
-    make_evaluator,
-    parse_overrides,
-    teacher_factory,
-)
+from benchmarks.dagger_pipeline import make_evaluator, parse_overrides  # noqa: E402
 from bricklax import dagger, designs  # noqa: E402
+from bricklax.expert import ExpertConfig, make_expert_policy  # noqa: E402
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
@@ -42,6 +40,17 @@ def parse_variant(text: str) -> tuple[str, dict]:
     if not name:
         raise ValueError(f"variant {text!r} has no name: write NAME or NAME:KEY=VALUE,...")
     return name, parse_overrides([p for p in rest.split(",") if p])
+
+
+def split_expert(overrides: dict) -> tuple[dict, ExpertConfig]:
+    """(DaggerConfig overrides, the teacher's ExpertConfig from the `expert.` keys)."""
+    expert = {k.removeprefix("expert."): v for k, v in overrides.items()
+              if k.startswith("expert.")}
+    known = {f.name for f in dataclasses.fields(ExpertConfig)}
+    if unknown := sorted(set(expert) - known):
+        raise ValueError(f"unknown ExpertConfig setting(s) {unknown}")
+    rest = {k: v for k, v in overrides.items() if not k.startswith("expert.")}
+    return rest, ExpertConfig(**expert)
 
 
 def main(argv=None) -> int:
@@ -55,7 +64,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     try:
         variants = [parse_variant(v) for v in (args.variant or ["base"])]
-        configs = {n: dagger.config_from_args(args.preset, o) for n, o in variants}
+        configs, experts = {}, {}
+        for name, overrides in variants:
+            overrides, experts[name] = split_expert(overrides)
+            configs[name] = dagger.config_from_args(args.preset, overrides)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -66,11 +78,12 @@ def main(argv=None) -> int:
     evaluators: dict = {}
     results = {}
     for name, cfg in configs.items():
-        log(f"== {name}: {dagger.describe(cfg)}")
+        log(f"== {name}: {dagger.describe(cfg)} expert {experts[name]}")
         run_dir = args.work_dir / name
         shutil.rmtree(run_dir, ignore_errors=True)
         t0 = time.perf_counter()
-        out = dagger.train(cfg, teacher_factory, run_dir, log=log)
+        teacher = lambda env, e=experts[name]: make_expert_policy(env, e)  # noqa: E731
+        out = dagger.train(cfg, teacher, run_dir, log=log)
         train_s = time.perf_counter() - t0
         shutil.copy(run_dir / "metrics.csv", args.out_dir / f"metrics_{name}.csv")
         env_key = (cfg.env_config(), cfg.designs_per_template, cfg.seed)
@@ -83,7 +96,8 @@ def main(argv=None) -> int:
                 "unseen": make_evaluator(cfg, unseen, args.eval_worlds, 2),
             }
         t0 = time.perf_counter()
-        res = {"config": dataclasses.asdict(cfg), "train_s": round(train_s, 1),
+        res = {"config": dataclasses.asdict(cfg), "expert": dataclasses.asdict(experts[name]),
+               "train_s": round(train_s, 1),
                "iterations": out["iterations"], "episodes": out["episodes"]}
         for pool_name, evaluate in evaluators[env_key].items():
             res[pool_name] = evaluate(out["params"])

@@ -214,7 +214,7 @@ class BrickEnv(Env):
         collision = self._collision(data) & ~settling & ~success & finite
         steps = info["steps"] + 1
         timeout = (steps >= cfg.max_steps) & ~settling & ~success & ~collision & finite
-        r = jnp.where(settling | ~finite, 0.0, reward.placement_reward(err))
+        r = jnp.where(settling | ~finite, 0.0, reward.placement_reward(err, success))
 
         settle_left = jnp.where(
             success, cfg.settle_steps, jnp.maximum(info["settle_left"] - 1, 0)

@@ -65,6 +65,9 @@ def shaped_reward(err: PlacementError):
     return -err.position + r_angle
 
 
-def placement_reward(err: PlacementError):
-    """Shaped reward plus the sparse +1 on a successful placement."""
-    return shaped_reward(err) + SUCCESS_BONUS * is_success(err).astype(err.position.dtype)
+def placement_reward(err: PlacementError, placed):
+    """Shaped reward plus the sparse +1 on the step that places the brick (`placed`: the env's
+    episode-ending success, the pose in tolerance *and* the brick at rest). Not on every step
+    inside the tolerance: that paid about +0.9 a step for hovering there, so a policy gained by
+    never coming to rest (measured: a 34-step expert episode returned +10)."""
+    return shaped_reward(err) + SUCCESS_BONUS * jnp.asarray(placed).astype(err.position.dtype)

@@ -139,7 +139,7 @@ def rollout(env, expert, states0):
     first = None
     finished = np.zeros(N_WORLDS, bool)
     results = {}
-    actions = []
+    actions, rewards = [], []
     for _ in range(env.config.max_steps + 1):
         action = expert(states)
         actions.append(np.asarray(action))
@@ -147,26 +147,33 @@ def rollout(env, expert, states0):
             first = (states, np.asarray(action))
         states = step(states, action)
         done = np.asarray(states.done) > 0
+        rewards.append(np.where(finished, np.nan, np.asarray(states.reward)))
         for j in np.where(done & ~finished)[0]:
             results[j] = {k: float(v[j]) for k, v in states.metrics.items()}
+            results[j]["end_reward"] = float(np.asarray(states.reward)[j])
         finished |= done
         if finished.all():
             break
-    return results, np.stack(actions), first
+    return results, np.stack(actions), first, np.stack(rewards)
 
 
 def test_expert_places_bricks(rollout):
-    results, _, _ = rollout
+    results, _, _, rewards = rollout
     assert len(results) == N_WORLDS, "every world finishes an episode within max_steps"
     success = [r["success"] for r in results.values()]
     strict = [r["strict_success"] for r in results.values()]
     assert all(s == 1.0 for s in success), results
     assert sum(strict) >= N_WORLDS - 1, results
     assert all(r["collision"] == 0.0 for r in results.values())
+    # the +1 is paid once, on the placing step; every step before it is shaped reward only
+    # (<= 0), although the brick spends several steps inside the 0.15 m / 7 deg tolerance
+    assert all(r["end_reward"] > 0.5 for r in results.values())
+    live = ~np.isnan(rewards)
+    assert int((rewards[live] > 0.0).sum()) == N_WORLDS, rewards
 
 
 def test_actions_in_range_and_deterministic(rollout, expert):
-    _, actions, (states, first_action) = rollout
+    _, actions, (states, first_action), _ = rollout
     assert actions.shape[-1] == 6
     assert np.all(np.abs(actions) <= 1.0)
     np.testing.assert_array_equal(np.asarray(expert(states)), first_action)

@@ -65,13 +65,20 @@ def test_shaped_reward_hand_computed():
     err = _err([0.06, 0.08, 0.0], angle_deg=5.0)
     z = -(1.0 - math.exp(-math.radians(5.0) / 0.35))
     assert float(reward.shaped_reward(err)) == pytest.approx(-0.1 + 0.5 * z, abs=1e-6)
-    assert float(reward.placement_reward(err)) == pytest.approx(-0.1 + 0.5 * z + 1.0, abs=1e-6)
+    # the +1 is paid on the placing step only (in tolerance and at rest), not for hovering
+    placed = reward.is_success(err)
+    assert float(reward.placement_reward(err, placed)) == pytest.approx(-0.1 + 0.5 * z + 1.0,
+                                                                        abs=1e-6)
+    assert float(reward.placement_reward(err, False)) == pytest.approx(-0.1 + 0.5 * z, abs=1e-6)
     # 0.2 m off, 3 deg about x and nothing else: r = -0.2 + 0.5 * X, no bonus
     err = _err([0.0, 0.2, 0.0], axis=(1, 0, 0), angle_deg=3.0)
     x = -(1.0 - math.exp(-math.radians(3.0) / 0.35))
-    assert float(reward.placement_reward(err)) == pytest.approx(-0.2 + 0.5 * x, abs=1e-6)
+    assert not bool(reward.is_success(err))
+    assert float(reward.placement_reward(err, False)) == pytest.approx(-0.2 + 0.5 * x, abs=1e-6)
     # perfect placement: 0 shaped, +1 bonus
-    assert float(reward.placement_reward(_err([0.0, 0.0, 0.0]))) == pytest.approx(1.0, abs=1e-6)
+    assert float(reward.placement_reward(_err([0.0, 0.0, 0.0]), True)) == pytest.approx(
+        1.0, abs=1e-6
+    )
 
 
 def test_reward_is_batched():

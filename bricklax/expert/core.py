@@ -58,6 +58,14 @@ class ExpertConfig:
     descent_speed: float = 0.30
     align_pos: float = 0.004  # m, horizontal error below which the brick is "above" its target
     align_angle_deg: float = 1.0  # and every angle error below this
+    # the same gates at the target height; between the pre-place height and the target they
+    # are interpolated linearly in the height. Looser low gates keep a descending brick going
+    # down (the descent waypoint lies on the vertical through the target, so its IK corrects a
+    # small drift) instead of sending it back up over a few millimetres: the labels then vary
+    # continuously along the descent, which a student can regress. Equal to the top gates by
+    # default (the measured expert)
+    align_pos_low: float = 0.004
+    align_angle_low_deg: float = 1.0
     speed_fraction: float = 0.98  # of the rated joint speeds: the env's clip never bites
     ik_iterations: int = 40
     ik_damping: float = 0.02  # lambda of the DLS step (J^T (J J^T + lambda^2 I)^-1 e)
@@ -245,8 +253,12 @@ def waypoints(brick_pos, brick_quat, target_pos, target_quat, control_dt, config
     """
     err = reward.placement_error(brick_pos, brick_quat, target_pos, target_quat)
     horizontal = jnp.linalg.norm(brick_pos[:2] - target_pos[:2])
-    above = (horizontal < config.align_pos) & jnp.all(
-        err.angles < jnp.deg2rad(config.align_angle_deg)
+    up = jnp.clip((brick_pos[2] - target_pos[2]) / config.clearance, 0.0, 1.0)
+    gate_pos = config.align_pos_low + (config.align_pos - config.align_pos_low) * up
+    gate_ang = config.align_angle_low_deg + (
+        config.align_angle_deg - config.align_angle_low_deg) * up
+    above = (horizontal < gate_pos) & jnp.all(
+        err.angles < jnp.deg2rad(gate_ang)
     ) & (brick_pos[2] >= target_pos[2] - 0.02)
     phase = jnp.where(above, DESCEND, APPROACH)
 

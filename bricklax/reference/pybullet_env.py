@@ -119,11 +119,12 @@ def servo_params(scene=None) -> ServoParams:
 
 
 @jax.jit
-def _score(pos, quat, target_pos, target_quat):
-    """The shared reward and success tests of one brick pose (bricklax.reward), jitted once."""
+def _score(pos, quat, target_pos, target_quat, at_rest):
+    """The shared reward and success tests of one brick pose (bricklax.reward), jitted once;
+    the +1 only where the pose is in tolerance and the brick at rest (the episode's success)."""
     err = reward.placement_error(pos, quat, target_pos, target_quat)
     return (
-        reward.placement_reward(err),
+        reward.placement_reward(err, reward.is_success(err) & at_rest),
         reward.is_success(err),
         reward.is_strict_success(err),
         err.position,
@@ -357,8 +358,8 @@ class PyBulletBrickEnv(gym.Env):
         ep["steps"] += 1
 
         q, _ = self._arm_state()
-        err = self._score()
         at_rest = self._at_rest()
+        err = self._score(at_rest)
         success = bool(err["pose_success"]) and at_rest
         collision = self._collision() and not success
         terminated = success or collision
@@ -419,12 +420,13 @@ class PyBulletBrickEnv(gym.Env):
         for j, qj in zip(self.arm_joints, q, strict=True):
             pb.resetJointState(self.robot, j, float(qj), 0.0, physicsClientId=self._client)
 
-    def _score(self) -> dict[str, float]:
+    def _score(self, at_rest: bool = False) -> dict[str, float]:
         pos, quat = self.brick_pose()
         ep = self._episode
         r, ok, strict, pos_err, ang_err = _score(
             pos.astype(np.float32), quat.astype(np.float32),
             ep["target_pos"].astype(np.float32), ep["target_quat"].astype(np.float32),
+            np.bool_(at_rest),
         )
         return {"reward": float(r), "pose_success": bool(ok), "strict": bool(strict),
                 "position_error": float(pos_err), "angle_error_deg": float(ang_err),
