@@ -9,9 +9,10 @@ keys written `expert.FIELD` set the teacher's ExpertConfig instead (e.g. expert.
 Every variant trains with train.py's code path (run directory `--work-dir/NAME`, outside
 `--out-dir` since it holds the dataset checkpoint), then its deterministic policy runs one
 episode per world on the training pool and on `--unseen` held-out designs (the evaluators are
-compiled once and shared). `--out-dir` gets each variant's metrics.csv, `sweep.json` and the
-table printed last: success, strict success, collisions, time-outs and what the time-outs
-looked like (median final error, brick speed, share inside the paper's tolerance).
+compiled once and shared). `--out-dir` gets each variant's metrics.csv and policy
+(`NAME/policy_dagger`, for eval.py --checkpoint), `sweep.json` and the table printed last:
+success, strict success, collisions, time-outs and what the time-outs looked like (median
+final error, brick speed, share inside the paper's tolerance).
 """
 
 from __future__ import annotations
@@ -86,6 +87,9 @@ def main(argv=None) -> int:
         out = dagger.train(cfg, teacher, run_dir, log=log)
         train_s = time.perf_counter() - t0
         shutil.copy(run_dir / "metrics.csv", args.out_dir / f"metrics_{name}.csv")
+        # the trained policy alone (a few MB; eval.py --checkpoint takes the directory)
+        shutil.copytree(run_dir / dagger.POLICY_DIR, args.out_dir / name / dagger.POLICY_DIR,
+                        dirs_exist_ok=True)
         env_key = (cfg.env_config(), cfg.designs_per_template, cfg.seed)
         if env_key not in evaluators:
             train_pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
