@@ -34,6 +34,8 @@ VARIANTS = {
     "analytic": ("analytic", False, False),
     "analytic+image": ("analytic", True, False),
     "analytic+image+policy": ("analytic", True, True),
+    "kinematic": ("kinematic", False, False),
+    "kinematic+image+policy": ("kinematic", True, True),
 }
 
 

@@ -80,7 +80,8 @@ def main(argv=None) -> int:
 
     dcfg = dagger.config_from_args(args.preset, parse_overrides(args.dagger_set))
     # SAC fine-tunes on DAgger's image size, training pool and time limit unless told otherwise
-    shared = {k: getattr(dcfg, k) for k in ("image_size", "designs_per_template", "max_steps")}
+    shared = {k: getattr(dcfg, k)
+              for k in ("image_size", "designs_per_template", "max_steps", "wall_contacts")}
     scfg = sac.config_from_args(args.preset, {**shared, **parse_overrides(args.sac_set)})
     dev = jax.devices()[0]
     log = lambda s: print(s, flush=True)  # noqa: E731

@@ -58,7 +58,7 @@ class DaggerConfig:
     designs_per_template: int = 100
     seed: int = 0
     checkpoint_every_s: float = 180.0
-    wall_contacts: str = "physics"  # EnvConfig.wall_contacts ("analytic": cheaper steps)
+    wall_contacts: str = "physics"  # EnvConfig.wall_contacts ("analytic", "kinematic": cheaper)
 
     def __post_init__(self):
         positive = ("n_worlds", "chunk_steps", "updates_per_chunk", "batch_size",
@@ -74,9 +74,10 @@ class DaggerConfig:
             raise ValueError(f"dagger.beta_start = {self.beta_start} is outside [0, 1]")
         if self.learning_rate <= 0:
             raise ValueError(f"dagger.learning_rate = {self.learning_rate} must be positive")
-        if self.wall_contacts not in ("physics", "analytic"):
+        if self.wall_contacts not in E.WALL_CONTACT_MODES:
             raise ValueError(
-                f"dagger.wall_contacts = {self.wall_contacts!r}: choose 'physics' or 'analytic'"
+                f"dagger.wall_contacts = {self.wall_contacts!r}: choose one of "
+                f"{E.WALL_CONTACT_MODES}"
             )
         if self.dataset_capacity < self.n_worlds:
             raise ValueError("dagger.dataset_capacity must hold at least one step of all worlds")
@@ -104,7 +105,7 @@ PRESETS = {
     # number of gradient steps between them decides)
     "gpu": DaggerConfig(n_worlds=1024, image_size=64, bc_episodes=1000, dagger_episodes=700,
                         chunk_steps=10, updates_per_chunk=400, batch_size=512,
-                        dataset_capacity=262_144, wall_contacts="analytic"),
+                        dataset_capacity=262_144, wall_contacts="kinematic"),
 }
 
 

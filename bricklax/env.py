@@ -46,6 +46,7 @@ from bricklax import cell, designs, model, render, reward
 from bricklax import contact as contact_lib
 from bricklax.rotations import quat_to_matrix, quat_to_rpy
 
+WALL_CONTACT_MODES = ("physics", "analytic", "kinematic")
 STATE_SIZE = 17  # 6 joints, target position + rpy, 5 design parameters
 ACTION_SIZE = 6
 
@@ -68,7 +69,10 @@ class EnvConfig:
     # "physics": MJX contact pairs between the held brick and every wall brick (collisions read
     # from the contacts, settling possible); "analytic": those pairs are dropped and collisions
     # with the wall are the separating-axis depth of the two boxes (bricklax.contact), much
-    # cheaper per substep; no settling (the released brick would fall through the wall)
+    # cheaper per substep; no settling (the released brick would fall through the wall);
+    # "kinematic": "analytic" and the held brick has no contact pairs at all (no finger pads,
+    # no floor): the grasp weld alone carries it, and touching the floor is the analytic depth
+    # of its lowest corner below z = 0. The cheapest physics; the same no-settling rule
     wall_contacts: str = "physics"
 
     def __post_init__(self):
@@ -82,13 +86,13 @@ class EnvConfig:
             "rest_speed": self.rest_speed > 0,
             "rest_rate": self.rest_rate > 0,
             "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
-            "wall_contacts": self.wall_contacts in ("physics", "analytic"),
+            "wall_contacts": self.wall_contacts in WALL_CONTACT_MODES,
         }
         for name, ok in checks.items():
             if not ok:
                 kind = type(self).__name__
                 raise ValueError(f"{kind}.{name} = {getattr(self, name)!r} is invalid")
-        if self.wall_contacts == "analytic" and self.settle_steps > 0:
+        if self.wall_contacts != "physics" and self.settle_steps > 0:
             raise ValueError(
                 "settle_steps > 0 needs wall_contacts='physics': with analytic wall contacts a "
                 "released brick has nothing to rest on"
@@ -118,7 +122,10 @@ class BrickEnv(Env):
             designs.Design.from_params(row)
         self.config = config
         if mj_model is None:
-            mj_model = model.load_model(wall_pairs=config.wall_contacts == "physics")
+            mj_model = model.load_model(
+                wall_pairs=config.wall_contacts == "physics",
+                held_pairs=config.wall_contacts != "kinematic",
+            )
         self.mj_model = mj_model
         self.ids = model.scene_ids(self.mj_model)
         self.mjx_model = model.load_mjx_model(self.mj_model)
@@ -361,9 +368,18 @@ class BrickEnv(Env):
         obstacle = jnp.isin(other, jnp.asarray(ids.obstacle_geoms))
         deep = contact.dist < -self.config.collision_depth
         hit = jnp.any(involves_brick & obstacle & deep)
-        if self.config.wall_contacts == "analytic":
+        if self.config.wall_contacts != "physics":
             hit = hit | (jnp.max(self.wall_penetration(data)) > self.config.collision_depth)
+        if self.config.wall_contacts == "kinematic":
+            hit = hit | (self.floor_penetration(data) > self.config.collision_depth)
         return hit
+
+    def floor_penetration(self, data):
+        """How far (m) the held brick's lowest corner is below the floor plane z = 0."""
+        pos, quat = self.held_brick_pose(data)
+        half = 0.5 * jnp.asarray(cell.BRICK_SIZE, jnp.float32)
+        reach = jnp.sum(jnp.abs(quat_to_matrix(quat)[2, :]) * half)
+        return reach - pos[2]
 
     def wall_penetration(self, data):
         """(18,) overlap depth of the held brick with each wall brick (m; parked bricks are

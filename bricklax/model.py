@@ -23,6 +23,7 @@ GRASP_EQUALITY = "grasp"
 CAMERA = "d456"
 FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
 FINGER_PADS = ("left_pad_collision", "right_pad_collision")
+HELD_BRICK_GEOM = "brick_held"
 WALL_BRICK_NAMES = tuple(f"wall_brick_{i:02d}" for i in range(cell.N_WALL_BRICKS))
 
 # Which file each loaded model came from, so a missing name can be reported against it.
@@ -39,23 +40,28 @@ def cell_urdf_path() -> Path:
     return MODELS_DIR / "urdf" / "cell.urdf"
 
 
-def load_model(path: str | Path | None = None, wall_pairs: bool = True) -> mujoco.MjModel:
+def load_model(path: str | Path | None = None, wall_pairs: bool = True,
+               held_pairs: bool = True) -> mujoco.MjModel:
     """Compile an MJCF file (default: the scene) into an MjModel.
 
     `wall_pairs=False` drops the contact pairs between the held brick and the wall bricks (the
     environment then detects those collisions analytically, `bricklax.contact`); the held
-    brick keeps its floor and finger-pad contacts."""
+    brick keeps its floor and finger-pad contacts. `held_pairs=False` drops every pair of the
+    held brick (floor and pads too): the grasp weld alone carries it."""
     path = Path(path) if path is not None else scene_path()
     if not path.is_file():
         raise FileNotFoundError(
             f"no MuJoCo model at {path}; regenerate it with `python models/build_mjcf.py`"
         )
-    if wall_pairs:
+    if wall_pairs and held_pairs:
         mj_model = mujoco.MjModel.from_xml_path(str(path))
     else:
+        drop = (set() if wall_pairs else set(WALL_BRICK_NAMES)) | (
+            set() if held_pairs else {HELD_BRICK_GEOM}
+        )
         spec = mujoco.MjSpec.from_file(str(path))
         for pair in list(spec.pairs):
-            if pair.geomname1 in WALL_BRICK_NAMES or pair.geomname2 in WALL_BRICK_NAMES:
+            if pair.geomname1 in drop or pair.geomname2 in drop:
                 spec.delete(pair)
         mj_model = spec.compile()
     _SOURCES[mj_model] = path

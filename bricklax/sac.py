@@ -111,6 +111,7 @@ class SacConfig:
     bc_weight: float = 2.0  # fine-tuning only; the baseline uses 0
     absorbing_collisions: bool = True
     max_steps: int = E.EnvConfig.max_steps  # the env's time limit (DAgger uses the same)
+    wall_contacts: str = "physics"  # EnvConfig.wall_contacts (the gpu preset: the cheapest)
     designs_per_template: int = 100
     seed: int = 0
     checkpoint_every_s: float = 180.0
@@ -148,6 +149,10 @@ class SacConfig:
             raise ValueError(f"sac.bc_weight = {self.bc_weight} must be >= 0")
         if self.replay_capacity < 2 * self.n_worlds:
             raise ValueError("sac.replay_capacity must hold at least two steps of all worlds")
+        if self.wall_contacts not in E.WALL_CONTACT_MODES:
+            raise ValueError(
+                f"sac.wall_contacts = {self.wall_contacts!r}: choose one of {E.WALL_CONTACT_MODES}"
+            )
 
     @property
     def replay_rows(self) -> int:
@@ -155,7 +160,8 @@ class SacConfig:
 
     def env_config(self) -> E.EnvConfig:
         return E.EnvConfig(
-            image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps
+            image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps,
+            wall_contacts=self.wall_contacts,
         )
 
 
@@ -182,6 +188,7 @@ PRESETS = {
         updates_per_chunk=250,
         batch_size=256,
         replay_capacity=131_072,
+        wall_contacts="kinematic",
     ),
 }
 
