@@ -76,6 +76,8 @@ def main(argv=None) -> int:
     p.add_argument("--unseen", type=int, default=200, help="held-out designs to evaluate on")
     p.add_argument("--eval-worlds", type=int, default=1024)
     p.add_argument("--skip-baseline", action="store_true")
+    p.add_argument("--dagger-policy", type=Path, metavar="RUN_DIR",
+                   help="fine-tune this run's saved DAgger policy instead of training one")
     args = p.parse_args(argv)
 
     dcfg = dagger.config_from_args(args.preset, parse_overrides(args.dagger_set))
@@ -112,7 +114,12 @@ def main(argv=None) -> int:
         log(f"== {name}: {res['phases'][name]}")
         return out
 
-    d_out = timed("dagger", lambda: dagger.train(dcfg, teacher_factory, main_dir, log=log))
+    if args.dagger_policy is None:
+        d_out = timed("dagger", lambda: dagger.train(dcfg, teacher_factory, main_dir, log=log))
+    else:  # a policy trained earlier (benchmarks/dagger_sweep.py keeps them)
+        params, meta = dagger.load_policy(args.dagger_policy)
+        d_out = {"params": params, "episodes": dcfg.bc_episodes + dcfg.dagger_episodes}
+        log(f"== dagger: loaded {args.dagger_policy} ({meta})")
     policies = {"dagger": d_out["params"]}
     s_out = timed(
         "sac_finetune", lambda: sac.train(scfg, main_dir, policy_params=d_out["params"], log=log)
