@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax import checkpoint, config, designs, networks, parallel, rollout
+from bricklax import checkpoint, config, curves, designs, networks, parallel, rollout
 from bricklax import env as E
 
 Teacher = Callable[[object], jax.Array]  # batched State -> expert actions (n_worlds, 6)
@@ -485,31 +485,17 @@ def load_policy(run_dir: Path):
 
 
 def plot_learning_curve(rows, out: Path, title: str):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Reward, success and loss against episodes; the dashed line ends behaviour cloning."""
     if not rows:
         return
     ep = [float(r["episodes"]) for r in rows]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    for ax, key, label in zip(
-        axes, ("mean_return", "success_rate", "loss"),
-        ("mean episodic reward", "success rate (0.15 m / 7 deg)", "BC loss (MSE)"), strict=True,
-    ):
-        ax.plot(ep, [float(r[key]) for r in rows], marker=".")
-        ax.set_xlabel("episodes")
-        ax.set_title(label)
-        ax.grid(alpha=0.3)
+    panels = [(label, ep, [float(r[key]) for r in rows]) for key, label in (
+        ("mean_return", "mean episodic reward"), ("success_rate", "success rate (0.15 m / 7 deg)"),
+        ("loss", "BC loss (MSE)"),
+    )]
     bc_end = [float(r["episodes"]) for r in rows if int(float(r["phase"])) == 1]
-    if bc_end:
-        for ax in axes:
-            ax.axvline(max(bc_end), color="grey", ls="--", lw=1)
-    fig.suptitle(f"{title}: phase 1 (expert drives) | phase 2 (student drives)")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    curves.plot_panels(panels, out, f"{title}: phase 1 (expert drives) | phase 2 (student drives)",
+                       max(bc_end) if bc_end else None)
 
 
 def config_from_args(preset: str, overrides: dict) -> DaggerConfig:

@@ -57,7 +57,17 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax import checkpoint, config, dagger, designs, networks, parallel, replay, rollout
+from bricklax import (
+    checkpoint,
+    config,
+    curves,
+    dagger,
+    designs,
+    networks,
+    parallel,
+    replay,
+    rollout,
+)
 from bricklax import env as E
 
 METRIC_FIELDS = (
@@ -650,35 +660,22 @@ def episode_rows(rows) -> list[dict]:
 
 
 def plot_learning_curve(rows, out: Path, title: str, cfg: SacConfig):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Reward and success per batch of ended episodes, critic loss and alpha per iteration;
+    the dashed line ends the critic warm-up."""
     if not rows:
         return
     ended = episode_rows(rows)
-    keys = (
-        ("mean_return", "mean episodic reward"),
-        ("success_rate", "success rate"),
-        ("critic_loss", "critic loss"),
-        ("alpha", "temperature alpha"),
-    )
-    fig, axes = plt.subplots(1, len(keys), figsize=(16, 3.6))
-    for ax, (key, label) in zip(axes, keys, strict=True):
+    panels = []
+    for key, label in (("mean_return", "mean episodic reward"), ("success_rate", "success rate"),
+                       ("critic_loss", "critic loss"), ("alpha", "temperature alpha")):
         shown = ended if key in ("mean_return", "success_rate") else rows
-        ax.plot([float(r["episodes"]) for r in shown], [float(r[key]) for r in shown], marker=".")
-        ax.set_xlabel("episodes")
-        ax.set_title(label)
-        ax.grid(alpha=0.3)
+        panels.append((label, [float(r["episodes"]) for r in shown],
+                       [float(r[key]) for r in shown]))
     warm = [float(r["episodes"]) for r in rows if r["phase"] == "warmup"]
-    if warm:
-        for ax in axes:
-            ax.axvline(max(warm), color="grey", ls="--", lw=1)
-    fig.suptitle(f"{title}: critic warm-up ({cfg.critic_warmup_steps} gradient steps) | SAC")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    curves.plot_panels(
+        panels, out, f"{title}: critic warm-up ({cfg.critic_warmup_steps} gradient steps) | SAC",
+        max(warm) if warm else None,
+    )
 
 
 def config_from_args(preset: str, overrides: dict) -> SacConfig:
