@@ -50,12 +50,9 @@ def _sac_cfg():
 
 
 def _teacher_factory(env):
-    import jax
+    from bricklax.expert import make_expert_policy
 
-    from bricklax.expert import expert_action
-
-    one = lambda d, i: expert_action(env, d, i)  # noqa: E731
-    return lambda state: jax.vmap(one)(state.pipeline_state, state.info)
+    return make_expert_policy(env)
 
 
 def _save_leaves(path: Path, tree):
