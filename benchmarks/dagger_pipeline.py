@@ -24,10 +24,21 @@ from bricklax import dagger, designs, networks
 from bricklax import env as E
 
 
-def teacher_factory(env):
-    from bricklax.expert import make_expert_policy
+def teacher_factory(env, expert_config=None):
+    """The batched expert as DAgger's teacher (ExpertConfig defaults unless given)."""
+    from bricklax.expert import ExpertConfig, make_expert_policy
 
-    return make_expert_policy(env)
+    return make_expert_policy(env, expert_config or ExpertConfig())
+
+
+def expert_config(overrides: dict):
+    """An ExpertConfig with these fields replaced; unknown names are a ValueError."""
+    from bricklax.expert import ExpertConfig
+
+    known = {f.name for f in dataclasses.fields(ExpertConfig)}
+    if unknown := sorted(set(overrides) - known):
+        raise ValueError(f"unknown ExpertConfig setting(s) {unknown}")
+    return ExpertConfig(**overrides)
 
 
 def make_evaluator(cfg, pool, n_worlds: int, seed: int):

@@ -30,9 +30,13 @@ import jax
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dagger_pipeline import make_evaluator, parse_overrides  # noqa: E402
+from benchmarks.dagger_pipeline import (  # noqa: E402
+    expert_config,
+    make_evaluator,
+    parse_overrides,
+    teacher_factory,
+)
 from bricklax import dagger, designs  # noqa: E402
-from bricklax.expert import ExpertConfig, make_expert_policy  # noqa: E402
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
@@ -43,15 +47,12 @@ def parse_variant(text: str) -> tuple[str, dict]:
     return name, parse_overrides([p for p in rest.split(",") if p])
 
 
-def split_expert(overrides: dict) -> tuple[dict, ExpertConfig]:
+def split_expert(overrides: dict):
     """(DaggerConfig overrides, the teacher's ExpertConfig from the `expert.` keys)."""
     expert = {k.removeprefix("expert."): v for k, v in overrides.items()
               if k.startswith("expert.")}
-    known = {f.name for f in dataclasses.fields(ExpertConfig)}
-    if unknown := sorted(set(expert) - known):
-        raise ValueError(f"unknown ExpertConfig setting(s) {unknown}")
     rest = {k: v for k, v in overrides.items() if not k.startswith("expert.")}
-    return rest, ExpertConfig(**expert)
+    return rest, expert_config(expert)
 
 
 def main(argv=None) -> int:
@@ -83,7 +84,7 @@ def main(argv=None) -> int:
         run_dir = args.work_dir / name
         shutil.rmtree(run_dir, ignore_errors=True)
         t0 = time.perf_counter()
-        teacher = lambda env, e=experts[name]: make_expert_policy(env, e)  # noqa: E731
+        teacher = lambda env, e=experts[name]: teacher_factory(env, e)  # noqa: E731
         out = dagger.train(cfg, teacher, run_dir, log=log)
         train_s = time.perf_counter() - t0
         shutil.copy(run_dir / "metrics.csv", args.out_dir / f"metrics_{name}.csv")

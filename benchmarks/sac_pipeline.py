@@ -28,6 +28,7 @@ if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.dagger_pipeline import (  # noqa: E402
+    expert_config,
     make_evaluator,
     parse_overrides,
     teacher_factory,
@@ -73,6 +74,8 @@ def main(argv=None) -> int:
     p.add_argument("--out-dir", type=Path, default=Path("runs/bench_sac"))
     p.add_argument("--dagger-set", nargs="*", metavar="KEY=VALUE", help="DaggerConfig fields")
     p.add_argument("--sac-set", nargs="*", metavar="KEY=VALUE", help="SacConfig fields")
+    p.add_argument("--expert-set", nargs="*", metavar="KEY=VALUE",
+                   help="ExpertConfig fields of DAgger's teacher")
     p.add_argument("--unseen", type=int, default=200, help="held-out designs to evaluate on")
     p.add_argument("--eval-worlds", type=int, default=1024)
     p.add_argument("--skip-baseline", action="store_true")
@@ -98,6 +101,7 @@ def main(argv=None) -> int:
         "jax": jax.__version__,
         "dagger_config": vars(dcfg),
         "sac_config": vars(scfg),
+        "expert_set": args.expert_set,
         "phases": {},
     }
 
@@ -114,8 +118,10 @@ def main(argv=None) -> int:
         log(f"== {name}: {res['phases'][name]}")
         return out
 
+    ecfg = expert_config(parse_overrides(args.expert_set))
+    teacher = lambda env: teacher_factory(env, ecfg)  # noqa: E731
     if args.dagger_policy is None:
-        d_out = timed("dagger", lambda: dagger.train(dcfg, teacher_factory, main_dir, log=log))
+        d_out = timed("dagger", lambda: dagger.train(dcfg, teacher, main_dir, log=log))
     else:  # a policy trained earlier (benchmarks/dagger_sweep.py keeps them)
         params, meta = dagger.load_policy(args.dagger_policy)
         d_out = {"params": params, "episodes": dcfg.bc_episodes + dcfg.dagger_episodes}
