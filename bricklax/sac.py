@@ -38,10 +38,11 @@ action||^2 to the actor loss (the TD3+BC normalisation: dimensionless weight, sc
 out), the actor starts with a low std (`init_log_std`) and learns slowly. Measured on an H100
 (1024 worlds, benchmarks/sac_pipeline.py) with bc_weight 0.5, init_log_std -2.5 and actor rate
 1e-4, fine-tuning took the DAgger policy's deterministic success from 18.5% to 0% on the
-training pool (all time-outs), and no collected episode succeeded. A likely cause (not yet
-isolated): success needs the brick at rest, a std of e^-2.5 (0.08 of each joint's normalized
-range per step) keeps the arm moving, so the +1 rarely reaches the critic while the actor follows
-a young critic. The defaults (2.0, -4.0, 3e-5) are the response, not yet measured on a GPU.
+training pool (all time-outs), and no collected episode succeeded. The cause, found later on
+the CPU: the env paid the +1 on every step inside the 0.15 m / 7 deg tolerance, not on the
+placing step (an expert episode returned +10), so hovering inside the tolerance without coming
+to rest was worth most; the bonus now goes to the placing step only (bricklax.reward). The
+defaults (2.0, -4.0, 3e-5) predate that fix and are not yet measured on a GPU with it.
 """
 
 from __future__ import annotations
