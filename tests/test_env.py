@@ -170,34 +170,14 @@ def test_reset_kinematics_equal_a_forward_pass(setup):
         )
 
 
-def test_analytic_wall_contacts_detect_the_same_collision(setup):
+@pytest.mark.parametrize("mode, pairs", [("analytic", 3), ("kinematic", 0)])
+def test_analytic_modes_detect_wall_collisions(setup, mode, pairs):
+    """analytic keeps the floor and two finger-pad pairs, kinematic none (the weld carries the
+    brick); both find a wall brick 3 cm inside the held one and none 1 cm below it."""
     pool, env, reset, step = setup
-    cfg = E.EnvConfig(
-        image_height=16, image_width=16, max_steps=MAX_STEPS, wall_contacts="analytic"
-    )
+    cfg = E.EnvConfig(image_height=16, image_width=16, max_steps=MAX_STEPS, wall_contacts=mode)
     fast = E.BrickEnv(pool, cfg)
-    assert fast.mj_model.npair == 3  # floor and the two finger pads
-    state = fast.reset_to(jax.random.PRNGKey(0), jnp.asarray(pool[0].params, jnp.float32), 3)
-    data = state.pipeline_state
-    brick = data.qpos[fast.ids.brick_held_qpos : fast.ids.brick_held_qpos + 3]
-    hold = E.normalize_joints(state.info["q_cmd"])
-    one_step = jax.jit(fast.step)
-    for depth, hit in ((0.03, True), (-0.01, False)):  # 3 cm inside; 1 cm below, apart
-        below = brick - jnp.array([0.0, 0.0, cell.BRICK_SIZE[2] - depth])
-        mocap = data.mocap_pos.at[fast.ids.wall_mocap[0]].set(below)
-        s = one_step(state.replace(pipeline_state=data.replace(mocap_pos=mocap)), hold)
-        assert bool(s.metrics["collision"]) is hit
-    with pytest.raises(ValueError, match="settle_steps"):
-        E.EnvConfig(wall_contacts="analytic", settle_steps=5)
-
-
-def test_kinematic_contacts_detect_wall_and_floor(setup):
-    pool, env, reset, step = setup
-    cfg = E.EnvConfig(
-        image_height=16, image_width=16, max_steps=MAX_STEPS, wall_contacts="kinematic"
-    )
-    fast = E.BrickEnv(pool, cfg)
-    assert fast.mj_model.npair == 0  # the weld alone carries the brick
+    assert fast.mj_model.npair == pairs
     state = fast.reset_to(jax.random.PRNGKey(0), jnp.asarray(pool[0].params, jnp.float32), 3)
     data = state.pipeline_state
     adr = fast.ids.brick_held_qpos
@@ -206,16 +186,18 @@ def test_kinematic_contacts_detect_wall_and_floor(setup):
     one_step = jax.jit(fast.step)
     s = one_step(state, hold)  # holding still in the air: nothing touched
     assert not bool(s.metrics["collision"]) and not bool(s.done)
-    for depth, hit in ((0.03, True), (-0.01, False)):  # a wall brick 3 cm inside; 1 cm below
+    for depth, hit in ((0.03, True), (-0.01, False)):
         below = brick - jnp.array([0.0, 0.0, cell.BRICK_SIZE[2] - depth])
         mocap = data.mocap_pos.at[fast.ids.wall_mocap[0]].set(below)
         s = one_step(state.replace(pipeline_state=data.replace(mocap_pos=mocap)), hold)
         assert bool(s.metrics["collision"]) is hit
+    with pytest.raises(ValueError, match="settle_steps"):
+        E.EnvConfig(wall_contacts=mode, settle_steps=5)
+    if mode != "kinematic":
+        return
     # the floor: the brick's lowest corner 2 cm below z = 0 is a collision, 1 cm above is not
     reach = float(fast.floor_penetration(data)) + float(brick[2])  # centre to lowest corner
     assert 0.5 * cell.BRICK_SIZE[2] - 1e-6 <= reach <= 0.5 * np.linalg.norm(cell.BRICK_SIZE)
     for z, hit in ((reach - 0.02, True), (reach + 0.01, False)):
         lowered = data.replace(qpos=data.qpos.at[adr + 2].set(z))
         assert (float(fast.floor_penetration(lowered)) > cfg.collision_depth) is hit
-    with pytest.raises(ValueError, match="settle_steps"):
-        E.EnvConfig(wall_contacts="kinematic", settle_steps=5)
