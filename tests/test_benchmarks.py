@@ -1,0 +1,50 @@
+"""The benchmark scripts' pure helpers (the scripts themselves run on a GPU, not in CI)."""
+
+import numpy as np
+import pytest
+
+from benchmarks.dagger_pipeline import expert_config, failure_summary, parse_overrides
+from benchmarks.dagger_sweep import parse_variant, split_expert, table
+
+
+def test_overrides_and_variants_parse():
+    assert parse_overrides(["a=1", "b=0.5", "c=true", "d=kinematic"]) == {
+        "a": 1, "b": 0.5, "c": True, "d": "kinematic"
+    }
+    assert parse_variant("base") == ("base", {})
+    name, over = parse_variant("g:updates_per_chunk=2000,expert.align_pos_low=0.012")
+    assert name == "g" and over == {"updates_per_chunk": 2000, "expert.align_pos_low": 0.012}
+    rest, expert = split_expert(over)
+    assert rest == {"updates_per_chunk": 2000}
+    assert expert.align_pos_low == 0.012 and expert.align_pos == 0.004  # the rest default
+    with pytest.raises(ValueError, match="no name"):
+        parse_variant(":a=1")
+    with pytest.raises(ValueError, match="bogus"):
+        expert_config({"bogus": 1})
+
+
+def test_failure_summary_reads_only_the_failures():
+    last = {
+        "pos": np.array([0.001, 0.10, 0.30, 0.5]),
+        "ang": np.array([0.1, 3.0, 20.0, 1.0]),
+        "speed": np.array([0.0, 0.05, 0.07, 0.0]),
+        "steps": np.array([30.0, 64.0, 64.0, 12.0]),
+        "timeout": np.array([0.0, 1.0, 1.0, 0.0]),
+        "collision": np.array([0.0, 0.0, 0.0, 1.0]),
+    }
+    out = failure_summary(last)
+    assert out["timeout_pos_err_m"] == pytest.approx(0.20)  # median of 0.10 and 0.30
+    assert out["timeout_speed_m_s"] == pytest.approx(0.06)
+    assert out["timeout_in_tolerance"] == 0.5  # 0.10 m / 3 deg is inside, 0.30 m is not
+    assert out["collision_mean_step"] == 12.0
+    assert failure_summary({**last, "timeout": np.zeros(4), "collision": np.zeros(4)}) == {}
+
+
+def test_sweep_table_has_a_row_per_variant():
+    pool = {"success_rate": 0.5, "strict_success_rate": 0.25, "collision_rate": 0.1,
+            "timeout_rate": 0.4, "timeout_pos_err_m": 0.05}
+    text = table({"a": {"train_s": 12.0, "iterations": 3, "train": pool, "unseen": pool}})
+    lines = text.splitlines()
+    assert len(lines) == 3 and lines[2].startswith("| a | 12 | 3 | 0.500 | 0.250")
+    assert lines[0].count("|") == lines[2].count("|")
+    assert "nan" in lines[2]  # a column the run did not produce is shown as nan, not dropped
