@@ -30,12 +30,7 @@ import jax
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.dagger_pipeline import (  # noqa: E402
-    expert_config,
-    make_evaluator,
-    parse_overrides,
-    teacher_factory,
-)
+from benchmarks import dagger_pipeline as pipeline  # noqa: E402
 from bricklax import dagger, designs  # noqa: E402
 
 
@@ -44,7 +39,7 @@ def parse_variant(text: str) -> tuple[str, dict]:
     name, _, rest = text.partition(":")
     if not name:
         raise ValueError(f"variant {text!r} has no name: write NAME or NAME:KEY=VALUE,...")
-    return name, parse_overrides([p for p in rest.split(",") if p])
+    return name, pipeline.parse_overrides([p for p in rest.split(",") if p])
 
 
 def split_expert(overrides: dict):
@@ -52,7 +47,7 @@ def split_expert(overrides: dict):
     expert = {k.removeprefix("expert."): v for k, v in overrides.items()
               if k.startswith("expert.")}
     rest = {k: v for k, v in overrides.items() if not k.startswith("expert.")}
-    return rest, expert_config(expert)
+    return rest, pipeline.expert_config(expert)
 
 
 def main(argv=None) -> int:
@@ -84,7 +79,7 @@ def main(argv=None) -> int:
         run_dir = args.work_dir / name
         shutil.rmtree(run_dir, ignore_errors=True)
         t0 = time.perf_counter()
-        teacher = lambda env, e=experts[name]: teacher_factory(env, e)  # noqa: E731
+        teacher = lambda env, e=experts[name]: pipeline.teacher_factory(env, e)  # noqa: E731
         out = dagger.train(cfg, teacher, run_dir, log=log)
         train_s = time.perf_counter() - t0
         shutil.copy(run_dir / "metrics.csv", args.out_dir / f"metrics_{name}.csv")
@@ -97,8 +92,8 @@ def main(argv=None) -> int:
             unseen = designs.unseen_split(args.unseen, seed=cfg.seed,
                                           n_train_per_template=cfg.designs_per_template).designs
             evaluators[env_key] = {
-                "train": make_evaluator(cfg, train_pool, args.eval_worlds, 1),
-                "unseen": make_evaluator(cfg, unseen, args.eval_worlds, 2),
+                "train": pipeline.make_evaluator(cfg, train_pool, args.eval_worlds, 1),
+                "unseen": pipeline.make_evaluator(cfg, unseen, args.eval_worlds, 2),
             }
         t0 = time.perf_counter()
         res = {"config": dataclasses.asdict(cfg), "expert": dataclasses.asdict(experts[name]),
