@@ -15,7 +15,7 @@ from bricklax.expert import (
     TcpIK,
     design_reachable,
 )
-from bricklax.expert.core import ArmChain, solve_placement
+from bricklax.expert.core import APPROACH, ArmChain, ExpertConfig, solve_placement, waypoints
 from bricklax.expert.reference import MinkExpert, agreement_states
 
 N_WORLDS = 6
@@ -182,3 +182,18 @@ def test_actions_in_range_and_deterministic(rollout, expert):
 def test_sample_designs_accepts_design_reachable():
     sample = designs.sample_designs(4, seed=5, reachable=design_reachable)
     assert len(sample.designs) == 4
+
+
+def test_alignment_gates_loosen_with_height_only_when_asked():
+    """6 mm off the vertical through the target: low in the descent the default expert sends
+    the brick back up (approach), the loosened one keeps descending; at the pre-place height
+    both approach (the top gate is 4 mm either way)."""
+    target = jnp.array([1.0, 0.2, 0.3])
+    quat = jnp.array([1.0, 0.0, 0.0, 0.0])
+    loose = ExpertConfig(align_pos_low=0.012, align_angle_low_deg=3.0)
+    cases = ((0.01, APPROACH, DESCEND), (0.12, APPROACH, APPROACH))
+    for height, default_phase, loose_phase in cases:
+        brick = target + jnp.array([0.006, 0.0, height])
+        got = [int(waypoints(brick, quat, target, quat, 0.04, c)[0])
+               for c in (ExpertConfig(), loose)]
+        assert got == [default_phase, loose_phase], (height, got)
