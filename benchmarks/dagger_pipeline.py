@@ -19,6 +19,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from bricklax import dagger, designs, networks
 from bricklax import env as E
@@ -92,8 +93,6 @@ def make_evaluator(cfg, pool, n_worlds: int, seed: int):
 
 def failure_summary(last) -> dict:
     """Medians over the time-outs, and the mean collision step, of the terminal readings."""
-    import numpy as np
-
     last = {k: np.asarray(v) for k, v in last.items()}
     out = {}
     timeouts = last["timeout"] > 0

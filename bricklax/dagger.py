@@ -139,14 +139,20 @@ def empty_dataset(cfg: DaggerConfig) -> Dataset:
     )
 
 
+def _kept_rows(obs, label, keep):
+    """(image, state, label) of one step of all worlds, the rows with keep == False zeroed."""
+    image = jnp.where(keep[:, None, None, None], obs["image"], 0)
+    state = jnp.where(keep[:, None], jnp.nan_to_num(obs["state"]), 0.0)
+    label = jnp.where(keep[:, None], jnp.nan_to_num(label), 0.0)
+    return image, state, label
+
+
 def dataset_add(data: Dataset, obs, label, keep) -> Dataset:
     """Write one step of all worlds at `ptr`. Rows with keep == False (a non-finite state or
     label) are written as zeros, i.e. "stand still at the normalized joint centre", never as
     NaNs; the rollout counts and resets such worlds, so they are rare by construction."""
     n = label.shape[0]
-    image = jnp.where(keep[:, None, None, None], obs["image"], 0)
-    state = jnp.where(keep[:, None], jnp.nan_to_num(obs["state"]), 0.0)
-    label = jnp.where(keep[:, None], jnp.nan_to_num(label), 0.0)
+    image, state, label = _kept_rows(obs, label, keep)
     ptr = data.ptr
     data = data._replace(
         image=jax.lax.dynamic_update_slice_in_dim(data.image, image, ptr, 0),
@@ -162,9 +168,7 @@ def dataset_add_time_major(data: Dataset, obs, label, keep) -> Dataset:
     of the data-parallel path, where one step of all worlds is one row and each world's rows
     stay on the device that steps it (a flat write at `ptr` would gather the whole dataset)."""
     n = label.shape[0]
-    image = jnp.where(keep[:, None, None, None], obs["image"], 0)
-    state = jnp.where(keep[:, None], jnp.nan_to_num(obs["state"]), 0.0)
-    label = jnp.where(keep[:, None], jnp.nan_to_num(label), 0.0)
+    image, state, label = _kept_rows(obs, label, keep)
     ptr, row = data.ptr, data.ptr // n
     data = data._replace(
         image=data.image.at[row].set(image),
@@ -375,11 +379,12 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     module = networks.PolicyNetwork()
     tx = optax.adam(cfg.learning_rate)
     teacher = teacher_factory(env)
-    iteration_fn = make_iteration(env, teacher, cfg, module, tx)
 
     ts = init_state(env, cfg, module, tx)
     to_disk, from_disk = disk_layout(cfg, mesh)
-    if mesh is not None:
+    if mesh is None:
+        iteration_fn = make_iteration(env, teacher, cfg, module, tx)
+    else:
         ts = place_state(ts, cfg, mesh)
         iteration_fn = make_iteration(
             env, teacher, cfg, module, tx, mesh, parallel.shardings_of(ts)

@@ -540,13 +540,14 @@ def train(
     if pool is None:
         pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
     env = E.BrickEnv(pool, cfg.env_config())
-    iteration_fn = make_iteration(env, cfg)
     # the baseline is plain SAC: no DAgger anchor, no critic warm-up in front of a random actor
     bc_weight = jnp.float32(0.0 if baseline else cfg.bc_weight)
     warmup = jnp.int32(0 if baseline else cfg.critic_warmup_steps)
 
     ts = init_state(env, cfg, policy_params)
-    if mesh is not None:
+    if mesh is None:
+        iteration_fn = make_iteration(env, cfg)
+    else:
         ts = place_state(ts, cfg, mesh)
         iteration_fn = make_iteration(env, cfg, mesh, parallel.shardings_of(ts))
         log(f"[sac] data-parallel over {mesh.devices.size} devices: "
