@@ -67,7 +67,8 @@ def parse_args(argv=None):
         default=64,
         help="camera side for expert/random (a trained policy uses its own)",
     )
-    p.add_argument("--max-steps", type=int, default=50)
+    p.add_argument("--max-steps", type=int, default=64,
+                   help="control steps before a time-out (the env's default)")
     p.add_argument(
         "--settle-steps",
         type=int,
