@@ -116,7 +116,11 @@ def main(argv=None) -> int:
         if "grad_steps" in out:
             res["phases"][name]["grad_steps"] = out["grad_steps"]
         log(f"== {name}: {res['phases'][name]}")
+        save()  # after every phase, so a run killed later keeps what it measured
         return out
+
+    def save():
+        (args.out_dir / "summary.json").write_text(json.dumps(res, indent=1, default=str))
 
     ecfg = expert_config(parse_overrides(args.expert_set))
     teacher = lambda env: teacher_factory(env, ecfg)  # noqa: E731
@@ -151,9 +155,10 @@ def main(argv=None) -> int:
         evaluate = make_evaluator(scfg, pool, args.eval_worlds, seed=1)
         res["eval"][pool_name] = {name: evaluate(params) for name, params in policies.items()}
         log(f"== eval {pool_name}: {json.dumps(res['eval'][pool_name])}")
+        save()
     res["eval_s"] = round(time.perf_counter() - t0, 1)
     plot_comparison(runs, args.out_dir / "sac_vs_baseline.png", d_out["episodes"])
-    (args.out_dir / "summary.json").write_text(json.dumps(res, indent=1, default=str))
+    save()
     log(json.dumps({k: res[k] for k in ("phases", "dagger_plus_sac_s", "eval")}, indent=1))
     return 0
 

@@ -7,8 +7,8 @@ Architecture (the paper's, layer sizes stated once here):
                    flatten -> Dense 128 -> LayerNorm -> tanh                  = 128-d feature
     PolicyNetwork  [feature 128, state 17] -> Dense 256 ReLU -> Dense 256 ReLU -> Dense 6 "mean"
                    unit = tanh(mean) in [-1, 1]^6, the joint *step* as a fraction of
-                   ACTION_STEP; action = clip(joints + ACTION_STEP * unit, -1, 1), the 6
-                   normalized joint-angle targets the env takes (`unit_to_action`);
+                   ACTION_STEP, cubed; action = clip(joints + ACTION_STEP * unit^3, -1, 1),
+                   the 6 normalized joint-angle targets the env takes (`unit_to_action`);
                    `unit=True` returns unit, `pre_tanh=True` the mean itself
     GaussianActor  "policy": a PolicyNetwork (identical parameter tree, so DAgger params drop in)
                    "log_std": Dense 6 on the policy's 256-d penultimate features,
@@ -29,6 +29,13 @@ the same command as one at that distance. `ACTION_STEP` (1.25 x that distance, p
 every distinct command reachable, and the network regresses a direction and speed in
 [-1, 1] instead of reproducing the absolute joint angles (already in its input) to the
 precision a placement needs; standing still, which is how a brick is placed, is unit = 0.
+
+Why the step is the *cube* of the unit output (`STEP_POWER`): success needs the brick at rest
+(below 0.02 m/s), i.e. joint steps under ~0.4% of ACTION_STEP for the base joints, and no
+regressor is that exact around zero. Measured on the CPU (8 worlds, the expert's unit output
+plus Gaussian noise of std 0.03, as a student's regression error): with a linear step 12.5%
+success (87.5% time-outs, never at rest); with the cubed step 100%. The cube keeps full speed
+at |unit| = 1 and gives a 0.03 error near zero a step of 3e-5 of ACTION_STEP.
 
 Parameter trees are the inner "params" dicts (no {"params": ...} wrapper), so
 `actor_params["policy"] = policy_params` is the whole DAgger -> SAC hand-over
@@ -62,6 +69,7 @@ CONTROL_DT = 0.04  # s, the env's default control step (8 physics steps of 5 ms)
 ACTION_STEP = (
     1.25 * 2.0 * cell.JOINT_MAX_SPEED * CONTROL_DT / (cell.JOINT_UPPER - cell.JOINT_LOWER)
 ).astype(np.float32)
+STEP_POWER = 3  # joint step = ACTION_STEP * unit ** STEP_POWER (odd, so the sign is kept)
 
 _CONV_CHANNELS = (32, 32, 64, 64, 64)
 _CONV_STRIDES = (2, 1, 2, 1, 2)
@@ -131,16 +139,19 @@ class PolicyNetwork(nn.Module):
 
 
 def unit_to_action(state: jax.Array, unit: jax.Array) -> jax.Array:
-    """Env action (normalized joint targets) of a unit step: clip(joints + ACTION_STEP * unit)."""
+    """Env action (normalized joint targets) of a unit output:
+    clip(joints + ACTION_STEP * unit ** STEP_POWER, -1, 1)."""
     joints = state[..., :ACTION_DIM].astype(jnp.float32)
-    return jnp.clip(joints + jnp.asarray(ACTION_STEP) * unit, -1.0, 1.0)
+    return jnp.clip(joints + jnp.asarray(ACTION_STEP) * unit**STEP_POWER, -1.0, 1.0)
 
 
 def action_to_unit(state: jax.Array, action: jax.Array) -> jax.Array:
-    """The unit step (in [-1, 1]) that commands `action` from the current joints (clipped: a
-    target farther than ACTION_STEP is the same command as one at ACTION_STEP)."""
+    """The unit output (in [-1, 1]) that commands `action` from the current joints (clipped: a
+    target farther than ACTION_STEP is the same command as one at ACTION_STEP); the inverse of
+    `unit_to_action` (the STEP_POWER-th root of the step). Used for labels, not differentiated."""
     joints = state[..., :ACTION_DIM].astype(jnp.float32)
-    return jnp.clip((action - joints) / jnp.asarray(ACTION_STEP), -1.0, 1.0)
+    step = jnp.clip((action - joints) / jnp.asarray(ACTION_STEP), -1.0, 1.0)
+    return jnp.sign(step) * jnp.abs(step) ** (1.0 / STEP_POWER)
 
 
 class GaussianActor(nn.Module):

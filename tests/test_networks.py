@@ -71,7 +71,9 @@ def test_saturated_pre_tanh_still_bounded(params):
     np.testing.assert_array_equal(unit, jnp.tanh(pre))
     # the env action is the unit step from the current joints, at most ACTION_STEP away
     joints = obs["state"][..., :6]
-    np.testing.assert_allclose(action, jnp.clip(joints + N.ACTION_STEP * unit, -1, 1), atol=1e-6)
+    np.testing.assert_allclose(
+        action, jnp.clip(joints + N.ACTION_STEP * unit**N.STEP_POWER, -1, 1), atol=1e-6
+    )
     assert bool(jnp.all(jnp.abs(action - jnp.clip(joints, -1, 1)) <= N.ACTION_STEP + 1e-6))
 
 
