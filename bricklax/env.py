@@ -32,6 +32,7 @@ Everything is a pure function of a `State` pytree (brax's), vmapped over worlds 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Any
 
@@ -59,6 +60,8 @@ class EnvConfig:
     image_width: int = 64
     render: bool = True  # False: image is all zeros (physics-only benchmarks, state policies)
     substeps: int = 8  # physics steps per control step
+    physics_dt: float = 0.0  # s per physics step; 0: the MJCF's 5 ms (control step = dt * substeps)
+    solver_iterations: int = 0  # constraint-solver iterations (and line-search); 0: the MJCF's
     max_steps: int = 64  # control steps before truncation (2.56 s; README: why not 50)
     settle_steps: int = 0  # control steps of settling after a success (0: end at success)
     collision_depth: float = 0.005  # m of penetration that counts as a collision
@@ -80,6 +83,8 @@ class EnvConfig:
             "image_height": self.image_height >= 8,
             "image_width": self.image_width >= 8,
             "substeps": self.substeps >= 1,
+            "physics_dt": 0.0 <= self.physics_dt <= 0.02,
+            "solver_iterations": self.solver_iterations >= 0,
             "max_steps": self.max_steps >= 1,
             "settle_steps": self.settle_steps >= 0,
             "collision_depth": self.collision_depth > 0,
@@ -126,6 +131,13 @@ class BrickEnv(Env):
                 wall_pairs=config.wall_contacts == "physics",
                 held_pairs=config.wall_contacts != "kinematic",
             )
+        if config.physics_dt or config.solver_iterations:
+            mj_model = copy.deepcopy(mj_model)  # never edit a caller's model in place
+            if config.physics_dt:
+                mj_model.opt.timestep = config.physics_dt
+            if config.solver_iterations:
+                mj_model.opt.iterations = config.solver_iterations
+                mj_model.opt.ls_iterations = config.solver_iterations
         self.mj_model = mj_model
         self.ids = model.scene_ids(self.mj_model)
         self.mjx_model = model.load_mjx_model(self.mj_model)
