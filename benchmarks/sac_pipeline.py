@@ -7,9 +7,9 @@
 Runs, in this process and with train.py's code path: DAgger (`out-dir/dagger_sac`), SAC
 fine-tuning from its policy into the same run directory (as `--phase dagger` then `--phase sac`
 with one `--run-dir`), and the baseline, SAC from scratch with the same config and episode budget
-(`out-dir/baseline`). Times each phase, evaluates the three policies with deterministic actions
-(one episode per world, no auto-reset) on the training pool and on `--unseen` held-out designs,
-and writes `sac_vs_baseline.png` (reward and success against episodes, both runs) and
+(`out-dir/baseline`). Times each phase, evaluates each policy as soon as it exists with
+deterministic actions (one episode per world, no auto-reset) on the training pool and on
+`--unseen` held-out designs, saves `summary.json` after every step, and writes `sac_vs_baseline.png` (reward and success against episodes, both runs) and
 `summary.json` into `--out-dir`.
 """
 
@@ -122,6 +122,27 @@ def main(argv=None) -> int:
     def save():
         (args.out_dir / "summary.json").write_text(json.dumps(res, indent=1, default=str))
 
+    pools = {
+        "train_pool": designs.training_pool(dcfg.designs_per_template, seed=dcfg.seed).designs,
+        "unseen": designs.unseen_split(
+            args.unseen, seed=dcfg.seed, n_train_per_template=dcfg.designs_per_template
+        ).designs,
+    }
+    evaluators = {name: make_evaluator(scfg, pool, args.eval_worlds, seed=1)
+                  for name, pool in pools.items()}
+    res["eval"] = {name: {} for name in pools}
+    res["eval_s"] = 0.0
+
+    def evaluate(policy_name, params):
+        """Both pools, as soon as a policy exists (a run cut short keeps what it measured)."""
+        t0 = time.perf_counter()
+        for pool_name, fn in evaluators.items():
+            res["eval"][pool_name][policy_name] = fn(params)
+            log(f"== eval {policy_name} on {pool_name}: "
+                f"{json.dumps(res['eval'][pool_name][policy_name])}")
+        res["eval_s"] = round(res["eval_s"] + time.perf_counter() - t0, 1)
+        save()
+
     ecfg = expert_config(parse_overrides(args.expert_set))
     teacher = lambda env: teacher_factory(env, ecfg)  # noqa: E731
     if args.dagger_policy is None:
@@ -130,34 +151,21 @@ def main(argv=None) -> int:
         params, meta = dagger.load_policy(args.dagger_policy)
         d_out = {"params": params, "episodes": dcfg.bc_episodes + dcfg.dagger_episodes}
         log(f"== dagger: loaded {args.dagger_policy} ({meta})")
-    policies = {"dagger": d_out["params"]}
+    evaluate("dagger", d_out["params"])
     s_out = timed(
         "sac_finetune", lambda: sac.train(scfg, main_dir, policy_params=d_out["params"], log=log)
     )
-    policies["dagger_sac"] = s_out["params"]
+    res["dagger_plus_sac_s"] = round(
+        sum(v["wall_s"] for k, v in res["phases"].items() if k != "sac_baseline"), 1
+    )
+    evaluate("dagger_sac", s_out["params"])
     runs = {"DAgger + SAC": main_dir}
+    plot_comparison(runs, args.out_dir / "sac_vs_baseline.png", d_out["episodes"])
     if not args.skip_baseline:
         b_out = timed("sac_baseline", lambda: sac.train(scfg, base_dir, log=log))
-        policies["sac_baseline"] = b_out["params"]
+        evaluate("sac_baseline", b_out["params"])
         runs["SAC from scratch"] = base_dir
-    total = sum(v["wall_s"] for k, v in res["phases"].items() if k != "sac_baseline")
-    res["dagger_plus_sac_s"] = round(total, 1)
-
-    t0 = time.perf_counter()
-    pools = {
-        "train_pool": designs.training_pool(dcfg.designs_per_template, seed=dcfg.seed).designs,
-        "unseen": designs.unseen_split(
-            args.unseen, seed=dcfg.seed, n_train_per_template=dcfg.designs_per_template
-        ).designs,
-    }
-    res["eval"] = {}
-    for pool_name, pool in pools.items():
-        evaluate = make_evaluator(scfg, pool, args.eval_worlds, seed=1)
-        res["eval"][pool_name] = {name: evaluate(params) for name, params in policies.items()}
-        log(f"== eval {pool_name}: {json.dumps(res['eval'][pool_name])}")
-        save()
-    res["eval_s"] = round(time.perf_counter() - t0, 1)
-    plot_comparison(runs, args.out_dir / "sac_vs_baseline.png", d_out["episodes"])
+        plot_comparison(runs, args.out_dir / "sac_vs_baseline.png", d_out["episodes"])
     save()
     log(json.dumps({k: res[k] for k in ("phases", "dagger_plus_sac_s", "eval")}, indent=1))
     return 0
