@@ -87,8 +87,21 @@ def build_render_scene(mj_model: mujoco.MjModel, geom_ids=None) -> RenderScene:
 
 
 def _geom_rgba(mj_model: mujoco.MjModel, g: int) -> np.ndarray:
+    """The geom's albedo: its material's rgba, times the mean colour of the material's texture
+    if it has one (the floor's checker: the proxy draws no texture, and a white floor would be
+    an image no camera of this scene sees; PyBullet's floor is that mean colour)."""
     mat = int(mj_model.geom_matid[g])
-    return np.asarray(mj_model.mat_rgba[mat] if mat >= 0 else mj_model.geom_rgba[g])
+    if mat < 0:
+        return np.asarray(mj_model.geom_rgba[g])
+    rgba = np.array(mj_model.mat_rgba[mat], dtype=np.float64)
+    tex = next((int(t) for t in np.atleast_1d(mj_model.mat_texid[mat]) if t >= 0), -1)
+    if tex >= 0:
+        n = int(mj_model.tex_width[tex] * mj_model.tex_height[tex])
+        ch = int(mj_model.tex_nchannel[tex])
+        adr = int(mj_model.tex_adr[tex])
+        texels = np.asarray(mj_model.tex_data[adr:adr + n * ch]).reshape(n, ch)[:, :3]
+        rgba[:3] *= texels.mean(axis=0) / 255.0
+    return rgba
 
 
 def camera_rays(height: int, width: int, fovy_deg: float = cell.CAMERA_FOVY_DEG) -> CameraRays:

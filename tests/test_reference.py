@@ -103,7 +103,7 @@ def mjx_rollout(pool, episodes):
     def run(keys, params, k, actions):
         state0 = jax.vmap(env.reset_to)(keys, params, k)
         d0 = state0.pipeline_state
-        _, depth0 = jax.vmap(
+        rgb0, depth0 = jax.vmap(
             lambda d: render.render_rgbd(env.render_scene, env.rays, d.geom_xpos, d.geom_xmat,
                                          d.cam_xpos[cam], d.cam_xmat[cam])
         )(d0)
@@ -117,15 +117,16 @@ def mjx_rollout(pool, episodes):
             return state, out
 
         _, outs = jax.lax.scan(body, state0, jnp.swapaxes(actions, 0, 1))
-        return d0.qpos[:, ids.brick_held_qpos:ids.brick_held_qpos + 7], depth0, outs
+        return d0.qpos[:, ids.brick_held_qpos:ids.brick_held_qpos + 7], (rgb0, depth0), outs
 
     params = jnp.asarray(np.stack([p for p, _, _ in episodes]), jnp.float32)
     k = jnp.asarray([k for _, k, _ in episodes], jnp.int32)
     actions = jnp.asarray(np.stack([a for _, _, a in episodes]), jnp.float32)
     keys = jax.random.split(jax.random.PRNGKey(0), len(episodes))
-    brick0, depth0, outs = jax.jit(run)(keys, params, k, actions)
+    brick0, (rgb0, depth0), outs = jax.jit(run)(keys, params, k, actions)
     pos, quat, rew, done, ok, hit = (np.swapaxes(np.asarray(o), 0, 1) for o in outs)
-    return {"brick0": np.asarray(brick0), "depth0": np.asarray(depth0), "pos": pos,
+    return {"brick0": np.asarray(brick0), "depth0": np.asarray(depth0),
+            "rgb0": np.asarray(rgb0), "pos": pos,
             "quat": quat, "reward": rew, "done": done > 0, "success": ok > 0,
             "collision": hit > 0}
 
@@ -247,6 +248,20 @@ def test_depth_images_agree(ref, episodes, mjx_rollout):
         fractions.append(close[scene].mean())
     print("depth agreement", fractions)
     assert min(fractions) >= 0.95, fractions
+
+
+def test_rgb_images_agree(ref, episodes, mjx_rollout):
+    """The colours the CNN sees are PyBullet's too (a policy trained on the proxy must not meet
+    a new floor in the reference: the proxy once drew the textured floor white, 144 of 255 per
+    channel brighter than TinyRenderer's): outside the arm, the mean channel difference is
+    below 8 / 255 and 90% of pixels are within 16 / 255 in every channel."""
+    for e, (params, k, _) in enumerate(episodes[:6]):
+        ref.reset(options={"design": params, "brick_index": k})
+        rgb, _ = ref.render_rgbd()
+        scene = ~ref.robot_mask()
+        diff = np.abs(rgb - mjx_rollout["rgb0"][e])[scene] * 255.0
+        assert diff.mean() < 8.0, diff.mean()
+        assert np.mean(diff.max(axis=-1) < 16.0) > 0.9, np.mean(diff.max(axis=-1) < 16.0)
 
 
 def test_image_channels_and_no_camera_mode(pool, ref):
