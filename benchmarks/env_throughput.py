@@ -35,6 +35,7 @@ VARIANTS = {
     "analytic+image": ("analytic", True, False),
     "analytic+image+policy": ("analytic", True, True),
     "kinematic": ("kinematic", False, False),
+    "kinematic+image": ("kinematic", True, False),
     "kinematic+image+policy": ("kinematic", True, True),
 }
 
