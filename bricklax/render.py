@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -34,13 +35,17 @@ _AMBIENT, _DIFFUSE = 0.35, 0.65
 _FAR = 1e6
 
 
-class RenderScene(NamedTuple):
-    """The geoms the proxy sees: ids into Data.geom_xpos/xmat, kind, size and colour."""
+@flax.struct.dataclass
+class RenderScene:
+    """The geoms the proxy sees: ids into Data.geom_xpos/xmat, kind, size and colour, sorted by
+    kind; `counts` (static, not traced) says how many of each of PLANE, BOX, CAPSULE, SPHERE,
+    so that each geom runs its own kind's ray test only."""
 
     geom_ids: jnp.ndarray  # (G,) int32
-    kind: jnp.ndarray  # (G,) int32, PLANE/BOX/CAPSULE/SPHERE
+    kind: jnp.ndarray  # (G,) int32, PLANE/BOX/CAPSULE/SPHERE, non-decreasing
     size: jnp.ndarray  # (G, 3) MuJoCo geom_size
     rgb: jnp.ndarray  # (G, 3) albedo in [0, 1]
+    counts: tuple = flax.struct.field(pytree_node=False, default=())
 
 
 class CameraRays(NamedTuple):
@@ -78,9 +83,13 @@ def build_render_scene(mj_model: mujoco.MjModel, geom_ids=None) -> RenderScene:
             )
     if not geom_ids:
         raise ValueError("the model has no plane, box, capsule or sphere geom to render")
+    kinds = [_KINDS[int(mj_model.geom_type[g])] for g in geom_ids]
+    order = sorted(range(len(geom_ids)), key=lambda i: kinds[i])  # stable: model order per kind
+    geom_ids, kinds = [geom_ids[i] for i in order], [kinds[i] for i in order]
     return RenderScene(
         geom_ids=jnp.asarray(geom_ids, dtype=jnp.int32),
-        kind=jnp.asarray([_KINDS[int(mj_model.geom_type[g])] for g in geom_ids], dtype=jnp.int32),
+        kind=jnp.asarray(kinds, dtype=jnp.int32),
+        counts=tuple(kinds.count(k) for k in (PLANE, BOX, CAPSULE, SPHERE)),
         size=jnp.asarray(mj_model.geom_size[geom_ids], dtype=jnp.float32),
         rgb=jnp.asarray([_geom_rgba(mj_model, g)[:3] for g in geom_ids], dtype=jnp.float32),
     )
@@ -121,21 +130,35 @@ def _safe(v):
     return jnp.where(jnp.abs(v) < 1e-12, jnp.where(v < 0, -1e-12, 1e-12), v)
 
 
-def _hit_distance(kind, size, o, d):
-    """Distance along unit rays d (R, 3), from o (3,), both in one geom's frame; _FAR on a miss."""
-    o = jnp.broadcast_to(o, d.shape)
-    # box: slab test
+def _t_box(size, o, d):
+    """Slab test: distance along unit rays d (R, 3) from o (3,), in the box's frame; _FAR on a
+    miss (and for the other kinds below)."""
     inv = 1.0 / _safe(d)
     t1, t2 = (-size - o) * inv, (size - o) * inv
     t_near = jnp.max(jnp.minimum(t1, t2), axis=-1)
     t_far = jnp.min(jnp.maximum(t1, t2), axis=-1)
-    t_box = jnp.where((t_near <= t_far) & (t_near > 0), t_near, _FAR)
-    # plane: local z is the normal; seen from its front only; size 0 means infinite
+    return jnp.where((t_near <= t_far) & (t_near > 0), t_near, _FAR)
+
+
+def _t_plane(size, o, d):
+    """Local z is the normal; seen from its front only; size 0 means infinite."""
     t_pl = -o[..., 2] / _safe(d[..., 2])
     p_pl = o[..., :2] + t_pl[..., None] * d[..., :2]
     inside = jnp.all((size[:2] <= 0) | (jnp.abs(p_pl) <= size[:2]), axis=-1)
-    t_plane = jnp.where((d[..., 2] < 0) & (t_pl > 0) & inside, t_pl, _FAR)
-    # capsule: cylinder wall along local z, then the two end spheres
+    return jnp.where((d[..., 2] < 0) & (t_pl > 0) & inside, t_pl, _FAR)
+
+
+def _t_sphere(radius, center_z, o, d):
+    oc = o - jnp.array([0.0, 0.0, 1.0], o.dtype) * center_z
+    bb = jnp.sum(oc * d, axis=-1)
+    cc = jnp.sum(oc * oc, axis=-1) - radius**2
+    dd = bb * bb - cc
+    t = -bb - jnp.sqrt(jnp.maximum(dd, 0.0))
+    return jnp.where((dd >= 0) & (t > 0), t, _FAR)
+
+
+def _t_capsule(size, o, d):
+    """Cylinder wall along local z, then the two end spheres."""
     radius, half = size[0], size[1]
     a = d[..., 0] ** 2 + d[..., 1] ** 2
     b = o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1]
@@ -145,19 +168,25 @@ def _hit_distance(kind, size, o, d):
     z_cyl = o[..., 2] + t_cyl * d[..., 2]
     cyl_ok = (disc >= 0) & (a > 1e-12) & (t_cyl > 0) & (jnp.abs(z_cyl) <= half)
     t_cyl = jnp.where(cyl_ok, t_cyl, _FAR)
+    return jnp.minimum(t_cyl, jnp.minimum(_t_sphere(radius, half, o, d),
+                                          _t_sphere(radius, -half, o, d)))
 
-    def sphere(center_z):
-        oc = o - jnp.array([0.0, 0.0, 1.0], o.dtype) * center_z
-        bb = jnp.sum(oc * d, axis=-1)
-        cc = jnp.sum(oc * oc, axis=-1) - radius**2
-        dd = bb * bb - cc
-        t = -bb - jnp.sqrt(jnp.maximum(dd, 0.0))
-        return jnp.where((dd >= 0) & (t > 0), t, _FAR)
 
-    t_caps = jnp.minimum(t_cyl, jnp.minimum(sphere(half), sphere(-half)))
-    t_sph = sphere(0.0)
+_TESTS = {
+    PLANE: _t_plane,
+    BOX: _t_box,
+    CAPSULE: _t_capsule,
+    SPHERE: lambda size, o, d: _t_sphere(size[0], 0.0, o, d),
+}
+
+
+def _hit_distance(kind, size, o, d):
+    """Distance along unit rays d (R, 3), from o (3,), both in one geom's frame, for a traced
+    `kind`: every test, then the kind's (render_rgbd runs only the kind's own test)."""
+    o = jnp.broadcast_to(o, d.shape)
     kinds = [kind == PLANE, kind == BOX, kind == CAPSULE]
-    return jnp.select(kinds, [t_plane, t_box, t_caps], t_sph)
+    tests = [_TESTS[k](size, o, d) for k in (PLANE, BOX, CAPSULE, SPHERE)]
+    return jnp.select(kinds, tests[:3], tests[3])
 
 
 def _local_normal(kind, size, p_l):
@@ -188,17 +217,34 @@ def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_
     mats = geom_xmat[scene.geom_ids]  # (G, 3, 3) local -> world
     d_world = rays.flat @ cam_xmat.T  # (R, 3)
 
-    # one geom at a time, carrying the nearest hit: memory O(rays), not O(rays x geoms)
-    def nearest(carry, g):
-        t_best, best = carry
-        o_l = mats[g].T @ (cam_pos - centers[g])
-        t = _hit_distance(scene.kind[g], scene.size[g], o_l, d_world @ mats[g])
-        closer = t < t_best
-        return (jnp.where(closer, t, t_best), jnp.where(closer, g, best)), None
+    # one geom at a time, carrying the nearest hit: memory O(rays), not O(rays x geoms); one
+    # scan per kind, so each geom runs only its own test (the geoms are sorted by kind)
+    def scan_kind(test):
+        def nearest(carry, g):
+            t_best, best = carry
+            m = mats[g]
+            o_l = m.T @ (cam_pos - centers[g])
+            # d_world @ m written out: elementwise, so it fuses into the test instead of
+            # materialising the (rays, 3) local directions
+            d_l = d_world[:, :1] * m[0] + d_world[:, 1:2] * m[1] + d_world[:, 2:] * m[2]
+            t = test(scene.size[g], jnp.broadcast_to(o_l, d_l.shape), d_l)
+            closer = t < t_best
+            return (jnp.where(closer, t, t_best), jnp.where(closer, g, best)), None
+
+        return nearest
 
     n_rays = d_world.shape[0]
-    init = (jnp.full((n_rays,), _FAR, d_world.dtype), jnp.zeros((n_rays,), jnp.int32))
-    (t_best, best), _ = jax.lax.scan(nearest, init, jnp.arange(scene.geom_ids.shape[0]))
+    carry = (jnp.full((n_rays,), _FAR, d_world.dtype), jnp.zeros((n_rays,), jnp.int32))
+    if sum(scene.counts) != scene.geom_ids.shape[0]:
+        raise ValueError("RenderScene.counts must count its geoms by kind (build_render_scene)")
+    start = 0
+    for kind, count in zip((PLANE, BOX, CAPSULE, SPHERE), scene.counts):
+        if count:
+            carry, _ = jax.lax.scan(
+                scan_kind(_TESTS[kind]), carry, jnp.arange(start, start + count)
+            )
+        start += count
+    t_best, best = carry
     hit = t_best < _FAR
     o_best = jnp.einsum("rji,rj->ri", mats[best], cam_pos[None] - centers[best])
     p_l = o_best + t_best[:, None] * jnp.einsum("rji,rj->ri", mats[best], d_world)

@@ -111,7 +111,7 @@ def video_scene(mj_model: mujoco.MjModel, geom_ids=None) -> render.RenderScene:
     scene = render.build_render_scene(mj_model, geom_ids)
     floor = model.scene_ids(mj_model).floor_geom
     is_floor = (scene.geom_ids == floor)[:, None]
-    return scene._replace(rgb=jnp.where(is_floor, jnp.asarray(_FLOOR, jnp.float32), scene.rgb))
+    return scene.replace(rgb=jnp.where(is_floor, jnp.asarray(_FLOOR, jnp.float32), scene.rgb))
 
 
 def _frame(scene: render.RenderScene, geom_xpos, geom_xmat, view: View, fog: bool = False):
