@@ -133,6 +133,22 @@ def test_bad_input_is_an_error_before_compiling(setup):
         env.reset_to(jax.random.PRNGKey(0), designs.Design("linear", 0.85, 0.0, 0.02).params, 18)
     with pytest.raises(ValueError, match="image_height"):
         E.EnvConfig(image_height=2)
+    with pytest.raises(ValueError, match="physics_dt"):
+        E.EnvConfig(physics_dt=0.5)
+    with pytest.raises(ValueError, match="solver_iterations"):
+        E.EnvConfig(solver_iterations=-1)
+
+
+def test_physics_overrides_change_a_copy_of_the_model(setup):
+    """physics_dt / solver_iterations set the env's own model; the caller's is left alone."""
+    pool, env, _, _ = setup
+    fast = E.BrickEnv(pool, E.EnvConfig(substeps=4, physics_dt=0.01, solver_iterations=3))
+    assert fast.control_dt == pytest.approx(env.control_dt)  # 4 x 10 ms = 8 x 5 ms
+    assert fast.mj_model.opt.timestep == pytest.approx(0.01)
+    assert fast.mj_model.opt.iterations == 3 and fast.mj_model.opt.ls_iterations == 3
+    shared = E.BrickEnv(pool, E.EnvConfig(solver_iterations=2), mj_model=env.mj_model)
+    assert shared.mj_model.opt.iterations == 2
+    assert env.mj_model.opt.iterations == 20 and env.mj_model.opt.timestep == pytest.approx(0.005)
 
 
 def test_joint_normalization_round_trips():
