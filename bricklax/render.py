@@ -67,12 +67,24 @@ class CameraRays(NamedTuple):
 
 
 def build_render_scene(mj_model: mujoco.MjModel, geom_ids=None) -> RenderScene:
-    """Collect the plane/box/capsule/sphere geoms (all visible ones unless `geom_ids` is given)."""
+    """Collect the plane/box/capsule/sphere geoms (all visible ones, each shape once, unless
+    `geom_ids` is given)."""
     if geom_ids is None:
         geom_ids = [
             g for g in range(mj_model.ngeom)
             if int(mj_model.geom_type[g]) in _KINDS and _geom_rgba(mj_model, g)[3] > 0
         ]
+        # a geom identical in shape and place to an earlier one (the gripper's visual and
+        # collision boxes) can never be the nearest hit (ties keep the first): test it once
+        seen, unique = set(), []
+        for g in geom_ids:
+            shape = (int(mj_model.geom_bodyid[g]), int(mj_model.geom_type[g]),
+                     *np.round(mj_model.geom_size[g], 9), *np.round(mj_model.geom_pos[g], 9),
+                     *np.round(mj_model.geom_quat[g], 9))
+            if shape not in seen:
+                seen.add(shape)
+                unique.append(g)
+        geom_ids = unique
     geom_ids = [int(g) for g in geom_ids]
     for g in geom_ids:
         if int(mj_model.geom_type[g]) not in _KINDS:
