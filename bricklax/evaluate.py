@@ -851,7 +851,7 @@ class SceneRenderer:
         self.key = self.model.key(model.POST_PICK_KEY).id
         scene = video.video_scene(self.model)
         held = list(np.asarray(scene.geom_ids)).index(self.ids.brick_held_geom)
-        scene = scene._replace(rgb=scene.rgb.at[held].set(jnp.asarray(_HIGHLIGHT)))
+        scene = scene.replace(rgb=scene.rgb.at[held].set(jnp.asarray(_HIGHLIGHT)))
         rays = render.camera_rays(size, size, fovy_deg)
         self.batch = batch
         self._render = jax.jit(
