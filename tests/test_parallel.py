@@ -21,8 +21,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # parameters after a few iterations; observed on a 2-core CPU: 8.4e-6 largest absolute
-# difference after 2 fresh iterations, 3.7e-7 after one iteration from the same checkpoint
-RTOL, ATOL = 1e-4, 3e-5
+# difference after 2 fresh iterations, 3.7e-7 after one iteration from the same checkpoint.
+# With the cubed joint step (networks.STEP_POWER) the labels are cube roots, whose slope near a
+# zero step amplifies the float reduction-order differences of the two layouts: 9.6e-5 after 2
+# fresh iterations (6 of 9,216 elements of one kernel beyond 3e-5), hence 2e-4
+RTOL, ATOL = 1e-4, 2e-4
 ITERATIONS = 2
 
 
