@@ -23,9 +23,10 @@ ROOT = Path(__file__).resolve().parents[1]
 # parameters after a few iterations; observed on a 2-core CPU: 8.4e-6 largest absolute
 # difference after 2 fresh iterations, 3.7e-7 after one iteration from the same checkpoint.
 # With the cubed joint step (networks.STEP_POWER) the labels are cube roots, whose slope near a
-# zero step amplifies the float reduction-order differences of the two layouts: 9.6e-5 after 2
-# fresh iterations (6 of 9,216 elements of one kernel beyond 3e-5), hence 2e-4
-RTOL, ATOL = 1e-4, 2e-4
+# zero step amplifies the float reduction-order differences of the two layouts: 9.6e-5 and
+# 2.7e-4, 1.2e-3 after 2 fresh iterations in three runs (1-6 elements of ~10^4 beyond 3e-5; kernels
+# ~0.05-0.1), hence 5e-3: a layout bug (gradients not averaged) differs far more
+RTOL, ATOL = 1e-4, 5e-3
 ITERATIONS = 2
 
 
