@@ -192,15 +192,6 @@ _TESTS = {
 }
 
 
-def _hit_distance(kind, size, o, d):
-    """Distance along unit rays d (R, 3), from o (3,), both in one geom's frame, for a traced
-    `kind`: every test, then the kind's (render_rgbd runs only the kind's own test)."""
-    o = jnp.broadcast_to(o, d.shape)
-    kinds = [kind == PLANE, kind == BOX, kind == CAPSULE]
-    tests = [_TESTS[k](size, o, d) for k in (PLANE, BOX, CAPSULE, SPHERE)]
-    return jnp.select(kinds, tests[:3], tests[3])
-
-
 def _local_normal(kind, size, p_l):
     """Outward normal in the geom frame at a hit point p_l (vectors of the winning geoms)."""
     n_box = jnp.where(
