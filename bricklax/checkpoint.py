@@ -115,10 +115,11 @@ class Checkpointer:
                 "pass one of those or step=None for the latest"
             )
         step = int(step)
-        state_args = (
-            ocp.args.StandardRestore()
-            if like is None
-            else ocp.args.StandardRestore(_to_storable(like))
+        # a checkpoint written on other devices (a GPU run read on a CPU) restores onto this
+        # process's first device instead of failing on the saved sharding
+        fallback = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+        state_args = ocp.args.StandardRestore(
+            None if like is None else _to_storable(like), fallback_sharding=fallback
         )
         try:
             restored = self._manager.restore(

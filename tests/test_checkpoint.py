@@ -139,3 +139,31 @@ def test_json_helpers(tmp_path):
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(CheckpointError, match="not valid JSON"):
         load_json(tmp_path / "bad.json")
+
+
+_SAVE_ON_SECOND_DEVICE = """
+import sys, jax, numpy as np
+from bricklax.checkpoint import Checkpointer
+x = jax.device_put(np.arange(6, dtype=np.float32), jax.devices()[1])
+Checkpointer(sys.argv[1]).save(0, {"w": x}, {"devices": len(jax.devices())})
+"""
+
+
+def test_restores_a_checkpoint_saved_on_other_devices(tmp_path):
+    """A policy trained on a GPU is evaluated on a CPU: the saved sharding names a device this
+    process does not have, and restoring must still work (onto the first local device)."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, JAX_PLATFORMS="cpu",
+               XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    subprocess.run([sys.executable, "-c", _SAVE_ON_SECOND_DEVICE, str(tmp_path)], env=env,
+                   check=True, capture_output=True)
+    assert len(jax.devices()) == 1  # this process: one CPU device, no device 1
+    state, meta = Checkpointer(tmp_path).restore()
+    np.testing.assert_array_equal(np.asarray(state["w"]), np.arange(6, dtype=np.float32))
+    assert meta == {"devices": 2}
+    like = {"w": np.zeros(6, np.float32)}
+    np.testing.assert_array_equal(Checkpointer(tmp_path).restore(like=like)[0]["w"],
+                                  np.arange(6, dtype=np.float32))
