@@ -6,7 +6,8 @@ label any state the policy visits. From the held brick's current pose it picks a
 * approach: the brick is not yet straight above its target (horizontal error > `align_pos`,
   or any angle error > `align_angle_deg`): go to the pre-place pose, the target raised by
   `clearance`, the tool pointing straight down and the brick's long axis along the target yaw
-  or the target yaw + pi (the brick is symmetric), whichever joint goal is reached sooner;
+  or the target yaw + pi (the brick is symmetric), whichever joint goal is reached sooner from
+  the post-pick configuration (so the choice depends on the target only, `yaw_reference`);
 * descend: the brick is above its target: the next waypoint is `descent_speed * control_dt`
   lower on the vertical through the target, the target itself for the last step, so the arm
   stops exactly there and the env's at-rest success fires.
@@ -72,6 +73,19 @@ class ExpertConfig:
     ik_max_step: float = 0.4  # rad, largest joint change of one IK iteration
     reach_pos: float = 1e-3  # m: an IK residual above this (or reach_angle_deg) is unreachable
     reach_angle_deg: float = 0.1
+    # which of the two pre-place yaws (yaw, yaw + pi: the same brick pose) to take: the one whose
+    # joint goal is reached sooner from the post-pick configuration ("post_pick": a function of
+    # the target alone, so every state of an episode, the expert's or a student's, is labelled
+    # towards the same yaw) or from the current joints ("current", the rule before session 5:
+    # a student halfway between the two is labelled towards either, a label that flips there)
+    yaw_reference: str = "post_pick"
+
+    def __post_init__(self):
+        if self.yaw_reference not in ("post_pick", "current"):
+            raise ValueError(
+                f"ExpertConfig.yaw_reference is {self.yaw_reference!r}: use 'post_pick' or "
+                "'current'"
+            )
 
 
 class ExpertPlan(NamedTuple):
@@ -125,6 +139,16 @@ def motion_time(q, q_goal):
     """Seconds to reach q_goal at the rated joint speeds (the slowest joint decides)."""
     t = jnp.abs(q_goal - q) / jnp.asarray(cell.JOINT_MAX_SPEED, q.dtype)
     return jnp.max(t, axis=-1) + 1e-3 * jnp.sum(t, axis=-1)  # ties: the smaller motion
+
+
+def yaw_times(q, q_goals, config: ExpertConfig):
+    """Motion times (2,) to the two pre-place joint goals from the configuration that decides
+    the yaw (`config.yaw_reference`), wrist goals taken by whole turns nearest to it."""
+    if config.yaw_reference == "current":
+        return jax.vmap(motion_time, in_axes=(None, 0))(q, q_goals)
+    ref = jnp.asarray(cell.Q_POST_PICK, q.dtype)
+    near = jax.vmap(nearest_turn, in_axes=(0, None))(q_goals, ref)
+    return jax.vmap(motion_time, in_axes=(None, 0))(ref, near)
 
 
 class ArmChain:
@@ -299,8 +323,9 @@ def expert_plan(env: BrickEnv, data: mjx.Data, info, config: ExpertConfig = Expe
         data, q, goal_pos, goal_quat
     )
     ok = ik.within_tolerance(pos_errs, ang_errs)
-    # pre-place yaw: the solved candidate reached sooner; an unsolved one only if both fail
-    times = jax.vmap(motion_time, in_axes=(None, 0))(q, qs[:2]) + jnp.where(ok[:2], 0.0, 1e3)
+    # pre-place yaw: the solved candidate reached sooner (from the post-pick configuration, or
+    # from q); an unsolved one only if both fail
+    times = yaw_times(q, qs[:2], config) + jnp.where(ok[:2], 0.0, 1e3)
     pick = jnp.argmin(times)
     descend = phase == DESCEND
     q_goal = jnp.where(descend, qs[2], qs[pick])

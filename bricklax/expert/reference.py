@@ -136,7 +136,9 @@ class MinkExpert:
             qj, e_pos, e_ang = self.ik.solve(qpos, goals_pos[j], goals_quat[j])
             solved.append((qj, e_pos, e_ang))
             ok.append(e_pos < cfg.reach_pos and e_ang < np.deg2rad(cfg.reach_angle_deg))
-        times = [motion_time(q, solved[j][0]) + (0.0 if ok[j] else 1e3) for j in (0, 1)]
+        ref = q if cfg.yaw_reference == "current" else cell.Q_POST_PICK
+        times = [motion_time(ref, nearest_turn(solved[j][0], ref)) + (0.0 if ok[j] else 1e3)
+                 for j in (0, 1)]
         pick = int(np.argmin(times))
         use = 2 if descend else pick
         q_goal, e_pos, e_ang = solved[use]
