@@ -15,7 +15,14 @@ from bricklax.expert import (
     TcpIK,
     design_reachable,
 )
-from bricklax.expert.core import APPROACH, ArmChain, ExpertConfig, solve_placement, waypoints
+from bricklax.expert.core import (
+    APPROACH,
+    ArmChain,
+    ExpertConfig,
+    solve_placement,
+    waypoints,
+    yaw_times,
+)
 from bricklax.expert.reference import MinkExpert, agreement_states
 
 N_WORLDS = 6
@@ -197,3 +204,22 @@ def test_alignment_gates_loosen_with_height_only_when_asked():
         got = [int(waypoints(brick, quat, target, quat, 0.04, c)[0])
                for c in (ExpertConfig(), loose)]
         assert got == [default_phase, loose_phase], (height, got)
+
+
+def test_pre_place_yaw_is_a_function_of_the_target_only():
+    """Two pre-place joint goals for yaw and yaw + pi (joint 6 half a turn apart). From the
+    post-pick configuration goal 0 is nearer. A student whose wrist has turned most of the way
+    towards goal 1: the old rule ("current") now labels towards goal 1, the default keeps goal 0,
+    so the label does not flip halfway."""
+    q_pick = jnp.asarray(cell.Q_POST_PICK, jnp.float32)
+    goal0 = q_pick.at[5].add(0.6)
+    goal1 = goal0.at[5].add(-jnp.pi)
+    goals = jnp.stack([goal0, goal1])
+    turned = q_pick.at[5].add(-1.8)  # nearer goal 1 now
+    default, old = ExpertConfig(), ExpertConfig(yaw_reference="current")
+    for q in (q_pick, turned):
+        assert int(jnp.argmin(yaw_times(q, goals, default))) == 0
+    assert int(jnp.argmin(yaw_times(q_pick, goals, old))) == 0
+    assert int(jnp.argmin(yaw_times(turned, goals, old))) == 1
+    with pytest.raises(ValueError, match="yaw_reference"):
+        ExpertConfig(yaw_reference="nearest")
