@@ -9,8 +9,9 @@ fine-tuning from its policy into the same run directory (as `--phase dagger` the
 with one `--run-dir`), and the baseline, SAC from scratch with the same config and episode budget
 (`out-dir/baseline`). Times each phase, evaluates each policy as soon as it exists with
 deterministic actions (one episode per world, no auto-reset) on the training pool and on
-`--unseen` held-out designs, saves `summary.json` after every step, and writes `sac_vs_baseline.png` (reward and success against episodes, both runs) and
-`summary.json` into `--out-dir`.
+`--unseen` held-out designs, saves `summary.json` after every step, and writes
+`sac_vs_baseline.png` (reward and success against episodes, both runs) and `summary.json` into
+`--out-dir`.
 """
 
 from __future__ import annotations

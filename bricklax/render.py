@@ -241,7 +241,7 @@ def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_
     if sum(scene.counts) != scene.geom_ids.shape[0]:
         raise ValueError("RenderScene.counts must count its geoms by kind (build_render_scene)")
     start = 0
-    for kind, count in zip((PLANE, BOX, CAPSULE, SPHERE), scene.counts):
+    for kind, count in zip((PLANE, BOX, CAPSULE, SPHERE), scene.counts, strict=True):
         if count:
             carry, _ = jax.lax.scan(
                 scan_kind(_TESTS[kind]), carry, jnp.arange(start, start + count)
