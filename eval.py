@@ -53,6 +53,13 @@ def parse_args(argv=None):
     p.add_argument("--policy", choices=("trained", "expert", "random"), default="trained")
     p.add_argument("--backend", choices=("mjx", "pybullet"), default="mjx")
     p.add_argument(
+        "--pybullet-image",
+        choices=("pybullet", "proxy"),
+        default="pybullet",
+        help="pybullet backend, trained policy: the camera image from PyBullet's TinyRenderer "
+        "(default) or the MJX proxy's render of the same PyBullet state (isolates the render)",
+    )
+    p.add_argument(
         "--episodes-per-design",
         type=int,
         default=18,
@@ -129,6 +136,7 @@ def run(args) -> int:
         video=args.video,
         snapshots=args.snapshots,
         snapshot_size=args.snapshot_size,
+        pybullet_image=args.pybullet_image,
     )
     if args.policy == "trained":
         policy = ev.load_policy(args.checkpoint or ev.DEFAULT_RUN_DIR)

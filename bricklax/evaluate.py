@@ -55,6 +55,7 @@ from bricklax.expert import BatchedExpert
 
 POLICIES = ("trained", "expert", "random")
 BACKENDS = ("mjx", "pybullet")
+PYBULLET_IMAGES = ("pybullet", "proxy")
 POLICY_DIRS = ("policy_sac", "policy_dagger")  # a run directory's policies, preferred first
 DEFAULT_RUN_DIR = Path("runs/default")
 _BRANCH = {"expert": 0, "random": 1, "trained": 2}  # lax.switch index of each policy source
@@ -118,12 +119,21 @@ class EvalConfig:
     snapshot_size: int = 112  # pixels, snapshots and video frames
     split_seed: int = 0  # the training pool's seed: the unseen split excludes that pool
     train_designs_per_template: int = 100
+    # pybullet: the camera image a trained policy sees, PyBullet's own (TinyRenderer: the arm's
+    # meshes) or the MJX proxy's of the same PyBullet state ("proxy": the arm's capsules and
+    # boxes as in training), which separates the render's part of a transfer gap from the rest
+    pybullet_image: str = "pybullet"
 
     def __post_init__(self):
         if self.policy not in POLICIES:
             raise ValueError(f"policy = {self.policy!r} is not one of {', '.join(POLICIES)}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend = {self.backend!r} is not one of {', '.join(BACKENDS)}")
+        if self.pybullet_image not in PYBULLET_IMAGES:
+            raise ValueError(
+                f"pybullet_image = {self.pybullet_image!r} is not one of "
+                f"{', '.join(PYBULLET_IMAGES)}"
+            )
         checks = {
             "n_designs": self.n_designs >= 1,
             "episodes_per_design": 1 <= self.episodes_per_design <= cell.N_WALL_BRICKS,
@@ -501,6 +511,23 @@ def _mirror_qpos(base_qpos: np.ndarray, ids, q, brick_pos, brick_quat) -> np.nda
     return qpos
 
 
+def _proxy_camera(design_list, size: int):
+    """fn(qpos, design_index, brick_index) -> the MJX proxy's uint8 RGB-D image (H, W, 4) of the
+    scene with that qpos (arm and held brick) and the design's bricks 0..k-1 at their targets."""
+    from mujoco import mjx
+
+    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=size, image_width=size))
+    params5 = jnp.asarray(np.stack([d.params for d in design_list]), jnp.float32)
+
+    @jax.jit
+    def image(qpos, d, k):
+        state = benv.reset_to(jax.random.PRNGKey(0), params5[d], k)
+        data = mjx.kinematics(benv.mjx_model, state.pipeline_state.replace(qpos=qpos))
+        return benv._observe(data, state.info)["image"]
+
+    return lambda qpos, d, k: np.asarray(image(jnp.asarray(qpos, jnp.float32), d, k))
+
+
 def _host_policy(policy: Policy, design_list, seed: int):
     """fn(obs, qpos, info) -> action (6,) for one PyBullet state."""
     if policy.source == "random":
@@ -541,13 +568,15 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
         image_height=size,
         image_width=size,
         max_steps=cfg.max_steps,
-        render_camera=policy.source == "trained",
+        render_camera=policy.source == "trained" and cfg.pybullet_image == "pybullet",
     )
     env = ref.PyBulletBrickEnv([d.params for d in design_list], ref_cfg)
     mj_model = model.load_model()
     ids = model.scene_ids(mj_model)
     base_qpos = np.array(mj_model.key(model.POST_PICK_KEY).qpos)
     act = _host_policy(policy, design_list, cfg.seed)
+    proxy = policy.source == "trained" and cfg.pybullet_image == "proxy"
+    camera = _proxy_camera(design_list, size) if proxy else None
     design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
     recorded = set(showcase(design_idx, brick_idx, cfg.video))
     rows = {f: [] for f in EPISODE_FIELDS}
@@ -563,6 +592,8 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
             ]
             terminated = truncated = False
             while not (terminated or truncated):
+                if camera is not None:
+                    obs = {**obs, "image": camera(qs[-1], int(d), int(k))}
                 action = act(obs, qs[-1], info)
                 obs, _, terminated, truncated, info = env.step(action)
                 qs.append(
@@ -722,7 +753,10 @@ def evaluate(
         runner = run_mjx_full_wall if cfg.full_wall else run_mjx
     ep, walls, placed = runner(cfg, policy, design_list, log)
     wall = time.perf_counter() - t0
-    report = build_report(cfg, policy, design_list, ep, placed, device_name(cfg.backend), wall)
+    device = device_name(cfg.backend)
+    if cfg.backend == "pybullet" and policy.source == "trained":
+        device += f", camera image: {cfg.pybullet_image}"
+    report = build_report(cfg, policy, design_list, ep, placed, device, wall)
     return Evaluation(report, ep, design_list, walls, placed)
 
 
@@ -1080,4 +1114,6 @@ def default_out(cfg: EvalConfig, policy: Policy, designs_file: str | Path | None
         name += "_full_wall"
     if cfg.backend == "pybullet":
         name += "_pybullet"
+        if cfg.pybullet_image == "proxy" and policy.source == "trained":
+            name += "_proxy_image"
     return Path(run_dir) / "eval" / f"{name}.json"

@@ -30,8 +30,9 @@ _KINDS = {
     int(mujoco.mjtGeom.mjGEOM_CAPSULE): CAPSULE,
     int(mujoco.mjtGeom.mjGEOM_SPHERE): SPHERE,
 }
-_LIGHT_DIR = np.array([0.3, 0.2, -1.0]) / np.linalg.norm([0.3, 0.2, -1.0])  # travelling direction
-_AMBIENT, _DIFFUSE = 0.35, 0.65
+# shading: ambient + diffuse * max(0, n . -LIGHT_DIR); the PyBullet reference uses the same light
+LIGHT_DIR = np.array([0.3, 0.2, -1.0]) / np.linalg.norm([0.3, 0.2, -1.0])  # travelling direction
+AMBIENT, DIFFUSE = 0.35, 0.65
 _FAR = 1e6
 
 
@@ -253,7 +254,7 @@ def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_
     p_l = o_best + t_best[:, None] * jnp.einsum("rji,rj->ri", mats[best], d_world)
     n_local = _local_normal(scene.kind[best], scene.size[best], p_l)
     n_world = jnp.einsum("rij,rj->ri", mats[best], n_local)
-    shade = _AMBIENT + _DIFFUSE * jnp.maximum(0.0, -n_world @ jnp.asarray(_LIGHT_DIR, jnp.float32))
+    shade = AMBIENT + DIFFUSE * jnp.maximum(0.0, -n_world @ jnp.asarray(LIGHT_DIR, jnp.float32))
     rgb = jnp.where(hit[:, None], scene.rgb[best] * shade[:, None], 0.0)
     z_depth = t_best * (-rays.flat[:, 2])
     depth = jnp.clip(jnp.where(hit, z_depth, cell.DEPTH_MAX), cell.DEPTH_MIN, cell.DEPTH_MAX)

@@ -128,7 +128,7 @@ def _frame(scene: render.RenderScene, geom_xpos, geom_xmat, view: View, fog: boo
     t_floor = -cam_pos[2] / jnp.where(d_world[..., 2] < -1e-9, d_world[..., 2], -1e-9)
     z_floor = jnp.clip(t_floor * (-rays.dirs[..., 2]), cell.DEPTH_MIN, cell.DEPTH_MAX)
     # ...and the colour is the floor's (beyond the depth clip every far pixel matches in depth)
-    floor_lit = _FLOOR * (render._AMBIENT + render._DIFFUSE * max(0.0, -render._LIGHT_DIR[2]))
+    floor_lit = _FLOOR * (render.AMBIENT + render.DIFFUSE * max(0.0, -render.LIGHT_DIR[2]))
     is_floor_colour = jnp.all(jnp.abs(rgb - jnp.asarray(floor_lit, jnp.float32)) < 1e-3, axis=-1)
     on_floor = (jnp.abs(z_floor - depth) < 2e-3) & (d_world[..., 2] < 0) & is_floor_colour
     p = cam_pos[:2] + t_floor[..., None] * d_world[..., :2]

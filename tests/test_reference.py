@@ -242,26 +242,31 @@ def test_depth_images_agree(ref, episodes, mjx_rollout):
     for e, (params, k, _) in enumerate(episodes[:6]):
         ref.reset(options={"design": params, "brick_index": k})
         _, depth = ref.render_rgbd()
-        # the arm is meshes in PyBullet and capsules in the proxy: compare everything else
-        scene = ~ref.robot_mask()
+        # every pixel, the arm's included (drawn as the proxy draws it: arm_visual="proxy")
         close = np.abs(depth - mjx_rollout["depth0"][e]) < 0.01
-        fractions.append(close[scene].mean())
+        fractions.append(close.mean())
+        arm = ref.robot_mask()
+        assert arm.any()  # the arm is in view, so its pixels are part of the test
     print("depth agreement", fractions)
     assert min(fractions) >= 0.95, fractions
 
 
 def test_rgb_images_agree(ref, episodes, mjx_rollout):
-    """The colours the CNN sees are PyBullet's too (a policy trained on the proxy must not meet
-    a new floor in the reference: the proxy once drew the textured floor white, 144 of 255 per
-    channel brighter than TinyRenderer's): outside the arm, the mean channel difference is
-    below 8 / 255 and 90% of pixels are within 16 / 255 in every channel."""
+    """The colours the CNN sees are PyBullet's too, the arm's included. Two bugs this catches:
+    the proxy once drew the textured floor white (144 of 255 per channel brighter than
+    TinyRenderer's), and PyBullet drew the arm's meshes under a light that follows the camera
+    (a CNN trained on the proxy fell from about 45% success to 4% there: `arm_visual`, `_LIGHT`).
+    Over every pixel: mean channel difference below 2 / 255 (measured 0.3), 95% of pixels within
+    16 / 255 in every channel (measured 100%); over the arm's pixels alone the mean below 4 / 255
+    (measured 0.8)."""
     for e, (params, k, _) in enumerate(episodes[:6]):
         ref.reset(options={"design": params, "brick_index": k})
         rgb, _ = ref.render_rgbd()
-        scene = ~ref.robot_mask()
-        diff = np.abs(rgb - mjx_rollout["rgb0"][e])[scene] * 255.0
-        assert diff.mean() < 8.0, diff.mean()
-        assert np.mean(diff.max(axis=-1) < 16.0) > 0.9, np.mean(diff.max(axis=-1) < 16.0)
+        diff = np.abs(rgb - mjx_rollout["rgb0"][e]) * 255.0
+        arm = ref.robot_mask()
+        assert diff.mean() < 2.0, diff.mean()
+        assert np.mean(diff.max(axis=-1) < 16.0) > 0.95, np.mean(diff.max(axis=-1) < 16.0)
+        assert diff[arm].mean() < 4.0, diff[arm].mean()
 
 
 def test_image_channels_and_no_camera_mode(pool, ref):

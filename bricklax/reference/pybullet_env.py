@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 import pybullet as pb
 
-from bricklax import cell, designs, model, reward
+from bricklax import cell, designs, model, render, reward
 from bricklax.env import EnvConfig
 from bricklax.rotations import quat_to_rpy
 
@@ -55,6 +55,16 @@ CAMERA_NEAR, CAMERA_FAR = 0.05, 5.0  # OpenGL clip planes; depth is clipped to D
 _VELOCITY_MOTOR_FORCE = 1e7  # N m: the velocity motors always reach their target
 _POSITION_GAIN, _VELOCITY_GAIN = 0.3, 1.0  # "position" servo: Bullet motor gains per substep
 _FLOOR_RGBA = (0.39, 0.39, 0.37, 1.0)
+# the proxy's light (bricklax.render: ambient + Lambert from a fixed direction, no specular, no
+# shadow) given to TinyRenderer, whose default light follows the camera and lit the arm's side
+# faces about 1.7x brighter than the proxy does
+_LIGHT = dict(
+    lightDirection=(-render.LIGHT_DIR).tolist(),  # towards the light
+    lightAmbientCoeff=render.AMBIENT,
+    lightDiffuseCoeff=render.DIFFUSE,
+    lightSpecularCoeff=0.0,
+    shadow=0,
+)
 _CLAY_RGBA = (0.7, 0.33, 0.22, 1.0)
 
 
@@ -64,11 +74,17 @@ class ReferenceConfig(EnvConfig):
 
     render_camera: bool = True  # False: the image is all zeros (speed baseline without camera)
     servo: str = "matched"  # or "position"; see the module docstring
+    # how the camera sees the arm: "proxy" draws what the MJX proxy draws (each link as its
+    # collision boxes and capsules in its mesh's colour; the gripper is boxes either way),
+    # "mesh" the URDF's meshes, the paper's look, which no MJX-trained CNN has seen
+    arm_visual: str = "proxy"
 
     def __post_init__(self):
         super().__post_init__()
         if self.servo not in ("matched", "position"):
             raise ValueError(f"ReferenceConfig.servo = {self.servo!r} is not matched/position")
+        if self.arm_visual not in ("proxy", "mesh"):
+            raise ValueError(f"ReferenceConfig.arm_visual = {self.arm_visual!r} is not proxy/mesh")
         if self.settle_steps:
             raise ValueError("ReferenceConfig.settle_steps: the reference does not settle yet")
 
@@ -202,10 +218,15 @@ class PyBulletBrickEnv(gym.Env):
         self.floor = pb.createMultiBody(0, plane, floor_vis, physicsClientId=c)
         pb.changeDynamics(self.floor, -1, lateralFriction=1.0, physicsClientId=c)
 
-        self.robot = pb.loadURDF(
-            str(model.cell_urdf_path()), useFixedBase=True,
-            flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c,
-        )
+        with tempfile.TemporaryDirectory() as tmp:
+            urdf = model.cell_urdf_path()
+            if self.config.arm_visual == "proxy":
+                urdf = Path(tmp) / "cell_proxy_visuals.urdf"
+                urdf.write_text(_cell_with_proxy_visuals_urdf())
+            self.robot = pb.loadURDF(
+                str(urdf), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=c,
+            )
         index = {}
         for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):
             info = pb.getJointInfo(self.robot, j, physicsClientId=c)
@@ -493,13 +514,38 @@ class PyBulletBrickEnv(gym.Env):
         h, w = self.config.image_height, self.config.image_width
         _, _, rgba, buf, _ = pb.getCameraImage(
             w, h, self._view, self._proj, renderer=pb.ER_TINY_RENDERER,
-            flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self._client,
+            flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self._client, **_LIGHT,
         )
         rgb = np.asarray(rgba, np.float32).reshape(h, w, 4)[..., :3] / 255.0
         buf = np.asarray(buf, np.float64).reshape(h, w)
         near, far = CAMERA_NEAR, CAMERA_FAR
         depth = far * near / (far - (far - near) * buf)  # OpenGL depth buffer -> z-depth
         return rgb, np.clip(depth, cell.DEPTH_MIN, cell.DEPTH_MAX).astype(np.float32)
+
+
+def _cell_with_proxy_visuals_urdf() -> str:
+    """cell.urdf drawn as the MJX proxy draws it: every mesh visual replaced by the link's
+    collision shapes (boxes and capsules, the geoms the proxy renders) in the mesh's material.
+    (A link left with no visual would not vanish: PyBullet then draws its collision shape in a
+    default grey.) Mesh paths are made absolute: the text is loaded from a temporary folder."""
+    src = model.cell_urdf_path()
+    root = ET.parse(src).getroot()
+    for mesh in root.iter("mesh"):
+        mesh.set("filename", str((src.parent / mesh.get("filename")).resolve()))
+    for link in root.iter("link"):
+        for visual in link.findall("visual"):
+            if visual.find("geometry/mesh") is None:
+                continue
+            link.remove(visual)
+            for collision in link.findall("collision"):
+                if collision.find("geometry/mesh") is not None:
+                    continue
+                drawn = ET.SubElement(link, "visual", name=f"{link.get('name')}_proxy")
+                drawn.append(collision.find("origin"))
+                drawn.append(collision.find("geometry"))
+                if visual.find("material") is not None:
+                    drawn.append(visual.find("material"))
+    return ET.tostring(root, encoding="unicode")
 
 
 def _cell_with_brick_urdf(mass: float, inertia) -> str:
