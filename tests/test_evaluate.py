@@ -5,7 +5,9 @@ episode loop compiles once per session (the policy is chosen inside it) and late
 persistent compilation cache.
 """
 
+import dataclasses
 import json
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -243,3 +245,33 @@ def test_full_wall_stops_each_wall_at_its_first_failure():
     assert set(result.episodes.brick) == {0}
     for t in designs.TEMPLATES:
         assert r["per_template"][t]["bricks_placed_per_wall"]["mean"] == 0.0
+
+
+def test_proxy_camera_is_the_envs_own_image():
+    """`--pybullet-image proxy` shows a trained policy in PyBullet the image the MJX env would
+    render of the same state: at a reset (the post-pick arm, bricks 0..k-1 placed) the two are
+    the same pixels."""
+    from bricklax import env as E
+    from bricklax import model
+
+    design_list = ev.eval_designs(dataclasses.replace(BASE, n_designs=1))
+    k = 4
+    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=IMAGE, image_width=IMAGE))
+    state = benv.reset_to(jax.random.PRNGKey(5), design_list[0].params, k)
+    qpos = np.asarray(state.pipeline_state.qpos)
+    got = ev._proxy_camera(design_list, IMAGE)(qpos, 0, k)
+    np.testing.assert_array_equal(got, np.asarray(state.obs["image"]))
+    # another arm pose gives another image (the camera follows the qpos it is given)
+    mj = model.load_model()
+    moved = qpos.copy()
+    moved[model.scene_ids(mj).arm_qpos[0]] += 0.3
+    assert (ev._proxy_camera(design_list, IMAGE)(moved, 0, k) != got).any()
+
+
+def test_pybullet_image_flag_is_validated_and_named():
+    with pytest.raises(ValueError, match="pybullet_image"):
+        ev.EvalConfig(pybullet_image="opengl")
+    cfg = ev.EvalConfig(backend="pybullet", pybullet_image="proxy")
+    out = ev.default_out(cfg, ev.Policy("trained", run_dir=Path("runs/x")), None)
+    assert out == Path("runs/x/eval/report_pybullet_proxy_image.json")
+    assert ev.default_out(cfg, ev.Policy("expert"), None).name == "report_pybullet.json"
