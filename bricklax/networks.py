@@ -70,6 +70,11 @@ ACTION_STEP = (
     1.25 * 2.0 * cell.JOINT_MAX_SPEED * CONTROL_DT / (cell.JOINT_UPPER - cell.JOINT_LOWER)
 ).astype(np.float32)
 STEP_POWER = 3  # joint step = ACTION_STEP * unit ** STEP_POWER (odd, so the sign is kept)
+# below |unit| = STEP_KNEE the step is linear instead, with the same value at the knee
+# (KNEE ** 3 = 0.1% of ACTION_STEP): the inverse (the labels) then has a slope of at most
+# 1 / KNEE ** 2 = 100 rather than the cube root's unbounded one at zero, where it turned a float32
+# rounding of 1e-7 in an at-rest expert's target into label noise of ~0.02
+STEP_KNEE = 0.1
 
 _CONV_CHANNELS = (32, 32, 64, 64, 64)
 _CONV_STRIDES = (2, 1, 2, 1, 2)
@@ -138,20 +143,33 @@ class PolicyNetwork(nn.Module):
         return jnp.tanh(mean) if unit else unit_to_action(obs["state"], jnp.tanh(mean))
 
 
+def step_of_unit(unit: jax.Array) -> jax.Array:
+    """Joint step as a fraction of ACTION_STEP: unit ** STEP_POWER, linear below STEP_KNEE."""
+    knee = STEP_KNEE ** (STEP_POWER - 1)
+    return jnp.where(jnp.abs(unit) < STEP_KNEE, unit * knee, unit**STEP_POWER)
+
+
+def unit_of_step(step: jax.Array) -> jax.Array:
+    """The inverse of `step_of_unit` on [-1, 1]."""
+    knee = STEP_KNEE**STEP_POWER
+    root = jnp.sign(step) * jnp.abs(step) ** (1.0 / STEP_POWER)
+    return jnp.where(jnp.abs(step) < knee, step / STEP_KNEE ** (STEP_POWER - 1), root)
+
+
 def unit_to_action(state: jax.Array, unit: jax.Array) -> jax.Array:
     """Env action (normalized joint targets) of a unit output:
-    clip(joints + ACTION_STEP * unit ** STEP_POWER, -1, 1)."""
+    clip(joints + ACTION_STEP * step_of_unit(unit), -1, 1)."""
     joints = state[..., :ACTION_DIM].astype(jnp.float32)
-    return jnp.clip(joints + jnp.asarray(ACTION_STEP) * unit**STEP_POWER, -1.0, 1.0)
+    return jnp.clip(joints + jnp.asarray(ACTION_STEP) * step_of_unit(unit), -1.0, 1.0)
 
 
 def action_to_unit(state: jax.Array, action: jax.Array) -> jax.Array:
     """The unit output (in [-1, 1]) that commands `action` from the current joints (clipped: a
     target farther than ACTION_STEP is the same command as one at ACTION_STEP); the inverse of
-    `unit_to_action` (the STEP_POWER-th root of the step). Used for labels, not differentiated."""
+    `unit_to_action`. Used for labels, not differentiated."""
     joints = state[..., :ACTION_DIM].astype(jnp.float32)
     step = jnp.clip((action - joints) / jnp.asarray(ACTION_STEP), -1.0, 1.0)
-    return jnp.sign(step) * jnp.abs(step) ** (1.0 / STEP_POWER)
+    return unit_of_step(step)
 
 
 class GaussianActor(nn.Module):

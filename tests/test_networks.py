@@ -72,7 +72,7 @@ def test_saturated_pre_tanh_still_bounded(params):
     # the env action is the unit step from the current joints, at most ACTION_STEP away
     joints = obs["state"][..., :6]
     np.testing.assert_allclose(
-        action, jnp.clip(joints + N.ACTION_STEP * unit**N.STEP_POWER, -1, 1), atol=1e-6
+        action, jnp.clip(joints + N.ACTION_STEP * N.step_of_unit(unit), -1, 1), atol=1e-6
     )
     assert bool(jnp.all(jnp.abs(action - jnp.clip(joints, -1, 1)) <= N.ACTION_STEP + 1e-6))
 
@@ -90,6 +90,17 @@ def test_unit_steps_cover_every_command_the_env_executes():
     np.testing.assert_allclose(back, unit, atol=1e-5)
     far = N.action_to_unit(state, jnp.ones((5, 6)))  # beyond one step: a full-speed step
     assert bool(jnp.all(far[:4] == 1.0))
+
+
+def test_step_is_cubed_with_a_linear_knee_and_its_inverse_has_bounded_slope():
+    u = jnp.array([-1.0, -0.5, -0.1, -0.05, 0.0, 0.02, 0.1, 0.3, 1.0])
+    expected = jnp.array([-1.0, -0.125, -1e-3, -5e-4, 0.0, 2e-4, 1e-3, 0.027, 1.0])
+    np.testing.assert_allclose(N.step_of_unit(u), expected, rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(N.unit_of_step(N.step_of_unit(u)), u, atol=1e-6)
+    # a float32 rounding of an at-rest target moves the label by at most 100x, not a cube root
+    tiny = jnp.float32(6e-8)
+    assert float(N.unit_of_step(tiny)) == pytest.approx(6e-6, rel=1e-4)
+    assert float(N.unit_of_step(tiny)) < 1e-3 < float(jnp.cbrt(tiny))
 
 
 def test_gradients_finite_and_nonzero(params):

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # zero step amplifies the float reduction-order differences of the two layouts: 9.6e-5 and
 # 2.7e-4, 1.2e-3 after 2 fresh iterations in three runs (1-6 elements of ~10^4 beyond 3e-5; kernels
 # ~0.05-0.1), hence 5e-3: a layout bug (gradients not averaged) differs far more
-RTOL, ATOL = 1e-4, 5e-3
+RTOL, ATOL = 1e-4, 3e-5
 ITERATIONS = 2
 
 
