@@ -20,13 +20,18 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-# parameters after a few iterations; observed on a 2-core CPU: 8.4e-6 largest absolute
-# difference after 2 fresh iterations, 3.7e-7 after one iteration from the same checkpoint.
-# With the cubed joint step (networks.STEP_POWER) the labels are cube roots, whose slope near a
-# zero step amplifies the float reduction-order differences of the two layouts: 9.6e-5 and
-# 2.7e-4, 1.2e-3 after 2 fresh iterations in three runs (1-6 elements of ~10^4 beyond 3e-5; kernels
-# ~0.05-0.1), hence 5e-3: a layout bug (gradients not averaged) differs far more
+# Parameters of the same run on 4 devices and on 1. One iteration from the same checkpoint is
+# deterministic up to float reduction order: 3.7e-7 largest absolute difference (2-core CPU),
+# checked at ATOL. Two fresh iterations are not: the labels pass the expert's joint targets
+# through the inverse of the cubed step (networks.unit_of_step, slope up to 33 above its knee),
+# which amplifies the layouts' 1-ulp differences in the IK, and the students of iteration 2
+# visit states that follow from them. Measured largest absolute differences: 8.4e-6 with the
+# linear step; 9.6e-5, 2.7e-4 and 1.2e-3 with the pure cube; 2.9e-4 (5e-4 of the parameters'
+# norm) with the knee. FRESH_ATOL is above those; a layout bug (say, each device stepping on
+# its own gradient) moves the parameters by a sizeable fraction of their norm, which
+# FRESH_REL bounds at 1e-2.
 RTOL, ATOL = 1e-4, 3e-5
+FRESH_ATOL, FRESH_REL = 2e-3, 1e-2
 ITERATIONS = 2
 
 
@@ -185,23 +190,28 @@ def runs(tmp_path_factory):
     return out, four, one
 
 
-def _compare(a_path: Path, b_path: Path):
+def _compare(a_path: Path, b_path: Path, atol: float = ATOL, rel: float | None = None):
     import numpy as np
 
     a, b = np.load(a_path), np.load(b_path)
     assert a.files == b.files and a.files
-    worst = 0.0
+    worst = worst_rel = 0.0
     for k in a.files:
-        np.testing.assert_allclose(a[k], b[k], rtol=RTOL, atol=ATOL, err_msg=k)
+        np.testing.assert_allclose(a[k], b[k], rtol=RTOL, atol=atol, err_msg=k)
         worst = max(worst, float(np.max(np.abs(a[k] - b[k]))))
-    print(f"largest parameter difference {worst:.3g}")
+        norm = float(np.linalg.norm(b[k]))
+        if norm > 0:
+            worst_rel = max(worst_rel, float(np.linalg.norm(a[k] - b[k])) / norm)
+    print(f"largest parameter difference {worst:.3g}, relative to the norm {worst_rel:.3g}")
+    if rel is not None:
+        assert worst_rel < rel, worst_rel
     return worst
 
 
 def test_dagger_on_4_devices_equals_1_device(runs):
     out, four, one = runs
     assert four["devices"] == 4 and one["devices"] == 1
-    _compare(out / "dagger4.npz", out / "dagger1.npz")
+    _compare(out / "dagger4.npz", out / "dagger1.npz", atol=FRESH_ATOL, rel=FRESH_REL)
 
 
 def test_data_parallel_gradient_equals_the_1_device_gradient(runs):
