@@ -102,10 +102,11 @@ PRESETS = {
     # the paper's 1000 + 700 episodes over thousands of worlds on one GPU
     # (chunk_steps 50 / 512 updates ran 2 iterations and reached 0.5% success on an H100;
     # 10 / 400 reached 18.5%: with 1,024 worlds the 1,700 episodes take few env steps, and the
-    # number of gradient steps between them decides)
+    # number of gradient steps between them decides; 10 / 2000 with the cubed step: 42.6%
+    # unseen in 112 s on an H200, 9 iterations filling 92 k of the 131 k rows)
     "gpu": DaggerConfig(n_worlds=1024, image_size=64, bc_episodes=1000, dagger_episodes=700,
-                        chunk_steps=10, updates_per_chunk=400, batch_size=512,
-                        dataset_capacity=262_144, wall_contacts="kinematic"),
+                        chunk_steps=10, updates_per_chunk=2000, batch_size=512,
+                        dataset_capacity=131_072, wall_contacts="kinematic"),
 }
 
 
