@@ -511,21 +511,35 @@ def _mirror_qpos(base_qpos: np.ndarray, ids, q, brick_pos, brick_quat) -> np.nda
     return qpos
 
 
+def _proxy_image(cfg: EvalConfig, policy: Policy) -> bool:
+    """Whether a PyBullet evaluation feeds the policy the MJX proxy's image (`pybullet_image`)."""
+    return policy.source == "trained" and cfg.pybullet_image == "proxy"
+
+
 def _proxy_camera(design_list, size: int):
-    """fn(qpos, design_index, brick_index) -> the MJX proxy's uint8 RGB-D image (H, W, 4) of the
-    scene with that qpos (arm and held brick) and the design's bricks 0..k-1 at their targets."""
+    """fn(design_index, brick_index) -> fn(qpos) -> the MJX proxy's uint8 RGB-D image (H, W, 4)
+    of the scene with that qpos (arm and held brick) and the design's bricks 0..k-1 at their
+    targets. The world is built once per episode; each image is kinematics + render only."""
     from mujoco import mjx
 
     benv = E.BrickEnv(design_list, E.EnvConfig(image_height=size, image_width=size))
     params5 = jnp.asarray(np.stack([d.params for d in design_list]), jnp.float32)
 
     @jax.jit
-    def image(qpos, d, k):
+    def world(d, k):
         state = benv.reset_to(jax.random.PRNGKey(0), params5[d], k)
-        data = mjx.kinematics(benv.mjx_model, state.pipeline_state.replace(qpos=qpos))
-        return benv._observe(data, state.info)["image"]
+        return state.pipeline_state, state.info
 
-    return lambda qpos, d, k: np.asarray(image(jnp.asarray(qpos, jnp.float32), d, k))
+    @jax.jit
+    def image(data, info, qpos):
+        data = mjx.kinematics(benv.mjx_model, data.replace(qpos=qpos))
+        return benv._observe(data, info)["image"]
+
+    def episode(d, k):
+        data, info = world(d, k)
+        return lambda qpos: np.asarray(image(data, info, jnp.asarray(qpos, jnp.float32)))
+
+    return episode
 
 
 def _host_policy(policy: Policy, design_list, seed: int):
@@ -568,15 +582,14 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
         image_height=size,
         image_width=size,
         max_steps=cfg.max_steps,
-        render_camera=policy.source == "trained" and cfg.pybullet_image == "pybullet",
+        render_camera=policy.source == "trained" and not _proxy_image(cfg, policy),
     )
     env = ref.PyBulletBrickEnv([d.params for d in design_list], ref_cfg)
     mj_model = model.load_model()
     ids = model.scene_ids(mj_model)
     base_qpos = np.array(mj_model.key(model.POST_PICK_KEY).qpos)
     act = _host_policy(policy, design_list, cfg.seed)
-    proxy = policy.source == "trained" and cfg.pybullet_image == "proxy"
-    camera = _proxy_camera(design_list, size) if proxy else None
+    episode_camera = _proxy_camera(design_list, size) if _proxy_image(cfg, policy) else None
     design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
     recorded = set(showcase(design_idx, brick_idx, cfg.video))
     rows = {f: [] for f in EPISODE_FIELDS}
@@ -585,6 +598,7 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
     try:
         for e, (d, k) in enumerate(zip(design_idx, brick_idx, strict=True)):
             obs, info = env.reset_to(design_list[d].params, int(k))
+            camera = episode_camera(int(d), int(k)) if episode_camera is not None else None
             qs = [
                 _mirror_qpos(
                     base_qpos, ids, joints_from_obs(obs), info["brick_pos"], info["brick_quat"]
@@ -593,7 +607,7 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
             terminated = truncated = False
             while not (terminated or truncated):
                 if camera is not None:
-                    obs = {**obs, "image": camera(qs[-1], int(d), int(k))}
+                    obs = {**obs, "image": camera(qs[-1])}
                 action = act(obs, qs[-1], info)
                 obs, _, terminated, truncated, info = env.step(action)
                 qs.append(
@@ -1114,6 +1128,6 @@ def default_out(cfg: EvalConfig, policy: Policy, designs_file: str | Path | None
         name += "_full_wall"
     if cfg.backend == "pybullet":
         name += "_pybullet"
-        if cfg.pybullet_image == "proxy" and policy.source == "trained":
+        if _proxy_image(cfg, policy):
             name += "_proxy_image"
     return Path(run_dir) / "eval" / f"{name}.json"

@@ -259,13 +259,14 @@ def test_proxy_camera_is_the_envs_own_image():
     benv = E.BrickEnv(design_list, E.EnvConfig(image_height=IMAGE, image_width=IMAGE))
     state = benv.reset_to(jax.random.PRNGKey(5), design_list[0].params, k)
     qpos = np.asarray(state.pipeline_state.qpos)
-    got = ev._proxy_camera(design_list, IMAGE)(qpos, 0, k)
+    camera = ev._proxy_camera(design_list, IMAGE)(0, k)
+    got = camera(qpos)
     np.testing.assert_array_equal(got, np.asarray(state.obs["image"]))
     # another arm pose gives another image (the camera follows the qpos it is given)
     mj = model.load_model()
     moved = qpos.copy()
     moved[model.scene_ids(mj).arm_qpos[0]] += 0.3
-    assert (ev._proxy_camera(design_list, IMAGE)(moved, 0, k) != got).any()
+    assert (camera(moved) != got).any()
 
 
 def test_pybullet_image_flag_is_validated_and_named():
