@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax import checkpoint, config, curves, designs, networks, parallel, rollout
+from bricklax import augment, checkpoint, config, curves, designs, networks, parallel, rollout
 from bricklax import env as E
 
 Teacher = Callable[[object], jax.Array]  # batched State -> expert actions (n_worlds, 6)
@@ -59,6 +59,11 @@ class DaggerConfig:
     seed: int = 0
     checkpoint_every_s: float = 180.0
     wall_contacts: str = "physics"  # EnvConfig.wall_contacts ("analytic", "kinematic": cheaper)
+    # DART-style noise on the teacher's executed steps (`demo_action`): std as a fraction of
+    # networks.ACTION_STEP, only where the teacher moves at full speed; 0 = clean demonstrations
+    demo_noise: float = 0.0
+    # pixels of random shift applied to each training image (augment.random_shift); 0 = none
+    augment_shift: int = 0
 
     def __post_init__(self):
         positive = ("n_worlds", "chunk_steps", "updates_per_chunk", "batch_size",
@@ -72,6 +77,12 @@ class DaggerConfig:
             raise ValueError("dagger.bc_episodes and dagger.dagger_episodes must be >= 0")
         if not 0.0 <= self.beta_start <= 1.0:
             raise ValueError(f"dagger.beta_start = {self.beta_start} is outside [0, 1]")
+        if not 0 <= self.augment_shift <= self.image_size // 4:
+            raise ValueError(
+                f"dagger.augment_shift = {self.augment_shift} must be in [0, image_size / 4]"
+            )
+        if not 0.0 <= self.demo_noise <= 2.0:
+            raise ValueError(f"dagger.demo_noise = {self.demo_noise} is outside [0, 2]")
         if self.learning_rate <= 0:
             raise ValueError(f"dagger.learning_rate = {self.learning_rate} must be positive")
         if self.wall_contacts not in E.WALL_CONTACT_MODES:
@@ -205,6 +216,22 @@ def bc_loss(params, module, obs, label):
     return jnp.mean(jnp.sum((pred - target) ** 2, axis=-1))
 
 
+FULL_SPEED_UNIT = 0.9  # a label with a joint's |unit| above this moves at (nearly) rated speed
+
+
+def demo_action(state, label, key, noise: float):
+    """The teacher's action as executed in a demonstration: `label` (..., 6) plus Gaussian
+    joint noise of std `noise` x ACTION_STEP where the label moves at full speed (any joint's
+    unit step above FULL_SPEED_UNIT), `label` itself elsewhere. The dataset keeps the clean
+    label: the noise only widens the states demonstrated around the expert's path (DART, Laskey
+    et al. 2017), while its slow, precise end (alignment, descent, rest) stays clean."""
+    if noise <= 0.0:
+        return label
+    fast = jnp.max(jnp.abs(networks.action_to_unit(state, label)), axis=-1) > FULL_SPEED_UNIT
+    eps = jax.random.normal(key, label.shape) * noise * jnp.asarray(networks.ACTION_STEP)
+    return jnp.where(fast[..., None], jnp.clip(label + eps, -1.0, 1.0), label)
+
+
 def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module, tx,
                    mesh=None, shardings=None):
     """The jitted COLLECT + UPDATE step: (DaggerState, beta) -> (DaggerState, stats, loss).
@@ -215,11 +242,12 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
     def collect_step(carry, key):
         ts, stats, beta = carry
         state = ts.env_state
-        k_mix, k_next = jax.random.split(key)
+        k_mix, k_noise = jax.random.split(key)
         label = jnp.clip(teacher(state), -1.0, 1.0)
         student = networks.apply_policy(ts.params, state.obs, module)
         use_teacher = jax.random.uniform(k_mix, (cfg.n_worlds,)) < beta
-        action = jnp.where(use_teacher[:, None], label, student)
+        shown = demo_action(state.obs["state"], label, k_noise, cfg.demo_noise)
+        action = jnp.where(use_teacher[:, None], shown, student)
         keep = jnp.all(jnp.isfinite(label), -1) & jnp.all(jnp.isfinite(state.obs["state"]), -1)
         add = dataset_add if mesh is None else dataset_add_time_major
         data = add(ts.data, state.obs, label, keep)
@@ -232,6 +260,8 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
 
     def update_step(carry, key):
         params, opt_state, data = carry
+        if cfg.augment_shift:
+            key, k_aug = jax.random.split(key)
         idx = jax.random.randint(key, (cfg.batch_size,), 0, jnp.maximum(data.size, 1))
         if mesh is None:
             obs, label = {"image": data.image[idx], "state": data.state[idx]}, data.label[idx]
@@ -240,6 +270,8 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
             t, w = idx // cfg.n_worlds, idx % cfg.n_worlds
             obs = {"image": data.image[t, w], "state": data.state[t, w]}
             obs, label = parallel.constrain_batch((obs, data.label[t, w]), mesh)
+        if cfg.augment_shift:
+            obs = {**obs, "image": augment.random_shift(k_aug, obs["image"], cfg.augment_shift)}
         loss, grads = jax.value_and_grad(bc_loss)(params, module, obs, label)
         updates, opt_state = tx.update(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state, data), loss

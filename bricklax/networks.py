@@ -5,7 +5,10 @@ Architecture (the paper's, layer sizes stated once here):
     ImageEncoder   image uint8 (..., H, W, 4) RGB + depth -> x / 255
                    Conv 3x3: 32 s2, 32 s1, 64 s2, 64 s1, 64 s2 (SAME padding, ReLU each)
                    flatten -> Dense 128 -> LayerNorm -> tanh                  = 128-d feature
-    PolicyNetwork  [feature 128, state 17] -> Dense 256 ReLU -> Dense 256 ReLU -> Dense 6 "mean"
+    state_features 17-d state -> 35: the state itself, sin and cos of the 6 joint angles in
+                   radians and of the target's roll, pitch, yaw (fixed, no parameters)
+    PolicyNetwork  [feature 128, state features 35] -> Dense 256 ReLU -> Dense 256 ReLU
+                   -> Dense 6 "mean"
                    unit = tanh(mean) in [-1, 1]^6, the joint *step* as a fraction of
                    ACTION_STEP, cubed; action = clip(joints + ACTION_STEP * unit^3, -1, 1),
                    the 6 normalized joint-angle targets the env takes (`unit_to_action`);
@@ -13,7 +16,7 @@ Architecture (the paper's, layer sizes stated once here):
     GaussianActor  "policy": a PolicyNetwork (identical parameter tree, so DAgger params drop in)
                    "log_std": Dense 6 on the policy's 256-d penultimate features,
                    kernel initialised to zero, bias to `init_log_std`; clipped to [-5, 2]
-    QNetwork       own ImageEncoder -> [feature 128, state 17, action 6]
+    QNetwork       own ImageEncoder -> [feature 128, state features 35, action 6]
                    -> Dense 256 ReLU -> Dense 256 ReLU -> Dense 1
     TwinQ          two QNetworks with separate parameters (nn.vmap, leading param axis 2),
                    output (..., 2)
@@ -37,6 +40,13 @@ plus Gaussian noise of std 0.03, as a student's regression error): with a linear
 success (87.5% time-outs, never at rest); with the cubed step 100%. The cube keeps full speed
 at |unit| = 1 and gives a 0.03 error near zero a step of 3e-5 of ACTION_STEP.
 
+Why the state is expanded (`state_features`): the 17-d state gives the joints normalized over
+their ranges, and joints 4 and 6 range over +-400 deg, so the 20 deg wrist error that left the
+GPU's DAgger students hovering at the pre-place height (RESULTS.md, session 5) is a change of
+0.05 in one input of range 2, against the jump from "stand still" to "turn at full speed" in the
+label. sin and cos of the angles in radians make that change 0.35; the raw state stays in (it tells
+the wrist's turns apart, which sin and cos do not).
+
 Parameter trees are the inner "params" dicts (no {"params": ...} wrapper), so
 `actor_params["policy"] = policy_params` is the whole DAgger -> SAC hand-over
 (`actor_from_policy` does it without mutating).
@@ -59,6 +69,7 @@ Params = Mapping[str, Any]
 Observation = Mapping[str, jax.Array]
 
 STATE_DIM = 17
+STATE_FEATURES = STATE_DIM + 2 * (6 + 3)  # `state_features`
 ACTION_DIM = 6
 FEATURE_DIM = 128
 LOG_STD_MIN = -5.0
@@ -79,6 +90,17 @@ STEP_KNEE = 0.1
 _CONV_CHANNELS = (32, 32, 64, 64, 64)
 _CONV_STRIDES = (2, 1, 2, 1, 2)
 _MIN_IMAGE_SIZE = 16
+
+
+def state_features(state: jax.Array) -> jax.Array:
+    """(..., 17) state -> (..., STATE_FEATURES): the state, then sin and cos of the joint angles
+    in radians (un-normalized from [-1, 1] over the joint ranges) and of the target's rpy."""
+    state = state.astype(jnp.float32)
+    lo, hi = jnp.asarray(cell.JOINT_LOWER, jnp.float32), jnp.asarray(cell.JOINT_UPPER, jnp.float32)
+    q = lo + (state[..., :ACTION_DIM] + 1.0) * 0.5 * (hi - lo)
+    rpy = state[..., 9:12]
+    angles = jnp.concatenate([q, rpy], axis=-1)
+    return jnp.concatenate([state, jnp.sin(angles), jnp.cos(angles)], axis=-1)
 
 
 class ImageEncoder(nn.Module):
@@ -127,7 +149,7 @@ class PolicyNetwork(nn.Module):
 
     def trunk(self, obs: Observation) -> jax.Array:
         """Penultimate features (..., hidden[-1]) from image and state."""
-        x = jnp.concatenate([self.encoder(obs["image"]), obs["state"].astype(jnp.float32)], axis=-1)
+        x = jnp.concatenate([self.encoder(obs["image"]), state_features(obs["state"])], axis=-1)
         for layer in self.fc:
             x = nn.relu(layer(x))
         return x
@@ -210,7 +232,7 @@ class QNetwork(nn.Module):
         x = jnp.concatenate(
             [
                 ImageEncoder(dtype=self.dtype, name="encoder")(obs["image"]),
-                obs["state"].astype(jnp.float32),
+                state_features(obs["state"]),
                 action.astype(jnp.float32),
             ],
             axis=-1,

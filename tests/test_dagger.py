@@ -134,3 +134,27 @@ def test_dataset_ring_buffer():
     np.testing.assert_array_equal(np.asarray(data.label[:4, 0]), [2.0, 2.0, 0.0, 2.0])
     np.testing.assert_array_equal(np.asarray(data.label[4:, 0]), [1.0, 1.0, 0.0, 1.0])
     assert np.all(np.isfinite(np.asarray(data.label)))
+
+
+def test_demo_action_adds_noise_only_to_full_speed_steps():
+    from bricklax import networks
+
+    n = 4096
+    state = jnp.zeros((n, E.STATE_SIZE))
+    step = jnp.asarray(networks.ACTION_STEP)
+    fast = jnp.broadcast_to(0.98 / 1.25 * step, (n, 6))  # the expert at rated speed: unit 0.92
+    slow = jnp.broadcast_to(0.01 * step, (n, 6))  # a descent's small step: unit 0.22
+    key = jax.random.key(3)
+    np.testing.assert_array_equal(dagger.demo_action(state, fast, key, 0.0), fast)
+    np.testing.assert_array_equal(dagger.demo_action(state, slow, key, 0.5), slow)
+    noisy = dagger.demo_action(state, fast, key, 0.5)
+    rel = np.asarray((noisy - fast) / step)
+    assert abs(rel.mean()) < 0.02
+    np.testing.assert_allclose(rel.std(axis=0), 0.5, rtol=0.05)  # std 0.5 ACTION_STEP per joint
+    # one joint at full speed is enough for the whole row to be perturbed
+    mixed = slow.at[:, 2].set(fast[:, 2])
+    assert bool(jnp.all(jnp.any(dagger.demo_action(state, mixed, key, 0.5) != mixed, axis=-1)))
+    with pytest.raises(ValueError, match="demo_noise"):
+        dataclasses.replace(CFG, demo_noise=-0.1)
+    with pytest.raises(ValueError, match="augment_shift"):
+        dataclasses.replace(CFG, augment_shift=5)  # image_size 16: at most 4

@@ -271,7 +271,7 @@ def test_image_sizes_and_parameter_counts(size):
     # Per head: the policy's layers, plus the action input to fc_0, with a 1-way output.
     assert n_q == 2 * (n_policy + 6 * 256 - (256 * 6 + 6) + (256 + 1))
     if size == 64:
-        assert n_policy == 732_166 and n_q == 1_464_834
+        assert n_policy == 736_774 and n_q == 1_474_050  # 35 state features into fc_0
         assert n_policy + n_actor + n_q < 5_000_000
     obs = _obs(1, (2,), shape)
     assert jax.eval_shape(N.apply_policy, policy, obs).shape == (2, 6)
@@ -281,3 +281,28 @@ def test_image_sizes_and_parameter_counts(size):
 def test_too_small_image_is_refused():
     with pytest.raises(ValueError, match="at least 16"):
         init_policy(init_key(0), (8, 8, 4))
+
+
+def test_state_features_by_hand():
+    state = np.zeros((N.STATE_DIM,), np.float32)
+    state[0] = 0.5  # joint 1 over [-pi, pi]: pi / 2
+    state[5] = -1.0  # joint 6 at its lower limit, -6.981 rad
+    state[11] = np.pi / 6  # target yaw, radians
+    f = np.asarray(N.state_features(jnp.asarray(state)))
+    assert f.shape == (N.STATE_FEATURES,) == (35,)
+    np.testing.assert_array_equal(f[:17], state)
+    sin, cos = f[17:26], f[26:35]
+    np.testing.assert_allclose(sin[0], 1.0, atol=1e-4)
+    np.testing.assert_allclose(cos[0], 0.0, atol=1e-4)
+    np.testing.assert_allclose(sin[5], np.sin(-6.981), atol=1e-5)
+    np.testing.assert_allclose(sin[8], 0.5, atol=1e-6)
+    np.testing.assert_allclose(cos[8], np.cos(np.pi / 6), atol=1e-6)
+    # joint 2 at normalized 0 sits at the middle of its range, not at 0 rad
+    mid = 0.5 * (-1.658 + 2.705)
+    np.testing.assert_allclose(sin[1], np.sin(mid), atol=1e-5)
+    # the wrist's 20 deg (0.05 of the normalized input's [-1, 1]) moves its sin / cos by ~0.35
+    turned = state.copy()
+    turned[5] += 2.0 * np.deg2rad(20.0) / (2 * 6.981)
+    g = np.asarray(N.state_features(jnp.asarray(turned)))
+    assert abs(turned[5] - state[5]) < 0.051
+    assert np.hypot(g[22] - sin[5], g[31] - cos[5]) > 0.34
