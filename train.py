@@ -12,6 +12,7 @@ python train.py --phase dagger --preset gpu --devices 4     # data-parallel over
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -47,6 +48,12 @@ def parse_args(argv=None):
         type=int,
         help="data-parallel over the first N devices, worlds split evenly (0: all devices; "
         "default: one device, no sharding)",
+    )
+    p.add_argument(
+        "--deterministic",
+        action="store_true",
+        help="GPU: only deterministic XLA kernels (same seed, same device: the same numbers, "
+        "at some speed); a CPU run is deterministic without it",
     )
     sac = p.add_argument_group("--phase sac")
     sac.add_argument(
@@ -141,8 +148,22 @@ def run_sac(args) -> int:
     return 0
 
 
+DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
+
+
+def set_deterministic() -> None:
+    """Ask XLA for deterministic GPU kernels (no atomics in reductions and scatters, no
+    autotuned convolution algorithm that differs between machines); must run before jax starts
+    its backend, so train.py imports jax only after it."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if DETERMINISTIC_FLAG not in flags.split():
+        os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_FLAG}".strip()
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.deterministic:
+        set_deterministic()
     if args.phase == "dagger" and (args.baseline or args.from_dir or args.episodes):
         print("train.py: --baseline, --from and --episodes belong to --phase sac", file=sys.stderr)
         return 2

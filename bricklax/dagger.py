@@ -109,15 +109,17 @@ PRESETS = {
     # a few minutes on a 2-core CPU
     "cpu": DaggerConfig(n_worlds=8, image_size=24, bc_episodes=24, dagger_episodes=16,
                         chunk_steps=20, updates_per_chunk=64, batch_size=64,
-                        dataset_capacity=4096),
+                        dataset_capacity=4096, demo_noise=0.5),
     # the paper's 1000 + 700 episodes over thousands of worlds on one GPU
     # (chunk_steps 50 / 512 updates ran 2 iterations and reached 0.5% success on an H100;
     # 10 / 400 reached 18.5%: with 1,024 worlds the 1,700 episodes take few env steps, and the
     # number of gradient steps between them decides; 10 / 2000 with the cubed step: 42.6%
-    # unseen in 112 s on an H200, 9 iterations filling 92 k of the 131 k rows)
+    # unseen in 112 s on an H200, 9 iterations filling 92 k of the 131 k rows; with demo noise
+    # 0.5, the sin / cos state features and the expert's 2 cm / 4 deg gates: 77.9% and 86.4%
+    # unseen in two runs of 114 s and 124 s on an H100)
     "gpu": DaggerConfig(n_worlds=1024, image_size=64, bc_episodes=1000, dagger_episodes=700,
                         chunk_steps=10, updates_per_chunk=2000, batch_size=512,
-                        dataset_capacity=131_072, wall_contacts="kinematic"),
+                        dataset_capacity=131_072, wall_contacts="kinematic", demo_noise=0.5),
 }
 
 

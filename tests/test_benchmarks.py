@@ -16,7 +16,7 @@ def test_overrides_and_variants_parse():
     assert name == "g" and over == {"updates_per_chunk": 2000, "expert.align_pos_low": 0.012}
     rest, expert = split_expert(over)
     assert rest == {"updates_per_chunk": 2000}
-    assert expert.align_pos_low == 0.012 and expert.align_pos == 0.004  # the rest default
+    assert expert.align_pos_low == 0.012 and expert.align_pos == 0.02  # the rest default
     with pytest.raises(ValueError, match="no name"):
         parse_variant(":a=1")
     with pytest.raises(ValueError, match="bogus"):

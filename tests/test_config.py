@@ -31,3 +31,15 @@ def test_bad_input_is_one_clear_error():
         config.from_preset(PRESETS, "small", {"c": 1}, "Test")
     with pytest.raises(ValueError, match="a must be"):  # the config validates its values
         config.from_preset(PRESETS, "small", {"a": -1}, "Test")
+
+
+def test_train_deterministic_flag_sets_the_xla_flag_once(monkeypatch):
+    import train
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_foo=1")
+    assert train.parse_args(["--phase", "dagger", "--deterministic"]).deterministic
+    train.set_deterministic()
+    train.set_deterministic()
+    import os
+
+    assert os.environ["XLA_FLAGS"].split() == ["--xla_foo=1", train.DETERMINISTIC_FLAG]

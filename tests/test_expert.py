@@ -1,5 +1,7 @@
 """The IK expert: kinematics, IK accuracy, JAX vs mink agreement, reachability, placements."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -192,18 +194,27 @@ def test_sample_designs_accepts_design_reachable():
 
 
 def test_alignment_gates_loosen_with_height_only_when_asked():
-    """6 mm off the vertical through the target: low in the descent the default expert sends
-    the brick back up (approach), the loosened one keeps descending; at the pre-place height
-    both approach (the top gate is 4 mm either way)."""
+    """6 mm off the vertical through the target: low in the descent 4 mm / 1 deg gates send
+    the brick back up (approach), the same with loosened low gates keep it descending; at the
+    pre-place height both approach (the top gate is 4 mm either way). The default 2 cm / 4 deg
+    gates descend at both heights."""
     target = jnp.array([1.0, 0.2, 0.3])
     quat = jnp.array([1.0, 0.0, 0.0, 0.0])
-    loose = ExpertConfig(align_pos_low=0.012, align_angle_low_deg=3.0)
+    tight = ExpertConfig(align_pos=0.004, align_angle_deg=1.0, align_pos_low=0.004,
+                         align_angle_low_deg=1.0)
+    loose = dataclasses.replace(tight, align_pos_low=0.012, align_angle_low_deg=3.0)
     cases = ((0.01, APPROACH, DESCEND), (0.12, APPROACH, APPROACH))
-    for height, default_phase, loose_phase in cases:
+    for height, tight_phase, loose_phase in cases:
         brick = target + jnp.array([0.006, 0.0, height])
         got = [int(waypoints(brick, quat, target, quat, 0.04, c)[0])
-               for c in (ExpertConfig(), loose)]
-        assert got == [default_phase, loose_phase], (height, got)
+               for c in (tight, loose, ExpertConfig())]
+        assert got == [tight_phase, loose_phase, DESCEND], (height, got)
+    # 3 cm off, or 5 deg of yaw, is outside the default gates: approach
+    brick = target + jnp.array([0.03, 0.0, 0.12])
+    assert int(waypoints(brick, quat, target, quat, 0.04, ExpertConfig())[0]) == APPROACH
+    yawed = jnp.array([np.cos(np.deg2rad(2.5)), 0.0, 0.0, np.sin(np.deg2rad(2.5))])
+    assert int(waypoints(target + jnp.array([0.0, 0.0, 0.12]), yawed, target, quat, 0.04,
+                         ExpertConfig())[0]) == APPROACH
 
 
 def test_pre_place_yaw_is_a_function_of_the_target_only():

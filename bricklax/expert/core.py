@@ -57,16 +57,21 @@ class ExpertConfig:
     # 60% of it (18 control steps for the 0.12 m). 0.50 (12 steps) made the wrist lag past the
     # 1 deg alignment gate on some bricks: the phase rule sent the brick back up, over and over
     descent_speed: float = 0.30
-    align_pos: float = 0.004  # m, horizontal error below which the brick is "above" its target
-    align_angle_deg: float = 1.0  # and every angle error below this
+    # m, horizontal error below which the brick is "above" its target, and the angle gate. 2 cm /
+    # 4 deg (was 4 mm / 1 deg until session 6): the expert still places every CPU test brick
+    # within 10 mm / 2 deg in the same steps (the descent waypoint lies on the vertical through
+    # the target, so its IK takes out what the gate lets through), and its students no longer
+    # hover at the pre-place height waiting for an alignment their regression cannot resolve:
+    # with these gates and demo noise, DAgger's unseen success rose from 42.6% to 76-86% (H100,
+    # benchmarks/RESULTS.md, session 6)
+    align_pos: float = 0.02
+    align_angle_deg: float = 4.0
     # the same gates at the target height; between the pre-place height and the target they
-    # are interpolated linearly in the height. Looser low gates keep a descending brick going
-    # down (the descent waypoint lies on the vertical through the target, so its IK corrects a
-    # small drift) instead of sending it back up over a few millimetres: the labels then vary
-    # continuously along the descent, which a student can regress. Equal to the top gates by
-    # default (the measured expert)
-    align_pos_low: float = 0.004
-    align_angle_low_deg: float = 1.0
+    # are interpolated linearly in the height (looser low gates keep a descending brick going
+    # down instead of sending it back up over a few millimetres). Equal to the top gates by
+    # default
+    align_pos_low: float = 0.02
+    align_angle_low_deg: float = 4.0
     speed_fraction: float = 0.98  # of the rated joint speeds: the env's clip never bites
     ik_iterations: int = 40
     ik_damping: float = 0.02  # lambda of the DLS step (J^T (J J^T + lambda^2 I)^-1 e)
