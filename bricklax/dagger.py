@@ -262,8 +262,6 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
 
     def update_step(carry, key):
         params, opt_state, data = carry
-        if cfg.augment_shift:
-            key, k_aug = jax.random.split(key)
         idx = jax.random.randint(key, (cfg.batch_size,), 0, jnp.maximum(data.size, 1))
         if mesh is None:
             obs, label = {"image": data.image[idx], "state": data.state[idx]}, data.label[idx]
@@ -272,7 +270,8 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
             t, w = idx // cfg.n_worlds, idx % cfg.n_worlds
             obs = {"image": data.image[t, w], "state": data.state[t, w]}
             obs, label = parallel.constrain_batch((obs, data.label[t, w]), mesh)
-        if cfg.augment_shift:
+        if cfg.augment_shift:  # its own stream, so the rows drawn do not depend on it
+            k_aug = jax.random.fold_in(key, 1)
             obs = {**obs, "image": augment.random_shift(k_aug, obs["image"], cfg.augment_shift)}
         loss, grads = jax.value_and_grad(bc_loss)(params, module, obs, label)
         updates, opt_state = tx.update(grads, opt_state, params)

@@ -70,6 +70,8 @@ Observation = Mapping[str, jax.Array]
 
 STATE_DIM = 17
 STATE_FEATURES = STATE_DIM + 2 * (6 + 3)  # `state_features`
+# where env.observe_state puts the target's roll, pitch, yaw: after 6 joints and 3 position
+_TARGET_RPY = slice(9, 12)
 ACTION_DIM = 6
 FEATURE_DIM = 128
 LOG_STD_MIN = -5.0
@@ -96,9 +98,10 @@ def state_features(state: jax.Array) -> jax.Array:
     """(..., 17) state -> (..., STATE_FEATURES): the state, then sin and cos of the joint angles
     in radians (un-normalized from [-1, 1] over the joint ranges) and of the target's rpy."""
     state = state.astype(jnp.float32)
+    # env.denormalize_joints without its clip (networks sits below env and cannot import it)
     lo, hi = jnp.asarray(cell.JOINT_LOWER, jnp.float32), jnp.asarray(cell.JOINT_UPPER, jnp.float32)
     q = lo + (state[..., :ACTION_DIM] + 1.0) * 0.5 * (hi - lo)
-    rpy = state[..., 9:12]
+    rpy = state[..., _TARGET_RPY]
     angles = jnp.concatenate([q, rpy], axis=-1)
     return jnp.concatenate([state, jnp.sin(angles), jnp.cos(angles)], axis=-1)
 
