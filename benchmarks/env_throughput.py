@@ -5,7 +5,9 @@
 
 Each (world count, variant) compiles one jitted `lax.scan` of `steps` control steps (the arm
 holding its pose, so every world runs the full physics, contacts, reset logic and render each
-step), runs it once to warm up, then times a second run. Variants: wall contacts as MJX
+step), runs it once to warm up, then times a second run. The worlds start at staggered episode
+ages, so that about 1 / max_steps of them time out and are reset (a new static image layer
+drawn) in every step, as in training. Variants: wall contacts as MJX
 pairs ("physics") or by the analytic box test ("analytic"), with or without the image, and
 with the policy CNN run on every observation ("+policy"). With `--reference`, the PyBullet
 reference env (when installed) is timed in the same run on this machine's CPU, and the ratio
@@ -57,6 +59,11 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
     @jax.jit
     def run(key):
         state = E.reset_batch(env, key, n_worlds)
+        # episodes at staggered ages, so that about 1 / max_steps of the worlds time out and
+        # are reset in every step (as in training) instead of none or all at once
+        age = jax.random.randint(jax.random.fold_in(key, 1), (n_worlds,), 0,
+                                 env.config.max_steps)
+        state = state.replace(info={**state.info, "steps": age})
 
         def body(s, _):
             s = E.step_batch(env, s, act(s))
@@ -69,7 +76,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
     jax.block_until_ready(run(jax.random.PRNGKey(0)))
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    jax.block_until_ready(run(jax.random.PRNGKey(1)))
+    _, resets = jax.block_until_ready(run(jax.random.PRNGKey(1)))
     run_s = time.perf_counter() - t0
     stats = jax.devices()[0].memory_stats() or {}
     return {
@@ -82,6 +89,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
         "env_steps_per_s": round(n_worlds * n_steps / run_s, 1),
         "physics_steps_per_s": round(n_worlds * n_steps * env.config.substeps / run_s, 1),
         "peak_gib": round(stats.get("peak_bytes_in_use", 0) / 2**30, 2),
+        "resets_per_step": round(float(resets) / n_steps, 1),
     }
 
 
@@ -121,14 +129,15 @@ def main(argv=None) -> int:
             ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
 
     print(f"\n{header}")
-    print("| worlds | variant | env steps/s | physics steps/s | peak GiB | compile s |")
-    print("|---:|---|---:|---:|---:|---:|")
+    print("| worlds | variant | env steps/s | physics steps/s | peak GiB | compile s | resets/step |")
+    print("|---:|---|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
-            print(f"| {r['worlds']} | {r['variant']} | {r['error']} | | | |")
+            print(f"| {r['worlds']} | {r['variant']} | {r['error']} | | | | |")
             continue
         print(f"| {r['worlds']} | {r['variant']} | {r['env_steps_per_s']:,.0f} | "
-              f"{r['physics_steps_per_s']:,.0f} | {r['peak_gib']} | {r['compile_s']} |")
+              f"{r['physics_steps_per_s']:,.0f} | {r['peak_gib']} | {r['compile_s']} | "
+              f"{r['resets_per_step']} |")
     rows = [r for r in rows if "error" not in r]
     if ref is not None:
         best = {img: max(r["env_steps_per_s"] for r in rows if (r["image"] != "none") == img)

@@ -144,6 +144,14 @@ class BrickEnv(Env):
         self.pool = jnp.asarray(pool, jnp.float32)
         self.rays = render.camera_rays(config.image_height, config.image_width)
         self.render_scene = render.build_render_scene(self.mj_model)
+        # the floor, the pile, the robot base and the (mocap) wall bricks stand still within an
+        # episode: drawn once at reset into info["static_layer"], and the 12 moving geoms over
+        # it every step (render.composite)
+        bodies = self.mj_model.geom_bodyid[np.asarray(self.render_scene.geom_ids)]
+        is_static = (self.mj_model.body_weldid[bodies] == 0) | (
+            self.mj_model.body_mocapid[bodies] >= 0
+        )
+        self.static_scene, self.dynamic_scene = render.split_scene(self.render_scene, is_static)
         self.control_dt = float(self.mj_model.opt.timestep) * config.substeps
         self.max_joint_step = jnp.asarray(cell.JOINT_MAX_SPEED * self.control_dt, jnp.float32)
 
@@ -178,6 +186,7 @@ class BrickEnv(Env):
     def reset(self, rng: jax.Array) -> State:
         """A world from the pool: random design and brick index, arm at the post-pick pose."""
         data, info = self._reset_world(rng)
+        info = self._with_static_layer(data, info)
         zero = jnp.zeros((), jnp.float32)
         return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
 
@@ -207,10 +216,28 @@ class BrickEnv(Env):
         data, info = self._world(
             rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index), wall
         )
+        info = self._with_static_layer(data, info)
         zero = jnp.zeros((), jnp.float32)
         return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
 
     def step(self, state: State, action: jax.Array) -> State:
+        """One control step of one world (brax's interface; `step_batch` is the batched one and
+        gives the same result, drawing the static layer of reset worlds only)."""
+        state, restarted = self.advance(state, action)
+        info = state.info
+        if self.config.render:
+            layer = self.static_layer(state.pipeline_state)
+            info = {**info, "static_layer": jax.tree.map(
+                lambda new, old: jnp.where(restarted, new, old), layer, info["static_layer"]
+            )}
+        return state.replace(obs=self._observe(state.pipeline_state, info), info=info)
+
+    def advance(self, state: State, action: jax.Array) -> tuple[State, jax.Array]:
+        """The step without its observation: physics, reward, metrics and the auto-reset.
+
+        Returns (state with `obs` still the previous one, restarted): `restarted` says that the
+        world was reset in this step, so its `info["static_layer"]` is stale (the caller draws
+        it again: `step` always, `step_batch` for the reset worlds only)."""
         if action.shape[-1:] != (ACTION_SIZE,):
             raise ValueError(f"action must have shape ({ACTION_SIZE},), got {action.shape}")
         cfg, ids, info = self.config, self.ids, state.info
@@ -283,14 +310,20 @@ class BrickEnv(Env):
         }
 
         # auto-reset: a new world where done; physics selected first so that one render serves
+        restarted = jnp.zeros((), bool)
         if cfg.auto_reset:
             rng, key = jax.random.split(info["rng"])
             info["rng"] = rng
             data_new, info_new = self._reset_world(key)
+            layer = info.pop("static_layer", None)
             data = jax.tree.map(lambda a, b: jnp.where(done, a, b), data_new, data)
             info = jax.tree.map(lambda a, b: jnp.where(done, a, b), info_new, info)
-        obs = self._observe(data, info)
-        return State(data, obs, r.astype(jnp.float32), done.astype(jnp.float32), metrics, info)
+            if layer is not None:
+                info["static_layer"] = layer
+            restarted = done
+        state = State(data, state.obs, r.astype(jnp.float32), done.astype(jnp.float32), metrics,
+                      info)
+        return state, restarted
 
     # --- pieces ---------------------------------------------------------------------------
     def _reset_world(self, rng):
@@ -419,12 +452,35 @@ class BrickEnv(Env):
             image = jnp.zeros(self.observation_size["image"], jnp.uint8)
         else:
             cam = self.ids.camera
-            rgb, depth = render.render_rgbd(
-                self.render_scene, self.rays, data.geom_xpos, data.geom_xmat,
-                data.cam_xpos[cam], data.cam_xmat[cam],
+            image = render.composite(
+                self.dynamic_scene, info["static_layer"], self.rays, data.geom_xpos,
+                data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam],
             )
-            image = render.to_uint8_image(rgb, depth)
         return {"image": image, "state": state}
+
+    def static_layer(self, data) -> render.StaticLayer:
+        """The image of what stands still in this world's episode (floor, pile, robot base,
+        placed bricks) and each ray's distance to it."""
+        cam = self.ids.camera
+        return render.static_layer(
+            self.static_scene, self.rays, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
+            data.cam_xmat[cam],
+        )
+
+    def _with_static_layer(self, data, info):
+        if not self.config.render:
+            return info
+        return {**info, "static_layer": self.static_layer(data)}
+
+    def render_full(self, data):
+        """The uint8 RGB-D image with every geom ray cast in one pass (no static layer): what
+        `_observe` composites, for tests and benchmarks."""
+        cam = self.ids.camera
+        rgb, depth = render.render_rgbd(
+            self.render_scene, self.rays, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
+            data.cam_xmat[cam],
+        )
+        return render.to_uint8_image(rgb, depth)
 
 
 def _quat_mat(quat) -> np.ndarray:
@@ -459,7 +515,55 @@ def step_batch(env: BrickEnv, state: State, action: jax.Array) -> State:
     """One control step of every world; `action` is (n_worlds, 6)."""
     if action.ndim != 2 or action.shape[1] != ACTION_SIZE:
         raise ValueError(f"actions must have shape (n_worlds, {ACTION_SIZE}), got {action.shape}")
-    return jax.vmap(env.step)(state, action)
+    state, restarted = jax.vmap(env.advance)(state, action)
+    info = state.info
+    if env.config.render:
+        info = {**info, "static_layer": refresh_static_layers(
+            env, state.pipeline_state, info["static_layer"], restarted
+        )}
+    return state.replace(obs=jax.vmap(env._observe)(state.pipeline_state, info), info=info)
+
+
+def refresh_static_layers(env: BrickEnv, data, layers, restarted):
+    """Draw the static layer again for the worlds reset in this step, and only for them.
+
+    Up to `reset_capacity(n)` reset worlds are gathered, drawn and scattered back (a few
+    percent of the worlds end in any one step); when more end together (a batch that started
+    together and times out together) every world is drawn, by a `lax.cond` at the batch level.
+    The result equals drawing every reset world's layer."""
+    n = restarted.shape[0]
+    cap = reset_capacity(n)
+
+    cam = env.ids.camera
+    # only what the layer is drawn from, so that the gather moves a few KB per world
+    poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[:, cam], data.cam_xmat[:, cam])
+
+    def draw(poses):
+        return jax.vmap(
+            lambda *p: render.static_layer(env.static_scene, env.rays, *p)
+        )(*poses)
+
+    def gathered(layers):
+        idx = jnp.nonzero(restarted, size=cap, fill_value=n)[0]
+        fresh = draw(jax.tree.map(lambda a: a[jnp.minimum(idx, n - 1)], poses))
+        return jax.tree.map(lambda old, new: old.at[idx].set(new, mode="drop"), layers, fresh)
+
+    def every(layers):
+        fresh = draw(poses)
+        return jax.tree.map(
+            lambda old, new: jnp.where(restarted.reshape((-1,) + (1,) * (old.ndim - 1)), new, old),
+            layers, fresh,
+        )
+
+    if cap >= n:
+        return every(layers)
+    return jax.lax.cond(jnp.sum(restarted) > cap, every, gathered, layers)
+
+
+def reset_capacity(n_worlds: int) -> int:
+    """How many worlds' static layers `step_batch` draws per step without falling back to all:
+    1/16 of the worlds (an episode lasts 20-64 steps, so about 1/30 end per step), at least 8."""
+    return min(n_worlds, max(8, n_worlds // 16))
 
 
 def episode_summary(metrics: dict[str, Any], done) -> dict[str, float]:

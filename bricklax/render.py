@@ -212,17 +212,18 @@ def _local_normal(kind, size, p_l):
     return n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
 
 
-def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos, cam_xmat):
-    """One RGB-D image from geom poses (MJX Data.geom_xpos/xmat) and a camera pose.
+def nearest_hit(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos, cam_xmat,
+                unroll: bool = False):
+    """Per ray, the distance to the nearest geom of `scene` and its index into the scene.
 
-    Returns (rgb (H, W, 3) float32 in [0, 1], depth (H, W) float32 metres, clipped).
-    """
+    Returns (t (R,) float32, _FAR on a miss; index (R,) int32). One geom at a time, carrying the
+    nearest hit: memory O(rays), not O(rays x geoms); one scan per kind, so each geom runs only
+    its own test (the geoms are sorted by kind). `unroll=True` unrolls the scans, so that XLA can
+    fuse all the tests of a small scene into one pass over the rays (the dynamic layer's)."""
     centers = geom_xpos[scene.geom_ids]  # (G, 3)
     mats = geom_xmat[scene.geom_ids]  # (G, 3, 3) local -> world
     d_world = rays.flat @ cam_xmat.T  # (R, 3)
 
-    # one geom at a time, carrying the nearest hit: memory O(rays), not O(rays x geoms); one
-    # scan per kind, so each geom runs only its own test (the geoms are sorted by kind)
     def scan_kind(test):
         def nearest(carry, g):
             t_best, best = carry
@@ -245,20 +246,96 @@ def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_
     for kind, count in zip((PLANE, BOX, CAPSULE, SPHERE), scene.counts, strict=True):
         if count:
             carry, _ = jax.lax.scan(
-                scan_kind(_TESTS[kind]), carry, jnp.arange(start, start + count)
+                scan_kind(_TESTS[kind]), carry, jnp.arange(start, start + count),
+                unroll=count if unroll else 1,
             )
         start += count
-    t_best, best = carry
+    return carry
+
+
+def shade(scene: RenderScene, rays: CameraRays, t_best, best, geom_xpos, geom_xmat, cam_pos,
+          cam_xmat):
+    """RGB (R, 3) in [0, 1] and clipped z-depth (R,) of each ray's nearest hit (`nearest_hit`)."""
+    centers = geom_xpos[scene.geom_ids][best]  # (R, 3)
+    mats = geom_xmat[scene.geom_ids][best]  # (R, 3, 3)
+    d_world = rays.flat @ cam_xmat.T
     hit = t_best < _FAR
-    o_best = jnp.einsum("rji,rj->ri", mats[best], cam_pos[None] - centers[best])
-    p_l = o_best + t_best[:, None] * jnp.einsum("rji,rj->ri", mats[best], d_world)
+    o_best = jnp.einsum("rji,rj->ri", mats, cam_pos[None] - centers)
+    p_l = o_best + t_best[:, None] * jnp.einsum("rji,rj->ri", mats, d_world)
     n_local = _local_normal(scene.kind[best], scene.size[best], p_l)
-    n_world = jnp.einsum("rij,rj->ri", mats[best], n_local)
-    shade = AMBIENT + DIFFUSE * jnp.maximum(0.0, -n_world @ jnp.asarray(LIGHT_DIR, jnp.float32))
-    rgb = jnp.where(hit[:, None], scene.rgb[best] * shade[:, None], 0.0)
+    n_world = jnp.einsum("rij,rj->ri", mats, n_local)
+    light = -n_world @ jnp.asarray(LIGHT_DIR, jnp.float32)
+    brightness = AMBIENT + DIFFUSE * jnp.maximum(0.0, light)
+    rgb = jnp.where(hit[:, None], scene.rgb[best] * brightness[:, None], 0.0)
     z_depth = t_best * (-rays.flat[:, 2])
     depth = jnp.clip(jnp.where(hit, z_depth, cell.DEPTH_MAX), cell.DEPTH_MIN, cell.DEPTH_MAX)
+    return rgb, depth
+
+
+def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos, cam_xmat):
+    """One RGB-D image from geom poses (MJX Data.geom_xpos/xmat) and a camera pose.
+
+    Returns (rgb (H, W, 3) float32 in [0, 1], depth (H, W) float32 metres, clipped).
+    """
+    t_best, best = nearest_hit(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+    rgb, depth = shade(scene, rays, t_best, best, geom_xpos, geom_xmat, cam_pos, cam_xmat)
     return rgb.reshape(rays.height, rays.width, 3), depth.reshape(rays.height, rays.width)
+
+
+# --- layered rendering: what stands still is drawn once per episode ------------------------
+
+
+def split_scene(scene: RenderScene, is_static) -> tuple[RenderScene, RenderScene]:
+    """(static, dynamic) sub-scenes: `is_static` (G,) bool says which of `scene`'s geoms do not
+    move within an episode (the floor, the pile, the robot base, the placed wall bricks). Each
+    part stays sorted by kind, in the scene's order, so ties resolve as in the whole scene."""
+    is_static = np.asarray(is_static, bool)
+    kinds = np.asarray(scene.kind)
+    if is_static.shape != kinds.shape:
+        raise ValueError(f"is_static must have shape {kinds.shape}, got {is_static.shape}")
+
+    def part(mask):
+        if not mask.any():
+            raise ValueError("both layers need at least one geom")
+        k = kinds[mask]
+        return RenderScene(
+            geom_ids=scene.geom_ids[mask], kind=scene.kind[mask], size=scene.size[mask],
+            rgb=scene.rgb[mask],
+            counts=tuple(int((k == kind).sum()) for kind in (PLANE, BOX, CAPSULE, SPHERE)),
+        )
+
+    return part(is_static), part(~is_static)
+
+
+class StaticLayer(NamedTuple):
+    """The image of the static geoms alone, and each ray's distance to it: what `composite`
+    draws the moving geoms over."""
+
+    t: jnp.ndarray  # (R,) float32, ray distance to the nearest static hit (_FAR: none)
+    image: jnp.ndarray  # (H, W, 4) uint8, as to_uint8_image
+
+
+def static_layer(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos,
+                 cam_xmat) -> StaticLayer:
+    t, best = nearest_hit(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+    rgb, depth = shade(scene, rays, t, best, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+    image = to_uint8_image(rgb.reshape(rays.height, rays.width, 3),
+                           depth.reshape(rays.height, rays.width))
+    return StaticLayer(t, image)
+
+
+def composite(dynamic: RenderScene, layer: StaticLayer, rays: CameraRays, geom_xpos, geom_xmat,
+              cam_pos, cam_xmat, unroll: bool = False):
+    """The uint8 RGB-D image of the whole scene: the moving geoms ray cast and drawn where they
+    are nearer than the static layer. Equal to `to_uint8_image(render_rgbd(whole scene))`
+    except where a moving and a static geom are hit at exactly the same distance (there the
+    static one is drawn). `unroll`: as in `nearest_hit`."""
+    t, best = nearest_hit(dynamic, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, unroll=unroll)
+    rgb, depth = shade(dynamic, rays, t, best, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+    moving = to_uint8_image(rgb.reshape(rays.height, rays.width, 3),
+                            depth.reshape(rays.height, rays.width))
+    nearer = (t < layer.t).reshape(rays.height, rays.width, 1)
+    return jnp.where(nearer, moving, layer.image)
 
 
 def render_depth_mjx(mjx_model, mjx_data, rays: CameraRays, cam_pos, cam_xmat, geomgroup=()):

@@ -217,3 +217,29 @@ def test_analytic_modes_detect_wall_collisions(setup, mode, pairs):
     for z, hit in ((reach - 0.02, True), (reach + 0.01, False)):
         lowered = data.replace(qpos=data.qpos.at[adr + 2].set(z))
         assert (float(fast.floor_penetration(lowered)) > cfg.collision_depth) is hit
+
+
+def test_static_layers_are_redrawn_for_reset_worlds_only(setup):
+    """The layered image equals one pass over every geom, for worlds that just reset (their
+    wall changed) and the rest, on both paths of `refresh_static_layers`: the gathered one (a
+    few worlds reset) and the fallback (more than `reset_capacity` at once)."""
+    pool, env, reset, step = setup
+    n = 20  # reset_capacity(20) = 8
+    assert E.reset_capacity(n) == 8
+    state = jax.jit(lambda k: E.reset_batch(env, k, n))(jax.random.PRNGKey(5))
+    full = jax.jit(jax.vmap(env.render_full))
+    per_world = jax.jit(jax.vmap(env.step))
+    np.testing.assert_array_equal(np.asarray(state.obs["image"]), full(state.pipeline_state))
+    # 3 worlds one step from the time limit, then all 20 together
+    for ages in ([MAX_STEPS - 1] * 3 + [0] * 17, [MAX_STEPS - 1] * n):
+        s = state.replace(info={**state.info, "steps": jnp.asarray(ages, jnp.int32)})
+        nxt = jax.jit(lambda s: E.step_batch(env, s, _hold(s)))(s)
+        done = np.asarray(nxt.done) > 0
+        assert done.sum() == sum(a == MAX_STEPS - 1 for a in ages)
+        # the reset worlds carry new walls, so their old layer would be wrong
+        changed = np.any(np.asarray(nxt.pipeline_state.mocap_pos)
+                         != np.asarray(s.pipeline_state.mocap_pos), axis=(1, 2))
+        assert changed[done].any() and not changed[~done].any()
+        np.testing.assert_array_equal(np.asarray(nxt.obs["image"]), full(nxt.pipeline_state))
+        ref = per_world(s, _hold(s))  # brax's per-world step: the same images
+        np.testing.assert_array_equal(np.asarray(ref.obs["image"]), np.asarray(nxt.obs["image"]))

@@ -104,3 +104,28 @@ def test_unsupported_geom_is_named():
     )
     with pytest.raises(ValueError, match="can"):
         render.build_render_scene(m, geom_ids=[0])
+
+
+def test_layered_render_equals_one_pass(scene):
+    """The floor as the static layer, the brick and the bar drawn over it: the same image,
+    byte for byte, as one pass over all three, with the scans rolled or unrolled."""
+    m, d, rays, rgb, depth = scene
+    rs = render.build_render_scene(m)
+    is_static = np.asarray(rs.kind) == render.PLANE
+    static, moving = render.split_scene(rs, is_static)
+    assert static.counts == (1, 0, 0, 0) and moving.counts == (0, 1, 1, 0)
+    poses = (jnp.asarray(d.geom_xpos), jnp.asarray(d.geom_xmat.reshape(-1, 3, 3)),
+             jnp.asarray(d.cam_xpos[0]), jnp.asarray(d.cam_xmat[0].reshape(3, 3)))
+    layer = render.static_layer(static, rays, *poses)
+    np.testing.assert_array_equal(  # the layer alone: the floor everywhere
+        np.asarray(layer.image[..., 3]), np.asarray(layer.image[:1, :1, 3]).repeat(96, 0)
+        .repeat(96, 1)
+    )
+    want = np.asarray(render.to_uint8_image(jnp.asarray(rgb), jnp.asarray(depth)))
+    for unroll in (False, True):
+        got = np.asarray(render.composite(moving, layer, rays, *poses, unroll=unroll))
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="at least one geom"):
+        render.split_scene(rs, np.ones(3, bool))
+    with pytest.raises(ValueError, match="shape"):
+        render.split_scene(rs, np.ones(2, bool))

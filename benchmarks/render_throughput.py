@@ -1,0 +1,149 @@
+"""Images per second of the RGB-D proxy: one pass over every geom against the layered render.
+
+    python benchmarks/render_throughput.py --worlds 64 --repeats 3           # CPU
+    python benchmarks/render_throughput.py --worlds 1024 4096 16384          # on a GPU
+
+For each world count the worlds are reset (random designs and bricks of the training pool, the
+arm at the post-pick pose) and each render variant is jitted over the whole batch, run once to
+compile, then timed over `repeats` calls:
+
+- `full`: every visible geom ray cast per pixel (`render.render_rgbd`, scans over geoms),
+- `full-unrolled`: the same with the scans unrolled (XLA may fuse the tests into one pass),
+- `static-layer`: the floor, pile, robot base and placed bricks alone (what a reset draws),
+- `composite`: the moving geoms drawn over a cached static layer (what every env step draws),
+  `composite-unrolled` with its scans unrolled,
+- `mjx.ray-depth`: depth only, through `mjx.ray` per pixel (the library's caster, for scale;
+  `--mjx-ray-max` worlds at most, it is slow).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bricklax import designs, render  # noqa: E402
+from bricklax import env as E  # noqa: E402
+
+VARIANTS = ("full", "full-unrolled", "static-layer", "composite", "composite-unrolled",
+            "mjx.ray-depth")
+
+
+def _renderers(env: E.BrickEnv):
+    cam = env.ids.camera
+
+    def poses(d):
+        return d.geom_xpos, d.geom_xmat, d.cam_xpos[cam], d.cam_xmat[cam]
+
+    def full(d, unroll):
+        scene = env.render_scene
+        t, best = render.nearest_hit(scene, env.rays, *poses(d), unroll=unroll)
+        rgb, depth = render.shade(scene, env.rays, t, best, *poses(d))
+        h, w = env.rays.height, env.rays.width
+        return render.to_uint8_image(rgb.reshape(h, w, 3), depth.reshape(h, w))
+
+    return {
+        "full": lambda d, info: full(d, False),
+        "full-unrolled": lambda d, info: full(d, True),
+        "static-layer": lambda d, info: env.static_layer(d).image,
+        "composite": lambda d, info: render.composite(
+            env.dynamic_scene, info["static_layer"], env.rays, *poses(d)
+        ),
+        "composite-unrolled": lambda d, info: render.composite(
+            env.dynamic_scene, info["static_layer"], env.rays, *poses(d), unroll=True
+        ),
+        "mjx.ray-depth": lambda d, info: render.render_depth_mjx(
+            env.mjx_model, d, env.rays, *poses(d)[2:]
+        ),
+    }
+
+
+def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int) -> dict:
+    state = jax.jit(lambda k: E.reset_batch(env, k, n_worlds))(jax.random.PRNGKey(0))
+    fn = _renderers(env)[variant]
+
+    @jax.jit
+    def draw(data, info, shift):
+        # a different camera height per call, so no call can reuse the last one's result
+        data = data.replace(cam_xpos=data.cam_xpos.at[..., 2].add(shift))
+        img = jax.vmap(fn)(data, info)
+        return jnp.sum(img.astype(jnp.float32))
+
+    data, info = state.pipeline_state, state.info
+    t0 = time.perf_counter()
+    jax.block_until_ready(draw(data, info, 0.0))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for i in range(repeats):
+        out = draw(data, info, 1e-4 * (i + 1))
+    jax.block_until_ready(out)
+    run_s = (time.perf_counter() - t0) / repeats
+    geoms = {"full": env.render_scene, "full-unrolled": env.render_scene,
+             "static-layer": env.static_scene, "composite": env.dynamic_scene,
+             "composite-unrolled": env.dynamic_scene}
+    return {
+        "worlds": n_worlds,
+        "variant": variant,
+        "image": f"{env.rays.height}x{env.rays.width}",
+        "geoms": int(geoms[variant].geom_ids.shape[0]) if variant in geoms else None,
+        "ms_per_batch": round(1e3 * run_s, 2),
+        "images_per_s": round(n_worlds / run_s, 1),
+        "compile_s": round(compile_s, 1),
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--worlds", type=int, nargs="+", default=[64])
+    p.add_argument("--image", type=int, default=64)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
+    p.add_argument("--mjx-ray-max", type=int, default=1024,
+                   help="largest world count mjx.ray-depth is run at")
+    p.add_argument("--out", type=Path, help="write the rows as JSON here")
+    args = p.parse_args(argv)
+
+    dev = jax.devices()[0]
+    header = (f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, "
+              f"mujoco {mujoco.__version__}, python {platform.python_version()}")
+    print(header, flush=True)
+    env = E.BrickEnv(designs.training_pool(100).designs,
+                     E.EnvConfig(image_height=args.image, image_width=args.image,
+                                 wall_contacts="kinematic"))
+    rows = []
+    for n in args.worlds:
+        for variant in args.variants:
+            if variant == "mjx.ray-depth" and n > args.mjx_ray_max:
+                continue
+            try:
+                row = measure(env, n, variant, args.repeats)
+            except Exception as exc:  # noqa: BLE001 - out of memory at a size is a result
+                row = {"worlds": n, "variant": variant, "error": str(exc).splitlines()[0][:160]}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    print(f"\n{header}")
+    print("| worlds | variant | geoms | images/s | ms per batch | compile s |")
+    print("|---:|---|---:|---:|---:|---:|")
+    for r in rows:
+        if "error" in r:
+            print(f"| {r['worlds']} | {r['variant']} | {r['error']} | | | |")
+        else:
+            print(f"| {r['worlds']} | {r['variant']} | {r['geoms'] or ''} | "
+                  f"{r['images_per_s']:,.0f} | {r['ms_per_batch']} | {r['compile_s']} |")
+    if args.out:
+        args.out.write_text(json.dumps({"header": header, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
