@@ -129,7 +129,8 @@ def main(argv=None) -> int:
             ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
 
     print(f"\n{header}")
-    print("| worlds | variant | env steps/s | physics steps/s | peak GiB | compile s | resets/step |")
+    print("| worlds | variant | env steps/s | physics steps/s | peak GiB | compile s "
+          "| resets/step |")
     print("|---:|---|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
