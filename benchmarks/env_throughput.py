@@ -39,13 +39,17 @@ VARIANTS = {
     "kinematic": ("kinematic", False, False),
     "kinematic+image": ("kinematic", True, False),
     "kinematic+image+policy": ("kinematic", True, True),
+    # the moving geoms' ray tests unrolled (EnvConfig.render_unroll)
+    "kinematic+image/unrolled": ("kinematic", True, False),
+    "kinematic+image+policy/unrolled": ("kinematic", True, True),
 }
 
 
 def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict:
     contacts, render, policy = VARIANTS[variant]
     env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, render=render,
-                                       wall_contacts=contacts))
+                                       wall_contacts=contacts,
+                                       render_unroll=variant.endswith("/unrolled")))
     params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4))
 
     def act(s):

@@ -77,6 +77,9 @@ class EnvConfig:
     # no floor): the grasp weld alone carries it, and touching the floor is the analytic depth
     # of its lowest corner below z = 0. The cheapest physics; the same no-settling rule
     wall_contacts: str = "physics"
+    # unroll the ray tests of the moving geoms (render.composite): on a GPU XLA can then fuse
+    # them into one pass over the rays; on a CPU unrolled is slower (benchmarks/RESULTS.md)
+    render_unroll: bool = False
 
     def __post_init__(self):
         checks = {
@@ -455,6 +458,7 @@ class BrickEnv(Env):
             image = render.composite(
                 self.dynamic_scene, info["static_layer"], self.rays, data.geom_xpos,
                 data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam],
+                unroll=self.config.render_unroll,
             )
         return {"image": image, "state": state}
 
