@@ -39,9 +39,9 @@ VARIANTS = {
     "kinematic": ("kinematic", False, False),
     "kinematic+image": ("kinematic", True, False),
     "kinematic+image+policy": ("kinematic", True, True),
-    # the moving geoms' ray tests unrolled (EnvConfig.render_unroll)
-    "kinematic+image/unrolled": ("kinematic", True, False),
-    "kinematic+image+policy/unrolled": ("kinematic", True, True),
+    # the ray tests of a kind's geoms all at once (EnvConfig.render_method="stacked")
+    "kinematic+image/stacked": ("kinematic", True, False),
+    "kinematic+image+policy/stacked": ("kinematic", True, True),
 }
 
 
@@ -49,7 +49,8 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
     contacts, render, policy = VARIANTS[variant]
     env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, render=render,
                                        wall_contacts=contacts,
-                                       render_unroll=variant.endswith("/unrolled")))
+                                       render_method="stacked" if variant.endswith("/stacked")
+                                       else "scan"))
     params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4))
 
     def act(s):

@@ -8,10 +8,10 @@ arm at the post-pick pose) and each render variant is jitted over the whole batc
 compile, then timed over `repeats` calls:
 
 - `full`: every visible geom ray cast per pixel (`render.render_rgbd`, scans over geoms),
-- `full-unrolled`: the same with the scans unrolled (XLA may fuse the tests into one pass),
+- `full-stacked`: the same with all geoms of a kind tested at once (`method="stacked"`),
 - `static-layer`: the floor, pile, robot base and placed bricks alone (what a reset draws),
 - `composite`: the moving geoms drawn over a cached static layer (what every env step draws),
-  `composite-unrolled` with its scans unrolled,
+  `composite-stacked` with the stacked tests,
 - `mjx.ray-depth`: depth only, through `mjx.ray` per pixel (the library's caster, for scale;
   `--mjx-ray-max` worlds at most, it is slow).
 """
@@ -35,7 +35,7 @@ if __name__ == "__main__":
 from bricklax import designs, render  # noqa: E402
 from bricklax import env as E  # noqa: E402
 
-VARIANTS = ("full", "full-unrolled", "static-layer", "composite", "composite-unrolled",
+VARIANTS = ("full", "full-stacked", "static-layer", "composite", "composite-stacked",
             "mjx.ray-depth")
 
 
@@ -45,22 +45,22 @@ def _renderers(env: E.BrickEnv):
     def poses(d):
         return d.geom_xpos, d.geom_xmat, d.cam_xpos[cam], d.cam_xmat[cam]
 
-    def full(d, unroll):
+    def full(d, method):
         scene = env.render_scene
-        t, best = render.nearest_hit(scene, env.rays, *poses(d), unroll=unroll)
+        t, best = render.nearest_hit(scene, env.rays, *poses(d), method=method)
         rgb, depth = render.shade(scene, env.rays, t, best, *poses(d))
         h, w = env.rays.height, env.rays.width
         return render.to_uint8_image(rgb.reshape(h, w, 3), depth.reshape(h, w))
 
     return {
-        "full": lambda d, info: full(d, False),
-        "full-unrolled": lambda d, info: full(d, True),
+        "full": lambda d, info: full(d, "scan"),
+        "full-stacked": lambda d, info: full(d, "stacked"),
         "static-layer": lambda d, info: env.static_layer(d).image,
         "composite": lambda d, info: render.composite(
             env.dynamic_scene, info["static_layer"], env.rays, *poses(d)
         ),
-        "composite-unrolled": lambda d, info: render.composite(
-            env.dynamic_scene, info["static_layer"], env.rays, *poses(d), unroll=True
+        "composite-stacked": lambda d, info: render.composite(
+            env.dynamic_scene, info["static_layer"], env.rays, *poses(d), method="stacked"
         ),
         "mjx.ray-depth": lambda d, info: render.render_depth_mjx(
             env.mjx_model, d, env.rays, *poses(d)[2:]
@@ -88,9 +88,9 @@ def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int) -> dict:
         out = draw(data, info, 1e-4 * (i + 1))
     jax.block_until_ready(out)
     run_s = (time.perf_counter() - t0) / repeats
-    geoms = {"full": env.render_scene, "full-unrolled": env.render_scene,
+    geoms = {"full": env.render_scene, "full-stacked": env.render_scene,
              "static-layer": env.static_scene, "composite": env.dynamic_scene,
-             "composite-unrolled": env.dynamic_scene}
+             "composite-stacked": env.dynamic_scene}
     return {
         "worlds": n_worlds,
         "variant": variant,

@@ -77,9 +77,9 @@ class EnvConfig:
     # no floor): the grasp weld alone carries it, and touching the floor is the analytic depth
     # of its lowest corner below z = 0. The cheapest physics; the same no-settling rule
     wall_contacts: str = "physics"
-    # unroll the ray tests of the moving geoms (render.composite): on a GPU XLA can then fuse
-    # them into one pass over the rays; on a CPU unrolled is slower (benchmarks/RESULTS.md)
-    render_unroll: bool = False
+    # how the ray caster visits the geoms (render.nearest_hit): "scan" one at a time, or
+    # "stacked", all of a kind at once (benchmarks/RESULTS.md compares them)
+    render_method: str = "scan"
 
     def __post_init__(self):
         checks = {
@@ -95,6 +95,7 @@ class EnvConfig:
             "rest_rate": self.rest_rate > 0,
             "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
             "wall_contacts": self.wall_contacts in WALL_CONTACT_MODES,
+            "render_method": self.render_method in render.NEAREST_METHODS,
         }
         for name, ok in checks.items():
             if not ok:
@@ -458,7 +459,7 @@ class BrickEnv(Env):
             image = render.composite(
                 self.dynamic_scene, info["static_layer"], self.rays, data.geom_xpos,
                 data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam],
-                unroll=self.config.render_unroll,
+                method=self.config.render_method,
             )
         return {"image": image, "state": state}
 
@@ -468,7 +469,7 @@ class BrickEnv(Env):
         cam = self.ids.camera
         return render.static_layer(
             self.static_scene, self.rays, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
-            data.cam_xmat[cam],
+            data.cam_xmat[cam], method=self.config.render_method,
         )
 
     def _with_static_layer(self, data, info):
@@ -482,7 +483,7 @@ class BrickEnv(Env):
         cam = self.ids.camera
         rgb, depth = render.render_rgbd(
             self.render_scene, self.rays, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
-            data.cam_xmat[cam],
+            data.cam_xmat[cam], method=self.config.render_method,
         )
         return render.to_uint8_image(rgb, depth)
 
@@ -543,9 +544,9 @@ def refresh_static_layers(env: BrickEnv, data, layers, restarted):
     poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[:, cam], data.cam_xmat[:, cam])
 
     def draw(poses):
-        return jax.vmap(
-            lambda *p: render.static_layer(env.static_scene, env.rays, *p)
-        )(*poses)
+        return jax.vmap(lambda *p: render.static_layer(
+            env.static_scene, env.rays, *p, method=env.config.render_method
+        ))(*poses)
 
     def gathered(layers):
         idx = jnp.nonzero(restarted, size=cap, fill_value=n)[0]

@@ -143,28 +143,39 @@ def _safe(v):
     return jnp.where(jnp.abs(v) < 1e-12, jnp.where(v < 0, -1e-12, 1e-12), v)
 
 
+# The ray tests take the ray origin o and unit direction d in the geom's frame, and the geom's
+# size, as (x, y, z) tuples of arrays that broadcast together: (R,) rays against one geom (the
+# scan), or (R, G) rays against G geoms of one kind at once (stacked). Written out per
+# component, so that every test is elementwise and XLA fuses it whole. Each returns the
+# distance along d to the first hit in front of the ray, _FAR on a miss.
+
+
 def _t_box(size, o, d):
-    """Slab test: distance along unit rays d (R, 3) from o (3,), in the box's frame; _FAR on a
-    miss (and for the other kinds below)."""
-    inv = 1.0 / _safe(d)
-    t1, t2 = (-size - o) * inv, (size - o) * inv
-    t_near = jnp.max(jnp.minimum(t1, t2), axis=-1)
-    t_far = jnp.min(jnp.maximum(t1, t2), axis=-1)
+    """Slab test."""
+    t_near = t_far = None
+    for c in range(3):
+        inv = 1.0 / _safe(d[c])
+        t1, t2 = (-size[c] - o[c]) * inv, (size[c] - o[c]) * inv
+        lo, hi = jnp.minimum(t1, t2), jnp.maximum(t1, t2)
+        t_near = lo if t_near is None else jnp.maximum(t_near, lo)
+        t_far = hi if t_far is None else jnp.minimum(t_far, hi)
     return jnp.where((t_near <= t_far) & (t_near > 0), t_near, _FAR)
 
 
 def _t_plane(size, o, d):
     """Local z is the normal; seen from its front only; size 0 means infinite."""
-    t_pl = -o[..., 2] / _safe(d[..., 2])
-    p_pl = o[..., :2] + t_pl[..., None] * d[..., :2]
-    inside = jnp.all((size[:2] <= 0) | (jnp.abs(p_pl) <= size[:2]), axis=-1)
-    return jnp.where((d[..., 2] < 0) & (t_pl > 0) & inside, t_pl, _FAR)
+    t_pl = -o[2] / _safe(d[2])
+    inside = None
+    for c in range(2):
+        ok = (size[c] <= 0) | (jnp.abs(o[c] + t_pl * d[c]) <= size[c])
+        inside = ok if inside is None else inside & ok
+    return jnp.where((d[2] < 0) & (t_pl > 0) & inside, t_pl, _FAR)
 
 
 def _t_sphere(radius, center_z, o, d):
-    oc = o - jnp.array([0.0, 0.0, 1.0], o.dtype) * center_z
-    bb = jnp.sum(oc * d, axis=-1)
-    cc = jnp.sum(oc * oc, axis=-1) - radius**2
+    oc = (o[0], o[1], o[2] - center_z)
+    bb = oc[0] * d[0] + oc[1] * d[1] + oc[2] * d[2]
+    cc = oc[0] * oc[0] + oc[1] * oc[1] + oc[2] * oc[2] - radius**2
     dd = bb * bb - cc
     t = -bb - jnp.sqrt(jnp.maximum(dd, 0.0))
     return jnp.where((dd >= 0) & (t > 0), t, _FAR)
@@ -173,12 +184,12 @@ def _t_sphere(radius, center_z, o, d):
 def _t_capsule(size, o, d):
     """Cylinder wall along local z, then the two end spheres."""
     radius, half = size[0], size[1]
-    a = d[..., 0] ** 2 + d[..., 1] ** 2
-    b = o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1]
-    c = o[..., 0] ** 2 + o[..., 1] ** 2 - radius**2
+    a = d[0] ** 2 + d[1] ** 2
+    b = o[0] * d[0] + o[1] * d[1]
+    c = o[0] ** 2 + o[1] ** 2 - radius**2
     disc = b * b - a * c
     t_cyl = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(a, 1e-12)
-    z_cyl = o[..., 2] + t_cyl * d[..., 2]
+    z_cyl = o[2] + t_cyl * d[2]
     cyl_ok = (disc >= 0) & (a > 1e-12) & (t_cyl > 0) & (jnp.abs(z_cyl) <= half)
     t_cyl = jnp.where(cyl_ok, t_cyl, _FAR)
     return jnp.minimum(t_cyl, jnp.minimum(_t_sphere(radius, half, o, d),
@@ -212,45 +223,66 @@ def _local_normal(kind, size, p_l):
     return n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
 
 
+NEAREST_METHODS = ("scan", "stacked")
+
+
 def nearest_hit(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos, cam_xmat,
-                unroll: bool = False):
+                method: str = "scan"):
     """Per ray, the distance to the nearest geom of `scene` and its index into the scene.
 
-    Returns (t (R,) float32, _FAR on a miss; index (R,) int32). One geom at a time, carrying the
-    nearest hit: memory O(rays), not O(rays x geoms); one scan per kind, so each geom runs only
-    its own test (the geoms are sorted by kind). `unroll=True` unrolls the scans, so that XLA can
-    fuse all the tests of a small scene into one pass over the rays (the dynamic layer's)."""
+    Returns (t (R,) float32, _FAR on a miss; index (R,) int32; ties keep the earlier geom).
+    Each geom runs only its own kind's test (the geoms are sorted by kind). `method`:
+    "scan": one geom at a time, carrying the nearest hit (memory O(rays)); "stacked": all
+    geoms of a kind at once as (rays, geoms) arrays reduced by min / argmin, which XLA can
+    fuse into one pass over the rays (memory O(rays x geoms) where it does not)."""
+    if method not in NEAREST_METHODS:
+        raise ValueError(f"method must be one of {NEAREST_METHODS}, got {method!r}")
+    if sum(scene.counts) != scene.geom_ids.shape[0]:
+        raise ValueError("RenderScene.counts must count its geoms by kind (build_render_scene)")
     centers = geom_xpos[scene.geom_ids]  # (G, 3)
     mats = geom_xmat[scene.geom_ids]  # (G, 3, 3) local -> world
     d_world = rays.flat @ cam_xmat.T  # (R, 3)
+    dw = (d_world[:, 0], d_world[:, 1], d_world[:, 2])
+    n_rays = d_world.shape[0]
+    t_best = jnp.full((n_rays,), _FAR, d_world.dtype)
+    best = jnp.zeros((n_rays,), jnp.int32)
 
     def scan_kind(test):
         def nearest(carry, g):
             t_best, best = carry
             m = mats[g]
             o_l = m.T @ (cam_pos - centers[g])
-            # d_world @ m written out: elementwise, so it fuses into the test instead of
-            # materialising the (rays, 3) local directions
-            d_l = d_world[:, :1] * m[0] + d_world[:, 1:2] * m[1] + d_world[:, 2:] * m[2]
-            t = test(scene.size[g], jnp.broadcast_to(o_l, d_l.shape), d_l)
+            # the local directions d_world @ m written out, elementwise, so that they fuse
+            # into the test instead of being materialised
+            d_l = tuple(dw[0] * m[0, c] + dw[1] * m[1, c] + dw[2] * m[2, c] for c in range(3))
+            t = test(tuple(scene.size[g]), tuple(o_l), d_l)
             closer = t < t_best
             return (jnp.where(closer, t, t_best), jnp.where(closer, g, best)), None
 
         return nearest
 
-    n_rays = d_world.shape[0]
-    carry = (jnp.full((n_rays,), _FAR, d_world.dtype), jnp.zeros((n_rays,), jnp.int32))
-    if sum(scene.counts) != scene.geom_ids.shape[0]:
-        raise ValueError("RenderScene.counts must count its geoms by kind (build_render_scene)")
     start = 0
     for kind, count in zip((PLANE, BOX, CAPSULE, SPHERE), scene.counts, strict=True):
-        if count:
-            carry, _ = jax.lax.scan(
-                scan_kind(_TESTS[kind]), carry, jnp.arange(start, start + count),
-                unroll=count if unroll else 1,
+        if not count:
+            continue
+        if method == "scan":
+            (t_best, best), _ = jax.lax.scan(
+                scan_kind(_TESTS[kind]), (t_best, best), jnp.arange(start, start + count)
             )
+        else:
+            m = mats[start:start + count]  # (Gk, 3, 3)
+            o_l = jnp.einsum("gji,gj->gi", m, cam_pos[None] - centers[start:start + count])
+            d_l = tuple(dw[0][:, None] * m[:, 0, c] + dw[1][:, None] * m[:, 1, c]
+                        + dw[2][:, None] * m[:, 2, c] for c in range(3))  # (R, Gk) each
+            size = scene.size[start:start + count]
+            t = _TESTS[kind](tuple(size[:, c] for c in range(3)),
+                             tuple(o_l[:, c] for c in range(3)), d_l)
+            t_kind = jnp.min(t, axis=1)
+            closer = t_kind < t_best
+            best = jnp.where(closer, start + jnp.argmin(t, axis=1).astype(jnp.int32), best)
+            t_best = jnp.where(closer, t_kind, t_best)
         start += count
-    return carry
+    return t_best, best
 
 
 def shade(scene: RenderScene, rays: CameraRays, t_best, best, geom_xpos, geom_xmat, cam_pos,
@@ -272,12 +304,14 @@ def shade(scene: RenderScene, rays: CameraRays, t_best, best, geom_xpos, geom_xm
     return rgb, depth
 
 
-def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos, cam_xmat):
+def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos, cam_xmat,
+                method: str = "scan"):
     """One RGB-D image from geom poses (MJX Data.geom_xpos/xmat) and a camera pose.
 
     Returns (rgb (H, W, 3) float32 in [0, 1], depth (H, W) float32 metres, clipped).
+    `method`: as in `nearest_hit`.
     """
-    t_best, best = nearest_hit(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+    t_best, best = nearest_hit(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, method)
     rgb, depth = shade(scene, rays, t_best, best, geom_xpos, geom_xmat, cam_pos, cam_xmat)
     return rgb.reshape(rays.height, rays.width, 3), depth.reshape(rays.height, rays.width)
 
@@ -316,8 +350,8 @@ class StaticLayer(NamedTuple):
 
 
 def static_layer(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos,
-                 cam_xmat) -> StaticLayer:
-    t, best = nearest_hit(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+                 cam_xmat, method: str = "scan") -> StaticLayer:
+    t, best = nearest_hit(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, method)
     rgb, depth = shade(scene, rays, t, best, geom_xpos, geom_xmat, cam_pos, cam_xmat)
     image = to_uint8_image(rgb.reshape(rays.height, rays.width, 3),
                            depth.reshape(rays.height, rays.width))
@@ -325,12 +359,12 @@ def static_layer(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam
 
 
 def composite(dynamic: RenderScene, layer: StaticLayer, rays: CameraRays, geom_xpos, geom_xmat,
-              cam_pos, cam_xmat, unroll: bool = False):
+              cam_pos, cam_xmat, method: str = "scan"):
     """The uint8 RGB-D image of the whole scene: the moving geoms ray cast and drawn where they
     are nearer than the static layer. Equal to `to_uint8_image(render_rgbd(whole scene))`
     except where a moving and a static geom are hit at exactly the same distance (there the
-    static one is drawn). `unroll`: as in `nearest_hit`."""
-    t, best = nearest_hit(dynamic, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, unroll=unroll)
+    static one is drawn). `method`: as in `nearest_hit`."""
+    t, best = nearest_hit(dynamic, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, method=method)
     rgb, depth = shade(dynamic, rays, t, best, geom_xpos, geom_xmat, cam_pos, cam_xmat)
     moving = to_uint8_image(rgb.reshape(rays.height, rays.width, 3),
                             depth.reshape(rays.height, rays.width))

@@ -108,7 +108,7 @@ def test_unsupported_geom_is_named():
 
 def test_layered_render_equals_one_pass(scene):
     """The floor as the static layer, the brick and the bar drawn over it: the same image,
-    byte for byte, as one pass over all three, with the scans rolled or unrolled."""
+    byte for byte, as one pass over all three, with either ray-casting method."""
     m, d, rays, rgb, depth = scene
     rs = render.build_render_scene(m)
     is_static = np.asarray(rs.kind) == render.PLANE
@@ -122,8 +122,8 @@ def test_layered_render_equals_one_pass(scene):
         .repeat(96, 1)
     )
     want = np.asarray(render.to_uint8_image(jnp.asarray(rgb), jnp.asarray(depth)))
-    for unroll in (False, True):
-        got = np.asarray(render.composite(moving, layer, rays, *poses, unroll=unroll))
+    for method in render.NEAREST_METHODS:
+        got = np.asarray(render.composite(moving, layer, rays, *poses, method=method))
         np.testing.assert_array_equal(got, want)
     with pytest.raises(ValueError, match="at least one geom"):
         render.split_scene(rs, np.ones(3, bool))
