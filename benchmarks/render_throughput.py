@@ -46,11 +46,9 @@ def _renderers(env: E.BrickEnv):
         return d.geom_xpos, d.geom_xmat, d.cam_xpos[cam], d.cam_xmat[cam]
 
     def full(d, method):
-        scene = env.render_scene
-        t, best = render.nearest_hit(scene, env.rays, *poses(d), method=method)
-        rgb, depth = render.shade(scene, env.rays, t, best, *poses(d))
-        h, w = env.rays.height, env.rays.width
-        return render.to_uint8_image(rgb.reshape(h, w, 3), depth.reshape(h, w))
+        return render.to_uint8_image(
+            *render.render_rgbd(env.render_scene, env.rays, *poses(d), method=method)
+        )
 
     return {
         "full": lambda d, info: full(d, "scan"),

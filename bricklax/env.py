@@ -229,7 +229,7 @@ class BrickEnv(Env):
         gives the same result, drawing the static layer of reset worlds only)."""
         state, restarted = self.advance(state, action)
         info = state.info
-        if self.config.render:
+        if self.config.render and self.config.auto_reset:  # else no world ever restarts
             layer = self.static_layer(state.pipeline_state)
             info = {**info, "static_layer": jax.tree.map(
                 lambda new, old: jnp.where(restarted, new, old), layer, info["static_layer"]
@@ -467,9 +467,15 @@ class BrickEnv(Env):
         """The image of what stands still in this world's episode (floor, pile, robot base,
         placed bricks) and each ray's distance to it."""
         cam = self.ids.camera
+        return self.static_layer_from(
+            data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam]
+        )
+
+    def static_layer_from(self, geom_xpos, geom_xmat, cam_pos, cam_xmat) -> render.StaticLayer:
+        """`static_layer` from the poses alone (what `refresh_static_layers` gathers)."""
         return render.static_layer(
-            self.static_scene, self.rays, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
-            data.cam_xmat[cam], method=self.config.render_method,
+            self.static_scene, self.rays, geom_xpos, geom_xmat, cam_pos, cam_xmat,
+            method=self.config.render_method,
         )
 
     def _with_static_layer(self, data, info):
@@ -522,7 +528,7 @@ def step_batch(env: BrickEnv, state: State, action: jax.Array) -> State:
         raise ValueError(f"actions must have shape (n_worlds, {ACTION_SIZE}), got {action.shape}")
     state, restarted = jax.vmap(env.advance)(state, action)
     info = state.info
-    if env.config.render:
+    if env.config.render and env.config.auto_reset:  # else no world ever restarts
         info = {**info, "static_layer": refresh_static_layers(
             env, state.pipeline_state, info["static_layer"], restarted
         )}
@@ -544,9 +550,7 @@ def refresh_static_layers(env: BrickEnv, data, layers, restarted):
     poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[:, cam], data.cam_xmat[:, cam])
 
     def draw(poses):
-        return jax.vmap(lambda *p: render.static_layer(
-            env.static_scene, env.rays, *p, method=env.config.render_method
-        ))(*poses)
+        return jax.vmap(env.static_layer_from)(*poses)
 
     def gathered(layers):
         idx = jnp.nonzero(restarted, size=cap, fill_value=n)[0]
