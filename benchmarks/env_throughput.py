@@ -39,18 +39,22 @@ VARIANTS = {
     "kinematic": ("kinematic", False, False),
     "kinematic+image": ("kinematic", True, False),
     "kinematic+image+policy": ("kinematic", True, True),
-    # the ray tests of a kind's geoms all at once (EnvConfig.render_method="stacked")
+    # a suffix names EnvConfig.render_method (none: "auto", the fused kernel on a GPU): the
+    # geoms one at a time, all of a kind at once, or the fused Pallas kernel
+    "kinematic+image/scan": ("kinematic", True, False),
+    "kinematic+image+policy/scan": ("kinematic", True, True),
     "kinematic+image/stacked": ("kinematic", True, False),
     "kinematic+image+policy/stacked": ("kinematic", True, True),
+    "kinematic+image/pallas": ("kinematic", True, False),
+    "kinematic+image+policy/pallas": ("kinematic", True, True),
 }
 
 
 def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict:
     contacts, render, policy = VARIANTS[variant]
+    method = variant.split("/")[1] if "/" in variant else "auto"
     env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, render=render,
-                                       wall_contacts=contacts,
-                                       render_method="stacked" if variant.endswith("/stacked")
-                                       else "scan"))
+                                       wall_contacts=contacts, render_method=method))
     params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4))
 
     def act(s):
@@ -78,10 +82,14 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
         return state.obs["image"].sum(), dones.sum()
 
     t0 = time.perf_counter()
-    jax.block_until_ready(run(jax.random.PRNGKey(0)))
+    compiled = run.lower(jax.random.PRNGKey(0)).compile()
+    jax.block_until_ready(compiled(jax.random.PRNGKey(0)))
     compile_s = time.perf_counter() - t0
+    mem = compiled.memory_analysis()  # this program's own footprint (the peak is per process)
+    xla_bytes = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes
+                 if mem is not None else 0)
     t0 = time.perf_counter()
-    _, resets = jax.block_until_ready(run(jax.random.PRNGKey(1)))
+    _, resets = jax.block_until_ready(compiled(jax.random.PRNGKey(1)))
     run_s = time.perf_counter() - t0
     stats = jax.devices()[0].memory_stats() or {}
     return {
@@ -93,7 +101,9 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
         "run_s": round(run_s, 3),
         "env_steps_per_s": round(n_worlds * n_steps / run_s, 1),
         "physics_steps_per_s": round(n_worlds * n_steps * env.config.substeps / run_s, 1),
+        "render": env.render_method if render else "",
         "peak_gib": round(stats.get("peak_bytes_in_use", 0) / 2**30, 2),
+        "program_gib": round(xla_bytes / 2**30, 2),
         "resets_per_step": round(float(resets) / n_steps, 1),
     }
 
@@ -134,15 +144,16 @@ def main(argv=None) -> int:
             ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
 
     print(f"\n{header}")
-    print("| worlds | variant | env steps/s | physics steps/s | peak GiB | compile s "
-          "| resets/step |")
-    print("|---:|---|---:|---:|---:|---:|---:|")
+    print("| worlds | variant | render | env steps/s | physics steps/s | ms per step "
+          "| program GiB | peak GiB | compile s | resets/step |")
+    print("|---:|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
-            print(f"| {r['worlds']} | {r['variant']} | {r['error']} | | | | |")
+            print(f"| {r['worlds']} | {r['variant']} | | {r['error']} | | | | | | |")
             continue
-        print(f"| {r['worlds']} | {r['variant']} | {r['env_steps_per_s']:,.0f} | "
-              f"{r['physics_steps_per_s']:,.0f} | {r['peak_gib']} | {r['compile_s']} | "
+        print(f"| {r['worlds']} | {r['variant']} | {r['render']} | {r['env_steps_per_s']:,.0f} | "
+              f"{r['physics_steps_per_s']:,.0f} | {1e3 * r['run_s'] / r['steps']:.1f} | "
+              f"{r['program_gib']} | {r['peak_gib']} | {r['compile_s']} | "
               f"{r['resets_per_step']} |")
     rows = [r for r in rows if "error" not in r]
     if ref is not None:

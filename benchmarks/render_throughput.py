@@ -12,6 +12,8 @@ compile, then timed over `repeats` calls:
 - `static-layer`: the floor, pile, robot base and placed bricks alone (what a reset draws),
 - `composite`: the moving geoms drawn over a cached static layer (what every env step draws),
   `composite-stacked` with the stacked tests,
+- `static-layer-pallas`, `composite-pallas`: the same two through the fused Pallas kernel
+  (`bricklax.render_kernel`), with how many pixels differ from the scan's image,
 - `mjx.ray-depth`: depth only, through `mjx.ray` per pixel (the library's caster, for scale;
   `--mjx-ray-max` worlds at most, it is slow).
 """
@@ -32,11 +34,13 @@ import mujoco
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bricklax import designs, render  # noqa: E402
+from bricklax import designs, render, render_kernel  # noqa: E402
 from bricklax import env as E  # noqa: E402
 
-VARIANTS = ("full", "full-stacked", "static-layer", "composite", "composite-stacked",
-            "mjx.ray-depth")
+VARIANTS = ("full", "full-stacked", "static-layer", "static-layer-pallas", "composite",
+            "composite-stacked", "composite-pallas", "mjx.ray-depth")
+# a kernel variant and the scan variant whose image it must reproduce
+_CHECKED = {"static-layer-pallas": "static-layer", "composite-pallas": "composite"}
 
 
 def _renderers(env: E.BrickEnv):
@@ -53,12 +57,18 @@ def _renderers(env: E.BrickEnv):
     return {
         "full": lambda d, info: full(d, "scan"),
         "full-stacked": lambda d, info: full(d, "stacked"),
-        "static-layer": lambda d, info: env.static_layer(d).image,
+        "static-layer": lambda d, info: render.static_layer(
+            env.static_scene, env.rays, *poses(d)).image,
+        "static-layer-pallas": lambda d, info: render_kernel.static_layer(
+            env.static_scene, env.rays, *poses(d)).image,
         "composite": lambda d, info: render.composite(
             env.dynamic_scene, info["static_layer"], env.rays, *poses(d)
         ),
         "composite-stacked": lambda d, info: render.composite(
             env.dynamic_scene, info["static_layer"], env.rays, *poses(d), method="stacked"
+        ),
+        "composite-pallas": lambda d, info: render_kernel.composite(
+            env.dynamic_scene, info["static_layer"], env.rays, *poses(d)
         ),
         "mjx.ray-depth": lambda d, info: render.render_depth_mjx(
             env.mjx_model, d, env.rays, *poses(d)[2:]
@@ -87,8 +97,17 @@ def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int) -> dict:
     jax.block_until_ready(out)
     run_s = (time.perf_counter() - t0) / repeats
     geoms = {"full": env.render_scene, "full-stacked": env.render_scene,
-             "static-layer": env.static_scene, "composite": env.dynamic_scene,
-             "composite-stacked": env.dynamic_scene}
+             "static-layer": env.static_scene, "static-layer-pallas": env.static_scene,
+             "composite": env.dynamic_scene, "composite-stacked": env.dynamic_scene,
+             "composite-pallas": env.dynamic_scene}
+    agreement = {}
+    if variant in _CHECKED:  # the kernel's image against the scan's, every pixel and channel
+        want = _renderers(env)[_CHECKED[variant]]
+        diff = jax.jit(lambda d, i: jnp.abs(jax.vmap(fn)(d, i).astype(jnp.int32)
+                                            - jax.vmap(want)(d, i).astype(jnp.int32)))
+        diff = diff(data, info)
+        agreement = {"max_abs_diff": int(diff.max()),
+                     "pixels_differing": round(float((diff.max(-1) > 0).mean()), 6)}
     return {
         "worlds": n_worlds,
         "variant": variant,
@@ -97,6 +116,7 @@ def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int) -> dict:
         "ms_per_batch": round(1e3 * run_s, 2),
         "images_per_s": round(n_worlds / run_s, 1),
         "compile_s": round(compile_s, 1),
+        **agreement,
     }
 
 
@@ -130,14 +150,18 @@ def main(argv=None) -> int:
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(f"\n{header}")
-    print("| worlds | variant | geoms | images/s | ms per batch | compile s |")
-    print("|---:|---|---:|---:|---:|---:|")
+    print("| worlds | variant | geoms | images/s | ms per batch | compile s "
+          "| vs scan: max diff, pixels differing |")
+    print("|---:|---|---:|---:|---:|---:|---|")
     for r in rows:
         if "error" in r:
-            print(f"| {r['worlds']} | {r['variant']} | {r['error']} | | | |")
+            print(f"| {r['worlds']} | {r['variant']} | {r['error']} | | | | |")
         else:
+            check = (f"{r['max_abs_diff']} / 255, {100 * r['pixels_differing']:.4f}%"
+                     if "max_abs_diff" in r else "")
             print(f"| {r['worlds']} | {r['variant']} | {r['geoms'] or ''} | "
-                  f"{r['images_per_s']:,.0f} | {r['ms_per_batch']} | {r['compile_s']} |")
+                  f"{r['images_per_s']:,.0f} | {r['ms_per_batch']} | {r['compile_s']} "
+                  f"| {check} |")
     if args.out:
         args.out.write_text(json.dumps({"header": header, "rows": rows}, indent=1))
     return 0

@@ -43,11 +43,12 @@ import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
-from bricklax import cell, designs, model, render, reward
+from bricklax import cell, designs, model, render, render_kernel, reward
 from bricklax import contact as contact_lib
 from bricklax.rotations import quat_to_matrix, quat_to_rpy
 
 WALL_CONTACT_MODES = ("physics", "analytic", "kinematic")
+RENDER_METHODS = (*render.NEAREST_METHODS, "pallas", "auto")
 STATE_SIZE = 17  # 6 joints, target position + rpy, 5 design parameters
 ACTION_SIZE = 6
 
@@ -77,8 +78,10 @@ class EnvConfig:
     # no floor): the grasp weld alone carries it, and touching the floor is the analytic depth
     # of its lowest corner below z = 0. The cheapest physics; the same no-settling rule
     wall_contacts: str = "physics"
-    # how the ray caster visits the geoms (render.nearest_hit): "scan" one at a time, or
-    # "stacked", all of a kind at once (benchmarks/RESULTS.md compares them)
+    # how the ray caster visits the geoms: "scan" one at a time (render.nearest_hit),
+    # "stacked" all of a kind at once, "pallas" every geom in one fused GPU kernel
+    # (bricklax.render_kernel; off a GPU it runs interpreted, slowly); "auto": "pallas" on a
+    # GPU, else "scan" (benchmarks/RESULTS.md compares them)
     render_method: str = "scan"
 
     def __post_init__(self):
@@ -95,7 +98,7 @@ class EnvConfig:
             "rest_rate": self.rest_rate > 0,
             "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
             "wall_contacts": self.wall_contacts in WALL_CONTACT_MODES,
-            "render_method": self.render_method in render.NEAREST_METHODS,
+            "render_method": self.render_method in RENDER_METHODS,
         }
         for name, ok in checks.items():
             if not ok:
@@ -156,6 +159,9 @@ class BrickEnv(Env):
             self.mj_model.body_mocapid[bodies] >= 0
         )
         self.static_scene, self.dynamic_scene = render.split_scene(self.render_scene, is_static)
+        self.render_method = config.render_method
+        if self.render_method == "auto":
+            self.render_method = "pallas" if jax.default_backend() == "gpu" else "scan"
         self.control_dt = float(self.mj_model.opt.timestep) * config.substeps
         self.max_joint_step = jnp.asarray(cell.JOINT_MAX_SPEED * self.control_dt, jnp.float32)
 
@@ -456,11 +462,13 @@ class BrickEnv(Env):
             image = jnp.zeros(self.observation_size["image"], jnp.uint8)
         else:
             cam = self.ids.camera
-            image = render.composite(
-                self.dynamic_scene, info["static_layer"], self.rays, data.geom_xpos,
-                data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam],
-                method=self.config.render_method,
-            )
+            poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam])
+            if self.render_method == "pallas":
+                image = render_kernel.composite(
+                    self.dynamic_scene, info["static_layer"], self.rays, *poses)
+            else:
+                image = render.composite(self.dynamic_scene, info["static_layer"], self.rays,
+                                         *poses, method=self.render_method)
         return {"image": image, "state": state}
 
     def static_layer(self, data) -> render.StaticLayer:
@@ -473,10 +481,11 @@ class BrickEnv(Env):
 
     def static_layer_from(self, geom_xpos, geom_xmat, cam_pos, cam_xmat) -> render.StaticLayer:
         """`static_layer` from the poses alone (what `refresh_static_layers` gathers)."""
-        return render.static_layer(
-            self.static_scene, self.rays, geom_xpos, geom_xmat, cam_pos, cam_xmat,
-            method=self.config.render_method,
-        )
+        poses = (geom_xpos, geom_xmat, cam_pos, cam_xmat)
+        if self.render_method == "pallas":
+            return render_kernel.static_layer(self.static_scene, self.rays, *poses)
+        return render.static_layer(self.static_scene, self.rays, *poses,
+                                   method=self.render_method)
 
     def _with_static_layer(self, data, info):
         if not self.config.render:
@@ -489,7 +498,7 @@ class BrickEnv(Env):
         cam = self.ids.camera
         rgb, depth = render.render_rgbd(
             self.render_scene, self.rays, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
-            data.cam_xmat[cam], method=self.config.render_method,
+            data.cam_xmat[cam], method="stacked" if self.render_method == "stacked" else "scan",
         )
         return render.to_uint8_image(rgb, depth)
 

@@ -1,0 +1,84 @@
+"""The fused Pallas ray cast (interpreted on the CPU) against the scan renderer it replaces."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from bricklax import designs, render, render_kernel
+from bricklax import env as E
+from tests.test_render import SCENE
+
+
+def _close(got, want, max_differing=1e-3):
+    """Equal up to float rounding: at most 1 / 255 apart, on at most 0.1% of the pixels."""
+    diff = np.abs(np.asarray(got, int) - np.asarray(want, int))
+    assert diff.max() <= 1
+    assert (diff.max(-1) > 0).mean() <= max_differing
+
+
+@pytest.mark.parametrize("size", [96, 20])  # 20 x 20 = 400 rays: padded to a 512-ray block
+def test_kernel_draws_the_scan_renderers_image(size):
+    m = mujoco.MjModel.from_xml_string(SCENE)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    rays = render.camera_rays(size, size)
+    rs = render.build_render_scene(m)
+    static, moving = render.split_scene(rs, np.asarray(rs.kind) == render.PLANE)
+    poses = (jnp.asarray(d.geom_xpos), jnp.asarray(d.geom_xmat.reshape(-1, 3, 3)),
+             jnp.asarray(d.cam_xpos[0]), jnp.asarray(d.cam_xmat[0].reshape(3, 3)))
+    want_layer = render.static_layer(static, rays, *poses)
+    layer = render_kernel.static_layer(static, rays, *poses)
+    np.testing.assert_allclose(np.asarray(layer.t), np.asarray(want_layer.t), rtol=1e-6)
+    _close(layer.image, want_layer.image)
+    want = render.composite(moving, want_layer, rays, *poses)
+    got = render_kernel.composite(moving, want_layer, rays, *poses)
+    _close(got, want)
+    # the brick and the bar are in view, so the moving geoms were drawn, not just the floor
+    assert (np.asarray(got) != np.asarray(want_layer.image)).any(axis=-1).mean() > 0.01
+    # packing round-trips
+    np.testing.assert_array_equal(
+        render_kernel.unpack_image(render_kernel.pack_image(got), size, size), got)
+
+
+def test_a_traced_scene_is_a_clear_error():
+    m = mujoco.MjModel.from_xml_string(SCENE)
+    rs = render.build_render_scene(m)
+    rays = render.camera_rays(8, 8)
+    n = rays.height * rays.width
+
+    def f(scene):
+        return render_kernel.cast(scene, rays, jnp.zeros((m.ngeom, 3)),
+                                  jnp.tile(jnp.eye(3), (m.ngeom, 1, 1)), jnp.zeros(3), jnp.eye(3),
+                                  jnp.full((n,), 1e6), jnp.zeros((n,), jnp.int32))
+
+    with pytest.raises(ValueError, match="concrete"):
+        jax.jit(f)(rs)
+
+
+def test_env_with_the_kernel_sees_what_the_scan_env_sees():
+    """Reset and two steps of 6 worlds (one of them at its time limit, so its static layer is
+    drawn again by the batched refresh), both renderers, the same images."""
+    pool = designs.training_pool(3).designs
+    envs = {method: E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, max_steps=4,
+                                                 render_method=method))
+            for method in ("scan", "pallas")}
+    assert E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16,
+                                        render_method="auto")).render_method == (
+        "pallas" if jax.default_backend() == "gpu" else "scan")
+    images = {}
+    for method, env in envs.items():
+        state = E.reset_batch(env, jax.random.PRNGKey(2), 6)
+        state = state.replace(info={**state.info, "steps": jnp.asarray([3, 0, 0, 0, 0, 0])})
+        shots = [state.obs["image"]]
+        step = jax.jit(lambda s, a, env=env: E.step_batch(env, s, a))
+        for _ in range(2):
+            state = step(state, jnp.full((6, 6), 0.3))
+            shots.append(state.obs["image"])
+        assert np.asarray(state.info["steps"])[0] == 1  # world 0 timed out and restarted
+        images[method] = shots
+    for got, want in zip(images["pallas"], images["scan"], strict=True):
+        _close(got, want)
+    with pytest.raises(ValueError, match="render_method"):
+        E.EnvConfig(render_method="raster")
