@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import mujoco
 
 from bricklax import designs, networks
@@ -47,6 +48,8 @@ VARIANTS = {
     "kinematic+image+policy/stacked": ("kinematic", True, True),
     "kinematic+image/pallas": ("kinematic", True, False),
     "kinematic+image+policy/pallas": ("kinematic", True, True),
+    # the CNN's convolutions and dense layers computed in bfloat16 (networks' `dtype`)
+    "kinematic+image+policy-bf16": ("kinematic", True, "bfloat16"),
 }
 
 
@@ -55,7 +58,8 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
     method = variant.split("/")[1] if "/" in variant else "auto"
     env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, render=render,
                                        wall_contacts=contacts, render_method=method))
-    params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4))
+    module = networks.PolicyNetwork(dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32)
+    params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4), module=module)
 
     def act(s):
         hold = jax.vmap(E.normalize_joints)(s.info["q_cmd"])
@@ -63,7 +67,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
             return hold
         # the CNN runs on every observation; its output is mixed in at zero weight so that the
         # arm still holds its pose (every world keeps running the full physics)
-        return hold + 0.0 * networks.apply_policy(params, s.obs)
+        return hold + 0.0 * networks.apply_policy(params, s.obs, module)
 
     @jax.jit
     def run(key):
