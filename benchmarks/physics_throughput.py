@@ -15,6 +15,9 @@ nudged a little, so that the worlds are not identical), servos holding:
   brick; the lower bound on the solver's share),
 - `no-wall-bodies`: the 18 mocap wall-brick bodies removed from the model (they only carry
   poses for the render and the analytic contact test; what the tree passes spend on them),
+- `fusestatic`: MuJoCo's `fusestatic` compiler option, which merges the joint-less bodies
+  (base_link, flange, tool0) into their parents: the same dynamics, a tree 3 levels shallower
+  (MJX's tree passes loop over levels),
 - `implicitfast-10ms`: implicitfast integration at 10 ms, so 4 steps make a control step
   (models/README.md: Euler at 10 ms rings),
 
@@ -44,7 +47,7 @@ from bricklax import model  # noqa: E402
 
 CONTROL_DT = 0.04  # s of simulated time per env control step
 VARIANTS = ("default", "solver-4", "solver-1", "no-constraints", "no-wall-bodies",
-            "implicitfast-10ms")
+            "fusestatic", "implicitfast-10ms")
 
 
 def _without_wall_bodies() -> mujoco.MjModel:
@@ -58,9 +61,19 @@ def _without_wall_bodies() -> mujoco.MjModel:
     return spec.compile()
 
 
+def _fused() -> mujoco.MjModel:
+    spec = mujoco.MjSpec.from_file(str(model.scene_path()))
+    for pair in list(spec.pairs):
+        spec.delete(pair)
+    spec.compiler.fusestatic = True
+    return spec.compile()
+
+
 def build(variant: str) -> mujoco.MjModel:
     if variant == "no-wall-bodies":
         return _without_wall_bodies()
+    if variant == "fusestatic":
+        return _fused()
     m = copy.deepcopy(model.load_model(wall_pairs=False, held_pairs=False))
     if variant.startswith("solver-"):
         m.opt.iterations = m.opt.ls_iterations = int(variant.split("-")[1])
