@@ -82,7 +82,7 @@ class EnvConfig:
     # "stacked" all of a kind at once, "pallas" every geom in one fused GPU kernel
     # (bricklax.render_kernel; off a GPU it runs interpreted, slowly); "auto": "pallas" on a
     # GPU, else "scan" (benchmarks/RESULTS.md compares them)
-    render_method: str = "scan"
+    render_method: str = "auto"
 
     def __post_init__(self):
         checks = {

@@ -8,9 +8,14 @@ world's rays in registers, tests them against every geom in turn (the closed-for
 `render`, shared), shades the winner as it goes, and writes one packed RGBA-depth word per ray.
 
 Same images as `render.composite` / `render.static_layer` up to float rounding (the hit normals
-are dotted with the light in the geom's frame here, in the world frame there): tests/test_render
-compares the two. Off the GPU the kernel runs in Pallas' interpreter (correct, slow), so the env
-picks it only on a GPU (`EnvConfig.render_method = "auto"`).
+are dotted with the light in the geom's frame here, in the world frame there): in Pallas'
+interpreter on the CPU byte for byte (tests/test_render_kernel.py); on the H100 0.12% of the
+moving layer's pixels and 0.14% of the static layer's differ, at silhouette edges, where the
+compiled kernel's fused multiply-adds decide differently which geom a grazing ray hits
+(benchmarks/render_throughput.py counts them). Off the GPU the kernel runs interpreted
+(correct, slow), so the env picks it only on a GPU (`EnvConfig.render_method = "auto"`).
+One program per block of 1,024 rays per world; vmapped over worlds, the worlds become CUDA's
+second grid axis, so one call can draw at most 65,535 worlds (measured at 16,384).
 """
 
 from __future__ import annotations
