@@ -9,15 +9,15 @@ control step. Each variant below changes one thing about that model and times a 
 `lax.scan` of `steps` vmapped `mjx.step` calls from the post-pick pose (each world's joints
 nudged a little, so that the worlds are not identical), servos holding:
 
-- `default`: the model as the env uses it (Euler, Newton, 20 iterations / 10 line-search),
+- `default`: the model as the env uses it (Euler, Newton, 20 iterations / 10 line-search;
+  compiled with `fusestatic`, `model.load_model`'s default since session 8),
+- `unfused`: the same without `fusestatic` (the model before session 8: base_link, flange and
+  tool0 as bodies of their own, a tree 3 levels deeper; MJX's tree passes loop over levels),
 - `solver-4`, `solver-1`: the constraint solver capped at 4 or 1 iterations (and line search),
 - `no-constraints`: the solver disabled altogether (not usable: the weld is what holds the
   brick; the lower bound on the solver's share),
 - `no-wall-bodies`: the 18 mocap wall-brick bodies removed from the model (they only carry
   poses for the render and the analytic contact test; what the tree passes spend on them),
-- `fusestatic`: MuJoCo's `fusestatic` compiler option, which merges the joint-less bodies
-  (base_link, flange, tool0) into their parents: the same dynamics, a tree 3 levels shallower
-  (MJX's tree passes loop over levels),
 - `implicitfast-10ms`: implicitfast integration at 10 ms, so 4 steps make a control step
   (models/README.md: Euler at 10 ms rings),
 
@@ -46,12 +46,13 @@ if __name__ == "__main__":
 from bricklax import model  # noqa: E402
 
 CONTROL_DT = 0.04  # s of simulated time per env control step
-VARIANTS = ("default", "solver-4", "solver-1", "no-constraints", "no-wall-bodies",
-            "fusestatic", "implicitfast-10ms")
+VARIANTS = ("default", "unfused", "solver-4", "solver-1", "no-constraints", "no-wall-bodies",
+            "implicitfast-10ms")
 
 
 def _without_wall_bodies() -> mujoco.MjModel:
     spec = mujoco.MjSpec.from_file(str(model.scene_path()))
+    spec.compiler.fusestatic = True
     for pair in list(spec.pairs):
         spec.delete(pair)
     for body in [b for b in spec.bodies if b.name in model.WALL_BRICK_NAMES]:
@@ -61,20 +62,11 @@ def _without_wall_bodies() -> mujoco.MjModel:
     return spec.compile()
 
 
-def _fused() -> mujoco.MjModel:
-    spec = mujoco.MjSpec.from_file(str(model.scene_path()))
-    for pair in list(spec.pairs):
-        spec.delete(pair)
-    spec.compiler.fusestatic = True
-    return spec.compile()
-
-
 def build(variant: str) -> mujoco.MjModel:
     if variant == "no-wall-bodies":
         return _without_wall_bodies()
-    if variant == "fusestatic":
-        return _fused()
-    m = copy.deepcopy(model.load_model(wall_pairs=False, held_pairs=False))
+    m = copy.deepcopy(model.load_model(wall_pairs=False, held_pairs=False,
+                                       fuse_static=variant != "unfused"))
     if variant.startswith("solver-"):
         m.opt.iterations = m.opt.ls_iterations = int(variant.split("-")[1])
     elif variant == "no-constraints":
@@ -82,7 +74,7 @@ def build(variant: str) -> mujoco.MjModel:
     elif variant == "implicitfast-10ms":
         m.opt.integrator = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
         m.opt.timestep = 0.01
-    elif variant != "default":
+    elif variant not in ("default", "unfused"):
         raise ValueError(f"unknown variant {variant!r}")
     return m
 

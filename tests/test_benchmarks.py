@@ -48,3 +48,23 @@ def test_sweep_table_has_a_row_per_variant():
     assert len(lines) == 3 and lines[2].startswith("| a | 12 | 3 | 0.500 | 0.250")
     assert lines[0].count("|") == lines[2].count("|")
     assert "nan" in lines[2]  # a column the run did not produce is shown as nan, not dropped
+
+
+def test_physics_variants_change_what_they_name():
+    import mujoco
+
+    from benchmarks.physics_throughput import VARIANTS, build
+
+    models = {v: build(v) for v in VARIANTS}
+    base = models["default"]
+    assert base.npair == 0 and base.opt.iterations == 20
+    assert models["unfused"].nbody == base.nbody + 3  # base_link, flange, tool0
+    walls_gone = models["no-wall-bodies"]
+    assert walls_gone.nbody == base.nbody - 18 and walls_gone.nmocap == 0
+    assert models["solver-1"].opt.iterations == models["solver-1"].opt.ls_iterations == 1
+    assert models["no-constraints"].opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    fast = models["implicitfast-10ms"]
+    assert fast.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert fast.opt.timestep == 0.01
+    with pytest.raises(ValueError, match="unknown variant"):
+        build("bogus")

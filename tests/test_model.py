@@ -260,6 +260,26 @@ def test_mjx_steps_and_depth_rays(mj_model, ids):
     assert jnp.all(jnp.isfinite(out.qacc))
 
 
+def test_fused_static_bodies_keep_the_dynamics():
+    """`fuse_static` merges the joint-less bodies into their parents: three fewer bodies, the
+    same geoms in the same order, and the same motion (with every contact pair) to 1e-9."""
+    fused, plain = model.load_model(), model.load_model(fuse_static=False)
+    assert fused.nbody == plain.nbody - 3
+    assert [fused.geom(i).name for i in range(fused.ngeom)] == [
+        plain.geom(i).name for i in range(plain.ngeom)]
+    datas = []
+    for m in (fused, plain):
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, m.key(model.POST_PICK_KEY).id)
+        d.ctrl[:6] += [0.3, -0.2, 0.2, 0.5, -0.3, 0.4]  # a fast move of every joint
+        for _ in range(400):  # 2 s
+            mujoco.mj_step(m, d)
+        datas.append(d)
+    np.testing.assert_allclose(datas[0].qpos, datas[1].qpos, atol=1e-9)
+    np.testing.assert_allclose(datas[0].geom_xpos, datas[1].geom_xpos, atol=1e-9)
+    assert np.abs(datas[0].qpos[:6] - datas[0].ctrl[:6]).max() < 0.05  # it did move
+
+
 # --- the API's errors -------------------------------------------------------------------
 
 
