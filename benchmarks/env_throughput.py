@@ -18,17 +18,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import mujoco
 
-from bricklax import designs, networks
-from bricklax import env as E
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.sweep import device_header, run_variants  # noqa: E402
+from bricklax import designs, networks  # noqa: E402
+from bricklax import env as E  # noqa: E402
 
 VARIANTS = {
     # name: (wall contacts, render the image, run the policy CNN on it)
@@ -123,21 +125,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     pool = designs.training_pool(100).designs
-    dev = jax.devices()[0]
-    header = (
-        f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, "
-        f"mujoco {mujoco.__version__}, python {platform.python_version()}"
-    )
+    header = device_header()
     print(header, flush=True)
-    rows = []
-    for n in args.worlds:
-        for variant in args.variants:
-            try:
-                row = measure(pool, n, args.steps, args.image, variant)
-            except Exception as exc:  # noqa: BLE001 - out of memory at a size is a result
-                row = {"worlds": n, "variant": variant, "error": str(exc).splitlines()[0][:160]}
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+    rows = run_variants(args.worlds, args.variants,
+                        lambda n, v: measure(pool, n, args.steps, args.image, v))
     ref = None
     if args.reference:
         try:
@@ -173,5 +164,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     sys.exit(main())

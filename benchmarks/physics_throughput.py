@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import platform
 import sys
 import time
 from pathlib import Path
@@ -43,6 +42,7 @@ from mujoco import mjx
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.sweep import device_header, run_variants  # noqa: E402
 from bricklax import model  # noqa: E402
 
 CONTROL_DT = 0.04  # s of simulated time per env control step
@@ -126,19 +126,9 @@ def main(argv=None) -> int:
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     p.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = p.parse_args(argv)
-    dev = jax.devices()[0]
-    header = (f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, "
-              f"mujoco {mujoco.__version__}, python {platform.python_version()}")
+    header = device_header()
     print(header, flush=True)
-    rows = []
-    for n in args.worlds:
-        for variant in args.variants:
-            try:
-                row = measure(variant, n, args.steps)
-            except Exception as exc:  # noqa: BLE001 - a failure at a size is a result
-                row = {"worlds": n, "variant": variant, "error": str(exc).splitlines()[0][:160]}
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+    rows = run_variants(args.worlds, args.variants, lambda n, v: measure(v, n, args.steps))
     print(f"\n{header}")
     print("| worlds | variant | bodies | dt ms | ms per physics step | physics steps/s "
           "| env steps/s (physics alone) | compile s |")

@@ -22,18 +22,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import mujoco
 
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.sweep import device_header, run_variants  # noqa: E402
 from bricklax import designs, render, render_kernel  # noqa: E402
 from bricklax import env as E  # noqa: E402
 
@@ -131,24 +130,14 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = p.parse_args(argv)
 
-    dev = jax.devices()[0]
-    header = (f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, "
-              f"mujoco {mujoco.__version__}, python {platform.python_version()}")
+    header = device_header()
     print(header, flush=True)
     env = E.BrickEnv(designs.training_pool(100).designs,
                      E.EnvConfig(image_height=args.image, image_width=args.image,
                                  wall_contacts="kinematic"))
-    rows = []
-    for n in args.worlds:
-        for variant in args.variants:
-            if variant == "mjx.ray-depth" and n > args.mjx_ray_max:
-                continue
-            try:
-                row = measure(env, n, variant, args.repeats)
-            except Exception as exc:  # noqa: BLE001 - out of memory at a size is a result
-                row = {"worlds": n, "variant": variant, "error": str(exc).splitlines()[0][:160]}
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+    rows = run_variants(args.worlds, args.variants,
+                        lambda n, v: measure(env, n, v, args.repeats),
+                        skip=lambda n, v: v == "mjx.ray-depth" and n > args.mjx_ray_max)
     print(f"\n{header}")
     print("| worlds | variant | geoms | images/s | ms per batch | compile s "
           "| vs scan: max diff, pixels differing |")
