@@ -28,7 +28,7 @@ import jax.numpy as jnp
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.sweep import device_header, run_variants  # noqa: E402
+from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
 from bricklax import designs, networks  # noqa: E402
 from bricklax import env as E  # noqa: E402
 
@@ -138,18 +138,16 @@ def main(argv=None) -> int:
         else:
             ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
 
-    print(f"\n{header}")
-    print("| worlds | variant | render | env steps/s | physics steps/s | ms per step "
-          "| program GiB | peak GiB | compile s | resets/step |")
-    print("|---:|---|---|---:|---:|---:|---:|---:|---:|---:|")
-    for r in rows:
-        if "error" in r:
-            print(f"| {r['worlds']} | {r['variant']} | | {r['error']} | | | | | | |")
-            continue
-        print(f"| {r['worlds']} | {r['variant']} | {r['render']} | {r['env_steps_per_s']:,.0f} | "
-              f"{r['physics_steps_per_s']:,.0f} | {1e3 * r['run_s'] / r['steps']:.1f} | "
-              f"{r['program_gib']} | {r['peak_gib']} | {r['compile_s']} | "
-              f"{r['resets_per_step']} |")
+    print_table(header, rows, [
+        ("render", lambda r: r["render"]),
+        ("env steps/s", lambda r: f"{r['env_steps_per_s']:,.0f}"),
+        ("physics steps/s", lambda r: f"{r['physics_steps_per_s']:,.0f}"),
+        ("ms per step", lambda r: f"{1e3 * r['run_s'] / r['steps']:.1f}"),
+        ("program GiB", lambda r: str(r["program_gib"])),
+        ("peak GiB", lambda r: str(r["peak_gib"])),
+        ("compile s", lambda r: str(r["compile_s"])),
+        ("resets/step", lambda r: str(r["resets_per_step"])),
+    ])
     rows = [r for r in rows if "error" not in r]
     if ref is not None:
         best = {img: max(r["env_steps_per_s"] for r in rows if (r["image"] != "none") == img)

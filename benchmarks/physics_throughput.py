@@ -42,7 +42,7 @@ from mujoco import mjx
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.sweep import device_header, run_variants  # noqa: E402
+from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
 from bricklax import model  # noqa: E402
 
 CONTROL_DT = 0.04  # s of simulated time per env control step
@@ -129,17 +129,14 @@ def main(argv=None) -> int:
     header = device_header()
     print(header, flush=True)
     rows = run_variants(args.worlds, args.variants, lambda n, v: measure(v, n, args.steps))
-    print(f"\n{header}")
-    print("| worlds | variant | bodies | dt ms | ms per physics step | physics steps/s "
-          "| env steps/s (physics alone) | compile s |")
-    print("|---:|---|---:|---:|---:|---:|---:|---:|")
-    for r in rows:
-        if "error" in r:
-            print(f"| {r['worlds']} | {r['variant']} | {r['error']} | | | | | |")
-            continue
-        print(f"| {r['worlds']} | {r['variant']} | {r['nbody']} | {r['dt_ms']:g} | "
-              f"{r['ms_per_physics_step']} | {r['physics_steps_per_s']:,.0f} | "
-              f"{r['env_steps_per_s_physics_only']:,.0f} | {r['compile_s']} |")
+    print_table(header, rows, [
+        ("bodies", lambda r: str(r["nbody"])),
+        ("dt ms", lambda r: f"{r['dt_ms']:g}"),
+        ("ms per physics step", lambda r: str(r["ms_per_physics_step"])),
+        ("physics steps/s", lambda r: f"{r['physics_steps_per_s']:,.0f}"),
+        ("env steps/s (physics alone)", lambda r: f"{r['env_steps_per_s_physics_only']:,.0f}"),
+        ("compile s", lambda r: str(r["compile_s"])),
+    ])
     if args.out:
         args.out.write_text(json.dumps({"header": header, "rows": rows}, indent=1))
     return 0

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.sweep import device_header, run_variants  # noqa: E402
+from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
 from bricklax import designs, render, render_kernel  # noqa: E402
 from bricklax import env as E  # noqa: E402
 
@@ -138,19 +138,15 @@ def main(argv=None) -> int:
     rows = run_variants(args.worlds, args.variants,
                         lambda n, v: measure(env, n, v, args.repeats),
                         skip=lambda n, v: v == "mjx.ray-depth" and n > args.mjx_ray_max)
-    print(f"\n{header}")
-    print("| worlds | variant | geoms | images/s | ms per batch | compile s "
-          "| vs scan: max diff, pixels differing |")
-    print("|---:|---|---:|---:|---:|---:|---|")
-    for r in rows:
-        if "error" in r:
-            print(f"| {r['worlds']} | {r['variant']} | {r['error']} | | | | |")
-        else:
-            check = (f"{r['max_abs_diff']} / 255, {100 * r['pixels_differing']:.4f}%"
-                     if "max_abs_diff" in r else "")
-            print(f"| {r['worlds']} | {r['variant']} | {r['geoms'] or ''} | "
-                  f"{r['images_per_s']:,.0f} | {r['ms_per_batch']} | {r['compile_s']} "
-                  f"| {check} |")
+    print_table(header, rows, [
+        ("geoms", lambda r: str(r["geoms"] or "")),
+        ("images/s", lambda r: f"{r['images_per_s']:,.0f}"),
+        ("ms per batch", lambda r: str(r["ms_per_batch"])),
+        ("compile s", lambda r: str(r["compile_s"])),
+        ("vs scan: max diff, pixels differing", lambda r: (
+            f"{r['max_abs_diff']} / 255, {100 * r['pixels_differing']:.4f}%"
+            if "max_abs_diff" in r else "")),
+    ])
     if args.out:
         args.out.write_text(json.dumps({"header": header, "rows": rows}, indent=1))
     return 0

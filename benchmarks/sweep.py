@@ -35,3 +35,16 @@ def run_variants(worlds: Iterable[int], variants: Iterable[str],
             rows.append(row)
             print(json.dumps(row), flush=True)
     return rows
+
+
+def print_table(header: str, rows: list[dict], columns: list[tuple[str, Callable[[dict], str]]]):
+    """The rows as a Markdown table after the device line: `columns` are (title, cell) with
+    `cell(row) -> str`; the first two columns are always worlds and variant (left-aligned
+    variant, the rest right-aligned), and a failed row shows its error instead of cells."""
+    print(f"\n{header}")
+    print("| worlds | variant | " + " | ".join(title for title, _ in columns) + " |")
+    print("|---:|---|" + "---:|" * len(columns))
+    for r in rows:
+        cells = ([r["error"]] + [""] * (len(columns) - 1) if "error" in r
+                 else [cell(r) for _, cell in columns])
+        print(f"| {r['worlds']} | {r['variant']} | " + " | ".join(cells) + " |")

@@ -68,3 +68,22 @@ def test_physics_variants_change_what_they_name():
     assert fast.opt.timestep == 0.01
     with pytest.raises(ValueError, match="unknown variant"):
         build("bogus")
+
+
+def test_sweep_keeps_going_past_a_failure_and_tables_it(capsys):
+    from benchmarks.sweep import print_table, run_variants
+
+    def measure(n, variant):
+        if n > 2:
+            raise MemoryError("out of memory\nat size")
+        return {"worlds": n, "variant": variant, "rate": 10.0 * n}
+
+    rows = run_variants([1, 4], ["a", "b"], measure, skip=lambda n, v: v == "b" and n == 1)
+    assert [(r["worlds"], r["variant"]) for r in rows] == [(1, "a"), (4, "a"), (4, "b")]
+    assert rows[1]["error"] == "out of memory"
+    print_table("device: test", rows, [("rate", lambda r: f"{r['rate']:.0f}"), ("x", lambda r: "")])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-5] == "| worlds | variant | rate | x |"
+    assert lines[-4] == "|---:|---|---:|---:|"
+    assert lines[-3] == "| 1 | a | 10 |  |"
+    assert lines[-2] == lines[-1].replace("| b |", "| a |") == "| 4 | a | out of memory |  |"
