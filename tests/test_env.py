@@ -13,7 +13,10 @@ MAX_STEPS = 6
 @pytest.fixture(scope="module")
 def setup():
     pool = designs.training_pool(3).designs
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, max_steps=MAX_STEPS))
+    # the scan renderer on every backend: these tests compare images byte for byte, which the
+    # GPU kernel ("auto" there) matches only up to edge pixels (tests/test_render_kernel.py)
+    env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, max_steps=MAX_STEPS,
+                                       render_method="scan"))
     reset = jax.jit(lambda key: E.reset_batch(env, key, N_WORLDS))
     step = jax.jit(lambda s, a: E.step_batch(env, s, a))
     return pool, env, reset, step
