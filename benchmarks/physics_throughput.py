@@ -13,7 +13,9 @@ nudged a little, so that the worlds are not identical), servos holding:
   compiled with `fusestatic`, `model.load_model`'s default since session 8),
 - `unfused`: the same without `fusestatic` (the model before session 8: base_link, flange and
   tool0 as bodies of their own, a tree 3 levels deeper; MJX's tree passes loop over levels),
-- `solver-4`, `solver-1`: the constraint solver capped at 4 or 1 iterations (and line search),
+- `solver-4`, `solver-2`, `solver-1`: the constraint solver capped at 4, 2 or 1 iterations (and
+  line-search steps; on the CPU the expert places 16 of 16 unseen bricks exactly as with 20
+  at 4 and 2, and 9 of 16 at 1, where the physics goes non-finite: benchmarks/RESULTS.md),
 - `no-constraints`: the solver disabled altogether (not usable: the weld is what holds the
   brick; the lower bound on the solver's share),
 - `no-wall-bodies`: the 18 mocap wall-brick bodies removed from the model (they only carry
@@ -46,7 +48,7 @@ from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E
 from bricklax import model  # noqa: E402
 
 CONTROL_DT = 0.04  # s of simulated time per env control step
-VARIANTS = ("default", "unfused", "solver-4", "solver-1", "no-constraints", "no-wall-bodies",
+VARIANTS = ("default", "unfused", "solver-4", "solver-2", "solver-1", "no-constraints", "no-wall-bodies",
             "implicitfast-10ms")
 
 
