@@ -48,8 +48,8 @@ from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E
 from bricklax import model  # noqa: E402
 
 CONTROL_DT = 0.04  # s of simulated time per env control step
-VARIANTS = ("default", "unfused", "solver-4", "solver-2", "solver-1", "no-constraints", "no-wall-bodies",
-            "implicitfast-10ms")
+VARIANTS = ("default", "unfused", "solver-4", "solver-2", "solver-1", "no-constraints",
+            "no-wall-bodies", "implicitfast-10ms")
 
 
 def _without_wall_bodies() -> mujoco.MjModel:
