@@ -9,10 +9,10 @@ control step. Each variant below changes one thing about that model and times a 
 `lax.scan` of `steps` vmapped `mjx.step` calls from the post-pick pose (each world's joints
 nudged a little, so that the worlds are not identical), servos holding:
 
-- `default`: the model as the env uses it (Euler, Newton, 20 iterations / 10 line-search;
-  compiled with `fusestatic`, `model.load_model`'s default since session 8),
-- `unfused`: the same without `fusestatic` (the model before session 8: base_link, flange and
-  tool0 as bodies of their own, a tree 3 levels deeper; MJX's tree passes loop over levels),
+- `default`: the model as the env uses it (Euler, Newton, 20 iterations / 10 line-search),
+- `fusestatic`: compiled with MuJoCo's `fusestatic` (`model.load_model(fuse_static=True)`):
+  base_link, flange and tool0, which have no joints, merged into their parents; the same
+  dynamics, a tree 3 levels shallower (MJX's tree passes loop over levels),
 - `solver-4`, `solver-2`, `solver-1`: the constraint solver capped at 4, 2 or 1 iterations (and
   line-search steps; on the CPU the expert places 16 of 16 unseen bricks exactly as with 20
   at 4 and 2, and 9 of 16 at 1, where the physics goes non-finite: benchmarks/RESULTS.md),
@@ -48,13 +48,12 @@ from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E
 from bricklax import model  # noqa: E402
 
 CONTROL_DT = 0.04  # s of simulated time per env control step
-VARIANTS = ("default", "unfused", "solver-4", "solver-2", "solver-1", "no-constraints",
+VARIANTS = ("default", "fusestatic", "solver-4", "solver-2", "solver-1", "no-constraints",
             "no-wall-bodies", "implicitfast-10ms")
 
 
 def _without_wall_bodies() -> mujoco.MjModel:
     spec = mujoco.MjSpec.from_file(str(model.scene_path()))
-    spec.compiler.fusestatic = True
     for pair in list(spec.pairs):
         spec.delete(pair)
     for body in [b for b in spec.bodies if b.name in model.WALL_BRICK_NAMES]:
@@ -68,7 +67,7 @@ def build(variant: str) -> mujoco.MjModel:
     if variant == "no-wall-bodies":
         return _without_wall_bodies()
     m = copy.deepcopy(model.load_model(wall_pairs=False, held_pairs=False,
-                                       fuse_static=variant != "unfused"))
+                                       fuse_static=variant == "fusestatic"))
     if variant.startswith("solver-"):
         m.opt.iterations = m.opt.ls_iterations = int(variant.split("-")[1])
     elif variant == "no-constraints":
@@ -76,7 +75,7 @@ def build(variant: str) -> mujoco.MjModel:
     elif variant == "implicitfast-10ms":
         m.opt.integrator = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
         m.opt.timestep = 0.01
-    elif variant not in ("default", "unfused"):
+    elif variant not in ("default", "fusestatic"):
         raise ValueError(f"unknown variant {variant!r}")
     return m
 

@@ -41,32 +41,36 @@ def cell_urdf_path() -> Path:
 
 
 def load_model(path: str | Path | None = None, wall_pairs: bool = True,
-               held_pairs: bool = True, fuse_static: bool = True) -> mujoco.MjModel:
+               held_pairs: bool = True, fuse_static: bool = False) -> mujoco.MjModel:
     """Compile an MJCF file (default: the scene) into an MjModel.
 
     `wall_pairs=False` drops the contact pairs between the held brick and the wall bricks (the
     environment then detects those collisions analytically, `bricklax.contact`); the held
     brick keeps its floor and finger-pad contacts. `held_pairs=False` drops every pair of the
-    held brick (floor and pads too): the grasp weld alone carries it. `fuse_static` compiles
+    held brick (floor and pads too): the grasp weld alone carries it. `fuse_static=True` compiles
     with MuJoCo's `fusestatic`: the bodies without joints that nothing refers to (base_link,
     flange, tool0) are merged into their parents, their geoms and sites kept. The dynamics are
-    the same (tests/test_model.py: 1e-12 apart after 2 s of simulation), but MJX's tree passes,
+    the same (tests/test_model.py: 1e-12 apart after 2 s of simulation), and MJX's tree passes,
     which loop over the tree's levels, have three fewer (benchmarks/physics_throughput.py:
-    2.3x faster per physics step on the H100)."""
+    2.3x faster per physics step on the H100). Not the default yet: with it, test_parallel's
+    4- against 1-device DAgger runs drift apart past that test's bound (benchmarks/RESULTS.md)."""
     path = Path(path) if path is not None else scene_path()
     if not path.is_file():
         raise FileNotFoundError(
             f"no MuJoCo model at {path}; regenerate it with `python models/build_mjcf.py`"
         )
-    drop = (set() if wall_pairs else set(WALL_BRICK_NAMES)) | (
-        set() if held_pairs else {HELD_BRICK_GEOM}
-    )
-    spec = mujoco.MjSpec.from_file(str(path))
-    spec.compiler.fusestatic = fuse_static
-    for pair in list(spec.pairs):
-        if pair.geomname1 in drop or pair.geomname2 in drop:
-            spec.delete(pair)
-    mj_model = spec.compile()
+    if wall_pairs and held_pairs and not fuse_static:
+        mj_model = mujoco.MjModel.from_xml_path(str(path))
+    else:
+        drop = (set() if wall_pairs else set(WALL_BRICK_NAMES)) | (
+            set() if held_pairs else {HELD_BRICK_GEOM}
+        )
+        spec = mujoco.MjSpec.from_file(str(path))
+        spec.compiler.fusestatic = fuse_static
+        for pair in list(spec.pairs):
+            if pair.geomname1 in drop or pair.geomname2 in drop:
+                spec.delete(pair)
+        mj_model = spec.compile()
     _SOURCES[mj_model] = path
     return mj_model
 

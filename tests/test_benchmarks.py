@@ -58,7 +58,7 @@ def test_physics_variants_change_what_they_name():
     models = {v: build(v) for v in VARIANTS}
     base = models["default"]
     assert base.npair == 0 and base.opt.iterations == 20
-    assert models["unfused"].nbody == base.nbody + 3  # base_link, flange, tool0
+    assert models["fusestatic"].nbody == base.nbody - 3  # base_link, flange, tool0
     walls_gone = models["no-wall-bodies"]
     assert walls_gone.nbody == base.nbody - 18 and walls_gone.nmocap == 0
     assert models["solver-1"].opt.iterations == models["solver-1"].opt.ls_iterations == 1

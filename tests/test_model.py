@@ -263,7 +263,7 @@ def test_mjx_steps_and_depth_rays(mj_model, ids):
 def test_fused_static_bodies_keep_the_dynamics():
     """`fuse_static` merges the joint-less bodies into their parents: three fewer bodies, the
     same geoms in the same order, and the same motion (with every contact pair) to 1e-9."""
-    fused, plain = model.load_model(), model.load_model(fuse_static=False)
+    fused, plain = model.load_model(fuse_static=True), model.load_model()
     assert fused.nbody == plain.nbody - 3
     assert [fused.geom(i).name for i in range(fused.ngeom)] == [
         plain.geom(i).name for i in range(plain.ngeom)]
