@@ -7,9 +7,11 @@ Each (world count, variant) compiles one jitted `lax.scan` of `steps` control st
 holding its pose, so every world runs the full physics, contacts, reset logic and render each
 step), runs it once to warm up, then times a second run. The worlds start at staggered episode
 ages, so that about 1 / max_steps of them time out and are reset (a new static image layer
-drawn) in every step, as in training. Variants: wall contacts as MJX
-pairs ("physics") or by the analytic box test ("analytic"), with or without the image, and
-with the policy CNN run on every observation ("+policy"). With `--reference`, the PyBullet
+drawn) in every step, as in training. Variants (see
+`parse_variant`): wall contacts as MJX pairs ("physics"), by the analytic box test
+("analytic") or with no contact pairs at all ("kinematic"), with or without the image, with
+the policy CNN run on every observation ("+policy"), and the physics levers "+fused"
+(fusestatic) and "+solverN" (the solver capped at N iterations). With `--reference`, the PyBullet
 reference env (when installed) is timed in the same run on this machine's CPU, and the ratio
 printed.
 """
@@ -32,34 +34,64 @@ from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E
 from bricklax import designs, networks  # noqa: E402
 from bricklax import env as E  # noqa: E402
 
-VARIANTS = {
-    # name: (wall contacts, render the image, run the policy CNN on it)
-    "physics": ("physics", False, False),
-    "physics+image": ("physics", True, False),
-    "analytic": ("analytic", False, False),
-    "analytic+image": ("analytic", True, False),
-    "analytic+image+policy": ("analytic", True, True),
-    "kinematic": ("kinematic", False, False),
-    "kinematic+image": ("kinematic", True, False),
-    "kinematic+image+policy": ("kinematic", True, True),
-    # a suffix names EnvConfig.render_method (none: "auto", the fused kernel on a GPU): the
-    # geoms one at a time, all of a kind at once, or the fused Pallas kernel
-    "kinematic+image/scan": ("kinematic", True, False),
-    "kinematic+image+policy/scan": ("kinematic", True, True),
-    "kinematic+image/stacked": ("kinematic", True, False),
-    "kinematic+image+policy/stacked": ("kinematic", True, True),
-    "kinematic+image/pallas": ("kinematic", True, False),
-    "kinematic+image+policy/pallas": ("kinematic", True, True),
-    # the CNN's convolutions and dense layers computed in bfloat16 (networks' `dtype`)
-    "kinematic+image+policy-bf16": ("kinematic", True, "bfloat16"),
-}
+# A variant is its wall-contact mode, then "+"-joined options, then an optional
+# "/render_method" (EnvConfig.render_method; none: "auto", the fused kernel on a GPU):
+#   image        render the 64 x 64 RGB-D observation every step (else it is all zeros)
+#   policy       run the policy CNN on every observation (float32); policy-bf16: in bfloat16
+#   fused        EnvConfig(fuse_static=True): the scene compiled with MuJoCo's fusestatic
+#   solverN      EnvConfig(solver_iterations=N): the constraint solver capped at N iterations
+CONTACTS = ("physics", "analytic", "kinematic")
+OPTIONS = ("image", "policy", "policy-bf16", "fused")
+METHODS = ("scan", "stacked", "pallas")
+VARIANTS = (
+    "physics", "physics+image", "analytic", "analytic+image", "analytic+image+policy",
+    "kinematic", "kinematic+image", "kinematic+image+policy",
+    "kinematic+image/scan", "kinematic+image/pallas", "kinematic+image+policy-bf16",
+    "kinematic+fused", "kinematic+image+fused", "kinematic+image+solver2",
+    "kinematic+image+fused+solver2", "kinematic+image+policy+fused+solver2",
+    "kinematic+image+policy-bf16+fused+solver2",
+)
+
+
+def parse_variant(name: str) -> dict:
+    """A variant's name as EnvConfig overrides plus the policy setting; a one-line
+    ValueError for a name that does not parse."""
+    head, _, method = name.partition("/")
+    contacts, *options = head.split("+")
+    problems = []
+    if contacts not in CONTACTS:
+        problems.append(f"contacts {contacts!r} (one of {CONTACTS})")
+    if method and method not in METHODS:
+        problems.append(f"render method {method!r} (one of {METHODS})")
+    solver = 0
+    for opt in options:
+        if opt.startswith("solver") and opt[6:].isdigit() and int(opt[6:]) > 0:
+            solver = int(opt[6:])
+        elif opt not in OPTIONS:
+            problems.append(f"option {opt!r} (one of {OPTIONS} or solverN)")
+    if problems:
+        raise ValueError(f"variant {name!r}: unknown " + ", ".join(problems))
+    policy = "bfloat16" if "policy-bf16" in options else "policy" in options
+    return {
+        "env": {"wall_contacts": contacts, "render": "image" in options,
+                "render_method": method or "auto", "fuse_static": "fused" in options,
+                "solver_iterations": solver},
+        "policy": policy,
+    }
+
+
+def _variant(name: str) -> str:
+    try:
+        parse_variant(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return name
 
 
 def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict:
-    contacts, render, policy = VARIANTS[variant]
-    method = variant.split("/")[1] if "/" in variant else "auto"
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, render=render,
-                                       wall_contacts=contacts, render_method=method))
+    spec = parse_variant(variant)
+    policy, render = spec["policy"], spec["env"]["render"]
+    env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, **spec["env"]))
     module = networks.PolicyNetwork(dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32)
     params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4), module=module)
 
@@ -119,7 +151,8 @@ def main(argv=None) -> int:
     parser.add_argument("--worlds", type=int, nargs="+", default=[64, 256])
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--image", type=int, default=64)
-    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), type=_variant,
+                        help="names as in VARIANTS: contacts+option+.../render_method")
     parser.add_argument("--reference", action="store_true", help="also time the PyBullet env")
     parser.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = parser.parse_args(argv)

@@ -63,6 +63,9 @@ class EnvConfig:
     substeps: int = 8  # physics steps per control step
     physics_dt: float = 0.0  # s per physics step; 0: the MJCF's 5 ms (control step = dt * substeps)
     solver_iterations: int = 0  # constraint-solver iterations (and line-search); 0: the MJCF's
+    # compile the scene with MuJoCo's fusestatic (model.load_model): the same dynamics, a
+    # shallower tree, a cheaper MJX step
+    fuse_static: bool = False
     max_steps: int = 64  # control steps before truncation (2.56 s; README: why not 50)
     settle_steps: int = 0  # control steps of settling after a success (0: end at success)
     collision_depth: float = 0.005  # m of penetration that counts as a collision
@@ -137,6 +140,7 @@ class BrickEnv(Env):
             mj_model = model.load_model(
                 wall_pairs=config.wall_contacts == "physics",
                 held_pairs=config.wall_contacts != "kinematic",
+                fuse_static=config.fuse_static,
             )
         if config.physics_dt or config.solver_iterations:
             mj_model = copy.deepcopy(mj_model)  # never edit a caller's model in place

@@ -87,3 +87,21 @@ def test_sweep_keeps_going_past_a_failure_and_tables_it(capsys):
     assert lines[-4] == "|---:|---|---:|---:|"
     assert lines[-3] == "| 1 | a | 10 |  |"
     assert lines[-2] == lines[-1].replace("| b |", "| a |") == "| 4 | a | out of memory |  |"
+
+
+def test_env_variants_parse_into_env_configs():
+    from benchmarks.env_throughput import VARIANTS, parse_variant
+    from bricklax import env as E
+
+    for name in VARIANTS:  # every listed variant is a valid EnvConfig
+        E.EnvConfig(**parse_variant(name)["env"])
+    spec = parse_variant("kinematic+image+policy-bf16+fused+solver2/pallas")
+    assert spec["policy"] == "bfloat16"
+    assert spec["env"] == {"wall_contacts": "kinematic", "render": True, "render_method": "pallas",
+                           "fuse_static": True, "solver_iterations": 2}
+    plain = parse_variant("physics")
+    assert plain["policy"] is False and plain["env"]["render_method"] == "auto"
+    assert not plain["env"]["render"] and not plain["env"]["fuse_static"]
+    for bad in ("kinematc+image", "kinematic+imag", "kinematic/warp", "kinematic+solver0"):
+        with pytest.raises(ValueError, match="unknown"):
+            parse_variant(bad)
