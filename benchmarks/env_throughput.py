@@ -10,8 +10,9 @@ ages, so that about 1 / max_steps of them time out and are reset (a new static i
 drawn) in every step, as in training. Variants (see
 `parse_variant`): wall contacts as MJX pairs ("physics"), by the analytic box test
 ("analytic") or with no contact pairs at all ("kinematic"), with or without the image, with
-the policy CNN run on every observation ("+policy"), and the physics levers "+fused"
-(fusestatic) and "+solverN" (the solver capped at N iterations). With `--reference`, the PyBullet
+the policy CNN run on every observation ("+policy"), the physics levers "+unfused" (the
+scene without fusestatic) and "+solverN" (the solver capped at N iterations), and "+reach":
+the arm swung over the wall, in view, instead of held at the pile. With `--reference`, the PyBullet
 reference env (when installed) is timed in the same run on this machine's CPU, and the ratio
 printed.
 """
@@ -30,6 +31,7 @@ import jax.numpy as jnp
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks import poses  # noqa: E402
 from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
 from bricklax import designs, networks  # noqa: E402
 from bricklax import env as E  # noqa: E402
@@ -38,18 +40,20 @@ from bricklax import env as E  # noqa: E402
 # "/render_method" (EnvConfig.render_method; none: "auto", the fused kernel on a GPU):
 #   image        render the 64 x 64 RGB-D observation every step (else it is all zeros)
 #   policy       run the policy CNN on every observation (float32); policy-bf16: in bfloat16
-#   fused        EnvConfig(fuse_static=True): the scene compiled with MuJoCo's fusestatic
+#   fused        EnvConfig(fuse_static=True), the default: the scene compiled with fusestatic;
+#   unfused      EnvConfig(fuse_static=False)
 #   solverN      EnvConfig(solver_iterations=N): the constraint solver capped at N iterations
+#   reach        the arm swings to each world's placement pose (benchmarks.poses) instead of
+#                holding the post-pick pose, over the pile and mostly out of the camera's view
 CONTACTS = ("physics", "analytic", "kinematic")
-OPTIONS = ("image", "policy", "policy-bf16", "fused")
+OPTIONS = ("image", "policy", "policy-bf16", "fused", "unfused", "reach")
 METHODS = ("scan", "stacked", "pallas")
 VARIANTS = (
     "physics", "physics+image", "analytic", "analytic+image", "analytic+image+policy",
     "kinematic", "kinematic+image", "kinematic+image+policy",
     "kinematic+image/scan", "kinematic+image/pallas", "kinematic+image+policy-bf16",
-    "kinematic+fused", "kinematic+image+fused", "kinematic+image+solver2",
-    "kinematic+image+fused+solver2", "kinematic+image+policy+fused+solver2",
-    "kinematic+image+policy-bf16+fused+solver2",
+    "kinematic+unfused", "kinematic+image+unfused", "kinematic+image+solver2",
+    "kinematic+image+reach", "kinematic+image+policy+reach", "kinematic+image+policy-bf16+reach",
 )
 
 
@@ -69,14 +73,18 @@ def parse_variant(name: str) -> dict:
             solver = int(opt[6:])
         elif opt not in OPTIONS:
             problems.append(f"option {opt!r} (one of {OPTIONS} or solverN)")
+    if "fused" in options and "unfused" in options:
+        problems.append("option pair 'fused' and 'unfused'")
     if problems:
         raise ValueError(f"variant {name!r}: unknown " + ", ".join(problems))
-    policy = "bfloat16" if "policy-bf16" in options else "policy" in options
+    env = {"wall_contacts": contacts, "render": "image" in options,
+           "render_method": method or "auto", "solver_iterations": solver}
+    if "fused" in options or "unfused" in options:
+        env["fuse_static"] = "fused" in options
     return {
-        "env": {"wall_contacts": contacts, "render": "image" in options,
-                "render_method": method or "auto", "fuse_static": "fused" in options,
-                "solver_iterations": solver},
-        "policy": policy,
+        "env": env,
+        "policy": "bfloat16" if "policy-bf16" in options else "policy" in options,
+        "reach": "reach" in options,
     }
 
 
@@ -95,17 +103,18 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
     module = networks.PolicyNetwork(dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32)
     params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4), module=module)
 
-    def act(s):
-        hold = jax.vmap(E.normalize_joints)(s.info["q_cmd"])
+    def act(s, reach):
+        hold = reach if spec["reach"] else jax.vmap(E.normalize_joints)(s.info["q_cmd"])
         if not policy:
             return hold
         # the CNN runs on every observation; its output is mixed in at zero weight so that the
-        # arm still holds its pose (every world keeps running the full physics)
+        # arm still holds its pose or its swing (every world keeps running the full physics)
         return hold + 0.0 * networks.apply_policy(params, s.obs, module)
 
     @jax.jit
     def run(key):
         state = E.reset_batch(env, key, n_worlds)
+        reach = poses.reach_actions(env, state) if spec["reach"] else None
         # episodes at staggered ages, so that about 1 / max_steps of the worlds time out and
         # are reset in every step (as in training) instead of none or all at once
         age = jax.random.randint(jax.random.fold_in(key, 1), (n_worlds,), 0,
@@ -113,7 +122,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
         state = state.replace(info={**state.info, "steps": age})
 
         def body(s, _):
-            s = E.step_batch(env, s, act(s))
+            s = E.step_batch(env, s, act(s, reach))
             return s, s.done.sum()
 
         state, dones = jax.lax.scan(body, state, None, length=n_steps)

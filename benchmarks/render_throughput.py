@@ -3,9 +3,12 @@
     python benchmarks/render_throughput.py --worlds 64 --repeats 3           # CPU
     python benchmarks/render_throughput.py --worlds 1024 4096 16384          # on a GPU
 
-For each world count the worlds are reset (random designs and bricks of the training pool, the
-arm at the post-pick pose) and each render variant is jitted over the whole batch, run once to
-compile, then timed over `repeats` calls:
+For each world count the worlds are reset (random designs and bricks of the training pool) and,
+with `--pose reach` (the default), stepped 15 control steps into a swing of the arm from the
+pile to its placement pose (`benchmarks.poses`), where the moving geoms cover the most of the
+image; `--pose post-pick` keeps them just reset, the arm over the pile and mostly out of view.
+Each render variant is jitted over the whole batch, run once to compile, then timed over
+`repeats` calls:
 
 - `full`: every visible geom ray cast per pixel (`render.render_rgbd`, scans over geoms),
 - `full-stacked`: the same with all geoms of a kind tested at once (`method="stacked"`),
@@ -13,7 +16,9 @@ compile, then timed over `repeats` calls:
 - `composite`: the moving geoms drawn over a cached static layer (what every env step draws),
   `composite-stacked` with the stacked tests,
 - `static-layer-pallas`, `composite-pallas`: the same two through the fused Pallas kernel
-  (`bricklax.render_kernel`), with how many pixels differ from the scan's image,
+  (`bricklax.render_kernel`), with how many pixels differ from the scan's image;
+  `composite-pallas-nocull` without the kernel's per-block culling, `composite-pallas-b1024`
+  with 1,024-ray blocks instead of 256,
 - `mjx.ray-depth`: depth only, through `mjx.ray` per pixel (the library's caster, for scale;
   `--mjx-ray-max` worlds at most, it is slow).
 """
@@ -32,14 +37,17 @@ import jax.numpy as jnp
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks import poses  # noqa: E402
 from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
 from bricklax import designs, render, render_kernel  # noqa: E402
 from bricklax import env as E  # noqa: E402
 
 VARIANTS = ("full", "full-stacked", "static-layer", "static-layer-pallas", "composite",
-            "composite-stacked", "composite-pallas", "mjx.ray-depth")
+            "composite-stacked", "composite-pallas", "composite-pallas-nocull",
+            "composite-pallas-b1024", "mjx.ray-depth")
 # a kernel variant and the scan variant whose image it must reproduce
-_CHECKED = {"static-layer-pallas": "static-layer", "composite-pallas": "composite"}
+_CHECKED = {"static-layer-pallas": "static-layer", "composite-pallas": "composite",
+            "composite-pallas-nocull": "composite", "composite-pallas-b1024": "composite"}
 
 
 def _renderers(env: E.BrickEnv):
@@ -69,14 +77,36 @@ def _renderers(env: E.BrickEnv):
         "composite-pallas": lambda d, info: render_kernel.composite(
             env.dynamic_scene, info["static_layer"], env.rays, *poses(d)
         ),
+        "composite-pallas-nocull": lambda d, info: render_kernel.composite(
+            env.dynamic_scene, info["static_layer"], env.rays, *poses(d), cull=False
+        ),
+        "composite-pallas-b1024": lambda d, info: render_kernel.composite(
+            env.dynamic_scene, info["static_layer"], env.rays, *poses(d), block_rays=1024
+        ),
         "mjx.ray-depth": lambda d, info: render.render_depth_mjx(
             env.mjx_model, d, env.rays, *poses(d)[2:]
         ),
     }
 
 
-def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int) -> dict:
-    state = jax.jit(lambda k: E.reset_batch(env, k, n_worlds))(jax.random.PRNGKey(0))
+POSES = ("reach", "post-pick")
+_STATES = {}  # (n_worlds, pose) -> states, drawn once per sweep
+
+
+def states_for(env: E.BrickEnv, n_worlds: int, pose: str):
+    """The worlds to draw: 15 steps into the swing to the wall (`benchmarks.poses`), or just
+    reset (the arm at the post-pick pose, over the pile, mostly out of view)."""
+    if (n_worlds, pose) not in _STATES:
+        key = jax.random.PRNGKey(0)
+        _STATES[n_worlds, pose] = (
+            poses.reach_states(env, key, n_worlds) if pose == "reach"
+            else jax.jit(lambda k: E.reset_batch(env, k, n_worlds))(key))
+    return _STATES[n_worlds, pose]
+
+
+def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int,
+            pose: str = "reach") -> dict:
+    state = states_for(env, n_worlds, pose)
     fn = _renderers(env)[variant]
 
     @jax.jit
@@ -98,7 +128,8 @@ def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int) -> dict:
     geoms = {"full": env.render_scene, "full-stacked": env.render_scene,
              "static-layer": env.static_scene, "static-layer-pallas": env.static_scene,
              "composite": env.dynamic_scene, "composite-stacked": env.dynamic_scene,
-             "composite-pallas": env.dynamic_scene}
+             "composite-pallas": env.dynamic_scene, "composite-pallas-nocull": env.dynamic_scene,
+             "composite-pallas-b1024": env.dynamic_scene}
     agreement = {}
     if variant in _CHECKED:  # the kernel's image against the scan's, every pixel and channel
         want = _renderers(env)[_CHECKED[variant]]
@@ -110,6 +141,7 @@ def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int) -> dict:
     return {
         "worlds": n_worlds,
         "variant": variant,
+        "pose": pose,
         "image": f"{env.rays.height}x{env.rays.width}",
         "geoms": int(geoms[variant].geom_ids.shape[0]) if variant in geoms else None,
         "ms_per_batch": round(1e3 * run_s, 2),
@@ -127,16 +159,18 @@ def main(argv=None) -> int:
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     p.add_argument("--mjx-ray-max", type=int, default=1024,
                    help="largest world count mjx.ray-depth is run at")
+    p.add_argument("--pose", choices=POSES, default="reach",
+                   help="where the arms are: swung over the wall (default) or at the pile")
     p.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = p.parse_args(argv)
 
-    header = device_header()
+    header = device_header() + f", arm pose: {args.pose}"
     print(header, flush=True)
     env = E.BrickEnv(designs.training_pool(100).designs,
                      E.EnvConfig(image_height=args.image, image_width=args.image,
                                  wall_contacts="kinematic"))
     rows = run_variants(args.worlds, args.variants,
-                        lambda n, v: measure(env, n, v, args.repeats),
+                        lambda n, v: measure(env, n, v, args.repeats, args.pose),
                         skip=lambda n, v: v == "mjx.ray-depth" and n > args.mjx_ray_max)
     print_table(header, rows, [
         ("geoms", lambda r: str(r["geoms"] or "")),

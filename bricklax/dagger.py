@@ -339,11 +339,19 @@ def check_devices(cfg, devices: int | None, batch_size: int):
     return parallel.make_mesh(n)
 
 
-def init_state(env: E.BrickEnv, cfg: DaggerConfig, module, tx) -> DaggerState:
-    key = jax.random.PRNGKey(cfg.seed)
-    k_params, k_env, key = jax.random.split(key, 3)
+def _init_keys(cfg: DaggerConfig):
+    return jax.random.split(jax.random.PRNGKey(cfg.seed), 3)  # params, env, the rest
+
+
+def init_params(cfg: DaggerConfig, module):
+    """The student's parameters before training (a function of the seed alone)."""
     image_shape = (cfg.image_size, cfg.image_size, 4)
-    params = networks.init_policy(k_params, image_shape, module=module)
+    return networks.init_policy(_init_keys(cfg)[0], image_shape, module=module)
+
+
+def init_state(env: E.BrickEnv, cfg: DaggerConfig, module, tx) -> DaggerState:
+    _, k_env, key = _init_keys(cfg)
+    params = init_params(cfg, module)
     env_state = jax.jit(lambda k: E.reset_batch(env, k, cfg.n_worlds))(k_env)
     return DaggerState(
         params=params,

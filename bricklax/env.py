@@ -64,8 +64,8 @@ class EnvConfig:
     physics_dt: float = 0.0  # s per physics step; 0: the MJCF's 5 ms (control step = dt * substeps)
     solver_iterations: int = 0  # constraint-solver iterations (and line-search); 0: the MJCF's
     # compile the scene with MuJoCo's fusestatic (model.load_model): the same dynamics, a
-    # shallower tree, a cheaper MJX step
-    fuse_static: bool = False
+    # shallower tree, a cheaper MJX step (benchmarks/RESULTS.md)
+    fuse_static: bool = True
     max_steps: int = 64  # control steps before truncation (2.56 s; README: why not 50)
     settle_steps: int = 0  # control steps of settling after a success (0: end at success)
     collision_depth: float = 0.005  # m of penetration that counts as a collision

@@ -28,8 +28,12 @@ from jax.experimental.pallas import triton as pl_triton
 
 from bricklax import cell, render
 
-BLOCK_RAYS = 1024  # rays per program (a power of two, as Triton's blocks must be)
+BLOCK_RAYS = 256  # rays per program (a power of two, as Triton's blocks must be): 4 rows of
+# a 64-wide image, so that a block's culling (below) is fine-grained
 NUM_WARPS = 4
+# a geom's bounding sphere, grown by this much (relative, then metres) before the culling test,
+# so that float rounding in the bound can never drop a ray that the exact test would hit
+_CULL_GROW, _CULL_PAD = 1.01, 1e-3
 _N_PARAMS = 16  # per geom: camera-to-geom rotation (9), camera origin in the geom frame (3),
 # the light direction in the geom frame (3), one spare
 _MISS = np.int32(np.uint32(255 << 24).view(np.int32))  # a ray that hits nothing: black, far
@@ -85,25 +89,33 @@ def _to_byte(x):
 def _make_kernel(geoms):
     depth_span = cell.DEPTH_MAX - cell.DEPTH_MIN
 
-    def kernel(p_ref, dx_ref, dy_ref, dz_ref, zf_ref, base_t_ref, base_px_ref, t_ref, px_ref):
+    def kernel(p_ref, m_ref, dx_ref, dy_ref, dz_ref, zf_ref, base_t_ref, base_px_ref, t_ref,
+               px_ref):
         dc = (dx_ref[...], dy_ref[...], dz_ref[...])
         base_t = base_t_ref[...]
-        t_best = base_t
-        red = green = blue = jnp.zeros_like(base_t)
+        zero = jnp.zeros_like(base_t)
+        carry = (base_t, zero, zero, zero)  # nearest distance, red, green, blue
         for g, (kind, size, rgb) in enumerate(geoms):
-            rot = [[p_ref[g, 3 * a + c] for c in range(3)] for a in range(3)]
-            o = tuple(p_ref[g, 9 + a] for a in range(3))
-            m_light = tuple(p_ref[g, 12 + a] for a in range(3))
-            d = tuple(rot[a][0] * dc[0] + rot[a][1] * dc[1] + rot[a][2] * dc[2] for a in range(3))
-            t = render._TESTS[kind](size, o, d)
-            closer = t < t_best
-            hit_point = tuple(o[a] + t * d[a] for a in range(3))
-            bright = render.AMBIENT + render.DIFFUSE * jnp.maximum(
-                0.0, _light(kind, size, hit_point, m_light))
-            t_best = jnp.where(closer, t, t_best)
-            red = jnp.where(closer, rgb[0] * bright, red)
-            green = jnp.where(closer, rgb[1] * bright, green)
-            blue = jnp.where(closer, rgb[2] * bright, blue)
+
+            def draw(carry, g=g, kind=kind, size=size, rgb=rgb):
+                t_best, red, green, blue = carry
+                rot = [[p_ref[g, 3 * a + c] for c in range(3)] for a in range(3)]
+                o = tuple(p_ref[g, 9 + a] for a in range(3))
+                m_light = tuple(p_ref[g, 12 + a] for a in range(3))
+                d = tuple(rot[a][0] * dc[0] + rot[a][1] * dc[1] + rot[a][2] * dc[2]
+                          for a in range(3))
+                t = render._TESTS[kind](size, o, d)
+                closer = t < t_best
+                hit_point = tuple(o[a] + t * d[a] for a in range(3))
+                bright = render.AMBIENT + render.DIFFUSE * jnp.maximum(
+                    0.0, _light(kind, size, hit_point, m_light))
+                return (jnp.where(closer, t, t_best), jnp.where(closer, rgb[0] * bright, red),
+                        jnp.where(closer, rgb[1] * bright, green),
+                        jnp.where(closer, rgb[2] * bright, blue))
+
+            # the block's rays all miss this geom's bounding sphere: skip its test
+            carry = jax.lax.cond(m_ref[0, g] != 0, draw, lambda c: c, carry)
+        t_best, red, green, blue = carry
         depth = jnp.clip(t_best * zf_ref[...], cell.DEPTH_MIN, cell.DEPTH_MAX)
         px = (_to_byte(red) | (_to_byte(green) << 8) | (_to_byte(blue) << 16)
               | (_to_byte((depth - cell.DEPTH_MIN) / depth_span) << 24))
@@ -127,17 +139,72 @@ def geom_params(scene: render.RenderScene, geom_xpos, geom_xmat, cam_pos, cam_xm
     return jnp.pad(rows.astype(jnp.float32), ((0, _pow2(max(n, 2)) - n), (0, 0)))
 
 
+def _radius(kind: int, size) -> float:
+    """A bounding-sphere radius about the geom's centre (inf for a plane)."""
+    if kind == render.BOX:
+        return float(np.linalg.norm(size))
+    if kind == render.CAPSULE:
+        return float(size[0] + size[1])
+    if kind == render.SPHERE:
+        return float(size[0])
+    return float("inf")
+
+
+def block_bounds(rays: render.CameraRays, block: int):
+    """(n_blocks, 4) image-plane bounds (u_lo, u_hi, v_lo, v_hi) of each block's rays,
+    u = x / -z and v = y / -z in the camera frame (the kernel's blocks of the flat ray order;
+    the last block's padding repeats its last ray)."""
+    flat = rays.flat
+    uv = flat[:, :2] / -flat[:, 2:3]
+    n_blocks = -(-uv.shape[0] // block)
+    uv = jnp.pad(uv, ((0, n_blocks * block - uv.shape[0]), (0, 0)), mode="edge")
+    uv = uv.reshape(n_blocks, block, 2)
+    lo, hi = uv.min(axis=1), uv.max(axis=1)
+    return jnp.stack([lo[:, 0], hi[:, 0], lo[:, 1], hi[:, 1]], axis=1)
+
+
+def cull_mask(scene: render.RenderScene, bounds, geom_xpos, cam_pos, cam_xmat):
+    """(n_blocks, G_pad) int32: 1 where some ray of the block may hit the geom, i.e. where the
+    image-plane box of the geom's bounding sphere overlaps the block's; 0 where every ray of
+    the block misses that sphere, so the geom's test can be skipped without changing a pixel.
+    Hand-written: a cull this specific to a pinhole camera and a few dozen geoms is in no
+    library."""
+    geoms = _concrete(scene)
+    radius = jnp.asarray([_radius(k, s) * _CULL_GROW + _CULL_PAD for k, s, _ in geoms],
+                         jnp.float32)
+    c = (geom_xpos[scene.geom_ids] - cam_pos[None]) @ cam_xmat  # centres, camera frame
+    depth = -c[:, 2]
+    near, far = depth - radius, depth + radius
+
+    def extent(x):  # the range of x / depth over the sphere's bounding box (near > 0)
+        hi = jnp.where(x + radius >= 0, (x + radius) / near, (x + radius) / far)
+        lo = jnp.where(x - radius >= 0, (x - radius) / far, (x - radius) / near)
+        return lo, hi
+
+    (u_lo, u_hi), (v_lo, v_hi) = extent(c[:, 0]), extent(c[:, 1])
+    b = bounds[:, None, :]
+    overlap = ((u_hi >= b[..., 0]) & (u_lo <= b[..., 1]) & (v_hi >= b[..., 2])
+               & (v_lo <= b[..., 3]))
+    always = (near <= 1e-3) | ~jnp.isfinite(radius)  # at / behind the camera, or a plane
+    mask = (overlap | always).astype(jnp.int32)
+    n = len(geoms)
+    return jnp.pad(mask, ((0, 0), (0, _pow2(max(n, 2)) - n)))
+
+
 def cast(scene: render.RenderScene, rays: render.CameraRays, geom_xpos, geom_xmat, cam_pos,
-         cam_xmat, base_t, base_px, interpret: bool | None = None):
+         cam_xmat, base_t, base_px, interpret: bool | None = None, block_rays: int = BLOCK_RAYS,
+         cull: bool = True):
     """One world: the geoms of `scene` drawn over a base layer (`base_t` (R,) ray distances,
     `base_px` (R,) int32 packed pixels) where they are nearer. Returns (t (R,), px (R,) int32):
     each ray's nearest distance and its pixel, R, G, B, depth as the bytes of the int32
-    (little-endian, as `render.to_uint8_image`'s channels). vmap over worlds."""
+    (little-endian, as `render.to_uint8_image`'s channels). vmap over worlds. A program draws
+    `block_rays` rays; with `cull` it skips the geoms whose bounding sphere none of its rays
+    can meet (`cull_mask`: the same image, less work when the arm is partly out of view)."""
     geoms = _concrete(scene)
     if interpret is None:
         interpret = jax.default_backend() != "gpu"
     n_rays = rays.height * rays.width
-    block = min(BLOCK_RAYS, _pow2(n_rays))
+    block = min(_pow2(block_rays), _pow2(n_rays))
     padded = -(-n_rays // block) * block
     flat = rays.flat
     pad = padded - n_rays
@@ -146,18 +213,22 @@ def cast(scene: render.RenderScene, rays: render.CameraRays, geom_xpos, geom_xma
     base_t = jnp.pad(base_t, (0, pad), constant_values=render._FAR)
     base_px = jnp.pad(base_px, (0, pad), constant_values=_MISS)
     params = geom_params(scene, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+    mask = cull_mask(scene, block_bounds(rays, block), geom_xpos, cam_pos, cam_xmat)
+    if not cull:
+        mask = jnp.ones_like(mask)
     ray_spec = pl.BlockSpec((block,), lambda i: (i,))
     t, px = pl.pallas_call(
         _make_kernel(geoms),
         out_shape=(jax.ShapeDtypeStruct((padded,), jnp.float32),
                    jax.ShapeDtypeStruct((padded,), jnp.int32)),
         grid=(padded // block,),
-        in_specs=[pl.BlockSpec(params.shape, lambda i: (0, 0))] + [ray_spec] * 6,
+        in_specs=[pl.BlockSpec(params.shape, lambda i: (0, 0)),
+                  pl.BlockSpec((1, mask.shape[1]), lambda i: (i, 0))] + [ray_spec] * 6,
         out_specs=(ray_spec, ray_spec),
         interpret=interpret,
         compiler_params=pl_triton.CompilerParams(num_warps=NUM_WARPS),
         name="bricklax_raycast",
-    )(params, *ray_inputs, base_t, base_px)
+    )(params, mask, *ray_inputs, base_t, base_px)
     return t[:n_rays], px[:n_rays]
 
 
@@ -171,19 +242,20 @@ def unpack_image(px, height: int, width: int):
     return jax.lax.bitcast_convert_type(px, jnp.uint8).reshape(height, width, 4)
 
 
-def static_layer(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat,
-                 interpret=None) -> render.StaticLayer:
-    """`render.static_layer` through the kernel (drawn over nothing)."""
+def static_layer(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, interpret=None,
+                 **options) -> render.StaticLayer:
+    """`render.static_layer` through the kernel (drawn over nothing); `options` as `cast`'s."""
     n = rays.height * rays.width
     t, px = cast(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat,
                  jnp.full((n,), render._FAR, jnp.float32), jnp.full((n,), _MISS, jnp.int32),
-                 interpret)
+                 interpret, **options)
     return render.StaticLayer(t, unpack_image(px, rays.height, rays.width))
 
 
 def composite(dynamic, layer: render.StaticLayer, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat,
-              interpret=None):
-    """`render.composite` through the kernel: the moving geoms over the static layer."""
+              interpret=None, **options):
+    """`render.composite` through the kernel: the moving geoms over the static layer;
+    `options` as `cast`'s (block_rays, cull)."""
     _, px = cast(dynamic, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, layer.t,
-                 pack_image(layer.image), interpret)
+                 pack_image(layer.image), interpret, **options)
     return unpack_image(px, rays.height, rays.width)

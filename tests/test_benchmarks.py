@@ -95,13 +95,16 @@ def test_env_variants_parse_into_env_configs():
 
     for name in VARIANTS:  # every listed variant is a valid EnvConfig
         E.EnvConfig(**parse_variant(name)["env"])
-    spec = parse_variant("kinematic+image+policy-bf16+fused+solver2/pallas")
-    assert spec["policy"] == "bfloat16"
+    spec = parse_variant("kinematic+image+policy-bf16+unfused+solver2+reach/pallas")
+    assert spec["policy"] == "bfloat16" and spec["reach"]
     assert spec["env"] == {"wall_contacts": "kinematic", "render": True, "render_method": "pallas",
-                           "fuse_static": True, "solver_iterations": 2}
+                           "fuse_static": False, "solver_iterations": 2}
     plain = parse_variant("physics")
-    assert plain["policy"] is False and plain["env"]["render_method"] == "auto"
-    assert not plain["env"]["render"] and not plain["env"]["fuse_static"]
-    for bad in ("kinematc+image", "kinematic+imag", "kinematic/warp", "kinematic+solver0"):
+    assert plain["policy"] is False and not plain["reach"]
+    assert plain["env"] == {"wall_contacts": "physics", "render": False, "render_method": "auto",
+                            "solver_iterations": 0}  # fuse_static: EnvConfig's default
+    assert parse_variant("kinematic+fused")["env"]["fuse_static"]
+    for bad in ("kinematc+image", "kinematic+imag", "kinematic/warp", "kinematic+solver0",
+                "kinematic+fused+unfused"):
         with pytest.raises(ValueError, match="unknown"):
             parse_variant(bad)

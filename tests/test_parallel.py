@@ -25,13 +25,14 @@ ROOT = Path(__file__).resolve().parents[1]
 # checked at ATOL. Two fresh iterations are not: the labels pass the expert's joint targets
 # through the inverse of the cubed step (networks.unit_of_step, slope up to 33 above its knee),
 # which amplifies the layouts' 1-ulp differences in the IK, and the students of iteration 2
-# visit states that follow from them. Measured largest absolute differences: 8.4e-6 with the
-# linear step; 9.6e-5, 2.7e-4 and 1.2e-3 with the pure cube; 2.9e-4 (5e-4 of the parameters'
-# norm) with the knee. FRESH_ATOL is above those; a layout bug (say, each device stepping on
-# its own gradient) moves the parameters by a sizeable fraction of their norm, which
-# FRESH_REL bounds at 1e-2.
+# visit states that follow from them, so how far the two runs part is chaotic in the seed.
+# Measured over seeds 0-3, with the scene compiled plain and with fusestatic (8 pairs of runs):
+# largest absolute differences 1.2e-5 to 2.9e-3, the worst array's norm 2e-5 to 7.4e-2 of its
+# own; but the two runs' updates (final minus initial parameters, 2.1-2.3% of the parameters'
+# norm) never differ by more than 6.5% of the update's norm. A layout bug (say, each device
+# stepping on its own gradient) makes a different update, so FRESH_REL bounds that ratio.
 RTOL, ATOL = 1e-4, 3e-5
-FRESH_ATOL, FRESH_REL = 2e-3, 1e-2
+FRESH_REL = 0.2
 ITERATIONS = 2
 
 
@@ -106,7 +107,7 @@ def _worker(mode: str, out: Path) -> None:
     sys.path.insert(0, str(ROOT / "tests"))
     import conftest  # noqa: F401  (the persistent compilation cache)
 
-    from bricklax import checkpoint, dagger, parallel, sac
+    from bricklax import checkpoint, dagger, networks, parallel, sac
 
     report = {"devices": len(jax.devices())}
     t0 = time.perf_counter()
@@ -149,6 +150,7 @@ def _worker(mode: str, out: Path) -> None:
         res = dagger.train(_dagger_cfg(), _teacher_factory, out / "dagger1", log=print,
                            stop_after=ITERATIONS)
         _save_leaves(out / "dagger1.npz", res["params"])
+        _save_leaves(out / "init.npz", dagger.init_params(_dagger_cfg(), networks.PolicyNetwork()))
         report["dagger_s"] = time.perf_counter() - t0
         # the 4-device run's checkpoint, restored into this process's 1-device template
         ckpt = checkpoint.Checkpointer(out / "dagger4" / "checkpoints" / "dagger")
@@ -190,28 +192,38 @@ def runs(tmp_path_factory):
     return out, four, one
 
 
-def _compare(a_path: Path, b_path: Path, atol: float = ATOL, rel: float | None = None):
+def _compare(a_path: Path, b_path: Path, atol: float = ATOL):
     import numpy as np
 
     a, b = np.load(a_path), np.load(b_path)
     assert a.files == b.files and a.files
-    worst = worst_rel = 0.0
+    worst = 0.0
     for k in a.files:
         np.testing.assert_allclose(a[k], b[k], rtol=RTOL, atol=atol, err_msg=k)
         worst = max(worst, float(np.max(np.abs(a[k] - b[k]))))
-        norm = float(np.linalg.norm(b[k]))
-        if norm > 0:
-            worst_rel = max(worst_rel, float(np.linalg.norm(a[k] - b[k])) / norm)
-    print(f"largest parameter difference {worst:.3g}, relative to the norm {worst_rel:.3g}")
-    if rel is not None:
-        assert worst_rel < rel, worst_rel
+    print(f"largest parameter difference {worst:.3g}")
     return worst
 
 
-def test_dagger_on_4_devices_equals_1_device(runs):
+def test_dagger_on_4_devices_makes_the_1_device_update(runs):
+    """Two fresh iterations: the 4-device update is the 1-device one, up to the chaos above."""
+    import numpy as np
+
     out, four, one = runs
     assert four["devices"] == 4 and one["devices"] == 1
-    _compare(out / "dagger4.npz", out / "dagger1.npz", atol=FRESH_ATOL, rel=FRESH_REL)
+    a, b, init = (np.load(out / f) for f in ("dagger4.npz", "dagger1.npz", "init.npz"))
+    assert a.files == b.files == init.files and a.files
+
+    def norm(x):
+        return float(np.sqrt(sum(np.sum(np.square(x[k])) for k in a.files)))
+
+    update = norm({k: b[k] - init[k] for k in a.files})
+    drift = norm({k: a[k] - b[k] for k in a.files})
+    print(f"update {update / norm(init):.3g} of the parameters' norm, 4- vs 1-device drift "
+          f"{drift / update:.3g} of the update")
+    assert 1e-3 < update / norm(init) < 0.5  # it trained, from these initial parameters
+    assert all(np.all(np.isfinite(a[k])) for k in a.files)
+    assert drift / update < FRESH_REL
 
 
 def test_data_parallel_gradient_equals_the_1_device_gradient(runs):

@@ -82,3 +82,48 @@ def test_env_with_the_kernel_sees_what_the_scan_env_sees():
         _close(got, want)
     with pytest.raises(ValueError, match="render_method"):
         E.EnvConfig(render_method="raster")
+
+
+def test_culling_skips_only_geoms_that_no_ray_of_the_block_hits():
+    """Random poses of the brick and the bar (some out of view, some near the camera): every
+    (block, geom) the mask skips is missed by every ray of the block, the mask does skip some,
+    and the culled image equals the unculled one byte for byte."""
+    m = mujoco.MjModel.from_xml_string(SCENE)
+    d = mujoco.MjData(m)
+    rays = render.camera_rays(32, 32)
+    rs = render.build_render_scene(m)
+    _, moving = render.split_scene(rs, np.asarray(rs.kind) == render.PLANE)
+    rng = np.random.default_rng(0)
+    flat = np.asarray(rays.flat)
+    block = 64  # 2 rows of the 32-wide image: 16 blocks
+    skipped = kept = 0
+    for _ in range(6):
+        mujoco.mj_forward(m, d)
+        xpos = d.geom_xpos.copy()
+        xmat = d.geom_xmat.reshape(-1, 3, 3).copy()
+        for g in np.asarray(moving.geom_ids):
+            xpos[g] = rng.uniform([-2.0, -2.0, 0.0], [2.0, 2.0, 1.95])
+            q = rng.normal(size=4)
+            mujoco.mju_quat2Mat(xmat[g].reshape(-1), q / np.linalg.norm(q))
+        cam_pos, cam_mat = d.cam_xpos[0], d.cam_xmat[0].reshape(3, 3)
+        mask = np.asarray(render_kernel.cull_mask(
+            moving, render_kernel.block_bounds(rays, block), jnp.asarray(xpos), cam_pos, cam_mat))
+        for j, g in enumerate(np.asarray(moving.geom_ids)):
+            kind = int(moving.kind[j])
+            size = tuple(float(v) for v in moving.size[j])
+            # the ray test in the geom frame, as the renderer runs it
+            o = xmat[g].T @ (cam_pos - xpos[g])
+            dirs = flat @ cam_mat.T @ xmat[g]
+            t = np.asarray(render._TESTS[kind](size, tuple(o), tuple(dirs.T)))
+            hit = (t < render._FAR).reshape(-1, block).any(axis=1)
+            assert not (hit & (mask[:, j] == 0)).any()
+            skipped += int((mask[:, j] == 0).sum())
+            kept += int(mask[:, j].sum())
+        layer = render_kernel.static_layer(
+            render.split_scene(rs, np.asarray(rs.kind) == render.PLANE)[0], rays, jnp.asarray(xpos),
+            jnp.asarray(xmat), cam_pos, cam_mat)
+        args = (moving, layer, rays, jnp.asarray(xpos), jnp.asarray(xmat), cam_pos, cam_mat)
+        np.testing.assert_array_equal(
+            np.asarray(render_kernel.composite(*args, block_rays=block)),
+            np.asarray(render_kernel.composite(*args, block_rays=block, cull=False)))
+    assert skipped > 0 and kept > 0
