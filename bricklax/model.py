@@ -52,8 +52,8 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
     flange, tool0) are merged into their parents, their geoms and sites kept. The dynamics are
     the same (tests/test_model.py: 1e-12 apart after 2 s of simulation), and MJX's tree passes,
     which loop over the tree's levels, have three fewer (benchmarks/physics_throughput.py:
-    2.3x faster per physics step on the H100). Not the default yet: with it, test_parallel's
-    4- against 1-device DAgger runs drift apart past that test's bound (benchmarks/RESULTS.md)."""
+    2.3x faster per physics step on the H100). The env compiles the scene so by default
+    (`EnvConfig.fuse_static`); this function's default stays the plain compile."""
     path = Path(path) if path is not None else scene_path()
     if not path.is_file():
         raise FileNotFoundError(
