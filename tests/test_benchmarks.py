@@ -108,3 +108,28 @@ def test_env_variants_parse_into_env_configs():
                 "kinematic+fused+unfused"):
         with pytest.raises(ValueError, match="unknown"):
             parse_variant(bad)
+
+
+def test_reach_actions_put_the_tcp_at_each_worlds_target():
+    """benchmarks.poses: each world's action is its own placement pose, inside the range."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from benchmarks.poses import reach_actions
+    from bricklax import designs
+    from bricklax import env as E
+    from bricklax.expert.core import ArmChain
+
+    env = E.BrickEnv(designs.training_pool(2).designs,
+                     E.EnvConfig(image_height=16, image_width=16, render=False,
+                                 wall_contacts="kinematic"))
+    state = E.reset_batch(env, jax.random.PRNGKey(3), 3)
+    actions = np.asarray(jax.jit(lambda s: reach_actions(env, s))(state))
+    assert actions.shape == (3, E.ACTION_SIZE) and np.all(np.abs(actions) <= 1.0)
+    chain = ArmChain(env.mj_model, env.ids)
+    targets = np.asarray(state.info["target_pos"])
+    assert len({tuple(t) for t in np.round(targets, 4)}) == 3  # three different targets
+    for a, target in zip(actions, targets, strict=True):
+        pos, _, _ = chain.tcp(E.denormalize_joints(jnp.asarray(a)))
+        assert np.linalg.norm(np.asarray(pos) - target) < 0.01
