@@ -14,7 +14,8 @@ moving layer's pixels and 0.14% of the static layer's differ, at silhouette edge
 compiled kernel's fused multiply-adds decide differently which geom a grazing ray hits
 (benchmarks/render_throughput.py counts them). Off the GPU the kernel runs interpreted
 (correct, slow), so the env picks it only on a GPU (`EnvConfig.render_method = "auto"`).
-One program per block of 1,024 rays per world; vmapped over worlds, the worlds become CUDA's
+One program per block of 256 rays per world, skipping the geoms whose bounding sphere none of
+its rays can meet (`cull_mask`); vmapped over worlds, the worlds become CUDA's
 second grid axis, so one call can draw at most 65,535 worlds (measured at 16,384).
 """
 
