@@ -125,11 +125,10 @@ def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int,
         out = draw(data, info, 1e-4 * (i + 1))
     jax.block_until_ready(out)
     run_s = (time.perf_counter() - t0) / repeats
-    geoms = {"full": env.render_scene, "full-stacked": env.render_scene,
-             "static-layer": env.static_scene, "static-layer-pallas": env.static_scene,
-             "composite": env.dynamic_scene, "composite-stacked": env.dynamic_scene,
-             "composite-pallas": env.dynamic_scene, "composite-pallas-nocull": env.dynamic_scene,
-             "composite-pallas-b1024": env.dynamic_scene}
+    # the geoms a variant draws follow from its name's first word
+    scenes = {"full": env.render_scene, "static-layer": env.static_scene,
+              "composite": env.dynamic_scene}
+    scene = next((sc for prefix, sc in scenes.items() if variant.startswith(prefix)), None)
     agreement = {}
     if variant in _CHECKED:  # the kernel's image against the scan's, every pixel and channel
         want = _renderers(env)[_CHECKED[variant]]
@@ -143,7 +142,7 @@ def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int,
         "variant": variant,
         "pose": pose,
         "image": f"{env.rays.height}x{env.rays.width}",
-        "geoms": int(geoms[variant].geom_ids.shape[0]) if variant in geoms else None,
+        "geoms": int(scene.geom_ids.shape[0]) if scene is not None else None,
         "ms_per_batch": round(1e3 * run_s, 2),
         "images_per_s": round(n_worlds / run_s, 1),
         "compile_s": round(compile_s, 1),
