@@ -43,10 +43,12 @@ from bricklax import env as E  # noqa: E402
 #   fused        EnvConfig(fuse_static=True), the default: the scene compiled with fusestatic;
 #   unfused      EnvConfig(fuse_static=False)
 #   solverN      EnvConfig(solver_iterations=N): the constraint solver capped at N iterations
+#   implicit     EnvConfig(integrator="implicitfast") (else the MJCF's Euler)
+#   subN         N physics steps per control step, each 40 ms / N long (the MJCF: 8 x 5 ms)
 #   reach        the arm swings to each world's placement pose (benchmarks.poses) instead of
 #                holding the post-pick pose, over the pile and mostly out of the camera's view
 CONTACTS = ("physics", "analytic", "kinematic")
-OPTIONS = ("image", "policy", "policy-bf16", "fused", "unfused", "reach")
+OPTIONS = ("image", "policy", "policy-bf16", "fused", "unfused", "reach", "implicit")
 METHODS = ("scan", "stacked", "pallas")
 VARIANTS = (
     "physics", "physics+image", "analytic", "analytic+image", "analytic+image+policy",
@@ -54,7 +56,9 @@ VARIANTS = (
     "kinematic+image/scan", "kinematic+image/pallas", "kinematic+image+policy-bf16",
     "kinematic+unfused", "kinematic+image+unfused", "kinematic+image+solver2",
     "kinematic+image+reach", "kinematic+image+policy+reach", "kinematic+image+policy-bf16+reach",
+    "kinematic+image+implicit+sub4+reach", "kinematic+image+policy-bf16+implicit+sub4+reach",
 )
+CONTROL_DT = 0.04  # s, the MJCF's 5 ms x 8 substeps
 
 
 def parse_variant(name: str) -> dict:
@@ -67,12 +71,14 @@ def parse_variant(name: str) -> dict:
         problems.append(f"contacts {contacts!r} (one of {CONTACTS})")
     if method and method not in METHODS:
         problems.append(f"render method {method!r} (one of {METHODS})")
-    solver = 0
+    solver = substeps = 0
     for opt in options:
         if opt.startswith("solver") and opt[6:].isdigit() and int(opt[6:]) > 0:
             solver = int(opt[6:])
+        elif opt.startswith("sub") and opt[3:].isdigit() and int(opt[3:]) > 0:
+            substeps = int(opt[3:])
         elif opt not in OPTIONS:
-            problems.append(f"option {opt!r} (one of {OPTIONS} or solverN)")
+            problems.append(f"option {opt!r} (one of {OPTIONS}, solverN or subN)")
     if "fused" in options and "unfused" in options:
         problems.append("option pair 'fused' and 'unfused'")
     if problems:
@@ -81,6 +87,10 @@ def parse_variant(name: str) -> dict:
            "render_method": method or "auto", "solver_iterations": solver}
     if "fused" in options or "unfused" in options:
         env["fuse_static"] = "fused" in options
+    if "implicit" in options:
+        env["integrator"] = "implicitfast"
+    if substeps:
+        env["substeps"], env["physics_dt"] = substeps, CONTROL_DT / substeps
     return {
         "env": env,
         "policy": "bfloat16" if "policy-bf16" in options else "policy" in options,

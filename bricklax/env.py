@@ -49,6 +49,11 @@ from bricklax.rotations import quat_to_matrix, quat_to_rpy
 
 WALL_CONTACT_MODES = ("physics", "analytic", "kinematic")
 RENDER_METHODS = (*render.NEAREST_METHODS, "pallas", "auto")
+INTEGRATORS = {
+    "": None,
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
 STATE_SIZE = 17  # 6 joints, target position + rpy, 5 design parameters
 ACTION_SIZE = 6
 
@@ -63,6 +68,9 @@ class EnvConfig:
     substeps: int = 8  # physics steps per control step
     physics_dt: float = 0.0  # s per physics step; 0: the MJCF's 5 ms (control step = dt * substeps)
     solver_iterations: int = 0  # constraint-solver iterations (and line-search); 0: the MJCF's
+    # "": the MJCF's (Euler); "euler" or "implicitfast" (implicit in the actuator and joint
+    # damping: stable at the longer physics steps where Euler is not; benchmarks/RESULTS.md)
+    integrator: str = ""
     # compile the scene with MuJoCo's fusestatic (model.load_model): the same dynamics, a
     # shallower tree, a cheaper MJX step (benchmarks/RESULTS.md)
     fuse_static: bool = True
@@ -94,6 +102,7 @@ class EnvConfig:
             "substeps": self.substeps >= 1,
             "physics_dt": 0.0 <= self.physics_dt <= 0.02,
             "solver_iterations": self.solver_iterations >= 0,
+            "integrator": self.integrator in INTEGRATORS,
             "max_steps": self.max_steps >= 1,
             "settle_steps": self.settle_steps >= 0,
             "collision_depth": self.collision_depth > 0,
@@ -142,8 +151,10 @@ class BrickEnv(Env):
                 held_pairs=config.wall_contacts != "kinematic",
                 fuse_static=config.fuse_static,
             )
-        if config.physics_dt or config.solver_iterations:
+        if config.physics_dt or config.solver_iterations or config.integrator:
             mj_model = copy.deepcopy(mj_model)  # never edit a caller's model in place
+            if config.integrator:
+                mj_model.opt.integrator = INTEGRATORS[config.integrator]
             if config.physics_dt:
                 mj_model.opt.timestep = config.physics_dt
             if config.solver_iterations:

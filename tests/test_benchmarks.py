@@ -91,6 +91,7 @@ def test_sweep_keeps_going_past_a_failure_and_tables_it(capsys):
 
 def test_env_variants_parse_into_env_configs():
     from benchmarks.env_throughput import VARIANTS, parse_variant
+    from bricklax import designs
     from bricklax import env as E
 
     for name in VARIANTS:  # every listed variant is a valid EnvConfig
@@ -104,8 +105,12 @@ def test_env_variants_parse_into_env_configs():
     assert plain["env"] == {"wall_contacts": "physics", "render": False, "render_method": "auto",
                             "solver_iterations": 0}  # fuse_static: EnvConfig's default
     assert parse_variant("kinematic+fused")["env"]["fuse_static"]
+    longer = parse_variant("kinematic+implicit+sub4")["env"]
+    assert longer["integrator"] == "implicitfast" and longer["substeps"] == 4
+    assert E.BrickEnv(designs.training_pool().designs[:1],
+                      E.EnvConfig(**longer)).control_dt == pytest.approx(0.04)
     for bad in ("kinematc+image", "kinematic+imag", "kinematic/warp", "kinematic+solver0",
-                "kinematic+fused+unfused"):
+                "kinematic+fused+unfused", "kinematic+sub0"):
         with pytest.raises(ValueError, match="unknown"):
             parse_variant(bad)
 

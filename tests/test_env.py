@@ -1,5 +1,6 @@
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -140,13 +141,18 @@ def test_bad_input_is_an_error_before_compiling(setup):
         E.EnvConfig(physics_dt=0.5)
     with pytest.raises(ValueError, match="solver_iterations"):
         E.EnvConfig(solver_iterations=-1)
+    with pytest.raises(ValueError, match="integrator"):
+        E.EnvConfig(integrator="rk5")
 
 
 def test_physics_overrides_change_a_copy_of_the_model(setup):
     """physics_dt / solver_iterations set the env's own model; the caller's is left alone."""
     pool, env, _, _ = setup
-    fast = E.BrickEnv(pool, E.EnvConfig(substeps=4, physics_dt=0.01, solver_iterations=3))
+    fast = E.BrickEnv(pool, E.EnvConfig(substeps=4, physics_dt=0.01, solver_iterations=3,
+                                        integrator="implicitfast"))
     assert fast.control_dt == pytest.approx(env.control_dt)  # 4 x 10 ms = 8 x 5 ms
+    assert fast.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert env.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     assert fast.mj_model.opt.timestep == pytest.approx(0.01)
     assert fast.mj_model.opt.iterations == 3 and fast.mj_model.opt.ls_iterations == 3
     shared = E.BrickEnv(pool, E.EnvConfig(solver_iterations=2), mj_model=env.mj_model)
