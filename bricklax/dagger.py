@@ -59,6 +59,10 @@ class DaggerConfig:
     seed: int = 0
     checkpoint_every_s: float = 180.0
     wall_contacts: str = "physics"  # EnvConfig.wall_contacts ("analytic", "kinematic": cheaper)
+    # the training env's physics: `substeps` steps per 40 ms control step with `integrator`
+    # (EnvConfig's); evaluation keeps the env's default 8 x 5 ms Euler
+    integrator: str = ""
+    substeps: int = 8
     # DART-style noise on the teacher's executed steps (`demo_action`): std as a fraction of
     # networks.ACTION_STEP, only where the teacher moves at full speed; 0 = clean demonstrations
     demo_noise: float = 0.0
@@ -67,7 +71,7 @@ class DaggerConfig:
 
     def __post_init__(self):
         positive = ("n_worlds", "chunk_steps", "updates_per_chunk", "batch_size",
-                    "dataset_capacity", "max_steps", "designs_per_template")
+                    "dataset_capacity", "max_steps", "designs_per_template", "substeps")
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"dagger.{name} = {getattr(self, name)} must be at least 1")
@@ -85,6 +89,10 @@ class DaggerConfig:
             raise ValueError(f"dagger.demo_noise = {self.demo_noise} is outside [0, 2]")
         if self.learning_rate <= 0:
             raise ValueError(f"dagger.learning_rate = {self.learning_rate} must be positive")
+        if self.integrator not in E.INTEGRATORS:
+            raise ValueError(
+                f"dagger.integrator = {self.integrator!r}: choose one of {tuple(E.INTEGRATORS)}"
+            )
         if self.wall_contacts not in E.WALL_CONTACT_MODES:
             raise ValueError(
                 f"dagger.wall_contacts = {self.wall_contacts!r}: choose one of "
@@ -101,7 +109,8 @@ class DaggerConfig:
     def env_config(self) -> E.EnvConfig:
         return E.EnvConfig(
             image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps,
-            wall_contacts=self.wall_contacts,
+            wall_contacts=self.wall_contacts, integrator=self.integrator,
+            substeps=self.substeps, physics_dt=networks.CONTROL_DT / self.substeps,
         )
 
 

@@ -123,6 +123,8 @@ class SacConfig:
     absorbing_collisions: bool = True
     max_steps: int = E.EnvConfig.max_steps  # the env's time limit (DAgger uses the same)
     wall_contacts: str = "physics"  # EnvConfig.wall_contacts (the gpu preset: the cheapest)
+    integrator: str = ""  # the training env's physics, as DaggerConfig's
+    substeps: int = 8
     designs_per_template: int = 100
     seed: int = 0
     checkpoint_every_s: float = 180.0
@@ -136,6 +138,7 @@ class SacConfig:
             "replay_capacity",
             "max_steps",
             "designs_per_template",
+            "substeps",
         )
         for name in positive:
             if getattr(self, name) < 1:
@@ -160,6 +163,10 @@ class SacConfig:
             raise ValueError(f"sac.bc_weight = {self.bc_weight} must be >= 0")
         if self.replay_capacity < 2 * self.n_worlds:
             raise ValueError("sac.replay_capacity must hold at least two steps of all worlds")
+        if self.integrator not in E.INTEGRATORS:
+            raise ValueError(
+                f"sac.integrator = {self.integrator!r}: choose one of {tuple(E.INTEGRATORS)}"
+            )
         if self.wall_contacts not in E.WALL_CONTACT_MODES:
             raise ValueError(
                 f"sac.wall_contacts = {self.wall_contacts!r}: choose one of {E.WALL_CONTACT_MODES}"
@@ -172,7 +179,8 @@ class SacConfig:
     def env_config(self) -> E.EnvConfig:
         return E.EnvConfig(
             image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps,
-            wall_contacts=self.wall_contacts,
+            wall_contacts=self.wall_contacts, integrator=self.integrator,
+            substeps=self.substeps, physics_dt=networks.CONTROL_DT / self.substeps,
         )
 
 

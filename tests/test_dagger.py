@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax import checkpoint, dagger, designs
+from bricklax import checkpoint, dagger, designs, networks
 from bricklax import env as E
 
 # one tiny configuration for every run in this file, so the jitted iteration compiles once
@@ -110,6 +110,13 @@ def test_config_validation_and_presets():
         dagger.DaggerConfig(n_worlds=0)
     with pytest.raises(ValueError, match="beta_start"):
         dagger.DaggerConfig(beta_start=1.5)
+    with pytest.raises(ValueError, match="dagger.integrator"):
+        dagger.DaggerConfig(integrator="rk4")
+    with pytest.raises(ValueError, match="dagger.substeps"):
+        dagger.DaggerConfig(substeps=0)
+    env_cfg = dagger.DaggerConfig(integrator="implicitfast", substeps=4).env_config()
+    assert env_cfg.integrator == "implicitfast" and env_cfg.substeps == 4
+    assert env_cfg.substeps * env_cfg.physics_dt == pytest.approx(networks.CONTROL_DT)
     with pytest.raises(ValueError, match="unknown"):
         dagger.config_from_args("cpu", {"n_wrlds": 3})
     cfg = dagger.config_from_args("gpu", {"n_worlds": 512, "seed": None})

@@ -136,6 +136,10 @@ def test_config_validation_and_presets():
         sac.SacConfig(n_worlds=0)
     with pytest.raises(ValueError, match="tau"):
         sac.SacConfig(tau=0.0)
+    with pytest.raises(ValueError, match="sac.integrator"):
+        sac.SacConfig(integrator="rk4")
+    env_cfg = sac.SacConfig(integrator="implicitfast", substeps=4).env_config()
+    assert env_cfg.integrator == "implicitfast" and env_cfg.physics_dt == pytest.approx(0.01)
     with pytest.raises(ValueError, match="unknown SAC"):
         sac.config_from_args("cpu", {"episods": 3})
     cfg = sac.config_from_args("gpu", {"n_worlds": 512, "seed": None})
