@@ -9,9 +9,11 @@ step), runs it once to warm up, then times a second run. The worlds start at sta
 ages, so that about 1 / max_steps of them time out and are reset (a new static image layer
 drawn) in every step, as in training. Variants (see
 `parse_variant`): wall contacts as MJX pairs ("physics"), by the analytic box test
-("analytic") or with no contact pairs at all ("kinematic"), with or without the image, with
+("analytic"), with no contact pairs at all ("kinematic") or with the brick a rigid part of
+the gripper ("rigid": no constraints, no solver), with or without the image, with
 the policy CNN run on every observation ("+policy"), the physics levers "+unfused" (the
-scene without fusestatic) and "+solverN" (the solver capped at N iterations), and "+reach":
+scene without fusestatic), "+solverN" (the solver capped at N iterations), "+implicit" and
+"+subN" (implicitfast, N physics steps per 40 ms control step), and "+reach":
 the arm swung over the wall, in view, instead of held at the pile. With `--reference`, the PyBullet
 reference env (when installed) is timed in the same run on this machine's CPU, and the ratio
 printed.
@@ -47,7 +49,7 @@ from bricklax import env as E  # noqa: E402
 #   subN         N physics steps per control step, each 40 ms / N long (the MJCF: 8 x 5 ms)
 #   reach        the arm swings to each world's placement pose (benchmarks.poses) instead of
 #                holding the post-pick pose, over the pile and mostly out of the camera's view
-CONTACTS = ("physics", "analytic", "kinematic")
+CONTACTS = ("physics", "analytic", "kinematic", "rigid")
 OPTIONS = ("image", "policy", "policy-bf16", "fused", "unfused", "reach", "implicit")
 METHODS = ("scan", "stacked", "pallas")
 VARIANTS = (
@@ -57,6 +59,7 @@ VARIANTS = (
     "kinematic+unfused", "kinematic+image+unfused", "kinematic+image+solver2",
     "kinematic+image+reach", "kinematic+image+policy+reach", "kinematic+image+policy-bf16+reach",
     "kinematic+image+implicit+sub4+reach", "kinematic+image+policy-bf16+implicit+sub4+reach",
+    "rigid+image+policy-bf16+reach", "rigid+image+policy-bf16+implicit+sub4+reach",
 )
 CONTROL_DT = 0.04  # s, the MJCF's 5 ms x 8 substeps
 

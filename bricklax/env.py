@@ -47,7 +47,7 @@ from bricklax import cell, designs, model, render, render_kernel, reward
 from bricklax import contact as contact_lib
 from bricklax.rotations import quat_to_matrix, quat_to_rpy
 
-WALL_CONTACT_MODES = ("physics", "analytic", "kinematic")
+WALL_CONTACT_MODES = ("physics", "analytic", "kinematic", "rigid")
 RENDER_METHODS = (*render.NEAREST_METHODS, "pallas", "auto")
 INTEGRATORS = {
     "": None,
@@ -88,6 +88,10 @@ class EnvConfig:
     # "kinematic": "analytic" and the held brick has no contact pairs at all (no finger pads,
     # no floor): the grasp weld alone carries it, and touching the floor is the analytic depth
     # of its lowest corner below z = 0. The cheapest physics; the same no-settling rule
+    # "rigid": "kinematic" with the brick a rigid part of the gripper (model.rigid_grasp_spec:
+    # no weld, fingers fixed closed, the arm's joint limits off, so no constraint rows and no
+    # solver); the brick's pose and velocity are then its body's, one substep old like the
+    # image, instead of its free joint's
     wall_contacts: str = "physics"
     # how the ray caster visits the geoms: "scan" one at a time (render.nearest_hit),
     # "stacked" all of a kind at once, "pallas" every geom in one fused GPU kernel
@@ -148,8 +152,9 @@ class BrickEnv(Env):
         if mj_model is None:
             mj_model = model.load_model(
                 wall_pairs=config.wall_contacts == "physics",
-                held_pairs=config.wall_contacts != "kinematic",
+                held_pairs=config.wall_contacts not in ("kinematic", "rigid"),
                 fuse_static=config.fuse_static,
+                rigid_grasp=config.wall_contacts == "rigid",
             )
         if config.physics_dt or config.solver_iterations or config.integrator:
             mj_model = copy.deepcopy(mj_model)  # never edit a caller's model in place
@@ -186,8 +191,8 @@ class BrickEnv(Env):
         data0.mocap_pos[self.ids.wall_mocap] = _parked_positions()
         mujoco.mj_forward(self.mj_model, data0)
         self._data0 = mjx.put_data(self.mj_model, data0, impl="jax")
-        self._hold_grip = float(key.ctrl[self.ids.gripper_actuator])
-        lo, hi = self.mj_model.actuator_ctrlrange[self.ids.gripper_actuator]
+        rigid = self.ids.rigid_grasp
+        self._hold_grip = 0.0 if rigid else float(key.ctrl[self.ids.gripper_actuator])
         # the gripper's open end is the ctrl limit farther from the holding command
         self._open_grip = float(cell.GRIPPER_CTRL_OPEN)
         self._parked = jnp.asarray(_parked_positions(), jnp.float32)
@@ -274,9 +279,12 @@ class BrickEnv(Env):
         q_cmd = q + jnp.clip(q_goal - q, -self.max_joint_step, self.max_joint_step)
         q_cmd = jnp.where(settling, info["q_cmd"], q_cmd)  # the arm holds still while settling
         grip = jnp.where(settling, self._open_grip, self._hold_grip)
-        ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
-        eq_active = data.eq_active.at[ids.grasp_eq].set(~settling)
-        data = data.replace(ctrl=ctrl, eq_active=eq_active)
+        if ids.rigid_grasp:  # no gripper to command and no weld to release (no settling)
+            data = data.replace(ctrl=data.ctrl.at[ids.arm_actuators].set(q_cmd))
+        else:
+            ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
+            eq_active = data.eq_active.at[ids.grasp_eq].set(~settling)
+            data = data.replace(ctrl=ctrl, eq_active=eq_active)
         data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
 
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
@@ -414,17 +422,32 @@ class BrickEnv(Env):
 
     def held_brick_pose(self, data):
         """Position and quaternion of the held brick from its free joint: after `mjx.step`
-        `xpos` is one substep old (kinematics run before the integration), `qpos` is not."""
+        `xpos` is one substep old (kinematics run before the integration), `qpos` is not. A
+        rigid grasp has no free joint: its body's pose, one substep old like the image."""
+        if self.ids.rigid_grasp:
+            body = self.ids.brick_held_body
+            return data.xpos[body], data.xquat[body]
         adr = self.ids.brick_held_qpos
         return data.qpos[adr : adr + 3], data.qpos[adr + 3 : adr + 7]
+
+    def held_brick_velocity(self, data):
+        """The held brick's linear (m/s, of its centre) and angular (rad/s) velocity, world
+        frame: its free joint's, or for a rigid grasp its body's from MuJoCo's `cvel` (spatial
+        velocity about the tree root's subtree centre of mass, carried to the brick's centre)."""
+        if self.ids.rigid_grasp:
+            body = self.ids.brick_held_body
+            ang, lin = data.cvel[body, :3], data.cvel[body, 3:]
+            root = int(self.mj_model.body_rootid[body])
+            return lin + jnp.cross(ang, data.xpos[body] - data.subtree_com[root]), ang
+        dof = self.ids.brick_held_dof
+        return data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6]
 
     def _placement_error(self, data, info):
         pos, quat = self.held_brick_pose(data)
         return reward.placement_error(pos, quat, info["target_pos"], info["target_quat"])
 
     def _at_rest(self, data):
-        dof = self.ids.brick_held_dof
-        lin, ang = data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6]
+        lin, ang = self.held_brick_velocity(data)
         return (jnp.linalg.norm(lin) < self.config.rest_speed) & (
             jnp.linalg.norm(ang) < self.config.rest_rate
         )
@@ -440,7 +463,7 @@ class BrickEnv(Env):
         hit = jnp.any(involves_brick & obstacle & deep)
         if self.config.wall_contacts != "physics":
             hit = hit | (jnp.max(self.wall_penetration(data)) > self.config.collision_depth)
-        if self.config.wall_contacts == "kinematic":
+        if self.config.wall_contacts in ("kinematic", "rigid"):
             hit = hit | (self.floor_penetration(data) > self.config.collision_depth)
         return hit
 

@@ -41,7 +41,8 @@ def cell_urdf_path() -> Path:
 
 
 def load_model(path: str | Path | None = None, wall_pairs: bool = True,
-               held_pairs: bool = True, fuse_static: bool = False) -> mujoco.MjModel:
+               held_pairs: bool = True, fuse_static: bool = False,
+               rigid_grasp: bool = False) -> mujoco.MjModel:
     """Compile an MJCF file (default: the scene) into an MjModel.
 
     `wall_pairs=False` drops the contact pairs between the held brick and the wall bricks (the
@@ -53,12 +54,19 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
     the same (tests/test_model.py: 1e-12 apart after 2 s of simulation), and MJX's tree passes,
     which loop over the tree's levels, have three fewer (benchmarks/physics_throughput.py:
     2.3x faster per physics step on the H100). The env compiles the scene so by default
-    (`EnvConfig.fuse_static`); this function's default stays the plain compile."""
+    (`EnvConfig.fuse_static`); this function's default stays the plain compile.
+
+    `rigid_grasp=True` (needs `held_pairs=False`) makes the held brick a part of the gripper
+    (`rigid_grasp_spec`): no free joint, no weld, the fingers fixed where the post-pick
+    keyframe closes them and the arm's joint limits off, so the model has no constraint
+    rows at all and MJX skips its solver."""
     path = Path(path) if path is not None else scene_path()
     if not path.is_file():
         raise FileNotFoundError(
             f"no MuJoCo model at {path}; regenerate it with `python models/build_mjcf.py`"
         )
+    if rigid_grasp and held_pairs:
+        raise ValueError("rigid_grasp=True needs held_pairs=False: a rigid brick has no contacts")
     if wall_pairs and held_pairs and not fuse_static:
         mj_model = mujoco.MjModel.from_xml_path(str(path))
     else:
@@ -70,9 +78,54 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
         for pair in list(spec.pairs):
             if pair.geomname1 in drop or pair.geomname2 in drop:
                 spec.delete(pair)
+        if rigid_grasp:
+            rigid_grasp_spec(spec)
         mj_model = spec.compile()
     _SOURCES[mj_model] = path
     return mj_model
+
+
+def rigid_grasp_spec(spec: mujoco.MjSpec) -> None:
+    """Edit `spec` (the scene, its held-brick pairs dropped) so that the held brick is rigidly
+    part of the gripper, as the grasp weld holds it (at the tcp, 0.16 m along gripper_base's
+    z): the brick's free joint and the weld go, the two finger joints, their coupling and the
+    gripper actuator go (each finger body moved to where its joint stands in the post-pick
+    keyframe), and the arm's joint limits are switched off (the env clamps every command to
+    the joint ranges; MJX allocates a constraint row per limited joint whether it is active or
+    not). The keyframes keep the arm's qpos, qvel and ctrl. What is left has 6 dofs and no
+    constraint rows: the cheapest physics that still integrates the arm's servo dynamics."""
+    full = spec.copy().compile()
+    arm = [full.joint(n) for n in cell.JOINT_NAMES]
+    arm_qpos = np.array([j.qposadr[0] for j in arm])
+    arm_dofs = np.array([j.dofadr[0] for j in arm])
+    keep_ctrl = np.array([i for i in range(full.nu) if full.actuator(i).name != "gripper"])
+    post_pick = full.key(POST_PICK_KEY)
+    keys = [(k.name, full.key(k.name)) for k in spec.keys]
+    for key in list(spec.keys):  # re-added at the end, sized for the edited model
+        spec.delete(key)
+    for name in FINGER_JOINTS:
+        joint = spec.joint(name)
+        body = joint.parent
+        q = post_pick.qpos[full.joint(name).qposadr[0]]
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, np.asarray(body.quat, float))
+        body.pos = np.asarray(body.pos, float) + rot.reshape(3, 3) @ (np.asarray(joint.axis) * q)
+        spec.delete(joint)
+    spec.delete(spec.equality("finger_coupling"))
+    spec.delete(spec.equality(GRASP_EQUALITY))
+    spec.delete(spec.actuator("gripper"))
+    held = spec.geom(HELD_BRICK_GEOM)
+    size, mass, material = np.array(held.size), held.mass, held.material
+    spec.delete(spec.body(HELD_BRICK_GEOM))
+    brick = spec.body("gripper_base").add_body(name=HELD_BRICK_GEOM, pos=[0.0, 0.0, 0.16])
+    brick.add_geom(name=HELD_BRICK_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=size, mass=mass,
+                   material=material, contype=0, conaffinity=0)
+    for name in cell.JOINT_NAMES:
+        spec.joint(name).limited = mujoco.mjtLimited.mjLIMITED_FALSE
+    for name, source in keys:
+        spec.add_key(name=name, time=float(source.time[0]), qpos=source.qpos[arm_qpos],
+                     qvel=source.qvel[arm_dofs], ctrl=source.ctrl[keep_ctrl],
+                     mpos=source.mpos.ravel(), mquat=source.mquat.ravel())
 
 
 def load_mjx_model(mj_model: mujoco.MjModel) -> mjx.Model:
@@ -102,17 +155,20 @@ class SceneIds:
     camera: int  # d456, looking straight down
     brick_held_body: int
     brick_held_geom: int
-    brick_held_qpos: int  # first of the free joint's 7 qpos (xyz, quat wxyz)
-    brick_held_dof: int  # first of its 6 dofs
+    brick_held_qpos: int  # first of the free joint's 7 qpos (xyz, quat wxyz); -1 if rigid
+    brick_held_dof: int  # first of its 6 dofs; -1 if rigid
     wall_bodies: np.ndarray  # (N_WALL_BRICKS,) body ids of wall_brick_00..
     wall_mocap: np.ndarray  # (N_WALL_BRICKS,) rows of mocap_pos / mocap_quat
     wall_geoms: np.ndarray  # (N_WALL_BRICKS,)
     floor_geom: int
     pad_geoms: np.ndarray  # (2,) the fingertips that touch the brick
     obstacle_geoms: np.ndarray  # what the held brick must not hit: floor, then wall bricks
-    grasp_eq: int  # weld holding brick_held at the tcp
+    grasp_eq: int  # weld holding brick_held at the tcp; -1 if rigid
     home_key: int
     post_pick_key: int
+    # load_model(rigid_grasp=True): the brick is part of the gripper, which has no finger
+    # joints (finger_joints / finger_qpos empty) and no actuator (gripper_actuator -1)
+    rigid_grasp: bool = False
 
 
 def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
@@ -128,7 +184,17 @@ def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
 
     obj = mujoco.mjtObj
     arm_joints = [find(obj.mjOBJ_JOINT, n) for n in cell.JOINT_NAMES]
-    finger_joints = [find(obj.mjOBJ_JOINT, n) for n in FINGER_JOINTS]
+    rigid = mujoco.mj_name2id(mj_model, obj.mjOBJ_JOINT, "brick_held") < 0 and (
+        mujoco.mj_name2id(mj_model, obj.mjOBJ_EQUALITY, GRASP_EQUALITY) < 0
+    )
+    if rigid:  # rigid_grasp_spec's model: what it removed is absent by design
+        def find(kind, name, find=find):  # noqa: E306
+            removed = (kind == obj.mjOBJ_JOINT and name in (*FINGER_JOINTS, "brick_held")) or (
+                (kind, name) in ((obj.mjOBJ_ACTUATOR, "gripper"),
+                                 (obj.mjOBJ_EQUALITY, GRASP_EQUALITY))
+            )
+            return -1 if removed else find(kind, name)
+    finger_joints = [j for j in (find(obj.mjOBJ_JOINT, n) for n in FINGER_JOINTS) if j >= 0]
     wall_bodies = [find(obj.mjOBJ_BODY, n) for n in WALL_BRICK_NAMES]
     wall_geoms = [find(obj.mjOBJ_GEOM, n) for n in WALL_BRICK_NAMES]
     for name, body in zip(WALL_BRICK_NAMES, wall_bodies, strict=True):
@@ -149,8 +215,8 @@ def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
         camera=find(obj.mjOBJ_CAMERA, CAMERA),
         brick_held_body=find(obj.mjOBJ_BODY, "brick_held"),
         brick_held_geom=find(obj.mjOBJ_GEOM, "brick_held"),
-        brick_held_qpos=int(mj_model.jnt_qposadr[brick_joint]),
-        brick_held_dof=int(mj_model.jnt_dofadr[brick_joint]),
+        brick_held_qpos=int(mj_model.jnt_qposadr[brick_joint]) if not rigid else -1,
+        brick_held_dof=int(mj_model.jnt_dofadr[brick_joint]) if not rigid else -1,
         wall_bodies=_frozen(wall_bodies),
         wall_mocap=_frozen(mj_model.body_mocapid[wall_bodies]),
         wall_geoms=_frozen(wall_geoms),
@@ -160,4 +226,5 @@ def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
         grasp_eq=find(obj.mjOBJ_EQUALITY, GRASP_EQUALITY),
         home_key=find(obj.mjOBJ_KEY, HOME_KEY),
         post_pick_key=find(obj.mjOBJ_KEY, POST_PICK_KEY),
+        rigid_grasp=rigid,
     )

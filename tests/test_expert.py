@@ -238,18 +238,22 @@ def test_pre_place_yaw_is_a_function_of_the_target_only():
 
 def test_implicitfast_at_10_ms_keeps_the_expert_placing_where_euler_does_not(pool):
     """The opt-in faster physics (4 x 10 ms per 40 ms control step) is only sound with
-    implicitfast: the expert places every brick with it, and none with Euler at 10 ms (the
-    stiff servos oscillate and the brick is never at rest; benchmarks/RESULTS.md, session 10)."""
+    implicitfast: the expert places every brick with it (the rigid grasp too), and none with
+    Euler at 10 ms (the stiff servos oscillate and the brick is never at rest;
+    benchmarks/RESULTS.md, session 10)."""
     from bricklax.expert.__main__ import episode_cases, measure
 
     params, bricks = episode_cases(pool, 4, seed=1)
     success = {}
-    for integrator in ("implicitfast", "euler"):
+    for contacts, integrator in (("kinematic", "implicitfast"), ("kinematic", "euler"),
+                                 ("rigid", "implicitfast")):
         config = envlib.EnvConfig(image_height=16, image_width=16, render=False, max_steps=64,
-                                  wall_contacts="kinematic", integrator=integrator,
+                                  wall_contacts=contacts, integrator=integrator,
                                   substeps=4, physics_dt=0.01)
         episodes, _ = measure(envlib.BrickEnv(pool, config), params, bricks)
-        success[integrator] = [e["success"] for e in episodes]
+        success[contacts, integrator] = [e["success"] for e in episodes]
         if integrator == "implicitfast":
             assert all(e["strict_success"] == 1.0 for e in episodes), episodes
-    assert success == {"implicitfast": [1.0] * 4, "euler": [0.0] * 4}, success
+    assert success == {("kinematic", "implicitfast"): [1.0] * 4,
+                       ("kinematic", "euler"): [0.0] * 4,
+                       ("rigid", "implicitfast"): [1.0] * 4}, success

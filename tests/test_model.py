@@ -280,6 +280,60 @@ def test_fused_static_bodies_keep_the_dynamics():
     assert np.abs(datas[0].qpos[:6] - datas[0].ctrl[:6]).max() < 0.05  # it did move
 
 
+def test_rigid_grasp_holds_the_brick_where_the_weld_does():
+    """`rigid_grasp`: 6 dofs, no constraint rows (MJX then skips its solver), the arm's mass
+    and keyframes kept, and at any arm pose the brick sits at the welded model's tcp (where the
+    weld holds it), the fingers where the post-pick keyframe closes them."""
+    rigid = model.load_model(wall_pairs=False, held_pairs=False, fuse_static=True,
+                             rigid_grasp=True)
+    welded = model.load_model(wall_pairs=False, held_pairs=False, fuse_static=True)
+    ids, wids = model.scene_ids(rigid), model.scene_ids(welded)
+    assert ids.rigid_grasp and not wids.rigid_grasp
+    assert rigid.nv == 6 and rigid.nu == 6 and rigid.neq == 0 and ids.gripper_actuator == -1
+    assert len(ids.finger_joints) == 0 and ids.brick_held_qpos == ids.grasp_eq == -1
+    assert mjx.make_data(rigid)._impl.efc_J.shape[0] == 0
+    assert rigid.body_subtreemass[0] == pytest.approx(welded.body_subtreemass[0])
+    rng = np.random.default_rng(0)
+    for k in range(4):
+        d, w = mujoco.MjData(rigid), mujoco.MjData(welded)
+        mujoco.mj_resetDataKeyframe(rigid, d, ids.post_pick_key)
+        mujoco.mj_resetDataKeyframe(welded, w, wids.post_pick_key)
+        if k:
+            d.qpos[ids.arm_qpos] = w.qpos[wids.arm_qpos] = rng.uniform(-0.6, 0.6, 6)
+        mujoco.mj_forward(rigid, d)
+        mujoco.mj_forward(welded, w)
+        np.testing.assert_allclose(d.xpos[ids.brick_held_body], w.site_xpos[wids.tcp_site],
+                                   atol=1e-9)
+        tcp_rot = w.site_xmat[wids.tcp_site].reshape(3, 3)
+        np.testing.assert_allclose(d.xmat[ids.brick_held_body].reshape(3, 3), tcp_rot, atol=1e-9)
+        for pad in model.FINGER_PADS:
+            np.testing.assert_allclose(d.geom_xpos[rigid.geom(pad).id],
+                                       w.geom_xpos[welded.geom(pad).id], atol=1e-9)
+
+
+def test_rigid_brick_velocity_is_its_bodys():
+    """env.held_brick_velocity for a rigid grasp (from cvel) equals MuJoCo's own velocity of
+    the brick's body frame."""
+    from bricklax import designs
+    from bricklax import env as E
+
+    env = E.BrickEnv(designs.training_pool(1).designs,
+                     E.EnvConfig(wall_contacts="rigid", render=False))
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, env.ids.post_pick_key)
+    d.qvel[:] = np.random.default_rng(1).normal(size=m.nv)
+    mujoco.mj_forward(m, d)
+    lin, ang = env.held_brick_velocity(mjx.put_data(m, d, impl="jax"))
+    expected = np.zeros(6)
+    mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, env.ids.brick_held_body,
+                             expected, 0)
+    np.testing.assert_allclose(np.asarray(ang), expected[:3], atol=1e-5)
+    np.testing.assert_allclose(np.asarray(lin), expected[3:], atol=1e-5)
+    with pytest.raises(ValueError, match="held_pairs=False"):
+        model.load_model(rigid_grasp=True)
+
+
 # --- the API's errors -------------------------------------------------------------------
 
 
