@@ -51,7 +51,7 @@ def make_evaluator(cfg, pool, n_worlds: int, seed: int):
     env = E.BrickEnv(pool, dataclasses.replace(cfg.env_config(), auto_reset=False))
     module = networks.PolicyNetwork()
     names = ("success", "strict_success", "collision", "timeout")
-    dof = env.ids.brick_held_dof
+    brick_speed = jax.vmap(lambda d: jnp.linalg.norm(env.held_brick_velocity(d)[0]))
 
     @jax.jit
     def run(params):
@@ -64,7 +64,7 @@ def make_evaluator(cfg, pool, n_worlds: int, seed: int):
             ret = ret + jnp.where(live, state.reward, 0.0)
             first = (state.done > 0) & live
             acc = {k: acc[k] + jnp.sum(jnp.where(first, state.metrics[k], 0.0)) for k in acc}
-            speed = jnp.linalg.norm(state.pipeline_state.qvel[:, dof:dof + 3], axis=-1)
+            speed = brick_speed(state.pipeline_state)
             now = {"pos": state.metrics["position_error"],
                    "ang": state.metrics["angle_error_deg"], "speed": speed,
                    "steps": state.metrics["episode_steps"],

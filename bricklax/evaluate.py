@@ -504,6 +504,8 @@ def _mjx_setup(cfg: EvalConfig, policy: Policy, design_list):
 # --- PyBullet backend ------------------------------------------------------------------------
 def _mirror_qpos(base_qpos: np.ndarray, ids, q, brick_pos, brick_quat) -> np.ndarray:
     """The scene's qpos with the arm joints and the held brick's pose set (fingers as held)."""
+    if ids.rigid_grasp:
+        raise ValueError("mirroring the PyBullet state needs a free-jointed brick, not 'rigid'")
     qpos = base_qpos.copy()
     qpos[ids.arm_qpos] = q
     adr = ids.brick_held_qpos

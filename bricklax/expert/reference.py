@@ -172,6 +172,9 @@ def agreement_states(env: BrickEnv, base, pool, n: int, seed: int = 0):
     from bricklax.expert.core import TcpIK, target_yaw, tool_down_quat
     from bricklax.rotations import matrix_to_quat
 
+    if env.ids.rigid_grasp:
+        raise ValueError("agreement_states sets the held brick's free joint: use an env whose "
+                         "wall_contacts is not 'rigid'")
     rng = np.random.default_rng(seed)
     ik = TcpIK(env)
     targets = [designs.brick_targets(pool[k % len(pool)]) for k in range(n)]
