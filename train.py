@@ -7,6 +7,8 @@ python train.py --phase sac                          # fine-tune runs/default's 
 python train.py --phase sac --from runs/d --run-dir runs/s   # DAgger policy from another run
 python train.py --phase sac --baseline               # SAC from scratch into runs/baseline
 python train.py --phase dagger --preset gpu --devices 4     # data-parallel over 4 GPUs
+python train.py --phase dagger --preset gpu --wall-contacts rigid --integrator implicitfast \
+    --substeps 4                                     # the cheapest physics (RESULTS.md)
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import os
 import sys
 from pathlib import Path
 
+PHYSICS_FLAGS = ("wall_contacts", "integrator", "substeps")  # DaggerConfig / SacConfig fields
 PHASES = {
     "dagger": "behaviour cloning on expert demonstrations, then DAgger",
     "sac": "SAC fine-tuning from the DAgger checkpoint, or from scratch with --baseline",
@@ -42,6 +45,14 @@ def parse_args(argv=None):
     p.add_argument("--dagger-episodes", type=int, help="phase 2 episodes (student drives)")
     p.add_argument("--image-size", type=int, help="square image side in pixels")
     p.add_argument("--seed", type=int)
+    physics = p.add_argument_group(
+        "training physics (either phase; not inherited by --phase sac; eval.py keeps the env's "
+        "full physics)")
+    physics.add_argument("--wall-contacts", help="physics, analytic, kinematic or rigid "
+                         "(EnvConfig.wall_contacts; default: the preset's)")
+    physics.add_argument("--integrator", help="euler or implicitfast (default: the MJCF's Euler)")
+    physics.add_argument("--substeps", type=int,
+                         help="physics steps per 40 ms control step (default 8: 5 ms each)")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.add_argument(
         "--devices",
@@ -82,7 +93,8 @@ def run_dagger(args) -> int:
 
     overrides = {
         k: getattr(args, k)
-        for k in ("n_worlds", "bc_episodes", "dagger_episodes", "image_size", "seed")
+        for k in ("n_worlds", "bc_episodes", "dagger_episodes", "image_size", "seed",
+                  *PHYSICS_FLAGS)
     }
     cfg = dagger.config_from_args(args.preset, overrides)
     print(
@@ -110,7 +122,10 @@ def run_sac(args) -> int:
 
     from bricklax import checkpoint, dagger, sac
 
-    overrides = {k: getattr(args, k) for k in ("n_worlds", "episodes", "image_size", "seed")}
+    overrides = {
+        k: getattr(args, k)
+        for k in ("n_worlds", "episodes", "image_size", "seed", *PHYSICS_FLAGS)
+    }
     policy = None
     if not args.baseline:
         source = args.from_dir or args.run_dir

@@ -43,3 +43,21 @@ def test_train_deterministic_flag_sets_the_xla_flag_once(monkeypatch):
     import os
 
     assert os.environ["XLA_FLAGS"].split() == ["--xla_foo=1", train.DETERMINISTIC_FLAG]
+
+
+def test_train_physics_flags_reach_both_configs(capsys):
+    """--wall-contacts / --integrator / --substeps set the training env's physics; a bad value
+    is the config's one-line error and exit code 2, before anything is compiled."""
+    import train
+    from bricklax import dagger, sac
+
+    args = train.parse_args(["--phase", "dagger", "--wall-contacts", "rigid", "--integrator",
+                             "implicitfast", "--substeps", "4"])
+    overrides = {k: getattr(args, k) for k in train.PHYSICS_FLAGS}
+    for module in (dagger, sac):
+        env = module.config_from_args("gpu", overrides).env_config()
+        assert (env.wall_contacts, env.integrator, env.substeps) == ("rigid", "implicitfast", 4)
+        assert env.physics_dt == pytest.approx(0.01)
+    assert train.main(["--phase", "dagger", "--integrator", "rk4"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dagger.integrator = 'rk4'" in err[0], err
