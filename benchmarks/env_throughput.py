@@ -61,7 +61,6 @@ VARIANTS = (
     "kinematic+image+implicit+sub4+reach", "kinematic+image+policy-bf16+implicit+sub4+reach",
     "rigid+image+policy-bf16+reach", "rigid+image+policy-bf16+implicit+sub4+reach",
 )
-CONTROL_DT = 0.04  # s, the MJCF's 5 ms x 8 substeps
 
 
 def parse_variant(name: str) -> dict:
@@ -93,7 +92,7 @@ def parse_variant(name: str) -> dict:
     if "implicit" in options:
         env["integrator"] = "implicitfast"
     if substeps:
-        env["substeps"], env["physics_dt"] = substeps, CONTROL_DT / substeps
+        env["substeps"], env["physics_dt"] = substeps, networks.CONTROL_DT / substeps
     return {
         "env": env,
         "policy": "bfloat16" if "policy-bf16" in options else "policy" in options,

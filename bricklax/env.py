@@ -191,9 +191,10 @@ class BrickEnv(Env):
         data0.mocap_pos[self.ids.wall_mocap] = _parked_positions()
         mujoco.mj_forward(self.mj_model, data0)
         self._data0 = mjx.put_data(self.mj_model, data0, impl="jax")
-        rigid = self.ids.rigid_grasp
-        self._hold_grip = 0.0 if rigid else float(key.ctrl[self.ids.gripper_actuator])
-        # the gripper's open end is the ctrl limit farther from the holding command
+        # gripper commands: as the post-pick keyframe holds the brick, and open (settling);
+        # a rigid grasp has no gripper actuator and never uses them
+        self._hold_grip = (0.0 if self.ids.rigid_grasp
+                           else float(key.ctrl[self.ids.gripper_actuator]))
         self._open_grip = float(cell.GRIPPER_CTRL_OPEN)
         self._parked = jnp.asarray(_parked_positions(), jnp.float32)
         self._wall_geom_rot = np.stack(
@@ -278,10 +279,10 @@ class BrickEnv(Env):
         q_goal = denormalize_joints(action.astype(jnp.float32))
         q_cmd = q + jnp.clip(q_goal - q, -self.max_joint_step, self.max_joint_step)
         q_cmd = jnp.where(settling, info["q_cmd"], q_cmd)  # the arm holds still while settling
-        grip = jnp.where(settling, self._open_grip, self._hold_grip)
         if ids.rigid_grasp:  # no gripper to command and no weld to release (no settling)
             data = data.replace(ctrl=data.ctrl.at[ids.arm_actuators].set(q_cmd))
         else:
+            grip = jnp.where(settling, self._open_grip, self._hold_grip)
             ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
             eq_active = data.eq_active.at[ids.grasp_eq].set(~settling)
             data = data.replace(ctrl=ctrl, eq_active=eq_active)

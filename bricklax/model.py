@@ -187,27 +187,26 @@ def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
     rigid = mujoco.mj_name2id(mj_model, obj.mjOBJ_JOINT, "brick_held") < 0 and (
         mujoco.mj_name2id(mj_model, obj.mjOBJ_EQUALITY, GRASP_EQUALITY) < 0
     )
-    if rigid:  # rigid_grasp_spec's model: what it removed is absent by design
-        def find(kind, name, find=find):  # noqa: E306
-            removed = (kind == obj.mjOBJ_JOINT and name in (*FINGER_JOINTS, "brick_held")) or (
-                (kind, name) in ((obj.mjOBJ_ACTUATOR, "gripper"),
-                                 (obj.mjOBJ_EQUALITY, GRASP_EQUALITY))
-            )
-            return -1 if removed else find(kind, name)
-    finger_joints = [j for j in (find(obj.mjOBJ_JOINT, n) for n in FINGER_JOINTS) if j >= 0]
+
+    def find_grasp(kind: mujoco.mjtObj, name: str) -> int:
+        """What rigid_grasp_spec removes (the brick's joint, the gripper actuator, the weld):
+        -1 in a rigid model, required in any other."""
+        return -1 if rigid else find(kind, name)
+
+    finger_joints = [] if rigid else [find(obj.mjOBJ_JOINT, n) for n in FINGER_JOINTS]
     wall_bodies = [find(obj.mjOBJ_BODY, n) for n in WALL_BRICK_NAMES]
     wall_geoms = [find(obj.mjOBJ_GEOM, n) for n in WALL_BRICK_NAMES]
     for name, body in zip(WALL_BRICK_NAMES, wall_bodies, strict=True):
         if mj_model.body_mocapid[body] < 0:
             raise KeyError(f"scene {source}: body {name!r} is not a mocap body")
-    brick_joint = find(obj.mjOBJ_JOINT, "brick_held")
+    brick_joint = find_grasp(obj.mjOBJ_JOINT, "brick_held")
     floor = find(obj.mjOBJ_GEOM, "floor")
     return SceneIds(
         arm_joints=_frozen(arm_joints),
         arm_qpos=_frozen(mj_model.jnt_qposadr[arm_joints]),
         arm_dofs=_frozen(mj_model.jnt_dofadr[arm_joints]),
         arm_actuators=_frozen([find(obj.mjOBJ_ACTUATOR, n) for n in cell.JOINT_NAMES]),
-        gripper_actuator=find(obj.mjOBJ_ACTUATOR, "gripper"),
+        gripper_actuator=find_grasp(obj.mjOBJ_ACTUATOR, "gripper"),
         finger_joints=_frozen(finger_joints),
         finger_qpos=_frozen(mj_model.jnt_qposadr[finger_joints]),
         tcp_site=find(obj.mjOBJ_SITE, "tcp"),
@@ -215,15 +214,15 @@ def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
         camera=find(obj.mjOBJ_CAMERA, CAMERA),
         brick_held_body=find(obj.mjOBJ_BODY, "brick_held"),
         brick_held_geom=find(obj.mjOBJ_GEOM, "brick_held"),
-        brick_held_qpos=int(mj_model.jnt_qposadr[brick_joint]) if not rigid else -1,
-        brick_held_dof=int(mj_model.jnt_dofadr[brick_joint]) if not rigid else -1,
+        brick_held_qpos=int(mj_model.jnt_qposadr[brick_joint]) if brick_joint >= 0 else -1,
+        brick_held_dof=int(mj_model.jnt_dofadr[brick_joint]) if brick_joint >= 0 else -1,
         wall_bodies=_frozen(wall_bodies),
         wall_mocap=_frozen(mj_model.body_mocapid[wall_bodies]),
         wall_geoms=_frozen(wall_geoms),
         floor_geom=floor,
         pad_geoms=_frozen([find(obj.mjOBJ_GEOM, n) for n in FINGER_PADS]),
         obstacle_geoms=_frozen([floor, *wall_geoms]),
-        grasp_eq=find(obj.mjOBJ_EQUALITY, GRASP_EQUALITY),
+        grasp_eq=find_grasp(obj.mjOBJ_EQUALITY, GRASP_EQUALITY),
         home_key=find(obj.mjOBJ_KEY, HOME_KEY),
         post_pick_key=find(obj.mjOBJ_KEY, POST_PICK_KEY),
         rigid_grasp=rigid,
