@@ -45,7 +45,7 @@ from mujoco import mjx
 
 from bricklax import cell, designs, model, render, render_kernel, reward
 from bricklax import contact as contact_lib
-from bricklax.rotations import quat_to_matrix, quat_to_rpy
+from bricklax.rotations import quat_mul, quat_normalize, quat_to_matrix, quat_to_rpy
 
 WALL_CONTACT_MODES = ("physics", "analytic", "kinematic", "rigid")
 RENDER_METHODS = (*render.NEAREST_METHODS, "pallas", "auto")
@@ -424,24 +424,34 @@ class BrickEnv(Env):
     def held_brick_pose(self, data):
         """Position and quaternion of the held brick from its free joint: after `mjx.step`
         `xpos` is one substep old (kinematics run before the integration), `qpos` is not. A
-        rigid grasp has no free joint: its body's pose, one substep old like the image."""
+        rigid grasp has no free joint: its body's pose carried forward over that last substep
+        by the joints' new velocities (the integration's own first-order step, cheaper than a
+        second kinematics pass; the stale pose lags by up to 4 cm at 10 ms)."""
         if self.ids.rigid_grasp:
             body = self.ids.brick_held_body
-            return data.xpos[body], data.xquat[body]
+            # every dof of a rigid model moves the brick: cdof maps the new qvel to its twist
+            lin, ang = self._rigid_brick_velocity(data, data.qvel @ data.cdof)
+            dt = self.mj_model.opt.timestep
+            turn = quat_normalize(jnp.concatenate([jnp.ones(1, ang.dtype), 0.5 * dt * ang]))
+            return data.xpos[body] + dt * lin, quat_normalize(quat_mul(turn, data.xquat[body]))
         adr = self.ids.brick_held_qpos
         return data.qpos[adr : adr + 3], data.qpos[adr + 3 : adr + 7]
 
     def held_brick_velocity(self, data):
         """The held brick's linear (m/s, of its centre) and angular (rad/s) velocity, world
-        frame: its free joint's, or for a rigid grasp its body's from MuJoCo's `cvel` (spatial
-        velocity about the tree root's subtree centre of mass, carried to the brick's centre)."""
+        frame: its free joint's, or for a rigid grasp its body's from MuJoCo's `cvel`."""
         if self.ids.rigid_grasp:
-            body = self.ids.brick_held_body
-            ang, lin = data.cvel[body, :3], data.cvel[body, 3:]
-            root = int(self.mj_model.body_rootid[body])
-            return lin + jnp.cross(ang, data.xpos[body] - data.subtree_com[root]), ang
+            return self._rigid_brick_velocity(data, data.cvel[self.ids.brick_held_body])
         dof = self.ids.brick_held_dof
         return data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6]
+
+    def _rigid_brick_velocity(self, data, twist):
+        """(lin, ang) at the brick's centre from a spatial velocity (ang, lin) about the tree
+        root's subtree centre of mass, MuJoCo's com-based frame (cvel, cdof)."""
+        body = self.ids.brick_held_body
+        ang, lin = twist[:3], twist[3:]
+        root = int(self.mj_model.body_rootid[body])
+        return lin + jnp.cross(ang, data.xpos[body] - data.subtree_com[root]), ang
 
     def _placement_error(self, data, info):
         pos, quat = self.held_brick_pose(data)

@@ -334,6 +334,42 @@ def test_rigid_brick_velocity_is_its_bodys():
         model.load_model(rigid_grasp=True)
 
 
+def test_rigid_brick_pose_keeps_up_with_the_arm():
+    """After a step `xpos` is one substep old; env.held_brick_pose carries the rigid brick's
+    pose forward by the joints' new velocities: during a swing of every joint at its rated
+    speed (implicitfast, 10 ms; the servos close each 40 ms command step at up to 15 rad/s) it
+    stays within 5 mm and 1 deg of the brick's true pose at the new joint angles (measured
+    3.3 mm, 0.57 deg), where the stale body pose lags by 4.6 cm and 13.7 deg."""
+    from bricklax import designs
+    from bricklax import env as E
+    from bricklax.rotations import quat_to_rotvec, quat_conjugate, quat_mul
+
+    env = E.BrickEnv(designs.training_pool(1).designs,
+                     E.EnvConfig(wall_contacts="rigid", render=False, integrator="implicitfast",
+                                 substeps=4, physics_dt=0.01))
+    m, body = env.mj_model, env.ids.brick_held_body
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, env.ids.post_pick_key)
+    goal = d.ctrl[:6] + [1.0, -0.5, 0.5, 1.0, -0.8, 1.0]  # a fast move of every joint
+    step = np.asarray(env.max_joint_step)  # commanded at the rated joint speeds, as the env does
+    pose = jax.jit(env.held_brick_pose)
+    worst_pos = worst_ang = stale = 0.0
+    for k in range(40):  # 0.4 s
+        if k % 4 == 0:
+            d.ctrl[:6] += np.clip(goal - d.ctrl[:6], -step, step)
+        mujoco.mj_step(m, d)
+        truth = mujoco.MjData(m)
+        truth.qpos[:] = d.qpos
+        mujoco.mj_kinematics(m, truth)
+        pos, quat = pose(mjx.put_data(m, d, impl="jax"))
+        worst_pos = max(worst_pos, float(np.linalg.norm(np.asarray(pos) - truth.xpos[body])))
+        diff = quat_mul(quat_conjugate(jnp.asarray(truth.xquat[body])), quat)
+        worst_ang = max(worst_ang, float(np.degrees(np.linalg.norm(quat_to_rotvec(diff)))))
+        stale = max(stale, float(np.linalg.norm(d.xpos[body] - truth.xpos[body])))
+    assert stale > 0.03, stale  # the arm did swing fast
+    assert worst_pos < 5e-3 and worst_ang < 1.0, (worst_pos, worst_ang, stale)
+
+
 # --- the API's errors -------------------------------------------------------------------
 
 
