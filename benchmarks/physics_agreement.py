@@ -53,10 +53,10 @@ def compare(fast: E.EnvConfig, n_worlds: int, image: int, seed: int = 0) -> dict
     success = np.zeros((2, n_worlds))
     live = np.ones(n_worlds, bool)
     for _ in range(base.max_steps):
-        labels = [np.asarray(x(s)) for x, s in zip(experts, states)]
+        labels = [np.asarray(x(s)) for x, s in zip(experts, states, strict=True)]
         img = [np.asarray(s.obs["image"], np.float64) for s in states]
         st = [np.asarray(s.obs["state"]) for s in states]
-        brick = [np.asarray(f(s.pipeline_state)[0]) for f, s in zip(poses, states)]
+        brick = [np.asarray(f(s.pipeline_state)[0]) for f, s in zip(poses, states, strict=True)]
         gaps["state"].append(np.abs(st[0] - st[1]).max(-1)[live])
         gaps["rgb_levels"].append(np.abs(img[0] - img[1])[..., :3].mean((1, 2, 3))[live])
         gaps["depth_levels"].append(np.abs(img[0] - img[1])[..., 3].mean((1, 2))[live])
@@ -65,7 +65,7 @@ def compare(fast: E.EnvConfig, n_worlds: int, image: int, seed: int = 0) -> dict
         gaps["brick_mm"].append(1e3 * np.linalg.norm(brick[0] - brick[1], axis=-1)[live])
         gaps["label"].append(np.abs(labels[0] - labels[1]).max(-1)[live])
         action = jnp.asarray(labels[0])
-        states = [f(s, action) for f, s in zip(steps, states)]
+        states = [f(s, action) for f, s in zip(steps, states, strict=True)]
         for j, s in enumerate(states):
             ended = (np.asarray(s.done) > 0) & ~done[j]
             success[j, ended] = np.asarray(s.metrics["success"])[ended]

@@ -342,7 +342,7 @@ def test_rigid_brick_pose_keeps_up_with_the_arm():
     3.3 mm, 0.57 deg), where the stale body pose lags by 4.6 cm and 13.7 deg."""
     from bricklax import designs
     from bricklax import env as E
-    from bricklax.rotations import quat_to_rotvec, quat_conjugate, quat_mul
+    from bricklax.rotations import quat_conjugate, quat_mul, quat_to_rotvec
 
     env = E.BrickEnv(designs.training_pool(1).designs,
                      E.EnvConfig(wall_contacts="rigid", render=False, integrator="implicitfast",
