@@ -90,8 +90,8 @@ class EnvConfig:
     # of its lowest corner below z = 0. The cheapest physics; the same no-settling rule
     # "rigid": "kinematic" with the brick a rigid part of the gripper (model.rigid_grasp_spec:
     # no weld, fingers fixed closed, the arm's joint limits off, so no constraint rows and no
-    # solver); the brick's pose and velocity are then its body's, one substep old like the
-    # image, instead of its free joint's
+    # solver); the brick's pose is then its body's carried over the last substep by the new
+    # joint velocities (held_brick_pose), its velocity its body's, not a free joint's
     wall_contacts: str = "physics"
     # how the ray caster visits the geoms: "scan" one at a time (render.nearest_hit),
     # "stacked" all of a kind at once, "pallas" every geom in one fused GPU kernel
