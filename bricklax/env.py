@@ -425,12 +425,11 @@ class BrickEnv(Env):
         """Position and quaternion of the held brick from its free joint: after `mjx.step`
         `xpos` is one substep old (kinematics run before the integration), `qpos` is not. A
         rigid grasp has no free joint: its body's pose carried forward over that last substep
-        by the joints' new velocities (the integration's own first-order step, cheaper than a
-        second kinematics pass; the stale pose lags by up to 4 cm at 10 ms)."""
+        by its new velocity (the integration's own first-order step, cheaper than a second
+        kinematics pass; the stale pose lags by up to 4 cm at 10 ms)."""
         if self.ids.rigid_grasp:
             body = self.ids.brick_held_body
-            # every dof of a rigid model moves the brick: cdof maps the new qvel to its twist
-            lin, ang = self._rigid_brick_velocity(data, data.qvel @ data.cdof)
+            lin, ang = self.held_brick_velocity(data)
             dt = self.mj_model.opt.timestep
             turn = quat_normalize(jnp.concatenate([jnp.ones(1, ang.dtype), 0.5 * dt * ang]))
             return data.xpos[body] + dt * lin, quat_normalize(quat_mul(turn, data.xquat[body]))
@@ -439,19 +438,18 @@ class BrickEnv(Env):
 
     def held_brick_velocity(self, data):
         """The held brick's linear (m/s, of its centre) and angular (rad/s) velocity, world
-        frame: its free joint's, or for a rigid grasp its body's from MuJoCo's `cvel`."""
+        frame, after the step: its free joint's, or for a rigid grasp its body's at the new
+        joint velocities (every dof of a rigid model moves the brick, so `qvel @ cdof` is its
+        spatial velocity (ang, lin) about the tree root's subtree centre of mass, MuJoCo's
+        com-based frame; `cvel` holds the same at the old qvel)."""
         if self.ids.rigid_grasp:
-            return self._rigid_brick_velocity(data, data.cvel[self.ids.brick_held_body])
+            body = self.ids.brick_held_body
+            twist = data.qvel @ data.cdof
+            ang, lin = twist[:3], twist[3:]
+            root = int(self.mj_model.body_rootid[body])
+            return lin + jnp.cross(ang, data.xpos[body] - data.subtree_com[root]), ang
         dof = self.ids.brick_held_dof
         return data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6]
-
-    def _rigid_brick_velocity(self, data, twist):
-        """(lin, ang) at the brick's centre from a spatial velocity (ang, lin) about the tree
-        root's subtree centre of mass, MuJoCo's com-based frame (cvel, cdof)."""
-        body = self.ids.brick_held_body
-        ang, lin = twist[:3], twist[3:]
-        root = int(self.mj_model.body_rootid[body])
-        return lin + jnp.cross(ang, data.xpos[body] - data.subtree_com[root]), ang
 
     def _placement_error(self, data, info):
         pos, quat = self.held_brick_pose(data)

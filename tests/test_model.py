@@ -312,7 +312,7 @@ def test_rigid_grasp_holds_the_brick_where_the_weld_does():
 
 
 def test_rigid_brick_velocity_is_its_bodys():
-    """env.held_brick_velocity for a rigid grasp (from cvel) equals MuJoCo's own velocity of
+    """env.held_brick_velocity for a rigid grasp (qvel @ cdof) equals MuJoCo's own velocity of
     the brick's body frame."""
     from bricklax import designs
     from bricklax import env as E
