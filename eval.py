@@ -83,6 +83,13 @@ def parse_args(argv=None):
         help="mjx: steps of release and settling after a success",
     )
     p.add_argument(
+        "--success",
+        choices=("paper", "strict"),
+        default="paper",
+        help="mjx: the episode's end rule: paper (placed at the first rest within 0.15 m / "
+        "7 deg, the paper's) or strict (only at a rest within 10 mm / 2 deg)",
+    )
+    p.add_argument(
         "--full-wall",
         action="store_true",
         help="place bricks 0..17 of each wall in order; a wall stops at its first failure",
@@ -137,6 +144,7 @@ def run(args) -> int:
         snapshots=args.snapshots,
         snapshot_size=args.snapshot_size,
         pybullet_image=args.pybullet_image,
+        success=args.success,
     )
     if args.policy == "trained":
         policy = ev.load_policy(args.checkpoint or ev.DEFAULT_RUN_DIR)

@@ -1,7 +1,8 @@
 """Train a bricklaying policy: `python train.py --phase dagger`, then `--phase sac`.
 
 python train.py --phase dagger                       # CPU preset, a few minutes
-python train.py --phase dagger --preset gpu          # the paper's 1000 + 700 episodes
+python train.py --phase dagger --preset gpu          # placement to the millimetre (one GPU)
+python train.py --phase dagger --preset paper        # the paper's 1000 + 700 episodes and rule
 python train.py --phase dagger --resume              # continue a killed run
 python train.py --phase sac                          # fine-tune runs/default's DAgger policy
 python train.py --phase sac --from runs/d --run-dir runs/s   # DAgger policy from another run
@@ -18,7 +19,8 @@ import os
 import sys
 from pathlib import Path
 
-PHYSICS_FLAGS = ("wall_contacts", "integrator", "substeps")  # DaggerConfig / SacConfig fields
+# DaggerConfig / SacConfig fields set by the flags of the same names
+PHYSICS_FLAGS = ("wall_contacts", "integrator", "substeps", "success")
 PHASES = {
     "dagger": "behaviour cloning on expert demonstrations, then DAgger",
     "sac": "SAC fine-tuning from the DAgger checkpoint, or from scratch with --baseline",
@@ -34,7 +36,9 @@ class _OneLineParser(argparse.ArgumentParser):
 def parse_args(argv=None):
     p = _OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--phase", choices=sorted(PHASES), required=True)
-    p.add_argument("--preset", choices=("cpu", "gpu"), default="cpu")
+    p.add_argument("--preset", choices=("cpu", "gpu", "paper"), default="cpu",
+                   help="cpu: a smoke run; gpu: placement to the millimetre on one GPU; paper: "
+                   "the paper's episode budget, end rule and reward")
     p.add_argument(
         "--run-dir",
         type=Path,
@@ -53,6 +57,9 @@ def parse_args(argv=None):
     physics.add_argument("--integrator", help="euler or implicitfast (default: the MJCF's Euler)")
     physics.add_argument("--substeps", type=int,
                          help="physics steps per 40 ms control step (default 8: 5 ms each)")
+    physics.add_argument("--success", help="the training episode's end rule: strict (a brick "
+                         "is placed at rest within 10 mm / 2 deg) or paper (0.15 m / 7 deg); "
+                         "default: the preset's")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.add_argument(
         "--devices",
@@ -79,6 +86,8 @@ def parse_args(argv=None):
         help="SAC from scratch (same architecture and budget, no DAgger policy)",
     )
     sac.add_argument("--episodes", type=int, help="SAC episodes in total, across worlds")
+    sac.add_argument("--reward", help="precision (the paper's reward plus a term steep near the "
+                     "target) or paper (eq. 1-4 and +1 on placing); default: the preset's")
     args = p.parse_args(argv)
     if args.run_dir is None:
         args.run_dir = Path("runs/baseline" if args.baseline else "runs/default")
@@ -124,7 +133,7 @@ def run_sac(args) -> int:
 
     overrides = {
         k: getattr(args, k)
-        for k in ("n_worlds", "episodes", "image_size", "seed", *PHYSICS_FLAGS)
+        for k in ("n_worlds", "episodes", "image_size", "seed", "reward", *PHYSICS_FLAGS)
     }
     policy = None
     if not args.baseline:
@@ -145,6 +154,8 @@ def run_sac(args) -> int:
         if dagger_cfg.exists():  # fine-tune on the DAgger run's training pool and time limit
             d = checkpoint.load_json(dagger_cfg)
             overrides.update({k: d[k] for k in ("designs_per_template", "max_steps") if k in d})
+            if args.seed is None and "seed" in d:  # the seed draws the training pool
+                overrides["seed"] = d["seed"]
     cfg = sac.config_from_args(args.preset, overrides)
     print(f"[sac] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}", flush=True)
     out = sac.train(
@@ -179,8 +190,10 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     if args.deterministic:
         set_deterministic()
-    if args.phase == "dagger" and (args.baseline or args.from_dir or args.episodes):
-        print("train.py: --baseline, --from and --episodes belong to --phase sac", file=sys.stderr)
+    if args.phase == "dagger" and (args.baseline or args.from_dir or args.episodes
+                                   or args.reward):
+        print("train.py: --baseline, --from, --episodes and --reward belong to --phase sac",
+              file=sys.stderr)
         return 2
     from bricklax.checkpoint import CheckpointError
 

@@ -14,6 +14,17 @@ JOINT_LOWER = np.array([-3.1416, -1.658, -3.142, -6.981, -2.094, -6.981])
 JOINT_UPPER = np.array([3.1416, 2.705, 1.309, 6.981, 2.094, 6.981])
 JOINT_MAX_SPEED = np.array([3.054, 3.054, 3.054, 6.283, 6.283, 8.727])  # rad/s, rated
 TOOL0_AT_ZERO = np.array([1.030, 0.0, 1.260])  # tool0 position at q = 0, base frame
+# the serial chain (FACTS.md; every joint origin has rpy = 0): joint k's origin in its parent
+# link's frame and its axis; tool0 is the flange turned by pi/2 about y (w, x, y, z)
+JOINT_ORIGINS = np.array([
+    [0.0, 0.0, 0.445], [0.15, 0.0, 0.0], [0.0, 0.0, 0.7],
+    [0.0, 0.0, 0.115], [0.795, 0.0, 0.0], [0.085, 0.0, 0.0],
+])
+JOINT_AXES = np.array([
+    [0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0],
+    [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0],
+])
+TOOL0_QUAT = np.array([np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0])
 
 # --- Brick: 230 x 113 x 59 mm, clay at about 1900 kg/m^3 ---
 BRICK_SIZE = np.array([0.230, 0.113, 0.059])  # full extents: length, width, height

@@ -53,6 +53,9 @@ class DaggerConfig:
     updates_per_chunk: int = 64
     batch_size: int = 128
     learning_rate: float = 3e-4
+    # the learning rate decays with the episodes done, on a cosine, from `learning_rate` to
+    # this fraction of it at the end of the schedule (1: constant)
+    lr_final_fraction: float = 1.0
     dataset_capacity: int = 65_536
     max_steps: int = 64
     designs_per_template: int = 100
@@ -63,6 +66,10 @@ class DaggerConfig:
     # (EnvConfig's); evaluation keeps the env's default 8 x 5 ms Euler
     integrator: str = ""
     substeps: int = 8
+    # the training episode's end rule (EnvConfig.success): "strict" places a brick only at rest
+    # within 10 mm / 2 deg, so a student that stops above its mark keeps being labelled there;
+    # "paper" (the paper's 0.15 m / 7 deg) ends such an episode as a success
+    success: str = "strict"
     # DART-style noise on the teacher's executed steps (`demo_action`): std as a fraction of
     # networks.ACTION_STEP, only where the teacher moves at full speed; 0 = clean demonstrations
     demo_noise: float = 0.0
@@ -89,6 +96,14 @@ class DaggerConfig:
             raise ValueError(f"dagger.demo_noise = {self.demo_noise} is outside [0, 2]")
         if self.learning_rate <= 0:
             raise ValueError(f"dagger.learning_rate = {self.learning_rate} must be positive")
+        if not 0.0 < self.lr_final_fraction <= 1.0:
+            raise ValueError(
+                f"dagger.lr_final_fraction = {self.lr_final_fraction} is outside (0, 1]"
+            )
+        if self.success not in E.SUCCESS_RULES:
+            raise ValueError(
+                f"dagger.success = {self.success!r}: choose one of {tuple(E.SUCCESS_RULES)}"
+            )
         if self.integrator not in E.INTEGRATORS:
             raise ValueError(
                 f"dagger.integrator = {self.integrator!r}: choose one of {tuple(E.INTEGRATORS)}"
@@ -111,24 +126,28 @@ class DaggerConfig:
             image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps,
             wall_contacts=self.wall_contacts, integrator=self.integrator,
             substeps=self.substeps, physics_dt=networks.CONTROL_DT / self.substeps,
+            success=self.success,
         )
 
 
 PRESETS = {
-    # a few minutes on a 2-core CPU
+    # a smoke run on a 2-core CPU: every piece once, not a trained policy
     "cpu": DaggerConfig(n_worlds=8, image_size=24, bc_episodes=24, dagger_episodes=16,
                         chunk_steps=20, updates_per_chunk=64, batch_size=64,
                         dataset_capacity=4096, demo_noise=0.5),
-    # the paper's 1000 + 700 episodes over thousands of worlds on one GPU
-    # (chunk_steps 50 / 512 updates ran 2 iterations and reached 0.5% success on an H100;
-    # 10 / 400 reached 18.5%: with 1,024 worlds the 1,700 episodes take few env steps, and the
-    # number of gradient steps between them decides; 10 / 2000 with the cubed step: 42.6%
-    # unseen in 112 s on an H200, 9 iterations filling 92 k of the 131 k rows; with demo noise
-    # 0.5, the sin / cos state features and the expert's 2 cm / 4 deg gates: 77.9% and 86.4%
-    # unseen in two runs of 114 s and 124 s on an H100)
-    "gpu": DaggerConfig(n_worlds=1024, image_size=64, bc_episodes=1000, dagger_episodes=700,
-                        chunk_steps=10, updates_per_chunk=2000, batch_size=512,
-                        dataset_capacity=131_072, wall_contacts="kinematic", demo_noise=0.5),
+    # the paper's 1000 + 700 episodes and its end rule, over 1,024 worlds on one GPU (10-step
+    # chunks with 2,000 updates each: with this many worlds the episode budget is few env
+    # steps, and the gradient steps between them decide; benchmarks/RESULTS.md)
+    "paper": DaggerConfig(n_worlds=1024, image_size=64, bc_episodes=1000, dagger_episodes=700,
+                          chunk_steps=10, updates_per_chunk=2000, batch_size=512,
+                          dataset_capacity=131_072, wall_contacts="kinematic", demo_noise=0.5,
+                          success="paper"),
+    # placement to the millimetre: the strict end rule, more episodes and data, and the
+    # learning rate decayed to a tenth for the fine regression at the end
+    "gpu": DaggerConfig(n_worlds=2048, image_size=64, bc_episodes=2000, dagger_episodes=4000,
+                        chunk_steps=10, updates_per_chunk=1500, batch_size=512,
+                        dataset_capacity=262_144, wall_contacts="kinematic", demo_noise=0.5,
+                        success="strict", lr_final_fraction=0.1),
 }
 
 
@@ -270,7 +289,7 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
         return (ts, stats.add(s), beta), None
 
     def update_step(carry, key):
-        params, opt_state, data = carry
+        params, opt_state, data, lr_scale = carry
         idx = jax.random.randint(key, (cfg.batch_size,), 0, jnp.maximum(data.size, 1))
         if mesh is None:
             obs, label = {"image": data.image[idx], "state": data.state[idx]}, data.label[idx]
@@ -284,16 +303,18 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
             obs = {**obs, "image": augment.random_shift(k_aug, obs["image"], cfg.augment_shift)}
         loss, grads = jax.value_and_grad(bc_loss)(params, module, obs, label)
         updates, opt_state = tx.update(grads, opt_state, params)
-        return (optax.apply_updates(params, updates), opt_state, data), loss
+        # Adam's step is proportional to the learning rate: scaling it is the schedule
+        updates = jax.tree.map(lambda u: u * lr_scale, updates)
+        return (optax.apply_updates(params, updates), opt_state, data, lr_scale), loss
 
-    def iteration(ts: DaggerState, beta):
+    def iteration(ts: DaggerState, beta, lr_scale=1.0):
         key, k_collect, k_update = jax.random.split(ts.key, 3)
         (ts, stats, _), _ = jax.lax.scan(
             collect_step, (ts, rollout.EpisodeStats.zeros(), beta),
             jax.random.split(k_collect, cfg.chunk_steps),
         )
-        (params, opt_state, _), losses = jax.lax.scan(
-            update_step, (ts.params, ts.opt_state, ts.data),
+        (params, opt_state, _, _), losses = jax.lax.scan(
+            update_step, (ts.params, ts.opt_state, ts.data, jnp.asarray(lr_scale, jnp.float32)),
             jax.random.split(k_update, cfg.updates_per_chunk),
         )
         ts = ts._replace(params=params, opt_state=opt_state, key=key)
@@ -380,6 +401,14 @@ def beta_schedule(cfg: DaggerConfig, episodes_done: float) -> tuple[int, float]:
     return 2, cfg.beta_start * max(0.0, 1.0 - frac)
 
 
+def learning_rate_scale(cfg: DaggerConfig, episodes_done: float) -> float:
+    """The learning rate's factor after `episodes_done` episodes: a cosine from 1 to
+    `lr_final_fraction` over the whole schedule."""
+    total = max(cfg.bc_episodes + cfg.dagger_episodes, 1)
+    frac = min(max(episodes_done / total, 0.0), 1.0)
+    return cfg.lr_final_fraction + (1.0 - cfg.lr_final_fraction) * 0.5 * (1 + np.cos(np.pi * frac))
+
+
 def policy_fn(params, module):
     """The trained policy as a rollout policy (deterministic)."""
     return lambda key, state: networks.apply_policy(params, state.obs, module)
@@ -462,7 +491,8 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     while episodes < total or it == 0:
         phase, beta = beta_schedule(cfg, episodes)
         t0 = time.perf_counter()
-        ts, stats, loss = iteration_fn(ts, jnp.float32(beta))
+        scale = jnp.float32(learning_rate_scale(cfg, episodes))
+        ts, stats, loss = iteration_fn(ts, jnp.float32(beta), scale)
         loss = float(loss)
         dt = time.perf_counter() - t0
         it += 1

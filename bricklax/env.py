@@ -9,9 +9,11 @@ and tracked by the position actuators for `substeps` physics steps.
 
 An episode ends on
 - success: the held brick at rest (speed below `rest_speed`, turn rate below `rest_rate`) within
-  the paper's tolerance (0.15 m, 7 deg about every axis): the policy has no release action, so
-  bringing the brick to a stop is how it says "here"; the strict (10 mm, 2 deg) success and the
-  errors are read at that same moment; with
+  the tolerance of `EnvConfig.success`: "paper" (0.15 m, 7 deg about every axis, the paper's
+  rule), or "strict" (10 mm, 2 deg: a brick that comes to rest farther away, hovering above its
+  mark say, keeps its episode going until it is placed or times out). The policy has no release
+  action, so bringing the brick to a stop is how it says "here"; the strict (10 mm, 2 deg)
+  success and the errors are read at that same moment; with
   `settle_steps > 0` the grasp weld is then released, the gripper opens and the brick settles
   under physics for that many control steps before the episode ends (its settled error is
   recorded); training configs skip the settling (`settle_steps = 0`),
@@ -48,6 +50,11 @@ from bricklax import contact as contact_lib
 from bricklax.rotations import quat_mul, quat_normalize, quat_to_matrix, quat_to_rpy
 
 WALL_CONTACT_MODES = ("physics", "analytic", "kinematic", "rigid")
+# the episode's end rule: the tolerance (m, deg) within which a brick at rest is placed
+SUCCESS_RULES = {
+    "paper": (reward.SUCCESS_POSITION_M, reward.SUCCESS_ANGLE_DEG),
+    "strict": (reward.STRICT_POSITION_M, reward.STRICT_ANGLE_DEG),
+}
 RENDER_METHODS = (*render.NEAREST_METHODS, "pallas", "auto")
 INTEGRATORS = {
     "": None,
@@ -79,6 +86,12 @@ class EnvConfig:
     collision_depth: float = 0.005  # m of penetration that counts as a collision
     rest_speed: float = 0.02  # m/s: below this (and rest_rate) the held brick is at rest
     rest_rate: float = 0.1  # rad/s
+    # the end rule (SUCCESS_RULES): "paper" places a brick at rest within 0.15 m / 7 deg,
+    # "strict" only within 10 mm / 2 deg
+    success: str = "paper"
+    # the reward (reward.step_reward): "paper" is eq. 1-4 and +1 on placing, "precision" adds
+    # a term that keeps its slope near the target
+    reward: str = "paper"
     curriculum_max_brick: int = cell.N_WALL_BRICKS  # reset draws k uniformly in [0, this)
     auto_reset: bool = True  # False: a finished world keeps its terminal state (evaluation)
     # "physics": MJX contact pairs between the held brick and every wall brick (collisions read
@@ -112,6 +125,8 @@ class EnvConfig:
             "collision_depth": self.collision_depth > 0,
             "rest_speed": self.rest_speed > 0,
             "rest_rate": self.rest_rate > 0,
+            "success": self.success in SUCCESS_RULES,
+            "reward": self.reward in reward.REWARDS,
             "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
             "wall_contacts": self.wall_contacts in WALL_CONTACT_MODES,
             "render_method": self.render_method in RENDER_METHODS,
@@ -290,11 +305,12 @@ class BrickEnv(Env):
 
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         err = self._placement_error(data, info)
-        success = reward.is_success(err) & self._at_rest(data) & ~settling & finite
+        success = (reward.is_success(err, *SUCCESS_RULES[cfg.success]) & self._at_rest(data)
+                   & ~settling & finite)
         collision = self._collision(data) & ~settling & ~success & finite
         steps = info["steps"] + 1
         timeout = (steps >= cfg.max_steps) & ~settling & ~success & ~collision & finite
-        r = jnp.where(settling | ~finite, 0.0, reward.placement_reward(err, success))
+        r = jnp.where(settling | ~finite, 0.0, reward.step_reward(err, success, cfg.reward))
 
         settle_left = jnp.where(
             success, cfg.settle_steps, jnp.maximum(info["settle_left"] - 1, 0)

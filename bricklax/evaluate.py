@@ -66,6 +66,8 @@ METRIC_KEYS = (
     "success_rate",
     "success_rate_strict",
     "settled_success_rate",
+    "settled_success_rate_strict",
+    "standard_error",
     "position_error_m",
     "orientation_error_deg",
     "collision_rate",
@@ -77,14 +79,16 @@ REPORT_KEYS = (
     "policy",
     "checkpoint",
     "seed",
+    "success_rule",
     "device",
     "wall_clock_s",
 )
-FULL_WALL_KEYS = ("walls_completed_rate", "bricks_placed_per_wall")
+FULL_WALL_KEYS = ("walls_completed_rate", "walls_completed_rate_strict", "bricks_placed_per_wall")
 EPISODE_FIELDS = (
     "success",
     "strict_success",
     "settled_success",
+    "settled_strict_success",
     "collision",
     "timeout",
     "nonfinite",
@@ -123,12 +127,19 @@ class EvalConfig:
     # meshes) or the MJX proxy's of the same PyBullet state ("proxy": the arm's capsules and
     # boxes as in training), which separates the render's part of a transfer gap from the rest
     pybullet_image: str = "pybullet"
+    # mjx: the episode's end rule (EnvConfig.success): "paper" places a brick at its first
+    # rest within 0.15 m / 7 deg, "strict" only at a rest within 10 mm / 2 deg
+    success: str = "paper"
 
     def __post_init__(self):
         if self.policy not in POLICIES:
             raise ValueError(f"policy = {self.policy!r} is not one of {', '.join(POLICIES)}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend = {self.backend!r} is not one of {', '.join(BACKENDS)}")
+        if self.success not in E.SUCCESS_RULES:
+            raise ValueError(
+                f"success = {self.success!r} is not one of {', '.join(E.SUCCESS_RULES)}"
+            )
         if self.pybullet_image not in PYBULLET_IMAGES:
             raise ValueError(
                 f"pybullet_image = {self.pybullet_image!r} is not one of "
@@ -494,6 +505,7 @@ def _mjx_setup(cfg: EvalConfig, policy: Policy, design_list):
         max_steps=cfg.max_steps,
         settle_steps=cfg.settle_steps,
         auto_reset=False,
+        success=cfg.success,
     )
     env = E.BrickEnv(design_list, env_cfg)
     params = policy.params if policy.source == "trained" else placeholder_params(size)
@@ -621,6 +633,7 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
                 "success": info["success"],
                 "strict_success": info["strict_success"],
                 "settled_success": math.nan,
+                "settled_strict_success": math.nan,
                 "collision": info["collision"],
                 "timeout": truncated,
                 "nonfinite": False,
@@ -666,25 +679,53 @@ def _spread(x: np.ndarray):
     return {"median": float(np.median(x)), "p90": float(np.percentile(x, 90))}
 
 
+def _standard_error(x: np.ndarray):
+    """The binomial standard error of a rate over len(x) episodes."""
+    if not len(x):
+        return None
+    p = float(np.mean(x))
+    return math.sqrt(p * (1.0 - p) / len(x))
+
+
 def _block(ep: Episodes, mask: np.ndarray, settled: bool) -> dict:
     m = {k: v[mask] for k, v in ep.metrics.items()}
+    rates = {"success_rate": m["success"], "success_rate_strict": m["strict_success"]}
+    if settled:
+        rates["settled_success_rate"] = m["settled_success"]
+        rates["settled_success_rate_strict"] = m["settled_strict_success"]
     return {
         "n_designs": int(len(np.unique(ep.design[mask]))),
         "n_episodes": int(mask.sum()),
         "success_rate": _rate(m["success"]),
         "success_rate_strict": _rate(m["strict_success"]),
         "settled_success_rate": _rate(m["settled_success"]) if settled else None,
+        "settled_success_rate_strict": (
+            _rate(m["settled_strict_success"]) if settled else None
+        ),
+        "standard_error": {k: _standard_error(v) for k, v in rates.items()},
         "position_error_m": _spread(m["position_error"]),
         "orientation_error_deg": _spread(m["angle_error_deg"]),
         "collision_rate": _rate(m["collision"]),
     }
 
 
-def _placed_block(placed: np.ndarray) -> dict:
+def strict_bricks_per_wall(ep: Episodes, n_designs: int) -> np.ndarray:
+    """(n_designs,) bricks of each wall that settled within the strict tolerance."""
+    counts = np.zeros(n_designs, np.int32)
+    np.add.at(counts, ep.design.astype(int), (ep.metrics["settled_strict_success"] > 0))
+    return counts
+
+
+def _placed_block(placed: np.ndarray, strict: np.ndarray) -> dict:
+    """Full walls: `placed` bricks per wall (settled within the paper's tolerance before the
+    wall's first failure), `strict` of them within 10 mm / 2 deg. A wall is complete when all
+    18 settled; complete strict when all 18 settled within the strict tolerance."""
     if not len(placed):
-        return {"walls_completed_rate": None, "bricks_placed_per_wall": None}
+        return {"walls_completed_rate": None, "walls_completed_rate_strict": None,
+                "bricks_placed_per_wall": None}
     return {
         "walls_completed_rate": float(np.mean(placed == cell.N_WALL_BRICKS)),
+        "walls_completed_rate_strict": float(np.mean(strict == cell.N_WALL_BRICKS)),
         "bricks_placed_per_wall": {
             "mean": float(np.mean(placed)),
             "median": float(np.median(placed)),
@@ -711,8 +752,9 @@ def build_report(
     per_template = {t: _block(ep, templates == t, settled) for t in designs.TEMPLATES}
     if placed is not None:
         wall_t = np.array([d.template for d in design_list])
+        strict = strict_bricks_per_wall(ep, len(design_list))
         for t in designs.TEMPLATES:
-            per_template[t].update(_placed_block(placed[wall_t == t]))
+            per_template[t].update(_placed_block(placed[wall_t == t], strict[wall_t == t]))
     report = {k: overall[k] for k in METRIC_KEYS[:-1]}
     report["per_template"] = per_template
     report["collision_rate"] = overall["collision_rate"]
@@ -723,12 +765,13 @@ def build_report(
             else f"{policy.source} ({policy.trained_by})",
             "checkpoint": policy.checkpoint,
             "seed": cfg.seed,
+            "success_rule": cfg.success if cfg.backend == "mjx" else "paper",
             "device": device,
             "wall_clock_s": float(wall_clock_s),
         }
     )
     if placed is not None:
-        report.update(_placed_block(placed))
+        report.update(_placed_block(placed, strict))
     return report
 
 
@@ -791,6 +834,7 @@ _ROWS = (
     ("success (0.15 m, 7 deg)", lambda b: _pct(b["success_rate"])),
     ("strict (10 mm, 2 deg)", lambda b: _pct(b["success_rate_strict"])),
     ("settled success", lambda b: _pct(b["settled_success_rate"])),
+    ("settled strict", lambda b: _pct(b.get("settled_success_rate_strict"))),
     ("collision", lambda b: _pct(b["collision_rate"])),
     ("position error median [mm]", lambda b: _num(b["position_error_m"]["median"], 1e3)),
     ("position error p90 [mm]", lambda b: _num(b["position_error_m"]["p90"], 1e3)),
@@ -799,6 +843,7 @@ _ROWS = (
 )
 _WALL_ROWS = (
     ("walls completed", lambda b: _pct(b.get("walls_completed_rate"))),
+    ("walls completed, strict", lambda b: _pct(b.get("walls_completed_rate_strict"))),
     (
         "bricks placed per wall",
         lambda b: _num((b.get("bricks_placed_per_wall") or {}).get("mean"), 1.0, "{:.1f}"),

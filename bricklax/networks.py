@@ -5,9 +5,11 @@ Architecture (the paper's, layer sizes stated once here):
     ImageEncoder   image uint8 (..., H, W, 4) RGB + depth -> x / 255
                    Conv 3x3: 32 s2, 32 s1, 64 s2, 64 s1, 64 s2 (SAME padding, ReLU each)
                    flatten -> Dense 128 -> LayerNorm -> tanh                  = 128-d feature
-    state_features 17-d state -> 35: the state itself, sin and cos of the 6 joint angles in
-                   radians and of the target's roll, pitch, yaw (fixed, no parameters)
-    PolicyNetwork  [feature 128, state features 35] -> Dense 256 ReLU -> Dense 256 ReLU
+    state_features 17-d state -> 54: the state itself, sin and cos of the 6 joint angles in
+                   radians and of the target's roll, pitch, yaw, and the tool features of
+                   `kinematics.tool_features` (the tcp's pose from the joints and its error to
+                   the target); fixed, no parameters
+    PolicyNetwork  [feature 128, state features 54] -> Dense 256 ReLU -> Dense 256 ReLU
                    -> Dense 6 "mean"
                    unit = tanh(mean) in [-1, 1]^6, the joint *step* as a fraction of
                    ACTION_STEP, cubed; action = clip(joints + ACTION_STEP * unit^3, -1, 1),
@@ -16,7 +18,7 @@ Architecture (the paper's, layer sizes stated once here):
     GaussianActor  "policy": a PolicyNetwork (identical parameter tree, so DAgger params drop in)
                    "log_std": Dense 6 on the policy's 256-d penultimate features,
                    kernel initialised to zero, bias to `init_log_std`; clipped to [-5, 2]
-    QNetwork       own ImageEncoder -> [feature 128, state features 35, action 6]
+    QNetwork       own ImageEncoder -> [feature 128, state features 54, action 6]
                    -> Dense 256 ReLU -> Dense 256 ReLU -> Dense 1
     TwinQ          two QNetworks with separate parameters (nn.vmap, leading param axis 2),
                    output (..., 2)
@@ -63,14 +65,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import cell
+from bricklax import cell, kinematics
 
 Params = Mapping[str, Any]
 Observation = Mapping[str, jax.Array]
 
 STATE_DIM = 17
-STATE_FEATURES = STATE_DIM + 2 * (6 + 3)  # `state_features`
-# where env.observe_state puts the target's roll, pitch, yaw: after 6 joints and 3 position
+STATE_FEATURES = STATE_DIM + 2 * (6 + 3) + kinematics.TOOL_FEATURES  # `state_features`
+# where env.observe_state puts the target's position and its roll, pitch, yaw: after 6 joints
+_TARGET_POS = slice(6, 9)
 _TARGET_RPY = slice(9, 12)
 ACTION_DIM = 6
 FEATURE_DIM = 128
@@ -96,14 +99,16 @@ _MIN_IMAGE_SIZE = 16
 
 def state_features(state: jax.Array) -> jax.Array:
     """(..., 17) state -> (..., STATE_FEATURES): the state, then sin and cos of the joint angles
-    in radians (un-normalized from [-1, 1] over the joint ranges) and of the target's rpy."""
+    in radians (un-normalized from [-1, 1] over the joint ranges) and of the target's rpy, then
+    the tool features (`kinematics.tool_features`)."""
     state = state.astype(jnp.float32)
     # env.denormalize_joints without its clip (networks sits below env and cannot import it)
     lo, hi = jnp.asarray(cell.JOINT_LOWER, jnp.float32), jnp.asarray(cell.JOINT_UPPER, jnp.float32)
     q = lo + (state[..., :ACTION_DIM] + 1.0) * 0.5 * (hi - lo)
     rpy = state[..., _TARGET_RPY]
     angles = jnp.concatenate([q, rpy], axis=-1)
-    return jnp.concatenate([state, jnp.sin(angles), jnp.cos(angles)], axis=-1)
+    tool = kinematics.tool_features(q, state[..., _TARGET_POS], rpy[..., 2])
+    return jnp.concatenate([state, jnp.sin(angles), jnp.cos(angles), tool], axis=-1)
 
 
 class ImageEncoder(nn.Module):

@@ -22,6 +22,8 @@ SUCCESS_ANGLE_DEG = 7.0
 STRICT_POSITION_M = 0.010  # construction-grade tolerance reported beside the paper's
 STRICT_ANGLE_DEG = 2.0
 SUCCESS_BONUS = 1.0
+PRECISION_SCALE = 0.02  # m, the length scale of the precision term
+REWARDS = ("paper", "precision")
 
 # the box's symmetries as quaternions: identity and half turns about x, y, z
 _BOX_SYMMETRIES = jnp.array(
@@ -71,3 +73,19 @@ def placement_reward(err: PlacementError, placed):
     inside the tolerance: that paid about +0.9 a step for hovering there, so a policy gained by
     never coming to rest (measured: a 34-step expert episode returned +10)."""
     return shaped_reward(err) + SUCCESS_BONUS * jnp.asarray(placed).astype(err.position.dtype)
+
+
+def precision_term(err: PlacementError):
+    """-(1 - exp(-d / PRECISION_SCALE)): never positive (hovering near the mark earns nothing
+    over placing), with a slope of 1 / PRECISION_SCALE = 50 per metre at the target, where the
+    paper's -d has 1, so the last millimetres are worth something to an RL learner."""
+    return -(1.0 - jnp.exp(-err.position / PRECISION_SCALE))
+
+
+def step_reward(err: PlacementError, placed, kind: str = "paper"):
+    """The env's reward: "paper" is eq. 1-4 plus the placing bonus (`placement_reward`),
+    "precision" adds `precision_term`."""
+    if kind not in REWARDS:
+        raise ValueError(f"reward {kind!r} is not one of {REWARDS}")
+    r = placement_reward(err, placed)
+    return r + precision_term(err) if kind == "precision" else r

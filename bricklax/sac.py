@@ -125,6 +125,11 @@ class SacConfig:
     wall_contacts: str = "physics"  # EnvConfig.wall_contacts (the gpu preset: the cheapest)
     integrator: str = ""  # the training env's physics, as DaggerConfig's
     substeps: int = 8
+    # the training episode's end rule and reward (EnvConfig.success, EnvConfig.reward):
+    # "strict" pays the placing bonus only within 10 mm / 2 deg; "paper" / "paper" is the
+    # paper's setup exactly
+    success: str = "strict"
+    reward: str = "precision"
     designs_per_template: int = 100
     seed: int = 0
     checkpoint_every_s: float = 180.0
@@ -171,6 +176,14 @@ class SacConfig:
             raise ValueError(
                 f"sac.wall_contacts = {self.wall_contacts!r}: choose one of {E.WALL_CONTACT_MODES}"
             )
+        if self.success not in E.SUCCESS_RULES:
+            raise ValueError(
+                f"sac.success = {self.success!r}: choose one of {tuple(E.SUCCESS_RULES)}"
+            )
+        if self.reward not in E.reward.REWARDS:
+            raise ValueError(
+                f"sac.reward = {self.reward!r}: choose one of {E.reward.REWARDS}"
+            )
 
     @property
     def replay_rows(self) -> int:
@@ -181,6 +194,7 @@ class SacConfig:
             image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps,
             wall_contacts=self.wall_contacts, integrator=self.integrator,
             substeps=self.substeps, physics_dt=networks.CONTROL_DT / self.substeps,
+            success=self.success, reward=self.reward,
         )
 
 
@@ -210,6 +224,8 @@ PRESETS = {
         wall_contacts="kinematic",
     ),
 }
+# the paper's end rule and reward exactly, with the gpu preset's budget
+PRESETS["paper"] = dataclasses.replace(PRESETS["gpu"], success="paper", reward="paper")
 
 
 class Learner(NamedTuple):

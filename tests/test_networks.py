@@ -271,7 +271,7 @@ def test_image_sizes_and_parameter_counts(size):
     # Per head: the policy's layers, plus the action input to fc_0, with a 1-way output.
     assert n_q == 2 * (n_policy + 6 * 256 - (256 * 6 + 6) + (256 + 1))
     if size == 64:
-        assert n_policy == 736_774 and n_q == 1_474_050  # 35 state features into fc_0
+        assert n_policy == 741_638 and n_q == 1_483_778  # 54 state features into fc_0
         assert n_policy + n_actor + n_q < 5_000_000
     obs = _obs(1, (2,), shape)
     assert jax.eval_shape(N.apply_policy, policy, obs).shape == (2, 6)
@@ -289,7 +289,7 @@ def test_state_features_by_hand():
     state[5] = -1.0  # joint 6 at its lower limit, -6.981 rad
     state[11] = np.pi / 6  # target yaw, radians
     f = np.asarray(N.state_features(jnp.asarray(state)))
-    assert f.shape == (N.STATE_FEATURES,) == (35,)
+    assert f.shape == (N.STATE_FEATURES,) == (54,)
     np.testing.assert_array_equal(f[:17], state)
     sin, cos = f[17:26], f[26:35]
     np.testing.assert_allclose(sin[0], 1.0, atol=1e-4)
