@@ -165,3 +165,25 @@ def test_demo_action_adds_noise_only_to_full_speed_steps():
         dataclasses.replace(CFG, demo_noise=-0.1)
     with pytest.raises(ValueError, match="augment_shift"):
         dataclasses.replace(CFG, augment_shift=5)  # image_size 16: at most 4
+
+
+def test_paper_preset_keeps_the_papers_budget_and_rule():
+    paper, gpu = dagger.PRESETS["paper"], dagger.PRESETS["gpu"]
+    assert (paper.bc_episodes, paper.dagger_episodes) == (1000, 700)
+    assert paper.success == "paper" and paper.env_config().success == "paper"
+    assert gpu.success == "strict" and gpu.env_config().success == "strict"
+    assert gpu.bc_episodes + gpu.dagger_episodes > paper.bc_episodes + paper.dagger_episodes
+    with pytest.raises(ValueError, match="dagger.success"):
+        dagger.DaggerConfig(success="loose")
+    with pytest.raises(ValueError, match="lr_final_fraction"):
+        dagger.DaggerConfig(lr_final_fraction=0.0)
+
+
+def test_learning_rate_decays_on_a_cosine_over_the_episodes():
+    cfg = dataclasses.replace(CFG, lr_final_fraction=0.1)
+    total = cfg.bc_episodes + cfg.dagger_episodes
+    assert dagger.learning_rate_scale(cfg, 0) == pytest.approx(1.0)
+    assert dagger.learning_rate_scale(cfg, total / 2) == pytest.approx(0.55)
+    assert dagger.learning_rate_scale(cfg, total) == pytest.approx(0.1)
+    assert dagger.learning_rate_scale(cfg, 10 * total) == pytest.approx(0.1)
+    assert dagger.learning_rate_scale(CFG, total / 2) == pytest.approx(1.0)  # default: constant

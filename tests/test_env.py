@@ -252,3 +252,43 @@ def test_static_layers_are_redrawn_for_reset_worlds_only(setup):
         np.testing.assert_array_equal(np.asarray(nxt.obs["image"]), full(nxt.pipeline_state))
         ref = per_world(s, _hold(s))  # brax's per-world step: the same images
         np.testing.assert_array_equal(np.asarray(ref.obs["image"]), np.asarray(nxt.obs["image"]))
+
+
+@pytest.mark.parametrize("rule, ends", [("paper", True), ("strict", False)])
+def test_success_rule_decides_whether_a_hover_above_the_mark_is_a_placement(rule, ends):
+    """The arm holding still at the expert's pre-place pose, 12 cm above the target: at rest
+    inside the paper's 0.15 m, so the paper's rule ends the episode as placed; the strict rule
+    keeps it going (the brick is not within 10 mm)."""
+    from bricklax.expert.core import TcpIK, solve_placement
+
+    pool = designs.training_pool(2).designs
+    env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, render=False,
+                                       wall_contacts="rigid", success=rule, auto_reset=False))
+    state = env.reset_to(jax.random.PRNGKey(0), pool[0].params, 3)
+    ik = TcpIK(env)
+    q_pre, _, pos_err, _ = solve_placement(
+        ik, state.pipeline_state.qpos[env.ids.arm_qpos], state.info["target_pos"],
+        state.info["target_quat"], state.pipeline_state)
+    assert float(pos_err) < 1e-3
+    data = state.pipeline_state
+    qpos = data.qpos.at[env.ids.arm_qpos].set(q_pre)
+    ctrl = data.ctrl.at[env.ids.arm_actuators].set(q_pre)
+    data = mjx_forward(env, data.replace(qpos=qpos, ctrl=ctrl, qvel=jnp.zeros_like(data.qvel)))
+    state = state.replace(pipeline_state=data, info={**state.info, "q_cmd": q_pre})
+    step = jax.jit(env.step)
+    for _ in range(3):
+        state = step(state, E.normalize_joints(q_pre))
+        if float(state.done):
+            break
+    pos, _ = env.held_brick_pose(state.pipeline_state)
+    height = float(pos[2] - state.info["target_pos"][2])
+    assert 0.10 < height < 0.14
+    assert bool(state.done) == ends
+    assert float(state.metrics["success"]) == float(ends)
+    assert float(state.metrics["strict_success"]) == 0.0
+
+
+def mjx_forward(env, data):
+    from mujoco import mjx
+
+    return mjx.forward(env.mjx_model, data)

@@ -103,3 +103,19 @@ def test_rotation_round_trips():
     np.testing.assert_allclose(np.asarray(quat_to_rotvec(quat_from_axis_angle(axis, 0.7))),
                                0.7 * axis, atol=1e-6)
     np.testing.assert_allclose(np.asarray(quat_to_rotvec(IDENTITY)), 0.0, atol=1e-12)
+
+
+def test_precision_reward_adds_a_steep_nonpositive_term():
+    err = reward.PlacementError(np.array([0.0, 0.005, 0.02, 0.5]), np.zeros((4, 3)))
+    placed = np.array([True, False, False, False])
+    paper = np.asarray(reward.step_reward(err, placed, "paper"))
+    precise = np.asarray(reward.step_reward(err, placed, "precision"))
+    np.testing.assert_allclose(paper, np.asarray(reward.placement_reward(err, placed)))
+    extra = precise - paper
+    np.testing.assert_allclose(extra, -(1 - np.exp(-np.array([0, 0.005, 0.02, 0.5]) / 0.02)),
+                               rtol=1e-6, atol=1e-7)
+    assert extra[0] == 0 and np.all(extra <= 0)
+    # near the mark 5 mm cost 0.22 more than the paper's 0.005
+    assert extra[1] < -0.2
+    with pytest.raises(ValueError, match="reward"):
+        reward.step_reward(err, placed, "dense")
