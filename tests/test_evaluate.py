@@ -276,3 +276,32 @@ def test_pybullet_image_flag_is_validated_and_named():
     out = ev.default_out(cfg, ev.Policy("trained", run_dir=Path("runs/x")), None)
     assert out == Path("runs/x/eval/report_pybullet_proxy_image.json")
     assert ev.default_out(cfg, ev.Policy("expert"), None).name == "report_pybullet.json"
+
+
+def test_strict_wall_count_on_a_hand_made_wall():
+    """Two whole walls settled within the paper's tolerance; one brick of the second is 12 mm
+    off: both walls complete, one complete strict."""
+    n = 18
+    design = np.repeat([0, 1], n)
+    strict = np.ones(2 * n)
+    strict[n + 7] = 0.0
+    metrics = {f: np.ones(2 * n) for f in ev.EPISODE_FIELDS}
+    metrics["settled_strict_success"] = strict
+    ep = ev.Episodes(design, np.tile(np.arange(n), 2), metrics, np.zeros((2 * n, 1)), {})
+    np.testing.assert_array_equal(ev.strict_bricks_per_wall(ep, 2), [18, 17])
+    block = ev._placed_block(np.array([18, 18]), ev.strict_bricks_per_wall(ep, 2))
+    assert block["walls_completed_rate"] == 1.0
+    assert block["walls_completed_rate_strict"] == 0.5
+
+
+def test_report_gives_binomial_standard_errors():
+    n = 400
+    metrics = {f: np.zeros(n) for f in ev.EPISODE_FIELDS}
+    metrics["success"][: n // 2] = 1.0
+    ep = ev.Episodes(np.zeros(n, int), np.zeros(n, int), metrics, np.zeros((n, 1)), {})
+    block = ev._block(ep, np.ones(n, bool), settled=True)
+    assert block["standard_error"]["success_rate"] == pytest.approx(0.025)  # sqrt(.25 / 400)
+    assert block["standard_error"]["success_rate_strict"] == 0.0
+    assert set(block["standard_error"]) == {
+        "success_rate", "success_rate_strict", "settled_success_rate",
+        "settled_success_rate_strict"}
