@@ -1,39 +1,76 @@
 #!/usr/bin/env bash
-# The precision runs in one GPU call: DAgger on the gpu preset (strict end rule) and on the same
-# preset with the paper's end rule, side by side on one GPU (each with 45% of its memory), then
-# eval.py --unseen 200 and benchmarks/precision_diagnosis.py for both. Logs and one tar per run
-# (policy, metrics, configs, curves, reports; no checkpoints) land in $OUT.
-#   bash benchmarks/gpu_precision.sh [SECONDS]    # stop waiting after SECONDS (default 560)
-# The two runs share the GPU, so their wall-clocks are not a single run's.
+# The precision issue's GPU half in one call, as much as fits in SECONDS:
+#   gpu:             DAgger on the gpu preset (strict end rule), then eval.py --unseen 200, the
+#                    precision diagnosis, and whole walls (eval.py --unseen 50 --full-wall --video 2)
+#   gpu_paper_rule:  the same preset with the paper's end rule (the ablation), eval and diagnosis
+#   sac:             SAC fine-tuning of gpu's policy (gpu preset: strict rule, precision reward),
+#                    eval.py --unseen 200 and whole walls
+#   baseline:        SAC from scratch at the same budget, eval.py --unseen 200
+# The runs share the GPU (memory allocated on demand), so their wall-clocks are not a single
+# run's. Logs and one tar per run (policy, metrics, configs, curves, reports, GIFs; no
+# checkpoints) land in $OUT.
+#   bash benchmarks/gpu_precision.sh [SECONDS [RUN ...]]
+# stops waiting after SECONDS (default 560); RUNs among gpu_run (which starts sac after its
+# DAgger), ablation and baseline (default: gpu_run ablation)
 set -u
 OUT=${OUT:-runs/gpu_out}
 LIMIT=${1:-560}
+shift || true
+RUNS=${*:-gpu_run ablation}
 mkdir -p "$OUT" runs
-export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=0.45
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export JAX_COMPILATION_CACHE_DIR=/tmp/bricklax_jax_cache
+S="$OUT/summary.txt"
 
-pack() {  # the run's small outputs, into $OUT/NAME.tgz
-  tar czf "$OUT/$1.tgz" -C runs --exclude checkpoints "$1" 2>/dev/null
+pack() { tar czf "$OUT/$1.tgz" -C runs --exclude checkpoints "$1" 2>/dev/null; }
+say() { echo "[$1] $2 at $SECONDS s" >> "$S"; }
+diagnose() {
+  python benchmarks/precision_diagnosis.py --checkpoint "runs/$1" --unseen 50 \
+    --episodes-per-design 6 --out "runs/$1/diagnosis"
 }
 
-pipeline() {  # NAME, then train.py flags
-  local name=$1; shift
-  { python train.py --phase dagger --run-dir "runs/$name" "$@" && pack "$name" &&
-    python eval.py --checkpoint "runs/$name" --unseen 200 && pack "$name" &&
-    python benchmarks/precision_diagnosis.py --checkpoint "runs/$name" --unseen 50 \
-      --episodes-per-design 6 --out "runs/$name/diagnosis" && pack "$name"
-  } > "$OUT/$name.log" 2>&1
-  echo "[$name] exit $? at $SECONDS s" >> "$OUT/summary.txt"
+sac_runs() {  # after gpu's DAgger
+  { python train.py --phase sac --preset gpu --from runs/gpu --run-dir runs/sac && pack sac &&
+    say sac trained && python eval.py --checkpoint runs/sac --unseen 200 && pack sac &&
+    say sac evaluated &&
+    python eval.py --checkpoint runs/sac --unseen 50 --full-wall --video 2 && pack sac
+  } > "$OUT/sac.log" 2>&1
+  say sac "exit $?"
+}
+gpu_run() {
+  { python train.py --phase dagger --preset gpu --run-dir runs/gpu && pack gpu &&
+    say gpu trained && { sac_runs & } &&
+    python eval.py --checkpoint runs/gpu --unseen 200 && pack gpu && say gpu evaluated &&
+    diagnose gpu && pack gpu &&
+    python eval.py --checkpoint runs/gpu --unseen 50 --full-wall --video 2 && pack gpu
+  } > "$OUT/gpu.log" 2>&1
+  say gpu "exit $?"
+}
+ablation() {
+  { python train.py --phase dagger --preset gpu --success paper --run-dir runs/gpu_paper_rule &&
+    pack gpu_paper_rule && python eval.py --checkpoint runs/gpu_paper_rule --unseen 200 \
+      --snapshots 0 && pack gpu_paper_rule && diagnose gpu_paper_rule && pack gpu_paper_rule
+  } > "$OUT/gpu_paper_rule.log" 2>&1
+  say gpu_paper_rule "exit $?"
+}
+baseline() {
+  { python train.py --phase sac --preset gpu --baseline --run-dir runs/baseline &&
+    python eval.py --checkpoint runs/baseline --unseen 200 --snapshots 0 && pack baseline
+  } > "$OUT/baseline.log" 2>&1
+  say baseline "exit $?"
 }
 
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$OUT/summary.txt"
-python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" >> "$OUT/summary.txt" 2>&1
-git rev-parse HEAD >> "$OUT/summary.txt" 2>/dev/null
-pipeline gpu --preset gpu &
-pipeline gpu_paper_rule --preset gpu --success paper &
-while [ "$(jobs -r | wc -l)" -gt 0 ] && [ "$SECONDS" -lt "$LIMIT" ]; do sleep 5; done
-echo "stopped waiting at $SECONDS s; running: $(jobs -r | wc -l)" >> "$OUT/summary.txt"
-pack gpu; pack gpu_paper_rule
-grep -h "^\[dagger\] it\|success (0.15\|strict (10\|position error median\|done" \
-  "$OUT"/gpu*.log | tail -40 >> "$OUT/summary.txt"
-cat "$OUT/summary.txt"
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$S"
+python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__)" \
+  >> "$S" 2>&1
+busy() {  # python processes of this script still running (the bracket keeps grep off itself)
+  grep -lE "[t]rain\.py|[e]val\.py|[p]recision_diagnosis" /proc/[0-9]*/cmdline 2>/dev/null | wc -l
+}
+for r in $RUNS; do "$r" & done
+sleep 30
+while [ "$(busy)" -gt 0 ] && [ "$SECONDS" -lt "$LIMIT" ]; do sleep 5; done
+say all "stopped waiting, $(busy) still running"
+for r in gpu gpu_paper_rule sac baseline; do pack "$r"; done
+grep -h "done:\|^success (0.15\|^strict (10\|^settled strict\|^position error median\|walls completed" \
+  "$OUT"/*.log >> "$S"
+cat "$S"
