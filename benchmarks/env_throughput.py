@@ -131,7 +131,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
         # are reset in every step (as in training) instead of none or all at once
         age = jax.random.randint(jax.random.fold_in(key, 1), (n_worlds,), 0,
                                  env.config.max_steps)
-        state = state.replace(info={**state.info, "steps": age})
+        state = state.replace(info={**state.info, "env_steps": age})
 
         def body(s, _):
             s = E.step_batch(env, s, act(s, reach))

@@ -28,6 +28,18 @@ finished world further is the caller's business (the evaluator masks it).
 
 Everything is a pure function of a `State` pytree (brax's), vmapped over worlds by the caller
 (`reset_batch`, `step_batch`).
+
+brax's training wrappers (`brax.envs.wrappers.training.wrap`, what brax's agents apply; the env
+is registered as "bricklax", built by `make_env`) work on it as they are: every key they keep
+in `State.info` and `State.metrics` is carried through. The env counts its steps in
+`info["env_steps"]`; `info["steps"]` and `info["truncation"]` are then the EpisodeWrapper's.
+Both auto-resets stay on: where the env resets a world itself it also writes the new world into
+the AutoResetWrapper's `FIRST_STATE_KEYS`, so that the wrapper's restore puts back the world
+that `info` describes (a fresh design and brick after each, not the first one forever);
+where the wrapper's `episode_length` ends an episode first, the world's start is restored and
+the env's bookkeeping restarts with its clock. brax's learners bootstrap through
+`info["truncation"]`, which the wrapper sets at its own limit only: keep `episode_length`
+below `max_steps` for the time limit to read as one.
 """
 
 from __future__ import annotations
@@ -40,6 +52,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from brax import envs as brax_envs
 from brax.envs.base import Env, State
 from mujoco import mjx
 
@@ -56,6 +69,9 @@ INTEGRATORS = {
 }
 STATE_SIZE = 17  # 6 joints, target position + rpy, 5 design parameters
 ACTION_SIZE = 6
+BRAX_NAME = "bricklax"  # brax.envs.get_environment(BRAX_NAME, ...) builds `make_env(...)`
+# what brax's AutoResetWrapper keeps in State.info and puts back where an episode is done
+FIRST_STATE_KEYS = ("first_pipeline_state", "first_obs")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,6 +207,7 @@ class BrickEnv(Env):
         data0.mocap_pos[self.ids.wall_mocap] = _parked_positions()
         mujoco.mj_forward(self.mj_model, data0)
         self._data0 = mjx.put_data(self.mj_model, data0, impl="jax")
+        self._start_time = float(data0.time)  # every episode's physics clock starts here
         # gripper commands: as the post-pick keyframe holds the brick, and open (settling);
         # a rigid grasp has no gripper actuator and never uses them
         self._hold_grip = (0.0 if self.ids.rigid_grasp
@@ -253,15 +270,19 @@ class BrickEnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control step of one world (brax's interface; `step_batch` is the batched one and
-        gives the same result, drawing the static layer of reset worlds only)."""
+        gives the same result, drawing the static layer of reset worlds only). Under brax's
+        AutoResetWrapper a world the env resets is also the wrapper's new first state."""
         state, restarted = self.advance(state, action)
         info = state.info
         if self.config.render and self.config.auto_reset:  # else no world ever restarts
             layer = self.static_layer(state.pipeline_state)
-            info = {**info, "static_layer": jax.tree.map(
-                lambda new, old: jnp.where(restarted, new, old), layer, info["static_layer"]
-            )}
-        return state.replace(obs=self._observe(state.pipeline_state, info), info=info)
+            info = {**info, "static_layer": _select(restarted, layer, info["static_layer"])}
+        obs = self._observe(state.pipeline_state, info)
+        if self.config.auto_reset and _under_auto_reset_wrapper(info):
+            # the wrapper puts its first state back where done: make that the new world
+            first = dict(zip(FIRST_STATE_KEYS, (state.pipeline_state, obs), strict=True))
+            info = {**info, **_select(restarted, first, {k: info[k] for k in first})}
+        return state.replace(obs=obs, info=info)
 
     def advance(self, state: State, action: jax.Array) -> tuple[State, jax.Array]:
         """The step without its observation: physics, reward, metrics and the auto-reset.
@@ -273,6 +294,8 @@ class BrickEnv(Env):
             raise ValueError(f"action must have shape ({ACTION_SIZE},), got {action.shape}")
         cfg, ids, info = self.config, self.ids, state.info
         data = state.pipeline_state
+        if _under_auto_reset_wrapper(info):  # decided at trace time
+            info = self._restart_restored(data, info)
         settling = info["settle_left"] > 0
 
         q = data.qpos[ids.arm_qpos]
@@ -292,7 +315,7 @@ class BrickEnv(Env):
         err = self._placement_error(data, info)
         success = reward.is_success(err) & self._at_rest(data) & ~settling & finite
         collision = self._collision(data) & ~settling & ~success & finite
-        steps = info["steps"] + 1
+        steps = info["env_steps"] + 1
         timeout = (steps >= cfg.max_steps) & ~settling & ~success & ~collision & finite
         r = jnp.where(settling | ~finite, 0.0, reward.placement_reward(err, success))
 
@@ -328,9 +351,10 @@ class BrickEnv(Env):
             "brick_index": info["brick_index"].astype(jnp.float32),
         }
         assert tuple(metrics) == METRIC_NAMES  # trace-time check: reset and step agree
+        metrics = {**state.metrics, **metrics}  # a wrapper's own metrics ride along
         info = {
             **info,
-            "steps": steps,
+            "env_steps": steps,
             "q_cmd": q_cmd,
             "settle_left": settle_left,
             "succeeded": info["succeeded"] | success,
@@ -349,11 +373,10 @@ class BrickEnv(Env):
             rng, key = jax.random.split(info["rng"])
             info["rng"] = rng
             data_new, info_new = self._reset_world(key)
-            layer = info.pop("static_layer", None)
-            data = jax.tree.map(lambda a, b: jnp.where(done, a, b), data_new, data)
-            info = jax.tree.map(lambda a, b: jnp.where(done, a, b), info_new, info)
-            if layer is not None:
-                info["static_layer"] = layer
+            data = _select(done, data_new, data)
+            # the env's own keys only: the static layer (redrawn by the caller) and whatever a
+            # wrapper keeps in info are carried through as they are
+            info = {**info, **_select(done, info_new, {k: info[k] for k in info_new})}
             restarted = done
         state = State(data, state.obs, r.astype(jnp.float32), done.astype(jnp.float32), metrics,
                       info)
@@ -386,17 +409,21 @@ class BrickEnv(Env):
             "brick_index": brick_index.astype(jnp.int32),
             "target_pos": pos[brick_index],
             "target_quat": quat[brick_index],
-            "steps": jnp.zeros((), jnp.int32),
-            "q_cmd": q0,
-            "settle_left": jnp.zeros((), jnp.int32),
-            "succeeded": jnp.zeros((), bool),
-            "strict": jnp.zeros((), bool),
-            "final_pos_err": jnp.zeros((), jnp.float32),
-            "final_ang_err": jnp.zeros((), jnp.float32),
-            "truncation": jnp.zeros((), jnp.float32),
-            "invalid": jnp.zeros((), jnp.float32),
+            **_episode_start(q0),
         }
         return data, info
+
+    def _restart_restored(self, data, info):
+        """The episode bookkeeping started afresh where the physics is back at its start time.
+
+        brax's AutoResetWrapper ends an episode by putting `info["first_pipeline_state"]` back
+        into the state, behind the env's back (its EpisodeWrapper's time limit does this while
+        the env's episode goes on); the clock of the restored data reads the start time, and
+        the env's own counters, settling and success flags then restart with it. Only under
+        that wrapper: elsewhere the bookkeeping is reset together with the world."""
+        fresh = data.time < self._start_time + 0.5 * float(self.mj_model.opt.timestep)
+        start = _episode_start(data.qpos[self.ids.arm_qpos])
+        return {**info, **_select(fresh, start, {k: info[k] for k in start})}
 
     def _place_wall(self, mocap_pos, mocap_quat):
         """The post-pick data with the wall bricks moved: the wall bodies are mocap roots, so
@@ -550,6 +577,35 @@ class BrickEnv(Env):
         return render.to_uint8_image(rgb, depth)
 
 
+def _under_auto_reset_wrapper(info) -> bool:
+    """Whether brax's AutoResetWrapper keeps its first state in this `State.info`."""
+    return all(k in info for k in FIRST_STATE_KEYS)
+
+
+def _select(pred, on_true, on_false):
+    """`jnp.where(pred, a, b)` leaf by leaf over two pytrees of one structure."""
+    return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
+
+
+def _episode_start(q0) -> dict[str, jax.Array]:
+    """The env's per-episode bookkeeping in `State.info` at an episode's start (arm at q0).
+
+    `env_steps` is the env's own count of control steps (brax's EpisodeWrapper keeps its own in
+    `info["steps"]`); `truncation` says that the step ended the episode at the time limit, as
+    brax's `info["truncation"]` does (under the EpisodeWrapper, its own limit writes it)."""
+    return {
+        "env_steps": jnp.zeros((), jnp.int32),
+        "q_cmd": jnp.asarray(q0, jnp.float32),
+        "settle_left": jnp.zeros((), jnp.int32),
+        "succeeded": jnp.zeros((), bool),
+        "strict": jnp.zeros((), bool),
+        "final_pos_err": jnp.zeros((), jnp.float32),
+        "final_ang_err": jnp.zeros((), jnp.float32),
+        "truncation": jnp.zeros((), jnp.float32),
+        "invalid": jnp.zeros((), jnp.float32),
+    }
+
+
 def _quat_mat(quat) -> np.ndarray:
     mat = np.zeros(9)
     mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
@@ -571,6 +627,19 @@ METRIC_NAMES = (
 
 def _zero_metrics() -> dict[str, jax.Array]:
     return {n: jnp.zeros((), jnp.float32) for n in METRIC_NAMES}
+
+
+def make_env(pool=None, config: EnvConfig | None = None, mj_model: mujoco.MjModel | None = None,
+             **overrides) -> BrickEnv:
+    """A `BrickEnv` by keywords, as `brax.envs.get_environment("bricklax", ...)` builds it.
+
+    `pool` defaults to the training designs (`designs.training_pool()`, what DAgger and SAC
+    train on); `overrides` replace fields of `config` (default `EnvConfig()`), e.g.
+    `make_env(image_height=32, image_width=32, max_steps=50)`."""
+    if pool is None:
+        pool = designs.training_pool().designs
+    config = dataclasses.replace(config if config is not None else EnvConfig(), **overrides)
+    return BrickEnv(pool, config, mj_model)
 
 
 def reset_batch(env: BrickEnv, rng: jax.Array, n_worlds: int) -> State:
@@ -640,3 +709,6 @@ def episode_summary(metrics: dict[str, Any], done) -> dict[str, float]:
         v = np.asarray(v)
         out[k] = float(v[done].mean()) if n else float("nan")
     return out
+
+
+brax_envs.register_environment(BRAX_NAME, make_env)

@@ -80,7 +80,7 @@ def test_rollout_is_finite_deterministic_and_resets(setup):
     # holding still at the pile never succeeds: every world times out at MAX_STEPS, then restarts
     assert d1[: MAX_STEPS - 1].sum() == 0
     assert d1[MAX_STEPS - 1].all()
-    assert np.asarray(s1.info["steps"]).tolist() == [2] * N_WORLDS
+    assert np.asarray(s1.info["env_steps"]).tolist() == [2] * N_WORLDS
     assert r1.max() < 0  # far from the wall the shaped reward is negative
 
 
@@ -109,7 +109,7 @@ def test_collision_ends_the_episode(setup):
     state = step(state, _hold(state))
     assert np.asarray(state.done).all()
     assert np.asarray(state.metrics["collision"]).all()
-    assert np.asarray(state.info["steps"]).tolist() == [0] * N_WORLDS  # auto-reset
+    assert np.asarray(state.info["env_steps"]).tolist() == [0] * N_WORLDS  # auto-reset
 
 
 def test_image_sees_the_laid_bricks(setup):
@@ -241,7 +241,7 @@ def test_static_layers_are_redrawn_for_reset_worlds_only(setup):
     np.testing.assert_array_equal(np.asarray(state.obs["image"]), full(state.pipeline_state))
     # 3 worlds one step from the time limit, then all 20 together
     for ages in ([MAX_STEPS - 1] * 3 + [0] * 17, [MAX_STEPS - 1] * n):
-        s = state.replace(info={**state.info, "steps": jnp.asarray(ages, jnp.int32)})
+        s = state.replace(info={**state.info, "env_steps": jnp.asarray(ages, jnp.int32)})
         nxt = jax.jit(lambda s: E.step_batch(env, s, _hold(s)))(s)
         done = np.asarray(nxt.done) > 0
         assert done.sum() == sum(a == MAX_STEPS - 1 for a in ages)

@@ -70,13 +70,13 @@ def test_env_with_the_kernel_sees_what_the_scan_env_sees():
     images = {}
     for method, env in envs.items():
         state = E.reset_batch(env, jax.random.PRNGKey(2), 6)
-        state = state.replace(info={**state.info, "steps": jnp.asarray([3, 0, 0, 0, 0, 0])})
+        state = state.replace(info={**state.info, "env_steps": jnp.asarray([3, 0, 0, 0, 0, 0])})
         shots = [state.obs["image"]]
         step = jax.jit(lambda s, a, env=env: E.step_batch(env, s, a))
         for _ in range(2):
             state = step(state, jnp.full((6, 6), 0.3))
             shots.append(state.obs["image"])
-        assert np.asarray(state.info["steps"])[0] == 1  # world 0 timed out and restarted
+        assert np.asarray(state.info["env_steps"])[0] == 1  # world 0 timed out and restarted
         images[method] = shots
     for got, want in zip(images["pallas"], images["scan"], strict=True):
         _close(got, want)
