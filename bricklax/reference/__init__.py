@@ -1,10 +1,20 @@
-"""The PyBullet reference: the paper's simulator running the same task as `bricklax.env`."""
+"""The PyBullet reference: the paper's simulator running the same task as `bricklax.env`.
+
+Importing it registers `PyBulletBrickEnv` with gymnasium as "bricklax/BrickLaying-v0"
+(`gymnasium.make("bricklax/BrickLaying-v0", **ReferenceConfig fields)`; without the import,
+`gymnasium.make("bricklax.reference:bricklax/BrickLaying-v0")` imports it first)."""
+
+import gymnasium as gym
 
 from bricklax.reference.pybullet_env import (
+    ENV_ID,
     PyBulletBrickEnv,
     ReferenceConfig,
     Replay,
     replay_actions,
 )
 
-__all__ = ["PyBulletBrickEnv", "ReferenceConfig", "Replay", "replay_actions"]
+__all__ = ["ENV_ID", "PyBulletBrickEnv", "ReferenceConfig", "Replay", "replay_actions"]
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="bricklax.reference.pybullet_env:PyBulletBrickEnv")

@@ -48,6 +48,7 @@ from bricklax.rotations import quat_to_rpy
 
 STATE_SIZE = 17
 ACTION_SIZE = 6
+ENV_ID = "bricklax/BrickLaying-v0"  # gymnasium.make(ENV_ID, **ReferenceConfig fields)
 TIMESTEP = 0.005  # s, scene.xml option/timestep
 GRAVITY = np.array([0.0, 0.0, -9.81])
 FINGER_OPENING = 0.0135  # m per finger in the post_pick keyframe: pads just touch the brick
@@ -98,6 +99,17 @@ def denormalize_joints(a) -> np.ndarray:
     """NumPy twin of `bricklax.env.denormalize_joints`."""
     a = np.clip(np.asarray(a, np.float64), -1.0, 1.0)
     return cell.JOINT_LOWER + (a + 1.0) * 0.5 * (cell.JOINT_UPPER - cell.JOINT_LOWER)
+
+
+def state_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds (17,) of the state: joints normalized over their ranges [-1, 1]
+    (read clamped to the range, see `observe_state`), the target brick's centre within the
+    arm's reach (|x|, |y| <= `designs.REACH_MAX`, every course between the floor and the
+    top of the last one), its roll, pitch, yaw in [-pi, pi], the normalized design in [-1, 1]."""
+    reach, top = designs.REACH_MAX, cell.COURSES * cell.BRICK_SIZE[2]
+    low = np.concatenate([-np.ones(6), [-reach, -reach, 0.0], np.full(3, -np.pi), -np.ones(5)])
+    high = np.concatenate([np.ones(6), [reach, reach, top], np.full(3, np.pi), np.ones(5)])
+    return low.astype(np.float32), high.astype(np.float32)
 
 
 def parked_positions() -> np.ndarray:
@@ -161,12 +173,25 @@ class PyBulletBrickEnv(gym.Env):
 
     `reset(seed, options)` draws a design from `pool` and a brick index k (or takes
     `options["design"]` (a Design or 5-vector) and `options["brick_index"]`); `step(action)`
-    sends 6 joint targets in [-1, 1].
+    sends 6 joint targets in [-1, 1]. The episode truncates itself at `config.max_steps`.
+    Registered with gymnasium as `ENV_ID` on `import bricklax.reference`: keywords other than
+    `pool`, `config` and `render_mode` replace fields of `config` (default `ReferenceConfig()`),
+    e.g. `gymnasium.make(ENV_ID, image_height=32, image_width=32, max_steps=50)`.
+    `render_mode` "rgb_array" renders the camera's RGB (H, W, 3) uint8, "depth_array" its
+    metric depth (H, W).
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array", "depth_array"], "render_fps": 25}
 
-    def __init__(self, pool=None, config: ReferenceConfig = ReferenceConfig()):
+    def __init__(self, pool=None, config: ReferenceConfig | None = None,
+                 render_mode: str | None = None, **overrides):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode = {render_mode!r} is not one of {self.metadata['render_modes']}"
+            )
+        config = dataclasses.replace(
+            config if config is not None else ReferenceConfig(), **overrides
+        )
         if pool is None:
             pool = designs.training_pool(10).designs
         pool = np.asarray([d.params if isinstance(d, designs.Design) else d for d in pool], float)
@@ -176,14 +201,16 @@ class PyBulletBrickEnv(gym.Env):
             designs.Design.from_params(row)
         self.pool = pool
         self.config = config
+        self.render_mode = render_mode
         self.control_dt = TIMESTEP * config.substeps
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.control_dt}
         self.max_joint_step = cell.JOINT_MAX_SPEED * self.control_dt
         self.servo = servo_params()
         h, w = config.image_height, config.image_width
         self.observation_space = gym.spaces.Dict(
             {
                 "image": gym.spaces.Box(0, 255, (h, w, 4), np.uint8),
-                "state": gym.spaces.Box(-np.inf, np.inf, (STATE_SIZE,), np.float32),
+                "state": gym.spaces.Box(*state_bounds(), (STATE_SIZE,), np.float32),
             }
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_SIZE,), np.float32)
@@ -388,6 +415,16 @@ class PyBulletBrickEnv(gym.Env):
         info = self._info(err, at_rest, collision, success)
         return self._observe(q), float(err["reward"]), terminated, truncated, info
 
+    def render(self):
+        """The camera's view in `render_mode`: RGB (H, W, 3) uint8 or metric depth (H, W)
+        float32; None without a render mode."""
+        if self.render_mode is None:
+            return None
+        rgb, depth = self.render_rgbd()
+        if self.render_mode == "depth_array":
+            return depth
+        return np.round(rgb * 255.0).astype(np.uint8)
+
     def close(self):
         for client in (self._client, self._dynamics_client):
             if client is not None and pb.isConnected(client):
@@ -464,6 +501,8 @@ class PyBulletBrickEnv(gym.Env):
         return any(cp[2] in self.obstacles and -cp[8] > depth for cp in contacts)
 
     def _info(self, err, at_rest, collision, success) -> dict[str, Any]:
+        """What a step or reset reports; every array a copy, so that no two calls share one
+        (users keep what they are given)."""
         ep = self._episode
         return {
             "success": success,
@@ -476,17 +515,20 @@ class PyBulletBrickEnv(gym.Env):
             "brick_quat": err["brick_quat"],
             "steps": ep["steps"],
             "brick_index": ep["brick_index"],
-            "design": ep["design"],
-            "target_pos": ep["target_pos"],
-            "target_quat": ep["target_quat"],
+            "design": ep["design"].copy(),
+            "target_pos": ep["target_pos"].copy(),
+            "target_quat": ep["target_quat"].copy(),
             "q_cmd": ep["q_cmd"].copy(),
         }
 
     def observe_state(self, q) -> np.ndarray:
-        """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
+        """The paper's 17-d state: joints, target position + rpy, design (normalized).
+
+        The joints read clamped to their ranges: PyBullet's joint limits are soft, and the
+        servo pushes a joint a few percent of its range past one (joint_5 by 3%, measured)."""
         ep = self._episode
         return np.concatenate(
-            [normalize_joints(q), ep["target_pos"], ep["target_rpy"],
+            [np.clip(normalize_joints(q), -1.0, 1.0), ep["target_pos"], ep["target_rpy"],
              designs.normalize_params(ep["design"])]
         ).astype(np.float32)
 
