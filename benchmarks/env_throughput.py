@@ -17,6 +17,21 @@ scene without fusestatic), "+solverN" (the solver capped at N iterations), "+imp
 the arm swung over the wall, in view, instead of held at the pile. With `--reference`, the PyBullet
 reference env (when installed) is timed in the same run on this machine's CPU, and the ratio
 printed.
+
+Each row records `compile_s` (lowering, compiling and the warm-up run), `peak_gib` (the
+device's peak bytes in use so far in this process, null where the backend keeps no count,
+as on the CPU: run one row per process for a row's own peak) and `program_gib` (the compiled
+program's arguments, outputs and temporaries).
+
+With `--profile DIR`, each variant at the largest world count is also profiled: one env step,
+jitted alone, compiled and run once, is traced with `jax.profiler.trace` into
+DIR/<worlds>-<variant>/, and the trace's top ten operations by time are tabled
+(`benchmarks.trace_summary`: the GPU's kernels, or on the CPU the XLA runtime's thunks on the
+host threads), each with the jax op and source line it came from. The summary goes into the
+row ("profile") and DIR/<worlds>-<variant>/summary.{json,md}.
+
+`--tables FILE ...` prints the tables of earlier `--out` files (rows of several runs merged)
+and runs nothing.
 """
 
 from __future__ import annotations
@@ -35,6 +50,14 @@ if __name__ == "__main__":
 
 from benchmarks import poses  # noqa: E402
 from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
+from benchmarks.trace_summary import (  # noqa: E402
+    annotate,
+    find_trace,
+    hlo_sources,
+    load_trace,
+    markdown,
+    summarize_trace,
+)
 from bricklax import designs, networks  # noqa: E402
 from bricklax import env as E  # noqa: E402
 
@@ -108,7 +131,10 @@ def _variant(name: str) -> str:
     return name
 
 
-def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict:
+def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
+            profile: Path | None = None) -> dict:
+    """One row: `n_steps` env steps of `n_worlds` worlds of `variant`, timed (see the module);
+    with `profile` a directory, one more step traced there and summarized ("profile")."""
     spec = parse_variant(variant)
     policy, render = spec["policy"], spec["env"]["render"]
     env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, **spec["env"]))
@@ -123,18 +149,24 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
         # arm still holds its pose or its swing (every world keeps running the full physics)
         return hold + 0.0 * networks.apply_policy(params, s.obs, module)
 
-    @jax.jit
-    def run(key):
+    def start(key):
         state = E.reset_batch(env, key, n_worlds)
         reach = poses.reach_actions(env, state) if spec["reach"] else None
         # episodes at staggered ages, so that about 1 / max_steps of the worlds time out and
         # are reset in every step (as in training) instead of none or all at once
         age = jax.random.randint(jax.random.fold_in(key, 1), (n_worlds,), 0,
                                  env.config.max_steps)
-        state = state.replace(info={**state.info, "steps": age})
+        return state.replace(info={**state.info, "steps": age}), reach
+
+    def step(s, reach):
+        return E.step_batch(env, s, act(s, reach))
+
+    @jax.jit
+    def run(key):
+        state, reach = start(key)
 
         def body(s, _):
-            s = E.step_batch(env, s, act(s, reach))
+            s = step(s, reach)
             return s, s.done.sum()
 
         state, dones = jax.lax.scan(body, state, None, length=n_steps)
@@ -150,8 +182,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
     t0 = time.perf_counter()
     _, resets = jax.block_until_ready(compiled(jax.random.PRNGKey(1)))
     run_s = time.perf_counter() - t0
-    stats = jax.devices()[0].memory_stats() or {}
-    return {
+    row = {
         "worlds": n_worlds,
         "variant": variant,
         "image": f"{image}x{image}" if render else "none",
@@ -161,10 +192,96 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str) -> dict
         "env_steps_per_s": round(n_worlds * n_steps / run_s, 1),
         "physics_steps_per_s": round(n_worlds * n_steps * env.config.substeps / run_s, 1),
         "render": env.render_method if render else "",
-        "peak_gib": round(stats.get("peak_bytes_in_use", 0) / 2**30, 2),
+        "peak_gib": peak_gib(jax.devices()[0].memory_stats()),
         "program_gib": round(xla_bytes / 2**30, 2),
         "resets_per_step": round(float(resets) / n_steps, 1),
     }
+    if profile is not None:
+        try:
+            row["profile"] = profile_step(jax.jit(start), jax.jit(step), profile,
+                                          f"one env step of {n_worlds:,} worlds, {variant}")
+        except Exception as exc:  # noqa: BLE001 - the timed row stands without its profile
+            row["profile"] = {"error": str(exc).splitlines()[0][:160]}
+    return row
+
+
+def peak_gib(stats: dict | None) -> float | None:
+    """The device's peak bytes in use in GiB, or None where the backend reports none (CPU)."""
+    if not stats or "peak_bytes_in_use" not in stats:
+        return None
+    return round(stats["peak_bytes_in_use"] / 2**30, 2)
+
+
+def profile_step(start, step, out_dir: Path, what: str) -> dict:
+    """Trace one call of `step(state, reach)` on `start(key)`'s output into `out_dir`, after
+    compiling it and running it once untraced, and summarize the trace: the top ten ops with
+    their jax ops and source lines, the traced call's wall time (`step_ms`, the profiler's
+    overhead included) and the step's compile time. The summary is also written to
+    `out_dir`/summary.json and its table to `out_dir`/summary.md."""
+    t0 = time.perf_counter()
+    state, reach = jax.block_until_ready(start(jax.random.PRNGKey(2)))
+    compiled = step.lower(state, reach).compile()
+    state = jax.block_until_ready(compiled(state, reach))
+    compile_s = time.perf_counter() - t0
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with jax.profiler.trace(str(out_dir), create_perfetto_trace=True):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(state, reach))
+        step_s = time.perf_counter() - t0
+    trace = find_trace(out_dir)
+    summary = annotate(summarize_trace(load_trace(trace)), hlo_sources(compiled.as_text()))
+    summary = {"what": what, "step_ms": round(1e3 * step_s, 3), "compile_s": round(compile_s, 1),
+               "trace": str(trace), **summary}
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out_dir / "summary.md").write_text(markdown(summary, what) + "\n")
+    return {k: v for k, v in summary.items() if k != "threads"}
+
+
+def profile_dir(root: Path, n_worlds: int, variant: str) -> Path:
+    """Where one row's trace goes: root/<worlds>-<variant>, the variant's "/" as "@"."""
+    return root / f"{n_worlds}-{variant.replace('/', '@')}"
+
+
+def _gib(value) -> str:
+    return "n/a" if value is None else str(value)
+
+
+COLUMNS = [
+    ("render", lambda r: r["render"]),
+    ("env steps/s", lambda r: f"{r['env_steps_per_s']:,.0f}"),
+    ("physics steps/s", lambda r: f"{r['physics_steps_per_s']:,.0f}"),
+    ("ms per step", lambda r: f"{1e3 * r['run_s'] / r['steps']:.1f}"),
+    ("program GiB", lambda r: _gib(r["program_gib"])),
+    ("peak GiB", lambda r: _gib(r.get("peak_gib"))),
+    ("compile s", lambda r: str(r["compile_s"])),
+    ("resets/step", lambda r: str(r["resets_per_step"])),
+]
+
+
+def print_profiles(rows: list[dict]) -> None:
+    """Each profiled row's top-ten table (or its profiling error), after the throughput table."""
+    for r in rows:
+        prof = r.get("profile")
+        if prof is None:
+            continue
+        print()
+        if "error" in prof:
+            print(f"profile of {r['worlds']} worlds, {r['variant']}: failed ({prof['error']})")
+        else:
+            print(f"traced call: {prof['step_ms']:.1f} ms wall (profiler on), "
+                  f"step compiled in {prof['compile_s']} s; trace {prof['trace']}")
+            print(markdown(prof, prof["what"]))
+
+
+def merge_reports(reports: list[dict]) -> tuple[str, list[dict]]:
+    """The rows of several `--out` reports as one list, each variant's rows together in the
+    order the variants first appear and by world count within one, under the reports'
+    distinct device lines joined by "; "."""
+    headers = list(dict.fromkeys(r["header"] for r in reports))
+    rows = [row for r in reports for row in r["rows"]]
+    order = {v: i for i, v in enumerate(dict.fromkeys(row["variant"] for row in rows))}
+    rows.sort(key=lambda row: (order[row["variant"]], row["worlds"]))
+    return "; ".join(headers), rows
 
 
 def main(argv=None) -> int:
@@ -175,14 +292,31 @@ def main(argv=None) -> int:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), type=_variant,
                         help="names as in VARIANTS: contacts+option+.../render_method")
     parser.add_argument("--reference", action="store_true", help="also time the PyBullet env")
+    parser.add_argument("--profile", type=Path, metavar="DIR",
+                        help="trace one env step of each variant at the largest world count here")
+    parser.add_argument("--tables", type=Path, nargs="+", metavar="FILE",
+                        help="print the tables of these --out files, run nothing")
     parser.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = parser.parse_args(argv)
+
+    if args.tables:
+        header, rows = merge_reports([json.loads(p.read_text()) for p in args.tables])
+        print_table(header, rows, COLUMNS)
+        print_profiles(rows)
+        if args.out:
+            args.out.write_text(json.dumps({"header": header, "rows": rows}, indent=1))
+        return 0
 
     pool = designs.training_pool(100).designs
     header = device_header()
     print(header, flush=True)
-    rows = run_variants(args.worlds, args.variants,
-                        lambda n, v: measure(pool, n, args.steps, args.image, v))
+    largest = max(args.worlds)
+
+    def row(n, v):
+        prof = profile_dir(args.profile, n, v) if args.profile and n == largest else None
+        return measure(pool, n, args.steps, args.image, v, prof)
+
+    rows = run_variants(args.worlds, args.variants, row)
     ref = None
     if args.reference:
         try:
@@ -192,24 +326,16 @@ def main(argv=None) -> int:
         else:
             ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
 
-    print_table(header, rows, [
-        ("render", lambda r: r["render"]),
-        ("env steps/s", lambda r: f"{r['env_steps_per_s']:,.0f}"),
-        ("physics steps/s", lambda r: f"{r['physics_steps_per_s']:,.0f}"),
-        ("ms per step", lambda r: f"{1e3 * r['run_s'] / r['steps']:.1f}"),
-        ("program GiB", lambda r: str(r["program_gib"])),
-        ("peak GiB", lambda r: str(r["peak_gib"])),
-        ("compile s", lambda r: str(r["compile_s"])),
-        ("resets/step", lambda r: str(r["resets_per_step"])),
-    ])
-    rows = [r for r in rows if "error" not in r]
+    print_table(header, rows, COLUMNS)
+    print_profiles(rows)
+    done = [r for r in rows if "error" not in r]
     if ref is not None:
-        best = {img: max(r["env_steps_per_s"] for r in rows if (r["image"] != "none") == img)
+        best = {img: max(r["env_steps_per_s"] for r in done if (r["image"] != "none") == img)
                 for img in (False, True)}
         for cam in (False, True):
             print(f"PyBullet reference, 1 process, camera={cam}: {ref[cam]:,.0f} steps/s; "
                   f"MJX best / reference = {best[cam] / ref[cam]:.3g}x")
-    if args.out:
+    if args.out:  # failed rows too: an out-of-memory at a size is a result
         report = {"header": header, "rows": rows, "reference": ref}
         args.out.write_text(json.dumps(report, indent=1))
     return 0

@@ -1,5 +1,7 @@
 """The benchmark scripts' pure helpers (the scripts themselves run on a GPU, not in CI)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -138,3 +140,135 @@ def test_reach_actions_put_the_tcp_at_each_worlds_target():
     for a, target in zip(actions, targets, strict=True):
         pos, _, _ = chain.tcp(E.denormalize_joints(jnp.asarray(a)))
         assert np.linalg.norm(np.asarray(pos) - target) < 0.01
+
+
+def _x(name, ts, dur, pid, tid, **args):
+    return {"ph": "X", "name": name, "ts": ts, "dur": dur, "pid": pid, "tid": tid, "args": args}
+
+
+def _meta(pid, process, threads):
+    return ([{"ph": "M", "pid": pid, "name": "process_name", "args": {"name": process}}]
+            + [{"ph": "M", "pid": pid, "tid": tid, "name": "thread_name", "args": {"name": name}}
+               for tid, name in threads.items()])
+
+
+def test_trace_summary_counts_the_gpu_streams_once():
+    """Kernels on the device's stream threads only: not the derived "XLA Ops" line that
+    repeats them, nor the host's events; shares of the streams' busy time."""
+    from benchmarks.trace_summary import markdown, summarize_trace
+
+    events = (_meta(1, "/device:GPU:0", {7: "Stream #7(Kernel)", 9: "Stream #9(MemcpyD2D)",
+                                         0xDEADBEEF + 5: "XLA Ops"})
+              + _meta(701, "/host:CPU", {3: "tf_XLAPjRtCpuClient/1"})
+              + [_x("loop_add_fusion_2", 0.0, 30.0, 1, 7, hlo_op="add_fusion.2"),
+                 _x("sm90_gemm", 30.0, 50.0, 1, 7, hlo_op="custom-call.1"),
+                 _x("loop_add_fusion_2", 80.0, 10.0, 1, 7, hlo_op="add_fusion.2"),
+                 _x("MemcpyD2D", 95.0, 10.0, 1, 9),
+                 _x("add_fusion.2", 0.0, 90.0, 1, 0xDEADBEEF + 5),
+                 _x("add_fusion.2", 0.0, 500.0, 701, 3, hlo_op="add_fusion.2"),
+                 {"ph": "i", "name": "marker", "ts": 1.0, "pid": 1, "tid": 7}])
+    out = summarize_trace({"traceEvents": events}, top=2)
+    assert out["source"] == "device" and out["events"] == 4 and out["ops"] == 3
+    assert out["busy_us"] == 100.0 and out["span_us"] == 105.0
+    assert [(op["name"], op["calls"], op["total_us"], op["share"]) for op in out["top"]] == [
+        ("sm90_gemm", 1, 50.0, 0.5), ("loop_add_fusion_2", 2, 40.0, 0.4)]
+    assert out["top"][1]["hlo_op"] == "add_fusion.2"
+    assert {t["thread"] for t in out["threads"]} == {"Stream #7(Kernel)", "Stream #9(MemcpyD2D)"}
+    lines = markdown(out, "one step").splitlines()
+    assert lines[0].startswith("Top 2 of 3 ops, one step; device time")
+    assert "0.10 ms busy over a" in lines[0]
+    assert lines[4].startswith("| 1 | `sm90_gemm` | 1 | 0.050 | 50.0% | 50.0 |")
+
+
+def test_trace_summary_falls_back_to_the_xla_thunks_on_the_host():
+    """No device process (the CPU backend): the host events that carry an hlo_op, each by its
+    self time, so a while loop does not count its body twice; the title says so."""
+    from benchmarks.trace_summary import markdown, summarize_trace
+
+    events = (_meta(701, "/host:CPU", {1: "python", 2: "tf_XLAEigen/1", 3: "tf_XLAEigen/2"})
+              + [_x("PjitFunction(step)", 0.0, 200.0, 701, 1),
+                 _x("while.4", 10.0, 100.0, 701, 2, hlo_op="while.4"),
+                 _x("fusion.1", 20.0, 30.0, 701, 2, hlo_op="fusion.1"),
+                 _x("end: fusion.1", 50.0, 1.0, 701, 2),
+                 _x("fusion.1", 60.0, 40.0, 701, 2, hlo_op="fusion.1"),
+                 _x("fusion.2", 10.0, 5.0, 701, 3, hlo_op="fusion.2")])
+    out = summarize_trace({"traceEvents": events})
+    assert out["source"] == "host" and out["events"] == 4
+    totals = {op["name"]: op["total_us"] for op in out["top"]}
+    assert totals == {"fusion.1": 70.0, "while.4": 30.0, "fusion.2": 5.0}
+    assert out["busy_us"] == 105.0 and out["span_us"] == 100.0
+    assert "no device events in this trace" in markdown(out).splitlines()[0]
+    empty = summarize_trace({"traceEvents": []})
+    assert empty["top"] == [] and empty["busy_us"] == 0.0
+
+
+def test_hlo_sources_name_each_instruction_s_jax_op_and_line():
+    from benchmarks.trace_summary import annotate, hlo_sources
+
+    text = "\n".join([
+        "HloModule jit_step, is_scheduled=true", "",
+        "FileNames", '1 "/src/bricklax/env.py"', '2 "/src/bricklax/render.py"', "",
+        "FunctionNames", '1 "step"', '2 "render_rgbd"', "",
+        "FileLocations",
+        "1 {file_name_id=1 function_name_id=1 line=304 end_line=304 column=1 end_column=9}",
+        "2 {file_name_id=2 function_name_id=2 line=88 end_line=90 column=5 end_column=7}", "",
+        "StackFrames", "1 {file_location_id=1 parent_frame_id=1}",
+        "2 {file_location_id=2 parent_frame_id=1}", "",
+        "ENTRY %main {",
+        '  %add_fusion.2 = f32[4]{0} fusion(%p), kind=kLoop, calls=%fc, '
+        'metadata={op_name="jit(step)/while/body/render/add" stack_frame_id=2}',
+        '  ROOT %custom-call.1 = f32[4,4]{1,0} custom-call(%a, %b), '
+        'metadata={op_name="jit(step)/dot_general" source_file="/x/policy.py" source_line=12}',
+        "  %param = f32[4]{0} parameter(0)",
+        "}",
+    ])
+    sources = hlo_sources(text)
+    assert sources == {
+        "add_fusion.2": {"op_name": "while/body/render/add", "source": "render.py:88"},
+        "custom-call.1": {"op_name": "dot_general", "source": "policy.py:12"},
+    }
+    summary = {"top": [{"name": "sm90_gemm", "hlo_op": "custom-call.1"},
+                       {"name": "add_fusion_2", "hlo_op": ""},
+                       {"name": "unknown_kernel"}]}
+    top = annotate(summary, sources)["top"]
+    assert [op["source"] for op in top] == ["policy.py:12", "render.py:88", ""]
+
+
+def test_env_rows_merge_by_variant_and_show_a_missing_peak_as_na():
+    from benchmarks.env_throughput import COLUMNS, merge_reports, peak_gib, profile_dir
+
+    assert peak_gib(None) is None and peak_gib({"bytes_in_use": 1}) is None
+    assert peak_gib({"peak_bytes_in_use": 3 * 2**29}) == 1.5
+    assert dict(COLUMNS)["peak GiB"]({"peak_gib": None}) == "n/a"
+    assert profile_dir(Path("p"), 16, "kinematic+image/pallas") == Path(
+        "p/16-kinematic+image@pallas")
+    reports = [{"header": "device: a", "rows": [{"worlds": 4096, "variant": "v1"}]},
+               {"header": "device: a", "rows": [{"worlds": 256, "variant": "v2"},
+                                                {"worlds": 256, "variant": "v1",
+                                                 "error": "out of memory"}]}]
+    header, rows = merge_reports(reports)
+    assert header == "device: a"
+    assert [(r["worlds"], r["variant"]) for r in rows] == [(256, "v1"), (4096, "v1"), (256, "v2")]
+
+
+def test_env_throughput_profiles_one_step_on_the_cpu(tmp_path, capsys):
+    """The real --profile flag at 2 worlds and a 16 px image: the row carries the top-ten
+    table of one traced step (host thunks on the CPU), also written beside the trace."""
+    import json
+
+    from benchmarks.env_throughput import main
+
+    out = tmp_path / "rows.json"
+    assert main(["--worlds", "2", "--steps", "1", "--image", "16", "--variants",
+                 "kinematic+image", "--profile", str(tmp_path / "prof"), "--out", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["rows"]
+    prof = row["profile"]
+    assert row["peak_gib"] is None and row["compile_s"] > 0
+    assert prof["source"] == "host" and len(prof["top"]) == 10 and prof["busy_us"] > 0
+    assert 0.0 < sum(op["share"] for op in prof["top"]) <= 1.0
+    assert all(op["op_name"] for op in prof["top"])  # every op traced back to its jax op
+    assert (tmp_path / "prof" / "2-kinematic+image" / "summary.md").exists()
+    text = capsys.readouterr().out
+    assert "| n/a |" in text and "Top 10 of" in text and "no device events" in text
+    assert main(["--tables", str(out)]) == 0
+    assert "| 2 | kinematic+image | scan |" in capsys.readouterr().out
