@@ -2,6 +2,7 @@
 
     python benchmarks/env_throughput.py --worlds 64 256 1024 --steps 20
     python benchmarks/env_throughput.py --worlds 1024 4096 16384 --steps 50   # on a GPU
+    python benchmarks/env_throughput.py --worlds 16384 --variants kinematic+image --profile DIR
 
 Each (world count, variant) compiles one jitted `lax.scan` of `steps` control steps (the arm
 holding its pose, so every world runs the full physics, contacts, reset logic and render each
@@ -216,7 +217,8 @@ def profile_step(start, step, out_dir: Path, what: str) -> dict:
     """Trace one call of `step(state, reach)` on `start(key)`'s output into `out_dir`, after
     compiling it and running it once untraced, and summarize the trace: the top ten ops with
     their jax ops and source lines, the traced call's wall time (`step_ms`, the profiler's
-    overhead included) and the step's compile time. The summary is also written to
+    overhead included) and `compile_s` (the start state built, the step compiled and run
+    once). The summary is also written to
     `out_dir`/summary.json and its table to `out_dir`/summary.md."""
     t0 = time.perf_counter()
     state, reach = jax.block_until_ready(start(jax.random.PRNGKey(2)))

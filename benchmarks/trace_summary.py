@@ -199,10 +199,13 @@ def annotate(summary: dict, sources: dict[str, dict]) -> dict:
 
 def title(summary: dict, what: str = "one call") -> str:
     """The table's title: what was traced, where the time was read, busy time and span."""
-    where = ("device time: the kernels and copies on the GPU streams" if
-             summary["source"] == "device" else
-             "no device events in this trace, so host time: the XLA runtime's op thunks "
-             "on the host threads (self time)")
+    if summary["source"] == "device":
+        where = "device time: the kernels and copies on the GPU streams"
+    elif summary["ops"]:
+        where = ("no device events in this trace, so host time: the XLA runtime's op thunks "
+                 "on the host threads (self time)")
+    else:
+        where = "no device events in this trace and no XLA op events on the host either"
     return (f"Top {len(summary['top'])} of {summary['ops']} ops, {what}; {where}; "
             f"{summary['busy_us'] / 1e3:.2f} ms busy over a {summary['span_us'] / 1e3:.2f} ms span")
 

@@ -198,8 +198,9 @@ def test_trace_summary_falls_back_to_the_xla_thunks_on_the_host():
     assert totals == {"fusion.1": 70.0, "while.4": 30.0, "fusion.2": 5.0}
     assert out["busy_us"] == 105.0 and out["span_us"] == 100.0
     assert "no device events in this trace" in markdown(out).splitlines()[0]
-    empty = summarize_trace({"traceEvents": []})
+    empty = summarize_trace({"traceEvents": events[:4]})
     assert empty["top"] == [] and empty["busy_us"] == 0.0
+    assert "no XLA op events on the host either" in markdown(empty)
 
 
 def test_hlo_sources_name_each_instruction_s_jax_op_and_line():
