@@ -44,6 +44,8 @@ named splits; the unseen one uses seed + 10_000 and never repeats a training des
 
 CLI:  python -m bricklax.designs sample --n 200 --split unseen --seed 0 --out designs.json
       python -m bricklax.designs plot designs.json --out walls.png
+      python -m bricklax.designs schema            # the JSON Schema of a designs file
+Every usage or input error exits 2 with one line on stderr.
 """
 
 from __future__ import annotations
@@ -412,6 +414,37 @@ def load_designs(path: str | Path) -> list[Design]:
     return designs
 
 
+def _number(field: str, linear: bool) -> dict[str, Any]:
+    unit = PARAM_UNITS[field]
+    if linear and field not in LINEAR_PARAMS:
+        return {"const": 0, "description": f"{field}: exactly 0 for a linear wall"}
+    lo, hi = RANGES[field]
+    return {"type": "number", "minimum": lo, "maximum": hi,
+            "description": f"{field}{f' [{unit}]' if unit else ''}"}
+
+
+def designs_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a designs file, as `load_designs` checks it: a list
+    of objects with every field of `Design`, in range, amplitude and wave exactly 0 on a
+    linear wall."""
+    fields = ("template", *PARAM_NAMES)
+
+    def entry(template: str) -> dict[str, Any]:
+        props = {"template": {"const": template}}
+        props.update({k: _number(k, template == "linear") for k in PARAM_NAMES})
+        return {"type": "object", "properties": props, "required": list(fields),
+                "additionalProperties": False}
+
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "bricklax wall designs",
+        "description": "A list of wall designs (angle in degrees, lengths in metres), as read by "
+        "bricklax.designs.load_designs and eval.py --designs.",
+        "type": "array",
+        "items": {"oneOf": [entry(t) for t in TEMPLATES]},
+    }
+
+
 # --- Plot ----------------------------------------------------------------------------------
 _COURSE_COLOURS = ("#c0392b", "#e67e22", "#2e86c1")
 
@@ -591,10 +624,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_plot.add_argument("designs", type=Path)
     p_plot.add_argument("--out", type=Path, required=True)
     p_plot.add_argument("--max-walls", type=int, default=50)
+    sub.add_parser("schema", help="print the JSON Schema of a designs file")
     args = parser.parse_args(argv)
 
     try:
-        if args.command == "sample":
+        if args.command == "schema":
+            print(json.dumps(designs_schema(), indent=2))
+        elif args.command == "sample":
             if args.split == "train":
                 sample = sample_designs(args.n, seed=args.seed, template=args.template)
             else:
@@ -613,7 +649,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{exc.strerror}: {exc.filename}" if isinstance(exc, OSError) and exc.strerror else exc
         )
         print(f"{parser.prog} {args.command}: error: {message}", file=sys.stderr)
-        return 1
+        return 2
     return 0
 
 

@@ -366,9 +366,11 @@ def test_cli_sample_then_plot_writes_a_png(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "case", ["missing_field", "wrong_type", "out_of_range", "malformed", "missing_file", "bad_flag"]
+    "case",
+    ["missing_field", "wrong_type", "out_of_range", "malformed", "missing_file", "bad_flag",
+     "negative_n", "no_command"],
 )
-def test_cli_bad_input_exits_nonzero_with_one_line(tmp_path, case):
+def test_cli_bad_input_exits_2_with_one_line(tmp_path, case):
     path = tmp_path / "bad.json"
     args = ["plot", str(path), "--out", str(tmp_path / "w.png")]
     if case in BAD_FILES:
@@ -379,14 +381,38 @@ def test_cli_bad_input_exits_nonzero_with_one_line(tmp_path, case):
         expected = "not valid JSON"
     elif case == "missing_file":
         expected = "No such file"
+    elif case == "negative_n":
+        args = ["sample", "--n", "-3", "--out", str(path)]
+        expected = "n = -3 must be >= 0"
+    elif case == "no_command":
+        args = []
+        expected = "required: command"
     else:
         args = ["sample", "--n", "5", "--split", "holdout", "--out", str(path)]
         expected = "invalid choice: 'holdout'"
     done = run_cli(*args)
-    assert done.returncode != 0
+    assert done.returncode == 2, (done.returncode, done.stderr)
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and expected in lines[0], done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_cli_schema_describes_what_load_designs_accepts(tmp_path):
+    """`python -m bricklax.designs schema` (eval.py --help points to it) prints a JSON Schema
+    that accepts the designs load_designs accepts and rejects the ones it rejects."""
+    jsonschema = pytest.importorskip("jsonschema")
+    done = run_cli("schema")
+    assert done.returncode == 0, done.stderr
+    schema = json.loads(done.stdout)
+    assert schema == json.loads(json.dumps(D.designs_schema()))
+    good = [d.to_dict() for d in D.unseen_split(6, seed=0).designs]
+    jsonschema.validate(good, schema)
+    for content, _ in BAD_FILES.values():
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate(content, schema)
+    assert good[1]["template"] == "curvilinear"
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate([{**good[1], "template": "linear"}], schema)  # linear with a wave
 
 
 def test_every_upper_brick_has_its_centre_over_the_course_below():
