@@ -1,14 +1,27 @@
 """Train a bricklaying policy: `python train.py --phase dagger`, then `--phase sac`.
 
-python train.py --phase dagger                       # CPU preset, a few minutes
+python train.py --phase dagger                       # CPU preset: a smoke run, see below
 python train.py --phase dagger --preset gpu          # the paper's 1000 + 700 episodes
 python train.py --phase dagger --resume              # continue a killed run
+python train.py --phase dagger --overwrite           # start afresh, the old run moved aside
 python train.py --phase sac                          # fine-tune runs/default's DAgger policy
 python train.py --phase sac --from runs/d --run-dir runs/s   # DAgger policy from another run
 python train.py --phase sac --baseline               # SAC from scratch into runs/baseline
 python train.py --phase dagger --preset gpu --devices 4     # data-parallel over 4 GPUs
 python train.py --phase dagger --preset gpu --wall-contacts rigid --integrator implicitfast \
     --substeps 4                                     # the cheapest physics (RESULTS.md)
+
+The cpu preset (the default) is a smoke run that checks the whole pipeline on a laptop; it
+does not train a useful policy (its SAC phase ends near 0% success). On 2 CPU cores
+`--phase dagger` takes about 5-6 minutes and `--phase sac` about 20 minutes, most of it
+compiling; the compiled programs are cached (~/.cache/bricklax/jax, or $BRICKLAX_JAX_CACHE;
+BRICKLAX_JAX_CACHE=off: no cache), so a second run or a resume skips most of the compile. A
+trained policy takes the gpu preset (minutes on one GPU).
+
+A phase started on a run directory that already holds that phase's run exits 2 unless
+--resume (continue it) or --overwrite (move its files into <run-dir>.<phase>-<timestamp>/) is
+given. Each phase ends with a "next:" line naming the command to run after it. Ctrl-C stops
+a run (exit 130); --resume continues it from its last checkpoint (every 3 minutes).
 """
 
 from __future__ import annotations
@@ -34,7 +47,13 @@ class _OneLineParser(argparse.ArgumentParser):
 def parse_args(argv=None):
     p = _OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--phase", choices=sorted(PHASES), required=True)
-    p.add_argument("--preset", choices=("cpu", "gpu"), default="cpu")
+    p.add_argument(
+        "--preset",
+        choices=("cpu", "gpu"),
+        default="cpu",
+        help="cpu (default): a smoke run of the pipeline, not a trained policy (about "
+        "5-6 minutes for --phase dagger on 2 cores); gpu: the paper's budget",
+    )
     p.add_argument(
         "--run-dir",
         type=Path,
@@ -54,6 +73,19 @@ def parse_args(argv=None):
     physics.add_argument("--substeps", type=int,
                          help="physics steps per 40 ms control step (default 8: 5 ms each)")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start afresh on a run directory that holds this phase's run: its files are moved "
+        "into <run-dir>.<phase>-<timestamp>/ (the DAgger phase moves the SAC files and "
+        "reports built on it too)",
+    )
+    p.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="also write the metrics rows as TensorBoard scalars into <run-dir>/tensorboard/"
+        "<phase> (needs the extra: pip install -e '.[tensorboard]')",
+    )
     p.add_argument(
         "--devices",
         type=int,
@@ -85,6 +117,36 @@ def parse_args(argv=None):
     return args
 
 
+def _log(line: str) -> None:
+    print(line, flush=True)
+
+
+def _scalar_writer(args, phase: str):
+    """The TensorBoard writer of --tensorboard (None without the flag)."""
+    if not args.tensorboard:
+        return None
+    from bricklax.runtime import ScalarWriter
+
+    return ScalarWriter(args.run_dir / "tensorboard" / phase, phase)
+
+
+def _preset_flag(args) -> str:
+    return " --preset gpu" if args.preset == "gpu" else ""
+
+
+def eval_command(run_dir: Path, preset: str) -> str:
+    """The evaluation to run after training: the full 200 x 18 on a GPU, a sample on a CPU."""
+    size = "" if preset == "gpu" else " --unseen 20 --episodes-per-design 1"
+    return f"python eval.py --checkpoint {run_dir}{size}"
+
+
+def _spent(out: dict) -> str:
+    text = f"{out['wall_s']:.0f} s"
+    if out["session_s"] < out["wall_s"] - 1:
+        text += f" ({out['session_s']:.0f} s in this session, the rest before the resume)"
+    return text
+
+
 def run_dagger(args) -> int:
     import jax
 
@@ -97,22 +159,29 @@ def run_dagger(args) -> int:
                   *PHYSICS_FLAGS)
     }
     cfg = dagger.config_from_args(args.preset, overrides)
-    print(
-        f"[dagger] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}", flush=True
-    )
-
-    out = dagger.train(
-        cfg,
-        make_expert_policy,
-        args.run_dir,
-        resume=args.resume,
-        log=lambda s: print(s, flush=True),
-        devices=args.devices,
-    )
-    print(
+    writer = _scalar_writer(args, "dagger")
+    _log(f"[dagger] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}")
+    try:
+        out = dagger.train(
+            cfg,
+            make_expert_policy,
+            args.run_dir,
+            resume=args.resume,
+            log=_log,
+            devices=args.devices,
+            on_row=None if writer is None else writer.add_row,
+        )
+    finally:
+        if writer is not None:
+            writer.close()
+    _log(
         f"[dagger] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes in "
-        f"{out['wall_s']:.0f} s; policy in {args.run_dir / dagger.POLICY_DIR}, metrics in "
+        f"{_spent(out)}; policy in {args.run_dir / dagger.POLICY_DIR}, metrics in "
         f"{args.run_dir / 'metrics.csv'}"
+    )
+    _log(
+        f"[dagger] next: python train.py --phase sac{_preset_flag(args)} --run-dir "
+        f"{args.run_dir}   (or evaluate this policy: {eval_command(args.run_dir, args.preset)})"
     )
     return 0
 
@@ -146,21 +215,47 @@ def run_sac(args) -> int:
             d = checkpoint.load_json(dagger_cfg)
             overrides.update({k: d[k] for k in ("designs_per_template", "max_steps") if k in d})
     cfg = sac.config_from_args(args.preset, overrides)
-    print(f"[sac] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}", flush=True)
-    out = sac.train(
-        cfg,
-        args.run_dir,
-        policy_params=policy,
-        resume=args.resume,
-        log=lambda s: print(s, flush=True),
-        devices=args.devices,
-    )
-    print(
+    writer = _scalar_writer(args, "sac")
+    _log(f"[sac] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}")
+    try:
+        out = sac.train(
+            cfg,
+            args.run_dir,
+            policy_params=policy,
+            resume=args.resume,
+            log=_log,
+            devices=args.devices,
+            on_row=None if writer is None else writer.add_row,
+        )
+    finally:
+        if writer is not None:
+            writer.close()
+    _log(
         f"[sac] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes, "
-        f"{out['grad_steps']} gradient steps in {out['wall_s']:.0f} s; policy in "
+        f"{out['grad_steps']} gradient steps in {_spent(out)}; policy in "
         f"{args.run_dir / sac.POLICY_DIR}, metrics in {args.run_dir / 'metrics_sac.csv'}"
     )
+    _log(f"[sac] next: {eval_command(args.run_dir, args.preset)}")
     return 0
+
+
+def check_run_dir(args) -> str | None:
+    """None when the phase may start on --run-dir; else the one-line refusal. With --overwrite
+    the phase's old files are moved aside first (printed)."""
+    from bricklax import runs
+
+    if args.resume and args.overwrite:
+        return "--resume continues the run in --run-dir, --overwrite starts afresh: pick one"
+    if args.resume:
+        return None
+    found = runs.existing(args.run_dir, args.phase)
+    if not found:
+        return None
+    if not args.overwrite:
+        return runs.refusal(args.run_dir, args.phase, found)
+    moved = runs.move_aside(args.run_dir, args.phase)
+    _log(f"[{args.phase}] moved the earlier {args.phase} run of {args.run_dir} into {moved}")
+    return None
 
 
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
@@ -182,13 +277,33 @@ def main(argv=None) -> int:
     if args.phase == "dagger" and (args.baseline or args.from_dir or args.episodes):
         print("train.py: --baseline, --from and --episodes belong to --phase sac", file=sys.stderr)
         return 2
+    from bricklax import runtime
+
+    if args.tensorboard:
+        try:
+            runtime.require_tensorboard()
+        except runtime.MissingExtraError as exc:
+            print(f"train.py: {exc}", file=sys.stderr)
+            return 2
+    refused = check_run_dir(args)
+    if refused is not None:
+        print(f"train.py: {refused}", file=sys.stderr)
+        return 2
     from bricklax.checkpoint import CheckpointError
 
+    runtime.enable_compilation_cache()
     try:
         return run_dagger(args) if args.phase == "dagger" else run_sac(args)
-    except (ValueError, CheckpointError) as exc:
+    except (ValueError, CheckpointError, runtime.MissingExtraError) as exc:
         print(f"train.py: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(
+            f"\ntrain.py: interrupted; `python train.py --phase {args.phase} --resume --run-dir "
+            f"{args.run_dir}` continues from the last checkpoint",
+            file=sys.stderr,
+        )
+        return 130
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -27,3 +28,23 @@ def plot_panels(panels: Sequence[tuple[str, Sequence[float], Sequence[float]]], 
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def value(row: dict, key: str) -> float:
+    """A metrics row's number: floats as written, NaN for an empty csv cell or a missing key."""
+    cell = row.get(key, "")
+    if cell is None or cell == "":
+        return math.nan
+    return float(cell)
+
+
+def points(rows: Sequence[dict], key: str) -> tuple[list[float], list[float]]:
+    """(episodes, values) of the rows where `key` holds a finite number: an iteration in which
+    no episode ended has no reward or success to plot."""
+    xs, ys = [], []
+    for row in rows:
+        y = value(row, key)
+        if math.isfinite(y):
+            xs.append(float(row["episodes"]))
+            ys.append(y)
+    return xs, ys

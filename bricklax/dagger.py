@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,7 +29,17 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax import augment, checkpoint, config, curves, designs, networks, parallel, rollout
+from bricklax import (
+    augment,
+    checkpoint,
+    config,
+    curves,
+    designs,
+    networks,
+    parallel,
+    rollout,
+    runtime,
+)
 from bricklax import env as E
 
 Teacher = Callable[[object], jax.Array]  # batched State -> expert actions (n_worlds, 6)
@@ -385,8 +396,34 @@ def policy_fn(params, module):
     return lambda key, state: networks.apply_policy(params, state.obs, module)
 
 
+EPISODE_RATES = ("mean_return", "success_rate", "strict_success_rate", "collision_rate",
+                 "timeout_rate")
+
+
+def episode_rates(stats: rollout.EpisodeStats) -> dict[str, float]:
+    """`stats.rates()`, with the per-episode rates NaN when no episode ended in the iteration:
+    nothing was measured, which a 0 would hide (the csv leaves those cells empty and the
+    learning curves skip them)."""
+    rates = stats.rates()
+    if rates["episodes"] == 0:
+        rates.update(dict.fromkeys(EPISODE_RATES, math.nan))
+    return rates
+
+
+def fmt(value, spec: str, width: int = 0) -> str:
+    """`value` formatted with `spec`, or "-" (right-aligned to `width`) where it is NaN."""
+    if isinstance(value, float) and math.isnan(value):
+        return "-".rjust(width)
+    return format(value, spec)
+
+
+def _cell(value):
+    return "" if isinstance(value, float) and math.isnan(value) else value
+
+
 class MetricsLog:
-    """metrics.csv in the run directory: one row per iteration, rewritten on resume."""
+    """metrics.csv in the run directory: one row per iteration, rewritten on resume. A NaN
+    (no episode ended: `episode_rates`) is written as an empty cell."""
 
     def __init__(self, path: Path, resume_iteration: int | None, fields=METRIC_FIELDS):
         self.path = path
@@ -402,20 +439,35 @@ class MetricsLog:
         self.rows = rows
 
     def append(self, row: dict):
-        row = {k: row[k] for k in self.fields}
+        row = {k: _cell(row[k]) for k in self.fields}
         with self.path.open("a", newline="") as f:
             csv.DictWriter(f, fieldnames=self.fields).writerow(row)
         self.rows.append(row)
 
 
+def target_note(what: str, reached: float, target: int, n_worlds: int, chunk_steps: int) -> str:
+    """What the log says when a phase passes its episode target: iterations are whole
+    (`chunk_steps` steps of all `n_worlds` worlds), so the last one may end a few more."""
+    extra = reached - target
+    if extra <= 0:
+        return f"{what} reached its {target} episodes"
+    return (
+        f"{what} reached {reached:.0f} episodes, {extra:.0f} past its target of {target}: a phase "
+        f"stops at the end of the iteration that reaches it ({chunk_steps} steps of {n_worlds} "
+        "worlds, whose episodes end together)"
+    )
+
+
 def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = False,
           log: Callable[[str], None] = print, pool=None, stop_after: int | None = None,
-          devices: int | None = None) -> dict:
+          devices: int | None = None, on_row: Callable[[dict], None] | None = None) -> dict:
     """Run both phases; returns a summary. `teacher_factory(env) -> Teacher`.
 
     `stop_after=N` returns after iteration N without the final save, as a kill would (tests).
     `devices=N` runs data-parallel over the first N devices (0: all; bricklax.parallel);
-    None (the default) is the plain single-device path.
+    None (the default) is the plain single-device path. `on_row(row)` sees every metrics row
+    (TensorBoard). The summary's `wall_s` counts every session of a resumed run (the elapsed
+    time is kept in each checkpoint's metadata), `session_s` this one only.
     """
     mesh = check_devices(cfg, devices, cfg.batch_size)
     run_dir = Path(run_dir)
@@ -442,7 +494,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
         )
         log(f"[dagger] data-parallel over {mesh.devices.size} devices: "
             f"{cfg.n_worlds // mesh.devices.size} worlds each")
-    it, episodes = 0, 0.0
+    it, episodes, wall_before = 0, 0.0, 0.0
     if resume:
         if ckpt.latest_step() is None:
             raise checkpoint.CheckpointError(
@@ -452,21 +504,35 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
         ts, meta = restore_state(ckpt, to_disk(ts))
         ts = from_disk(ts)
         it, episodes = int(meta["iteration"]), float(meta["episodes"])
-        log(f"resumed from iteration {it} ({episodes:.0f} episodes)")
+        wall_before = float(meta.get("wall_s", 0.0))
+        log(f"[dagger] resumed from iteration {it} ({episodes:.0f} episodes, "
+            f"{runtime.format_duration(wall_before)} of training before)")
     checkpoint.save_json(run_dir / "dagger_config.json", dataclasses.asdict(cfg))
     metrics = MetricsLog(run_dir / "metrics.csv", it if resume else None)
 
     total = cfg.bc_episodes + cfg.dagger_episodes
-    t_start = time.perf_counter()
+    t_session = time.perf_counter()
+    t_start = t_session - wall_before
+    iteration_fn = runtime.compile_timed(
+        iteration_fn, (ts, jnp.float32(beta_schedule(cfg, episodes)[1])),
+        "the DAgger iteration", "2", log, "[dagger]",
+    )
+    t_loop, episodes_at_loop = time.perf_counter(), episodes
     last_ckpt = time.perf_counter()
+    last_phase = beta_schedule(cfg, episodes)[0]
     while episodes < total or it == 0:
         phase, beta = beta_schedule(cfg, episodes)
+        if phase != last_phase:
+            note = target_note("behaviour cloning", episodes, cfg.bc_episodes, cfg.n_worlds,
+                               cfg.chunk_steps)
+            log(f"[dagger] {note}; the student drives from here")
+            last_phase = phase
         t0 = time.perf_counter()
         ts, stats, loss = iteration_fn(ts, jnp.float32(beta))
         loss = float(loss)
         dt = time.perf_counter() - t0
         it += 1
-        rates = stats.rates()
+        rates = episode_rates(stats)
         episodes += rates["episodes"]
         row = {
             **rates, "episodes": episodes, "phase": phase, "beta": beta, "loss": loss,
@@ -475,33 +541,42 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
             "wall_s": time.perf_counter() - t_start,
         }
         metrics.append(row)
+        if on_row is not None:
+            on_row(row)
+        eta = runtime.format_eta(episodes - episodes_at_loop, total - episodes_at_loop,
+                                 time.perf_counter() - t_loop)
         log(
             f"[dagger] it {it:4d} phase {phase} beta {beta:.2f} | episodes {episodes:6.0f}/{total}"
-            f" | loss {loss:.4f} | return {rates['mean_return']:7.3f} | success "
-            f"{rates['success_rate']:.2f} strict {rates['strict_success_rate']:.2f} | "
-            f"{row['env_steps_per_s']:,.0f} env steps/s"
+            f" | loss {loss:.4f} | return {fmt(rates['mean_return'], '7.3f', 7)} | success "
+            f"{fmt(rates['success_rate'], '.2f', 4)} strict "
+            f"{fmt(rates['strict_success_rate'], '.2f', 4)} | "
+            f"{row['env_steps_per_s']:,.0f} env steps/s | {eta}"
         )
         if not np.isfinite(loss):
             raise FloatingPointError(f"DAgger loss is {loss} at iteration {it}: stopping")
         if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
-            save_state(ckpt, to_disk(ts), it, episodes, cfg)
+            save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
             last_ckpt = time.perf_counter()
         if stop_after is not None and it >= stop_after:
             break
     else:  # the schedule ran to its end: final checkpoint, policy and curve
-        save_state(ckpt, to_disk(ts), it, episodes, cfg)
+        log(f"[dagger] {target_note('DAgger', episodes, total, cfg.n_worlds, cfg.chunk_steps)}")
+        save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
         save_policy(run_dir, ts.params if mesh is None else parallel.to_host(ts.params), cfg)
         plot_learning_curve(metrics.rows, run_dir / "learning_curve.png", "DAgger")
     ckpt.close()
+    now = time.perf_counter()
     return {"iterations": it, "episodes": episodes, "params": ts.params,
-            "wall_s": time.perf_counter() - t_start}
+            "wall_s": now - t_start, "session_s": now - t_session, "target": total}
 
 
-def save_state(ckpt: checkpoint.Checkpointer, ts: DaggerState, it: int, episodes: float, cfg):
+def save_state(ckpt: checkpoint.Checkpointer, ts: DaggerState, it: int, episodes: float, cfg,
+               wall_s: float = 0.0):
     """The whole training state (params, optimizer, worlds, dataset, key) as a flat leaf list;
-    empty arrays (MJX keeps some for unused features) are rebuilt from the template instead."""
+    empty arrays (MJX keeps some for unused features) are rebuilt from the template instead.
+    `wall_s`, the run's training time so far, lets a resume keep counting it."""
     leaves = [x for x in jax.tree.leaves(ts) if x.size > 0]
-    ckpt.save(it, {"leaves": leaves}, {"iteration": it, "episodes": episodes,
+    ckpt.save(it, {"leaves": leaves}, {"iteration": it, "episodes": episodes, "wall_s": wall_s,
                                        "config": dataclasses.asdict(cfg)})
 
 
@@ -541,11 +616,11 @@ def load_policy(run_dir: Path):
 
 
 def plot_learning_curve(rows, out: Path, title: str):
-    """Reward, success and loss against episodes; the dashed line ends behaviour cloning."""
+    """Reward, success and loss against episodes; the dashed line ends behaviour cloning.
+    Iterations in which no episode ended have no reward or success and are left out there."""
     if not rows:
         return
-    ep = [float(r["episodes"]) for r in rows]
-    panels = [(label, ep, [float(r[key]) for r in rows]) for key, label in (
+    panels = [(label, *curves.points(rows, key)) for key, label in (
         ("mean_return", "mean episodic reward"), ("success_rate", "success rate (0.15 m / 7 deg)"),
         ("loss", "BC loss (MSE)"),
     )]

@@ -68,6 +68,7 @@ from bricklax import (
     parallel,
     replay,
     rollout,
+    runtime,
 )
 from bricklax import env as E
 
@@ -525,13 +526,16 @@ def train(
     pool=None,
     stop_after: int | None = None,
     devices: int | None = None,
+    on_row: Callable[[dict], None] | None = None,
 ) -> dict:
     """SAC from `policy_params` (the DAgger policy), or from scratch (the baseline) when None.
 
     Writes metrics_sac.csv, learning_curve_sac.png, sac_config.json, checkpoints/sac and the
     final policy_sac into `run_dir`. `stop_after=N` returns after iteration N without the final
     save, as a kill would (tests). `devices=N` runs data-parallel over the first N devices (0:
-    all; bricklax.parallel); None (the default) is the plain single-device path."""
+    all; bricklax.parallel); None (the default) is the plain single-device path. `on_row(row)`
+    sees every metrics row (TensorBoard). The summary's `wall_s` counts every session of a
+    resumed run (the elapsed time is kept in each checkpoint's metadata), `session_s` this one."""
     mesh = dagger.check_devices(cfg, devices, cfg.batch_size)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -567,11 +571,13 @@ def train(
         f"{cfg.replay_rows * cfg.n_worlds:,} transitions, {mib:,.1f} MiB on "
         f"{jax.devices()[0].platform}"
     )
-    it, episodes = 0, 0.0
+    it, episodes, wall_before = 0, 0.0, 0.0
     if resume:
         ts, meta = dagger.restore_state(ckpt, ts)
         it, episodes = int(meta["iteration"]), float(meta["episodes"])
-        log(f"[sac] resumed from iteration {it} ({episodes:.0f} episodes)")
+        wall_before = float(meta.get("wall_s", 0.0))
+        log(f"[sac] resumed from iteration {it} ({episodes:.0f} episodes, "
+            f"{runtime.format_duration(wall_before)} of training before)")
     checkpoint.save_json(
         run_dir / "sac_config.json", {**dataclasses.asdict(cfg), "baseline": baseline}
     )
@@ -579,7 +585,12 @@ def train(
         run_dir / "metrics_sac.csv", it if resume else None, fields=METRIC_FIELDS
     )
 
-    t_start = time.perf_counter()
+    t_session = time.perf_counter()
+    t_start = t_session - wall_before
+    iteration_fn = runtime.compile_timed(
+        iteration_fn, (ts, warmup, bc_weight), "the SAC iteration", "3", log, "[sac]"
+    )
+    t_loop, episodes_at_loop = time.perf_counter(), episodes
     last_ckpt = time.perf_counter()
     while episodes < cfg.episodes or it == 0:
         t0 = time.perf_counter()
@@ -587,7 +598,7 @@ def train(
         m = {k: float(v) for k, v in m.items()}
         dt = time.perf_counter() - t0
         it += 1
-        rates = stats.rates()
+        rates = dagger.episode_rates(stats)
         new_episodes = rates["episodes"]
         episodes += new_episodes
         grad_steps = int(ts.learner.grad_steps)
@@ -607,22 +618,30 @@ def train(
             "wall_s": time.perf_counter() - t_start,
         }
         metrics.append(row)
+        if on_row is not None:
+            on_row(row)
+        eta = runtime.format_eta(episodes - episodes_at_loop, cfg.episodes - episodes_at_loop,
+                                 time.perf_counter() - t_loop)
+        fmt = dagger.fmt
         log(
             f"[sac] it {it:4d} {phase:6s} | episodes {episodes:6.0f}/{cfg.episodes} | return "
-            f"{rates['mean_return']:7.3f} | success {rates['success_rate']:.2f} strict "
-            f"{rates['strict_success_rate']:.2f} | critic {m['critic_loss']:.4f} actor "
-            f"{m['actor_loss']:.4f} alpha {m['alpha']:.4f} | {row['env_steps_per_s']:,.0f} "
-            "env steps/s"
+            f"{fmt(rates['mean_return'], '7.3f', 7)} | success "
+            f"{fmt(rates['success_rate'], '.2f', 4)} strict "
+            f"{fmt(rates['strict_success_rate'], '.2f', 4)} | critic {m['critic_loss']:.4f} "
+            f"actor {m['actor_loss']:.4f} alpha {m['alpha']:.4f} | "
+            f"{row['env_steps_per_s']:,.0f} env steps/s | {eta}"
         )
         if not np.isfinite(m["critic_loss"]):
             raise FloatingPointError(f"SAC critic loss is {m['critic_loss']} at iteration {it}")
         if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
-            dagger.save_state(ckpt, ts, it, episodes, cfg)
+            dagger.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
             last_ckpt = time.perf_counter()
         if stop_after is not None and it >= stop_after:
             ckpt.close()
-            return _summary(ts, it, episodes, t_start)
-    dagger.save_state(ckpt, ts, it, episodes, cfg)
+            return _summary(ts, it, episodes, t_start, t_session)
+    note = dagger.target_note("SAC", episodes, cfg.episodes, cfg.n_worlds, cfg.chunk_steps)
+    log(f"[sac] {note}")
+    dagger.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
     policy = ts.learner.actor["policy"]
     # replicated arrays to host numpy: policy_sac then loads on any number of devices
     save_policy(run_dir, policy if mesh is None else parallel.to_host(policy), cfg, baseline)
@@ -633,17 +652,19 @@ def train(
         cfg,
     )
     ckpt.close()
-    return _summary(ts, it, episodes, t_start)
+    return _summary(ts, it, episodes, t_start, t_session)
 
 
-def _summary(ts: SacState, it, episodes, t_start) -> dict:
+def _summary(ts: SacState, it, episodes, t_start, t_session) -> dict:
+    now = time.perf_counter()
     return {
         "iterations": it,
         "episodes": episodes,
         "actor": ts.learner.actor,
         "params": ts.learner.actor["policy"],
         "grad_steps": int(ts.learner.grad_steps),
-        "wall_s": time.perf_counter() - t_start,
+        "wall_s": now - t_start,
+        "session_s": now - t_session,
     }
 
 
@@ -679,8 +700,7 @@ def plot_learning_curve(rows, out: Path, title: str, cfg: SacConfig):
     for key, label in (("mean_return", "mean episodic reward"), ("success_rate", "success rate"),
                        ("critic_loss", "critic loss"), ("alpha", "temperature alpha")):
         shown = ended if key in ("mean_return", "success_rate") else rows
-        panels.append((label, [float(r["episodes"]) for r in shown],
-                       [float(r[key]) for r in shown]))
+        panels.append((label, *curves.points(shown, key)))
     warm = [float(r["episodes"]) for r in rows if r["phase"] == "warmup"]
     curves.plot_panels(
         panels, out, f"{title}: critic warm-up ({cfg.critic_warmup_steps} gradient steps) | SAC",

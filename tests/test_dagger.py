@@ -1,12 +1,13 @@
 import csv
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax import checkpoint, dagger, designs, networks
+from bricklax import checkpoint, curves, dagger, designs, networks, rollout
 from bricklax import env as E
 
 # one tiny configuration for every run in this file, so the jitted iteration compiles once
@@ -29,15 +30,24 @@ def _read_metrics(run_dir):
         return list(csv.DictReader(f))
 
 
+def _log_to(lines):
+    def log(line):
+        print(line)
+        lines.append(line)
+
+    return log
+
+
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("dagger_full")
-    out = dagger.train(CFG, _teacher_factory, run_dir, log=print)
-    return run_dir, out
+    lines = []
+    out = dagger.train(CFG, _teacher_factory, run_dir, log=_log_to(lines))
+    return run_dir, out, lines
 
 
 def test_full_run_writes_its_outputs_and_learns(full_run):
-    run_dir, out = full_run
+    run_dir, out, _ = full_run
     rows = _read_metrics(run_dir)
     assert [int(r["iteration"]) for r in rows] == list(range(1, len(rows) + 1))
     assert float(rows[-1]["episodes"]) >= CFG.bc_episodes + CFG.dagger_episodes
@@ -47,7 +57,7 @@ def test_full_run_writes_its_outputs_and_learns(full_run):
     bc_losses = [float(r["loss"]) for r in rows if int(r["phase"]) == 1]
     assert bc_losses[-1] < 0.5 * bc_losses[0], bc_losses
     # phase 1 is the expert driving: its episodes succeed
-    bc = [r for r in rows if int(r["phase"]) == 1 and float(r["success_rate"]) > 0]
+    bc = [r for r in rows if int(r["phase"]) == 1 and curves.value(r, "success_rate") > 0]
     assert bc, "the expert never succeeded in phase 1"
     assert (run_dir / "learning_curve.png").stat().st_size > 10_000
     assert (run_dir / "dagger_config.json").exists()
@@ -57,8 +67,24 @@ def test_full_run_writes_its_outputs_and_learns(full_run):
     assert all(jax.tree.leaves(chex_equal))
 
 
+def test_full_run_talks(full_run):
+    """A line before the compile and its time after, an ETA on every iteration, and where the
+    run passed its episode target (iterations are whole), one line."""
+    _, out, lines = full_run
+    text = "\n".join(lines)
+    first = next(i for i, line in enumerate(lines) if "[dagger] it " in line)
+    assert any("compiling the DAgger iteration" in line for line in lines[:first])
+    assert any("compiled the DAgger iteration in" in line for line in lines[:first])
+    iterations = [line for line in lines if "[dagger] it " in line]
+    assert len(iterations) == out["iterations"]
+    assert all("ETA" in line for line in iterations)
+    total = CFG.bc_episodes + CFG.dagger_episodes
+    assert f"target of {total}" in text or f"reached its {total} episodes" in text
+    assert "the student drives from here" in text
+
+
 def test_trained_policy_beats_the_untrained_one(full_run):
-    run_dir, out = full_run
+    run_dir, out, _ = full_run
     pool = designs.training_pool(CFG.designs_per_template, seed=CFG.seed).designs
     env = E.BrickEnv(pool, CFG.env_config())
     from bricklax import networks, rollout
@@ -85,7 +111,7 @@ def test_trained_policy_beats_the_untrained_one(full_run):
 
 
 def test_resume_continues_to_the_same_parameters(full_run, tmp_path):
-    _, out = full_run
+    _, out, _ = full_run
     run_dir = tmp_path / "resumed"
     # a run killed after two iterations (checkpoints every iteration, no final save)
     dagger.train(CFG, _teacher_factory, run_dir, log=print, stop_after=2)
@@ -93,6 +119,10 @@ def test_resume_continues_to_the_same_parameters(full_run, tmp_path):
     resumed = dagger.train(CFG, _teacher_factory, run_dir, resume=True, log=print)
     rows = _read_metrics(run_dir)
     assert [int(r["iteration"]) for r in rows] == list(range(1, len(rows) + 1))  # no dup/loss
+    # wall_s keeps counting across the resume (the checkpoint carries the elapsed time)
+    wall = [float(r["wall_s"]) for r in rows]
+    assert wall == sorted(wall) and wall[2] > wall[1] > 0
+    assert resumed["wall_s"] >= wall[-1] > resumed["session_s"] - 1e-9
     same = jax.tree.map(lambda a, b: np.allclose(a, b, atol=1e-6), resumed["params"],
                         out["params"])
     assert all(jax.tree.leaves(same))
@@ -165,3 +195,34 @@ def test_demo_action_adds_noise_only_to_full_speed_steps():
         dataclasses.replace(CFG, demo_noise=-0.1)
     with pytest.raises(ValueError, match="augment_shift"):
         dataclasses.replace(CFG, augment_shift=5)  # image_size 16: at most 4
+
+
+def test_an_iteration_without_ended_episodes_is_blank_not_zero(tmp_path):
+    """No episode ended: the console shows "-", the csv cell is empty and the curve's reward
+    and success panels leave the iteration out (a 0 would read as a measured failure)."""
+    rates = dagger.episode_rates(rollout.EpisodeStats.zeros())
+    assert rates["episodes"] == 0.0
+    for key in dagger.EPISODE_RATES:
+        assert math.isnan(rates[key])
+    assert dagger.fmt(rates["success_rate"], ".2f", 4) == "   -"
+    assert dagger.fmt(0.5, ".2f", 4) == "0.50"
+    log = dagger.MetricsLog(tmp_path / "metrics.csv", None)
+    base = dict.fromkeys(dagger.METRIC_FIELDS, 0)
+    ended = {**base, "episodes": 8.0, "phase": 1, "iteration": 1, "mean_return": -3.0,
+             "success_rate": 0.5}
+    empty = {**base, **rates, "episodes": 8.0, "phase": 1, "iteration": 2}
+    log.append(ended)
+    log.append(empty)
+    rows = _read_metrics(tmp_path)
+    assert rows[1]["success_rate"] == "" and rows[1]["mean_return"] == ""
+    assert rows[1]["loss"] == "0"
+    assert curves.points(rows, "success_rate") == ([8.0], [0.5])
+    assert curves.points(rows, "loss") == ([8.0, 8.0], [0.0, 0.0])
+    dagger.plot_learning_curve(rows, tmp_path / "curve.png", "DAgger")
+    assert (tmp_path / "curve.png").stat().st_size > 1000
+
+
+def test_target_note_says_when_a_phase_passed_its_target():
+    assert dagger.target_note("DAgger", 40, 40, 8, 20) == "DAgger reached its 40 episodes"
+    note = dagger.target_note("DAgger", 43, 40, 8, 20)
+    assert "43 episodes, 3 past its target of 40" in note and "20 steps of 8 worlds" in note

@@ -1,0 +1,189 @@
+"""train.py's command line around training: run directories never silently replaced, the
+"next:" lines, the optional TensorBoard extra and the compilation cache. Training itself is
+replaced by stubs here (tests/test_dagger.py and tests/test_sac.py run it)."""
+
+import sys
+
+import pytest
+
+import train
+from bricklax import dagger, runs, runtime, sac
+
+
+def _touch(run_dir, *names):
+    for name in names:
+        path = run_dir / name
+        if "." in path.name:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text("old\n")
+        else:
+            (path / "0").mkdir(parents=True)
+            (path / "0" / "state").write_text("old\n")
+
+
+def _one_line_error(capsys, argv):
+    code = train.main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    return err
+
+
+@pytest.fixture
+def stub_training(monkeypatch):
+    """dagger.train and sac.train replaced by stubs recording their calls."""
+    calls = []
+
+    def fake(phase):
+        def train_stub(*args, **kwargs):
+            calls.append((phase, kwargs))
+            out = {"iterations": 3, "episodes": 41.0, "wall_s": 12.0, "session_s": 12.0,
+                   "params": None}
+            if phase == "sac":
+                out["grad_steps"] = 75
+            return out
+
+        return train_stub
+
+    monkeypatch.setattr(dagger, "train", fake("dagger"))
+    monkeypatch.setattr(sac, "train", fake("sac"))
+    return calls
+
+
+@pytest.mark.parametrize("phase,marker", [("dagger", "metrics.csv"),
+                                          ("dagger", "policy_dagger"),
+                                          ("dagger", "checkpoints/dagger"),
+                                          ("sac", "metrics_sac.csv")])
+def test_a_phase_refuses_a_run_directory_holding_its_run(tmp_path, capsys, stub_training,
+                                                           phase, marker):
+    _touch(tmp_path, marker)
+    argv = ["--phase", phase, "--run-dir", str(tmp_path)] + (["--baseline"] * (phase == "sac"))
+    err = _one_line_error(capsys, argv)
+    assert "--resume" in err and "--overwrite" in err and marker in err, err
+    assert stub_training == []  # nothing started
+    assert (tmp_path / marker).exists()  # nothing touched
+
+
+def test_resume_and_overwrite_together_is_an_error(tmp_path, capsys, stub_training):
+    err = _one_line_error(capsys, ["--phase", "dagger", "--run-dir", str(tmp_path), "--resume",
+                                   "--overwrite"])
+    assert "pick one" in err
+
+
+def test_overwrite_moves_the_old_run_aside(tmp_path, capsys, stub_training):
+    run_dir = tmp_path / "run"
+    dagger_files = ("metrics.csv", "policy_dagger", "checkpoints/dagger", "dagger_config.json")
+    sac_files = ("metrics_sac.csv", "policy_sac", "checkpoints/sac")
+    _touch(run_dir, *dagger_files, *sac_files, "eval/report.json")
+    assert train.main(["--phase", "dagger", "--run-dir", str(run_dir), "--overwrite"]) == 0
+    assert [c[0] for c in stub_training] == ["dagger"]
+    backups = sorted(tmp_path.glob("run.dagger-*"))
+    assert len(backups) == 1, list(tmp_path.iterdir())
+    # the DAgger run and everything built on its policy moved, with their relative paths
+    for name in (*dagger_files, *sac_files, "eval/report.json"):
+        assert (backups[0] / name).exists(), name
+        assert not (run_dir / name).exists(), name
+    assert (backups[0] / "policy_dagger" / "0" / "state").read_text() == "old\n"
+    assert not (run_dir / "checkpoints").exists()  # no empty folder left behind
+    out = capsys.readouterr().out
+    assert f"moved the earlier dagger run of {run_dir} into {backups[0]}" in out
+
+
+def test_sac_overwrite_moves_only_the_sac_run(tmp_path, stub_training):
+    run_dir = tmp_path / "run"
+    _touch(run_dir, "metrics.csv", "policy_dagger", "metrics_sac.csv", "policy_sac")
+    args = ["--phase", "sac", "--baseline", "--run-dir", str(run_dir), "--overwrite"]
+    assert train.main(args) == 0
+    (backup,) = tmp_path.glob("run.sac-*")
+    assert (backup / "metrics_sac.csv").exists() and (backup / "policy_sac").is_dir()
+    assert (run_dir / "metrics.csv").exists() and (run_dir / "policy_dagger").is_dir()
+    # a second overwrite in the same second gets its own folder
+    _touch(run_dir, "metrics_sac.csv")
+    now = 1_700_000_000.0
+    first = runs.move_aside(run_dir, "sac", now)
+    _touch(run_dir, "metrics_sac.csv")
+    second = runs.move_aside(run_dir, "sac", now)
+    assert first != second and first.exists() and second.exists()
+    assert runs.move_aside(run_dir, "sac", now) is None  # nothing left to move
+
+
+def test_resume_starts_on_an_existing_run(tmp_path, stub_training):
+    _touch(tmp_path, "metrics.csv")
+    assert train.main(["--phase", "dagger", "--run-dir", str(tmp_path), "--resume"]) == 0
+    assert stub_training[0][1]["resume"] is True
+
+
+def test_each_phase_ends_with_the_next_command(tmp_path, capsys, stub_training):
+    run_dir = tmp_path / "r"
+    assert train.main(["--phase", "dagger", "--run-dir", str(run_dir)]) == 0
+    out = capsys.readouterr().out
+    assert f"[dagger] next: python train.py --phase sac --run-dir {run_dir}" in out
+    assert train.main(["--phase", "sac", "--baseline", "--run-dir", str(run_dir)]) == 0
+    out = capsys.readouterr().out
+    assert f"[sac] next: python eval.py --checkpoint {run_dir}" in out
+    gpu = ["--phase", "dagger", "--preset", "gpu", "--run-dir", str(tmp_path / "g")]
+    assert train.main(gpu) == 0
+    out = capsys.readouterr().out
+    assert "next: python train.py --phase sac --preset gpu" in out
+
+
+def test_done_line_counts_the_time_before_a_resume(tmp_path, capsys, monkeypatch):
+    def resumed(*args, **kwargs):
+        return {"iterations": 9, "episodes": 40.0, "wall_s": 300.0, "session_s": 100.0}
+
+    monkeypatch.setattr(dagger, "train", resumed)
+    assert train.main(["--phase", "dagger", "--run-dir", str(tmp_path), "--resume"]) == 0
+    out = capsys.readouterr().out
+    assert "in 300 s (100 s in this session" in out
+
+
+def test_help_says_the_cpu_preset_is_a_smoke_run(capsys):
+    with pytest.raises(SystemExit):
+        train.parse_args(["--help"])
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps the help
+    assert "smoke run" in text and "not a trained policy" in text
+    assert "--overwrite" in text and "BRICKLAX_JAX_CACHE" in text
+
+
+def test_tensorboard_without_the_extra_is_one_line(tmp_path, capsys, monkeypatch, stub_training):
+    monkeypatch.setitem(sys.modules, "tensorboardX", None)  # an import of it now fails
+    err = _one_line_error(capsys, ["--phase", "dagger", "--run-dir", str(tmp_path),
+                                   "--tensorboard"])
+    assert "pip install -e '.[tensorboard]'" in err
+    assert stub_training == []
+
+
+def test_tensorboard_scalars_from_the_metrics_rows(tmp_path):
+    pytest.importorskip("tensorboardX")
+    writer = runtime.ScalarWriter(tmp_path, "dagger")
+    writer.add_row({"episodes": 8.0, "loss": 0.5, "success_rate": float("nan"), "phase": 1})
+    writer.add_row({"episodes": 16.0, "loss": 0.25, "success_rate": 0.5, "phase": 2})
+    writer.close()
+    from tensorboardX.proto import event_pb2  # read the events back without TensorFlow
+
+    events = []
+    for path in tmp_path.glob("events.out.tfevents.*"):
+        data = path.read_bytes()
+        pos = 0
+        while pos < len(data):
+            length = int.from_bytes(data[pos : pos + 8], "little")
+            event = event_pb2.Event.FromString(data[pos + 12 : pos + 12 + length])
+            events += [(v.tag, event.step, v.simple_value) for v in event.summary.value]
+            pos += 12 + length + 4
+    assert ("dagger/loss", 8, 0.5) in events and ("dagger/loss", 16, 0.25) in events
+    assert ("dagger/success_rate", 16, 0.5) in events
+    assert not [e for e in events if e[0] == "dagger/success_rate" and e[1] == 8]  # NaN: none
+
+
+def test_compilation_cache_dir_from_the_environment(tmp_path):
+    assert runtime.cache_dir({}) == runtime.DEFAULT_CACHE
+    assert runtime.cache_dir({runtime.CACHE_ENV: str(tmp_path)}) == tmp_path
+    assert runtime.cache_dir({runtime.CACHE_ENV: "off"}) is None
+
+
+def test_durations_and_eta():
+    assert runtime.format_duration(42) == "42 s"
+    assert runtime.format_duration(150) == "2.5 min"
+    assert runtime.format_duration(3 * 3600) == "3.0 h"
+    assert runtime.format_eta(0, 40, 10.0) == "ETA ?"
+    assert runtime.format_eta(10, 40, 60.0) == "ETA 3.0 min"
+    assert runtime.eta_seconds(50, 40, 10.0) == 0.0
