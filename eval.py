@@ -8,16 +8,26 @@
     python eval.py --compare runs/A runs/B            # two saved reports side by side
 
 Reports go to <run_dir>/eval/report.json by default (run_dir: the checkpoint's run directory,
-or runs/<policy> for expert and random), with _<designs file>, _full_wall and _pybullet added to
-the name when those apply; beside it <name>_errors.png (error distributions, success per
-template), <name>_snapshots.png (final placements), <name>_config.json and any videos (GIF and a
-PNG strip). Same seed, same report (except wall_clock_s). Exit codes: 0 done, 2 bad input or a
-missing checkpoint (one line on stderr).
+runs/<name> for a policy directory outside a run such as pretrained/<name>, or runs/<policy> for
+expert and random), with _<designs file>, _full_wall and _pybullet added to the name when those
+apply; beside it <name>_errors.png (error distributions, success per template),
+<name>_snapshots.png (final placements), <name>_config.json and any videos (GIF and a PNG strip).
+Same seed, same report (except wall_clock_s).
+
+Time: 200 designs x 18 bricks (3,600 episodes) take about a minute on one GPU and over an hour
+on 2 CPU cores, where --episodes-per-design 1 (200 episodes) takes a few minutes. On a CPU the
+episodes run in chunks of 16 worlds (--worlds), each reported as it ends: episodes done,
+success and strict success so far, ETA. Ctrl-C stops within a second or two and writes the
+report of the episodes done so far, marked "partial": true. Compiled programs are cached in
+~/.cache/bricklax/jax (or $BRICKLAX_JAX_CACHE). Exit codes: 0 done, 2 bad input or a missing
+checkpoint (one line on stderr), 130 interrupted (partial report written).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 from pathlib import Path
 
@@ -67,7 +77,12 @@ def parse_args(argv=None):
         help="18: every brick once; fewer: K distinct bricks per design, drawn with the seed",
     )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--worlds", type=int, default=1024, help="mjx worlds per chunk")
+    p.add_argument(
+        "--worlds",
+        type=int,
+        help="mjx worlds per chunk (default: 1,024 on a GPU; on a CPU as many as keep a chunk "
+        "to about 30 s, 16 at the default time limit)",
+    )
     p.add_argument(
         "--image-size",
         type=int,
@@ -113,22 +128,31 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
-def run(args) -> int:
+INTERRUPTED = 130  # the exit code of Ctrl-C (128 + SIGINT)
+HEARTBEAT_S = 60.0  # the longest eval.py stays silent while a chunk (or the compile) runs
+
+
+def _log(line: str) -> None:
+    print(line, flush=True)
+
+
+def build(args):
+    """(EvalConfig, Policy, designs, report path) of the command line."""
     import jax
 
     from bricklax import evaluate as ev
 
-    if args.compare:
-        a, b = (ev.load_report(p) for p in args.compare)
-        print(ev.format_compare(a, b, [str(p) for p in args.compare]))
-        return 0
+    episode_steps = args.max_steps + (args.settle_steps if args.backend == "mjx" else 0)
+    worlds = args.worlds
+    if worlds is None:
+        worlds = ev.default_worlds(jax.devices()[0].platform, episode_steps)
     cfg = ev.EvalConfig(
         policy=args.policy,
         backend=args.backend,
         n_designs=args.unseen,
         episodes_per_design=args.episodes_per_design,
         seed=args.seed,
-        worlds=args.worlds,
+        worlds=worlds,
         image_size=args.image_size,
         max_steps=args.max_steps,
         settle_steps=args.settle_steps,
@@ -140,23 +164,93 @@ def run(args) -> int:
     )
     if args.policy == "trained":
         policy = ev.load_policy(args.checkpoint or ev.DEFAULT_RUN_DIR)
-        cfg = ev.dataclasses.replace(cfg, **ev.split_of_run(policy.run_dir))
+        cfg = ev.dataclasses.replace(cfg, **ev.split_of_policy(policy))
     else:
         if args.checkpoint is not None:
             raise ValueError(f"--checkpoint needs --policy trained (got --policy {args.policy})")
         policy = ev.Policy(args.policy)
     design_list = ev.eval_designs(cfg, args.designs)
     out = args.out or ev.default_out(cfg, policy, args.designs)
+    return cfg, policy, design_list, out
+
+
+def run_watched(work, progress, heartbeat_s: float = HEARTBEAT_S):
+    """Run `work()` in a worker thread while this (the main) thread waits, so that Ctrl-C
+    is seen at once even while JAX computes in C++ (a chunk, a compile); prints a line when
+    nothing was reported for `heartbeat_s`. Returns work()'s result or raises its exception;
+    a KeyboardInterrupt here leaves the worker running (the caller exits the process)."""
+    import threading
+    import time
+
+    box = {}
+
+    def target():
+        try:
+            box["result"] = work()
+        except BaseException as exc:  # re-raised in the main thread
+            box["error"] = exc
+
+    worker = threading.Thread(target=target, name="eval", daemon=True)
+    worker.start()
+    last, seen = time.perf_counter(), progress.done
+    while worker.is_alive():
+        worker.join(0.25)
+        if progress.done != seen:
+            last, seen = time.perf_counter(), progress.done
+        elif time.perf_counter() - last > heartbeat_s:
+            _log(f"[eval] still working ({time.perf_counter() - progress.started:.0f} s in): "
+                 f"{progress.line()}")
+            last = time.perf_counter()
+    if "error" in box:
+        raise box["error"]
+    return box["result"]
+
+
+def write_partial(cfg, policy, design_list, progress, out) -> tuple:
+    """The partial report (and its config) of an interrupted evaluation: (report, paths)."""
+    from bricklax import checkpoint
+    from bricklax import evaluate as ev
+
+    report = ev.partial_report(cfg, policy, design_list, progress)
+    out = Path(out)
+    config = out.parent / f"{out.stem}_config.json"
+    checkpoint.save_json(out, report)
+    checkpoint.save_json(config, ev.dataclasses.asdict(cfg))
+    return report, [out, config]
+
+
+def run(args) -> int:
+    import jax
+
+    from bricklax import evaluate as ev
+
+    if args.compare:
+        a, b = (ev.load_report(p) for p in args.compare)
+        print(ev.format_compare(a, b, [str(p) for p in args.compare]))
+        return 0
+    cfg, policy, design_list, out = build(args)
     source = args.designs or f"{len(design_list)} unseen designs (split seed {cfg.split_seed})"
-    print(
+    n_ep = len(design_list) * (18 if cfg.full_wall else cfg.episodes_per_design)
+    _log(
         f"[eval] {policy.source} policy {policy.checkpoint or ''} on {source}, "
         f"{cfg.backend} on {jax.devices()[0].device_kind}"
-        + (", full walls" if cfg.full_wall else f", {cfg.episodes_per_design} bricks each"),
-        flush=True,
+        + (", full walls" if cfg.full_wall else f", {cfg.episodes_per_design} bricks each")
+        + f": {n_ep} episodes"
+        + (f" in chunks of {cfg.worlds} worlds" if cfg.backend == "mjx" else "")
     )
-    result = ev.evaluate(cfg, policy, design_list, log=lambda s: print(s, flush=True))
+    progress = ev.Progress(n_ep)
+    try:
+        result = run_watched(lambda: ev.evaluate(cfg, policy, design_list, _log, progress),
+                             progress)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C: the report still lands
+        report, written = write_partial(cfg, policy, design_list, progress, out)
+        print(ev.format_report(report))
+        print(f"[eval] interrupted: wrote the partial report {', '.join(map(str, written))}",
+              flush=True)
+        return INTERRUPTED
     print(ev.format_report(result.report))
-    written = ev.write_outputs(result, cfg, out, log=lambda s: print(s, flush=True))
+    written = ev.write_outputs(result, cfg, out, log=_log)
     print(f"[eval] wrote {', '.join(str(p) for p in written)}")
     return 0
 
@@ -166,8 +260,10 @@ def main(argv=None) -> int:
         args = parse_args(argv)
     except SystemExit as exc:  # bad flags (one line printed) or --help
         return int(exc.code or 0)
+    from bricklax import runtime
     from bricklax.checkpoint import CheckpointError
 
+    runtime.enable_compilation_cache()
     try:
         return run(args)
     except (ValueError, CheckpointError, OSError) as exc:
@@ -177,4 +273,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    if code == INTERRUPTED:  # the worker thread may be inside a JAX call that cannot be
+        sys.stdout.flush()  # cancelled, and interpreter shutdown would wait for it
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)

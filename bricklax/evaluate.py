@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -49,7 +50,18 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bricklax import cell, checkpoint, designs, model, networks, render, reward, rollout, video
+from bricklax import (
+    cell,
+    checkpoint,
+    designs,
+    model,
+    networks,
+    render,
+    reward,
+    rollout,
+    runtime,
+    video,
+)
 from bricklax import env as E
 from bricklax.expert import BatchedExpert
 
@@ -69,11 +81,13 @@ METRIC_KEYS = (
     "position_error_m",
     "orientation_error_deg",
     "collision_rate",
+    "timeout_rate",
 )
+RATE_KEYS = ("collision_rate", "timeout_rate")  # after per_template in a report
 REPORT_KEYS = (
-    *METRIC_KEYS[:-1],
+    *METRIC_KEYS[: -len(RATE_KEYS)],
     "per_template",
-    "collision_rate",
+    *RATE_KEYS,
     "policy",
     "checkpoint",
     "seed",
@@ -193,11 +207,23 @@ def find_policy_dir(path: str | Path) -> Path:
     )
 
 
+def outputs_dir(policy_dir: Path) -> Path:
+    """Where a policy's evaluation outputs go: its run directory (the parent of policy_sac or
+    policy_dagger, or of a policy folder beside a run's dagger_config.json); for a policy
+    directory anywhere else (a shipped pretrained/<name>), runs/<name>, so that nothing is
+    written beside it."""
+    policy_dir = Path(policy_dir)
+    parent = policy_dir.parent
+    if policy_dir.name in POLICY_DIRS or (parent / "dagger_config.json").exists():
+        return parent
+    return Path("runs") / policy_dir.name
+
+
 def load_policy(path: str | Path) -> Policy:
     """A trained policy from a run directory or a policy directory (`checkpoint.Checkpointer`
     tree {"params": PolicyNetwork params}, metadata {"image_size", "source"})."""
     policy_dir = find_policy_dir(path)
-    run_dir = policy_dir.parent
+    run_dir = outputs_dir(policy_dir)
     with checkpoint.Checkpointer(policy_dir, hint=f"run `{train_command(run_dir)}` first") as ckpt:
         tree, meta = ckpt.restore()
     if not isinstance(tree, dict) or "params" not in tree or "image_size" not in meta:
@@ -227,6 +253,15 @@ def split_of_run(run_dir: Path | None) -> dict[str, int]:
         "split_seed": int(cfg["seed"]),
         "train_designs_per_template": int(cfg["designs_per_template"]),
     }
+
+
+def split_of_policy(policy: Policy) -> dict[str, int]:
+    """`split_of_run` of the policy's run directory, else of a dagger_config.json shipped in
+    the policy directory itself (a pretrained policy); {} when neither says."""
+    found = split_of_run(policy.run_dir)
+    if not found and policy.checkpoint is not None:
+        found = split_of_run(Path(policy.checkpoint))
+    return found
 
 
 def placeholder_params(image_size: int):
@@ -386,10 +421,102 @@ def _trajectory(out, j: int) -> np.ndarray:
     return np.asarray(out.traj[: steps + 1, j])
 
 
-def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print):
+# measured on 2 shared CPU cores (MJX, the expert, 16-32 worlds at 24-64 px): about 40 world
+# steps a second, the batch helping little past 16 worlds
+CPU_WORLD_STEPS_PER_S = 40.0
+CPU_CHUNK_S = 30.0  # the longest a CPU chunk should take: a progress line at least every minute
+GPU_WORLDS = 1024
+
+
+def default_worlds(platform: str, episode_steps: int) -> int:
+    """Worlds per chunk when --worlds is not given: 1,024 on an accelerator; on a CPU the
+    largest power of two whose chunk of `episode_steps` control steps takes at most
+    CPU_CHUNK_S (16 at the default 74 steps), so progress is reported often and Ctrl-C loses
+    little."""
+    if platform != "cpu":
+        return GPU_WORLDS
+    fit = CPU_WORLD_STEPS_PER_S * CPU_CHUNK_S / max(episode_steps, 1)
+    return 2 ** max(0, int(math.floor(math.log2(max(fit, 1.0)))))
+
+
+class Progress:
+    """The episodes finished so far, chunk by chunk, and when; thread-safe, so that eval.py's
+    main thread can write a partial report from it on Ctrl-C while a chunk still runs."""
+
+    def __init__(self, planned: int):
+        self.planned = planned  # episodes planned (full wall: an upper bound)
+        self.started = time.perf_counter()
+        self.compiled_at: float | None = None  # when the first chunk's compile ended
+        self.compiled_done = 0  # episodes finished by then (the ETA's rate starts there)
+        self._lock = threading.Lock()
+        self._parts: list[tuple[np.ndarray, np.ndarray, dict, np.ndarray]] = []
+
+    def mark_compiled(self) -> None:
+        with self._lock:
+            self.compiled_at = time.perf_counter()
+            self.compiled_done = self._count()
+
+    def add(self, design, brick, rows: dict, final_qpos) -> None:
+        """Record finished episodes: (n,) design and brick indices, EPISODE_FIELDS rows (n,),
+        final joint positions (n, nq)."""
+        part = (np.asarray(design), np.asarray(brick, np.int32),
+                {k: np.asarray(v, np.float64) for k, v in rows.items()}, np.asarray(final_qpos))
+        with self._lock:
+            self._parts.append(part)
+
+    def _count(self) -> int:
+        return sum(len(p[0]) for p in self._parts)
+
+    @property
+    def done(self) -> int:
+        with self._lock:
+            return self._count()
+
+    def episodes(self) -> Episodes | None:
+        """Every finished episode, ordered by (design, brick); None before the first."""
+        with self._lock:
+            parts = list(self._parts)
+        if not parts:
+            return None
+        design = np.concatenate([p[0] for p in parts])
+        brick = np.concatenate([p[1] for p in parts])
+        order = np.lexsort((brick, design))
+        metrics = {k: np.concatenate([p[2][k] for p in parts])[order] for k in EPISODE_FIELDS}
+        qpos = np.concatenate([p[3] for p in parts])[order]
+        return Episodes(design[order], brick[order], metrics, qpos, {})
+
+    def line(self) -> str:
+        """'120/3600 episodes (3.3%) | success 97.5%, strict 80.0% so far | ETA 1.2 h'."""
+        ep = self.episodes()
+        done = 0 if ep is None else len(ep.design)
+        text = f"{done}/{self.planned} episodes ({100 * done / max(self.planned, 1):.1f}%)"
+        if ep is not None:
+            strict = ep.metrics["strict_success"] * ep.metrics["success"]
+            text += (
+                f" | success {_pct(float(ep.metrics['success'].mean()))}, strict "
+                f"{_pct(float(strict.mean()))} so far"
+            )
+        if self.compiled_at is not None:
+            text += " | " + runtime.format_eta(
+                done - self.compiled_done, self.planned - self.compiled_done,
+                time.perf_counter() - self.compiled_at,
+            )
+        return text
+
+
+def _compile_chunk(run, args, log):
+    """The episode loop compiled for the chunk shape of `args`, announced and timed."""
+    return runtime.compile_timed(
+        run, args, "the evaluation's episode loop", "1-2", log, "[eval]"
+    )
+
+
+def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print,
+            progress: Progress | None = None):
     """Per-brick episodes in the batched env; returns (Episodes, wall poses (D, 18, 3/4), None)."""
     env, reset, run, branch, params = _mjx_setup(cfg, policy, design_list)
     design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
+    progress = progress or Progress(len(design_idx))
     targets = [designs.brick_targets(d) for d in design_list]
     wall_pos = np.stack([t[0] for t in targets]).astype(np.float32)
     wall_quat = np.stack([t[1] for t in targets]).astype(np.float32)
@@ -407,16 +534,20 @@ def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print):
         d, b = _pad(design_idx[ids], chunk), _pad(brick_idx[ids], chunk)
         k_reset, k_run = jax.random.split(jax.random.fold_in(key, c))
         states = reset(jax.random.split(k_reset, chunk), params5[d], b, wall_pos[d], wall_quat[d])
+        if c == 0:
+            run = _compile_chunk(run, (branch, params, k_run, states), log)
+            progress.mark_compiled()
+            t0 = time.perf_counter()
         out = jax.device_get(run(branch, params, k_run, states))
         take = np.arange(len(ids))
         rows.append(_episode_rows(out, take))
         final_qpos.append(np.asarray(out.traj[int(out.steps), take]))
+        progress.add(design_idx[ids], brick_idx[ids], rows[-1], final_qpos[-1])
         for j, e in enumerate(ids):
             if int(e) in recorded:
                 traj[int(e)] = _trajectory(out, j)
-        ok = rows[-1]["success"]
         log(
-            f"[eval] chunk {c + 1}/{n_chunks}: {len(ids)} episodes, success {ok.mean():.3f}, "
+            f"[eval] {progress.line()} | chunk {c + 1}/{n_chunks}: {len(ids)} episodes, "
             f"{int(out.steps)} steps, {time.perf_counter() - t0:.1f} s"
         )
     metrics = {k: np.concatenate([r[k] for r in rows]) for k in EPISODE_FIELDS}
@@ -424,12 +555,14 @@ def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print):
     return episodes, (wall_pos, wall_quat), None
 
 
-def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print):
+def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print,
+                      progress: Progress | None = None):
     """Whole walls: bricks 0..17 in order per design, batched over designs, each episode's wall
     the poses where the earlier bricks settled; a wall stops at its first brick that does not
     settle within the paper's tolerance. Returns (Episodes, settled wall poses, bricks placed)."""
     env, reset, run, branch, params = _mjx_setup(cfg, policy, design_list)
     n_d, n_b = len(design_list), cell.N_WALL_BRICKS
+    progress = progress or Progress(n_d * n_b)
     targets = [designs.brick_targets(d) for d in design_list]
     wall_pos = np.stack([t[0] for t in targets]).astype(np.float32)
     wall_quat = np.stack([t[1] for t in targets]).astype(np.float32)
@@ -448,6 +581,7 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print):
         for k in range(n_b):
             live = alive[ids]
             if not live.any():
+                progress.planned -= int((n_b - k) * len(ids))  # those walls stopped early
                 break
             t0 = time.perf_counter()
             k_reset, k_run = jax.random.split(jax.random.fold_in(key, c * n_b + k))
@@ -455,6 +589,10 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print):
             states = reset(
                 jax.random.split(k_reset, chunk), params5[d], bricks, wall_pos[d], wall_quat[d]
             )
+            if c == 0 and k == 0:
+                run = _compile_chunk(run, (branch, params, k_run, states), log)
+                progress.mark_compiled()
+                t0 = time.perf_counter()
             out = jax.device_get(run(branch, params, k_run, states))
             rows = _episode_rows(out, np.arange(len(ids)))
             for j, design in enumerate(ids):
@@ -469,9 +607,17 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print):
                     placed[design] += 1
                 else:
                     alive[design] = False
+            live_ids = ids[live]
+            progress.add(
+                live_ids, np.full(len(live_ids), k),
+                {f: rows[f][live] for f in EPISODE_FIELDS},
+                np.asarray(out.traj[int(out.steps)])[: len(ids)][live],
+            )
+            progress.planned -= int(len(ids) - live.sum())  # walls already stopped
             log(
                 f"[eval] walls {ids[0]}-{ids[-1]}, brick {k:2d}: {int(live.sum())} walls "
                 f"building, {int(alive[ids].sum())} placed it, {time.perf_counter() - t0:.1f} s"
+                f" | {progress.line()}"
             )
     per_episode.sort(key=lambda r: (r[0], r[1]))
     metrics = {f: np.array([r[2][f] for r in per_episode]) for f in EPISODE_FIELDS}
@@ -575,8 +721,10 @@ def _host_policy(policy: Policy, design_list, seed: int):
     )
 
 
-def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
-    """Per-brick episodes in the PyBullet reference, one at a time."""
+def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
+                 progress: Progress | None = None):
+    """Per-brick episodes in the PyBullet reference, one at a time; a progress line every
+    tenth of the episodes or every 30 s, whichever comes first."""
     from bricklax.reference import pybullet_env as ref
 
     size = policy.image_size if policy.source == "trained" else cfg.image_size
@@ -593,10 +741,12 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
     act = _host_policy(policy, design_list, cfg.seed)
     episode_camera = _proxy_camera(design_list, size) if _proxy_image(cfg, policy) else None
     design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
+    progress = progress or Progress(len(design_idx))
+    progress.mark_compiled()
     recorded = set(showcase(design_idx, brick_idx, cfg.video))
     rows = {f: [] for f in EPISODE_FIELDS}
     final_qpos, traj = [], {}
-    t0 = time.perf_counter()
+    t0 = last_log = time.perf_counter()
     try:
         for e, (d, k) in enumerate(zip(design_idx, brick_idx, strict=True)):
             obs, info = env.reset_to(design_list[d].params, int(k))
@@ -633,13 +783,13 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print):
             for f in EPISODE_FIELDS:
                 rows[f].append(float(values[f]))
             final_qpos.append(qs[-1])
+            progress.add([d], [k], {f: [float(values[f])] for f in EPISODE_FIELDS}, [qs[-1]])
             if e in recorded:
                 traj[e] = np.stack(qs)
-            if (e + 1) % max(1, len(design_idx) // 10) == 0 or e + 1 == len(design_idx):
-                log(
-                    f"[eval] pybullet: {e + 1}/{len(design_idx)} episodes, success "
-                    f"{np.mean(rows['success']):.3f}, {time.perf_counter() - t0:.1f} s"
-                )
+            tenth = (e + 1) % max(1, len(design_idx) // 10) == 0
+            if tenth or e + 1 == len(design_idx) or time.perf_counter() - last_log > 30:
+                log(f"[eval] pybullet: {progress.line()} | {time.perf_counter() - t0:.1f} s")
+                last_log = time.perf_counter()
     finally:
         env.close()
     metrics = {f: np.array(v) for f, v in rows.items()}
@@ -667,6 +817,7 @@ def _spread(x: np.ndarray):
 
 
 def _block(ep: Episodes, mask: np.ndarray, settled: bool) -> dict:
+    """The metrics of the episodes in `mask` (METRIC_KEYS)."""
     m = {k: v[mask] for k, v in ep.metrics.items()}
     return {
         "n_designs": int(len(np.unique(ep.design[mask]))),
@@ -677,6 +828,7 @@ def _block(ep: Episodes, mask: np.ndarray, settled: bool) -> dict:
         "position_error_m": _spread(m["position_error"]),
         "orientation_error_deg": _spread(m["angle_error_deg"]),
         "collision_rate": _rate(m["collision"]),
+        "timeout_rate": _rate(m["timeout"]),
     }
 
 
@@ -713,9 +865,9 @@ def build_report(
         wall_t = np.array([d.template for d in design_list])
         for t in designs.TEMPLATES:
             per_template[t].update(_placed_block(placed[wall_t == t]))
-    report = {k: overall[k] for k in METRIC_KEYS[:-1]}
+    report = {k: overall[k] for k in METRIC_KEYS if k not in RATE_KEYS}
     report["per_template"] = per_template
-    report["collision_rate"] = overall["collision_rate"]
+    report.update({k: overall[k] for k in RATE_KEYS})
     report.update(
         {
             "policy": policy.source
@@ -755,8 +907,10 @@ def evaluate(
     policy: Policy,
     design_list: Sequence[designs.Design],
     log: Callable[[str], None] = print,
+    progress: Progress | None = None,
 ) -> Evaluation:
-    """Run every episode of `design_list` under `policy` and build the report."""
+    """Run every episode of `design_list` under `policy` and build the report. `progress`
+    collects the finished episodes as they come (for `partial_evaluation`)."""
     if policy.source != cfg.policy:
         raise ValueError(
             f"policy {policy.source!r} does not match EvalConfig.policy {cfg.policy!r}"
@@ -767,13 +921,39 @@ def evaluate(
         runner = run_pybullet
     else:
         runner = run_mjx_full_wall if cfg.full_wall else run_mjx
-    ep, walls, placed = runner(cfg, policy, design_list, log)
+    ep, walls, placed = runner(cfg, policy, design_list, log, progress)
     wall = time.perf_counter() - t0
+    report = build_report(cfg, policy, design_list, ep, placed, _device(cfg, policy), wall)
+    return Evaluation(report, ep, design_list, walls, placed)
+
+
+def _device(cfg: EvalConfig, policy: Policy) -> str:
     device = device_name(cfg.backend)
     if cfg.backend == "pybullet" and policy.source == "trained":
         device += f", camera image: {cfg.pybullet_image}"
-    report = build_report(cfg, policy, design_list, ep, placed, device, wall)
-    return Evaluation(report, ep, design_list, walls, placed)
+    return device
+
+
+def partial_report(cfg: EvalConfig, policy: Policy, design_list, progress: Progress) -> dict:
+    """The report of the episodes finished so far (an interrupted evaluation), marked
+    `"partial": true` with `n_episodes_planned`; full walls count the bricks placed so far."""
+    design_list = list(design_list)
+    ep = progress.episodes()
+    if ep is None:
+        ep = Episodes(np.zeros(0, int), np.zeros(0, np.int32),
+                      {k: np.zeros(0) for k in EPISODE_FIELDS}, np.zeros((0, 1)), {})
+    placed = None
+    if cfg.full_wall:
+        placed = np.zeros(len(design_list), np.int32)
+        np.add.at(placed, ep.design, (ep.metrics["settled_success"] > 0).astype(np.int32))
+        placed = placed[np.unique(ep.design)] if len(ep.design) else placed[:0]
+        design_list = [design_list[d] for d in np.unique(ep.design)]
+        ep = ep._replace(design=np.searchsorted(np.unique(ep.design), ep.design))
+    wall = time.perf_counter() - progress.started
+    report = build_report(cfg, policy, design_list, ep, placed, _device(cfg, policy), wall)
+    report["partial"] = True
+    report["n_episodes_planned"] = int(progress.planned)
+    return report
 
 
 # --- Tables ----------------------------------------------------------------------------------
@@ -792,6 +972,7 @@ _ROWS = (
     ("strict (10 mm, 2 deg)", lambda b: _pct(b["success_rate_strict"])),
     ("settled success", lambda b: _pct(b["settled_success_rate"])),
     ("collision", lambda b: _pct(b["collision_rate"])),
+    ("timeout", lambda b: _pct(b.get("timeout_rate"))),
     ("position error median [mm]", lambda b: _num(b["position_error_m"]["median"], 1e3)),
     ("position error p90 [mm]", lambda b: _num(b["position_error_m"]["p90"], 1e3)),
     ("angle error median [deg]", lambda b: _num(b["orientation_error_deg"]["median"])),
@@ -818,6 +999,12 @@ def format_report(report: dict) -> str:
         f"{report['seed']}, {report['device']}, {report['wall_clock_s']:.0f} s",
         f"{'':28s}{'all':>12s}{'linear':>12s}{'curvilinear':>12s}",
     ]
+    if report.get("partial"):
+        lines.insert(
+            1,
+            f"PARTIAL: interrupted after {report['n_episodes']} of "
+            f"{report.get('n_episodes_planned', '?')} episodes",
+        )
     for name, get in _rows(report):
         lines.append(f"{name:28s}" + "".join(f"{get(c):>12s}" for c in cols))
     return "\n".join(lines)
@@ -942,6 +1129,12 @@ class SceneRenderer:
         return np.concatenate(out) if out else np.zeros((0, 1, 1, 3), np.uint8)
 
 
+def settled_label(m: dict) -> bool:
+    """Whether an episode's settled errors mean anything: the brick was placed (success), then
+    released and left to settle (mjx); after a collision or a time-out nothing settled."""
+    return not np.isnan(m["settled_success"]) and m["success"] > 0
+
+
 def snapshot_frames(ev: Evaluation, n: int):
     """(frames, titles) of the final placements to show: per-brick episodes by `showcase`, or
     the finished walls (full wall)."""
@@ -968,12 +1161,10 @@ def snapshot_frames(ev: Evaluation, n: int):
             f"{ev.placed[d]}/18 placed" if ev.placed is not None else f"brick {k}"
         )
         settled = (
-            ""
-            if np.isnan(m["settled_success"])
-            else (
-                f"; settled {1e3 * m['settled_position_error']:.0f} mm, "
-                f"{m['settled_angle_error_deg']:.1f} deg"
-            )
+            f"; settled {1e3 * m['settled_position_error']:.0f} mm, "
+            f"{m['settled_angle_error_deg']:.1f} deg"
+            if settled_label(m)
+            else ""
         )
         titles.append(
             f"{head}\n{verdict} {1e3 * m['position_error']:.0f} mm, "
@@ -1041,7 +1232,8 @@ def plot_report(ev: Evaluation, out: Path) -> None:
         )
         ax.set_ylabel("episodes")
         ax.legend()
-    names = ("success_rate", "success_rate_strict", "settled_success_rate", "collision_rate")
+    names = ("success_rate", "success_rate_strict", "settled_success_rate", "collision_rate",
+             "timeout_rate")
     width = 0.38
     x = np.arange(len(names))
     for i, t in enumerate(designs.TEMPLATES):
@@ -1051,7 +1243,7 @@ def plot_report(ev: Evaluation, out: Path) -> None:
             x + (i - 0.5) * width, vals, width, label=f"{t} ({block['n_episodes']} ep.)"
         )
         axes[2].bar_label(bars, fmt="%.2f", fontsize=7)
-    axes[2].set_xticks(x, ["success", "strict", "settled", "collision"])
+    axes[2].set_xticks(x, ["success", "strict", "settled", "collision", "timeout"])
     axes[2].set_ylim(0, 1.1)
     axes[2].legend(fontsize=8)
     axes[2].set_title("per template")

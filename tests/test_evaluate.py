@@ -7,6 +7,11 @@ persistent compilation cache.
 
 import dataclasses
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import jax
@@ -96,17 +101,24 @@ def test_expert_places_every_brick(expert_eval):
     assert r["success_rate"] == 1.0
     assert r["success_rate_strict"] >= 0.75
     assert r["settled_success_rate"] >= 0.75
-    assert r["collision_rate"] == 0.0
+    assert r["collision_rate"] == 0.0 and r["timeout_rate"] == 0.0
     assert r["position_error_m"]["p90"] < 0.01
     for t in designs.TEMPLATES:
         assert r["per_template"][t]["n_episodes"] == PER_DESIGN
 
 
 def test_random_policy_scores_zero():
-    r = _evaluate(ev.Policy("random")).report
+    result = _evaluate(ev.Policy("random"))
+    r = result.report
     print(ev.format_report(r))
     _assert_report_keys(r)
     assert r["success_rate"] == 0.0 and r["settled_success_rate"] == 0.0
+    # every episode ends in a collision or a time-out, and the report says which
+    assert r["collision_rate"] + r["timeout_rate"] == pytest.approx(1.0)
+    assert "timeout" in ev.format_report(r)
+    # no brick was placed, so none was released to settle: no settled errors in the labels
+    _, titles = ev.snapshot_frames(result, 2)
+    assert titles and not any("settled" in t for t in titles), titles
 
 
 def test_cli_expert_same_seed_same_report_and_its_pictures(expert_eval, tmp_path, capsys):
@@ -276,3 +288,98 @@ def test_pybullet_image_flag_is_validated_and_named():
     out = ev.default_out(cfg, ev.Policy("trained", run_dir=Path("runs/x")), None)
     assert out == Path("runs/x/eval/report_pybullet_proxy_image.json")
     assert ev.default_out(cfg, ev.Policy("expert"), None).name == "report_pybullet.json"
+
+
+def test_settled_errors_are_shown_only_for_placed_bricks():
+    nan = float("nan")
+    assert ev.settled_label({"success": 1.0, "settled_success": 0.0})  # placed, tipped over
+    assert not ev.settled_label({"success": 0.0, "settled_success": 0.0})  # never released
+    assert not ev.settled_label({"success": 1.0, "settled_success": nan})  # pybullet
+
+
+def test_cpu_chunks_report_at_least_once_a_minute():
+    assert ev.default_worlds("gpu", 74) == 1024
+    worlds = ev.default_worlds("cpu", 74)
+    assert worlds == 16
+    assert worlds * 74 / ev.CPU_WORLD_STEPS_PER_S <= 60  # the slowest chunk: every world 74 steps
+    assert ev.default_worlds("cpu", 210) == 4
+    assert ev.default_worlds("cpu", 10_000) == 1
+
+
+def _rows_of(n, success):
+    rows = {k: np.zeros(n) for k in ev.EPISODE_FIELDS}
+    rows["success"] = np.full(n, success)
+    rows["strict_success"] = np.full(n, success)
+    rows["timeout"] = 1.0 - rows["success"]
+    return rows
+
+
+def test_partial_report_of_the_episodes_done_so_far():
+    cfg = dataclasses.replace(BASE, policy="expert")
+    design_list = ev.eval_designs(cfg)
+    progress = ev.Progress(WORLDS)
+    empty = ev.partial_report(cfg, ev.Policy("expert"), design_list, progress)
+    assert empty["partial"] is True and empty["n_episodes"] == 0
+    assert empty["success_rate"] is None and empty["n_episodes_planned"] == WORLDS
+    assert "0/4 episodes" in progress.line()
+    progress.mark_compiled()
+    progress.add([1, 1], [3, 0], _rows_of(2, 1.0), np.zeros((2, 9)))
+    line = progress.line()
+    assert "2/4 episodes (50.0%)" in line and "success 100.0%, strict 100.0% so far" in line
+    assert "ETA" in line
+    report = ev.partial_report(cfg, ev.Policy("expert"), design_list, progress)
+    assert report["partial"] is True and report["n_episodes"] == 2
+    assert report["success_rate"] == 1.0 and report["timeout_rate"] == 0.0
+    assert report["per_template"]["curvilinear"]["n_episodes"] == 2
+    assert ev.Progress(4).episodes() is None
+    assert list(progress.episodes().brick) == [0, 3]  # ordered by design, then brick
+    assert "PARTIAL: interrupted after 2 of 4 episodes" in ev.format_report(report)
+
+
+def test_ctrl_c_writes_the_partial_report_and_exits_130(tmp_path):
+    """eval.py in a subprocess, interrupted after its first progress line: within seconds it
+    exits 130 with the report of the chunk that finished, marked partial."""
+    out = tmp_path / "report.json"
+    argv = [sys.executable, "eval.py", "--policy", "expert", "--unseen", str(N_DESIGNS),
+            "--episodes-per-design", str(2 * PER_DESIGN), "--worlds", str(WORLDS),
+            "--image-size", str(IMAGE), "--seed", "3", "--snapshots", "0", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
+    proc = subprocess.Popen(argv, cwd=Path(__file__).parents[1], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env)
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if "chunk 1/2" in line:
+                assert "episodes (50.0%)" in line and "so far" in line and "ETA" in line, line
+                proc.send_signal(signal.SIGINT)
+                t0 = time.perf_counter()
+                break
+        rest, _ = proc.communicate(timeout=60)
+        stopped_in = time.perf_counter() - t0
+    finally:
+        proc.kill()
+    text = "".join(lines) + rest
+    print(text)
+    assert proc.returncode == 130, text
+    assert stopped_in < 10, stopped_in
+    report = json.loads(out.read_text())
+    assert report["partial"] is True
+    assert report["n_episodes"] == WORLDS and report["n_episodes_planned"] == 2 * WORLDS
+    assert "interrupted: wrote the partial report" in text
+
+
+def test_a_policy_directory_outside_a_run(tmp_path, monkeypatch):
+    """pretrained/<name>: a policy folder of its own loads, its reports go to runs/<name>, and
+    a dagger_config.json shipped inside it names the training split to exclude."""
+    monkeypatch.chdir(tmp_path)
+    _tiny_trained_checkpoint(tmp_path / "run")
+    shipped = tmp_path / "pretrained" / "tiny"
+    shipped.parent.mkdir()
+    (tmp_path / "run" / "policy_dagger").rename(shipped)
+    (tmp_path / "run" / "dagger_config.json").rename(shipped / "dagger_config.json")
+    policy = ev.load_policy(Path("pretrained/tiny"))
+    assert policy.image_size == IMAGE and policy.trained_by == "dagger"
+    assert policy.run_dir == Path("runs/tiny")
+    assert ev.default_out(BASE, policy, None) == Path("runs/tiny/eval/report.json")
+    assert ev.split_of_policy(policy) == {"split_seed": 0, "train_designs_per_template": 100}

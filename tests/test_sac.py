@@ -246,6 +246,9 @@ def test_resume_continues_to_the_same_parameters(finetuned, tmp_path):
     assert [int(r["iteration"]) for r in _rows(tmp_path)] == [
         int(r["iteration"]) for r in _rows(run_dir)
     ]
+    wall = [float(r["wall_s"]) for r in _rows(tmp_path)]  # counting on across the resume
+    assert wall == sorted(wall) and resumed["wall_s"] >= wall[-1]
+    assert resumed["wall_s"] - resumed["session_s"] >= wall[1] > 0  # the time before the kill
     same = jax.tree.map(lambda a, b: np.allclose(a, b, atol=1e-6), resumed["actor"], out["actor"])
     assert all(jax.tree.leaves(same))
 
