@@ -515,9 +515,9 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     t_start = t_session - wall_before
     iteration_fn = runtime.compile_timed(
         iteration_fn, (ts, jnp.float32(beta_schedule(cfg, episodes)[1])),
-        "the DAgger iteration", "2", log, "[dagger]",
+        "the DAgger iteration", "1-2", log, "[dagger]",
     )
-    t_loop, episodes_at_loop = time.perf_counter(), episodes
+    t_loop, episodes_at_loop, it_at_loop = time.perf_counter(), episodes, it
     last_ckpt = time.perf_counter()
     last_phase = beta_schedule(cfg, episodes)[0]
     while episodes < total or it == 0:
@@ -543,8 +543,10 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
         metrics.append(row)
         if on_row is not None:
             on_row(row)
-        eta = runtime.format_eta(episodes - episodes_at_loop, total - episodes_at_loop,
-                                 time.perf_counter() - t_loop)
+        eta = runtime.training_eta(
+            episodes - episodes_at_loop, total - episodes_at_loop, time.perf_counter() - t_loop,
+            (it - it_at_loop) * cfg.chunk_steps, cfg.n_worlds, cfg.max_steps,
+        )
         log(
             f"[dagger] it {it:4d} phase {phase} beta {beta:.2f} | episodes {episodes:6.0f}/{total}"
             f" | loss {loss:.4f} | return {fmt(rates['mean_return'], '7.3f', 7)} | success "

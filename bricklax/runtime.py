@@ -74,6 +74,22 @@ def format_eta(done: float, total: float, elapsed: float) -> str:
     return "ETA ?" if left is None else f"ETA {format_duration(left)}"
 
 
+def training_eta(done: float, total: float, elapsed: float, steps: int, n_worlds: int,
+                 max_steps: int) -> str:
+    """The ETA of a training phase after `done` of `total` episodes and `steps` control steps
+    of all worlds in `elapsed` s: the rate of ended episodes so far, capped by the worst case,
+    every world's episodes running to the time limit (`max_steps`), which also gives an ETA
+    before any episode has ended (episodes end in waves, so the rate alone swings)."""
+    left = max(total - done, 0.0)
+    rate = eta_seconds(done, total, elapsed)
+    worst = None
+    if steps > 0 and elapsed > 0:
+        worst = elapsed / steps * math.ceil(left / max(n_worlds, 1)) * max_steps
+    if worst is not None and (rate is None or worst < rate):
+        return f"ETA at most {format_duration(worst)}"
+    return "ETA ?" if rate is None else f"ETA {format_duration(rate)}"
+
+
 def compile_message(what: str, cpu_minutes: str, platform: str) -> str:
     """The line printed before a long compile: what, and how long it takes where."""
     where = f"about {cpu_minutes} min on a CPU" if platform == "cpu" else "under a minute on a GPU"

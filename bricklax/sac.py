@@ -588,9 +588,9 @@ def train(
     t_session = time.perf_counter()
     t_start = t_session - wall_before
     iteration_fn = runtime.compile_timed(
-        iteration_fn, (ts, warmup, bc_weight), "the SAC iteration", "3", log, "[sac]"
+        iteration_fn, (ts, warmup, bc_weight), "the SAC iteration", "1", log, "[sac]"
     )
-    t_loop, episodes_at_loop = time.perf_counter(), episodes
+    t_loop, episodes_at_loop, it_at_loop = time.perf_counter(), episodes, it
     last_ckpt = time.perf_counter()
     while episodes < cfg.episodes or it == 0:
         t0 = time.perf_counter()
@@ -620,8 +620,11 @@ def train(
         metrics.append(row)
         if on_row is not None:
             on_row(row)
-        eta = runtime.format_eta(episodes - episodes_at_loop, cfg.episodes - episodes_at_loop,
-                                 time.perf_counter() - t_loop)
+        eta = runtime.training_eta(
+            episodes - episodes_at_loop, cfg.episodes - episodes_at_loop,
+            time.perf_counter() - t_loop, (it - it_at_loop) * cfg.chunk_steps, cfg.n_worlds,
+            cfg.max_steps,
+        )
         fmt = dagger.fmt
         log(
             f"[sac] it {it:4d} {phase:6s} | episodes {episodes:6.0f}/{cfg.episodes} | return "

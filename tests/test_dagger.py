@@ -122,7 +122,8 @@ def test_resume_continues_to_the_same_parameters(full_run, tmp_path):
     # wall_s keeps counting across the resume (the checkpoint carries the elapsed time)
     wall = [float(r["wall_s"]) for r in rows]
     assert wall == sorted(wall) and wall[2] > wall[1] > 0
-    assert resumed["wall_s"] >= wall[-1] > resumed["session_s"] - 1e-9
+    assert resumed["wall_s"] >= wall[-1]
+    assert resumed["wall_s"] - resumed["session_s"] >= wall[1]  # the time before the kill
     same = jax.tree.map(lambda a, b: np.allclose(a, b, atol=1e-6), resumed["params"],
                         out["params"])
     assert all(jax.tree.leaves(same))

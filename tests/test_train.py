@@ -187,3 +187,9 @@ def test_durations_and_eta():
     assert runtime.format_eta(0, 40, 10.0) == "ETA ?"
     assert runtime.format_eta(10, 40, 60.0) == "ETA 3.0 min"
     assert runtime.eta_seconds(50, 40, 10.0) == 0.0
+    # training: before any episode ended, the worst case (every episode to the time limit);
+    # after, the rate of episodes, unless the worst case is sooner
+    assert runtime.training_eta(0, 40, 30.0, 20, 8, 64) == "ETA at most 8.0 min"  # 5 x 64 steps
+    assert runtime.training_eta(20, 40, 80.0, 100, 8, 64) == "ETA 80 s"
+    assert runtime.training_eta(1, 24, 300.0, 40, 8, 64) == "ETA at most 24.0 min"
+    assert runtime.training_eta(0, 40, 0.0, 0, 8, 64) == "ETA ?"
