@@ -182,19 +182,19 @@ def run_watched(work, progress, heartbeat_s: float = HEARTBEAT_S):
     import threading
     import time
 
-    box = {}
+    box, finished = {}, threading.Event()
 
     def target():
         try:
             box["result"] = work()
         except BaseException as exc:  # re-raised in the main thread
             box["error"] = exc
+        finally:
+            finished.set()
 
-    worker = threading.Thread(target=target, name="eval", daemon=True)
-    worker.start()
+    threading.Thread(target=target, name="eval", daemon=True).start()
     last, seen = time.perf_counter(), progress.done
-    while worker.is_alive():
-        worker.join(0.25)
+    while not finished.wait(0.25):
         if progress.done != seen:
             last, seen = time.perf_counter(), progress.done
         elif time.perf_counter() - last > heartbeat_s:
@@ -234,7 +234,8 @@ def run(args) -> int:
     _log(
         f"[eval] {policy.source} policy {policy.checkpoint or ''} on {source}, "
         f"{cfg.backend} on {jax.devices()[0].device_kind}"
-        + (", full walls" if cfg.full_wall else f", {cfg.episodes_per_design} bricks each")
+        + (", full walls" if cfg.full_wall else
+           f", {cfg.episodes_per_design} brick{'s' * (cfg.episodes_per_design != 1)} each")
         + f": {n_ep} episodes"
         + (f" in chunks of {cfg.worlds} worlds" if cfg.backend == "mjx" else "")
     )

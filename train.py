@@ -13,15 +13,18 @@ python train.py --phase dagger --preset gpu --wall-contacts rigid --integrator i
 
 The cpu preset (the default) is a smoke run that checks the whole pipeline on a laptop; it
 does not train a useful policy (its SAC phase ends near 0% success). On 2 CPU cores
-`--phase dagger` takes about 5-6 minutes and `--phase sac` about 20 minutes, most of it
-compiling; the compiled programs are cached (~/.cache/bricklax/jax, or $BRICKLAX_JAX_CACHE;
-BRICKLAX_JAX_CACHE=off: no cache), so a second run or a resume skips most of the compile. A
-trained policy takes the gpu preset (minutes on one GPU).
+`--phase dagger` takes 6-10 minutes (13 iterations, 40 episodes: 384 s to 577 s measured)
+and `--phase sac` 20 minutes or more (40-95 s an iteration, 1-2 min of it compiling). The
+compiled programs are cached (~/.cache/bricklax/jax, or $BRICKLAX_JAX_CACHE;
+BRICKLAX_JAX_CACHE=off: no cache), so a second run or a resume skips most of the compile
+(the DAgger iteration: 85 s cold, 8 s cached). A trained policy takes the gpu preset (minutes
+on one GPU).
 
 A phase started on a run directory that already holds that phase's run exits 2 unless
 --resume (continue it) or --overwrite (move its files into <run-dir>.<phase>-<timestamp>/) is
 given. Each phase ends with a "next:" line naming the command to run after it. Ctrl-C stops
-a run (exit 130); --resume continues it from its last checkpoint (every 3 minutes).
+a run after the current iteration with a checkpoint saved (exit 130; a second Ctrl-C quits at
+once), and --resume continues it (checkpoints are also saved every 3 minutes).
 """
 
 from __future__ import annotations
@@ -29,8 +32,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
 from pathlib import Path
 
+INTERRUPTED = 130  # the exit code of Ctrl-C (128 + SIGINT)
 PHYSICS_FLAGS = ("wall_contacts", "integrator", "substeps")  # DaggerConfig / SacConfig fields
 PHASES = {
     "dagger": "behaviour cloning on expert demonstrations, then DAgger",
@@ -52,7 +57,7 @@ def parse_args(argv=None):
         choices=("cpu", "gpu"),
         default="cpu",
         help="cpu (default): a smoke run of the pipeline, not a trained policy (about "
-        "5-6 minutes for --phase dagger on 2 cores); gpu: the paper's budget",
+        "6-10 minutes for --phase dagger on 2 cores); gpu: the paper's budget",
     )
     p.add_argument(
         "--run-dir",
@@ -170,10 +175,13 @@ def run_dagger(args) -> int:
             log=_log,
             devices=args.devices,
             on_row=None if writer is None else writer.add_row,
+            stop=STOP.is_set,
         )
     finally:
         if writer is not None:
             writer.close()
+    if out.get("stopped"):
+        return _stopped(args)
     _log(
         f"[dagger] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes in "
         f"{_spent(out)}; policy in {args.run_dir / dagger.POLICY_DIR}, metrics in "
@@ -226,10 +234,13 @@ def run_sac(args) -> int:
             log=_log,
             devices=args.devices,
             on_row=None if writer is None else writer.add_row,
+            stop=STOP.is_set,
         )
     finally:
         if writer is not None:
             writer.close()
+    if out.get("stopped"):
+        return _stopped(args)
     _log(
         f"[sac] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes, "
         f"{out['grad_steps']} gradient steps in {_spent(out)}; policy in "
@@ -237,6 +248,54 @@ def run_sac(args) -> int:
     )
     _log(f"[sac] next: {eval_command(args.run_dir, args.preset)}")
     return 0
+
+
+STOP = threading.Event()  # set by the first Ctrl-C: save a checkpoint after this iteration
+
+
+def resume_command(args) -> str:
+    flags = " --baseline" if args.baseline else ""
+    return (f"python train.py --phase {args.phase}{_preset_flag(args)}{flags} --resume "
+            f"--run-dir {args.run_dir}")
+
+
+def _stopped(args) -> int:
+    _log(f"[{args.phase}] next: {resume_command(args)}   (continues from that checkpoint)")
+    return INTERRUPTED
+
+
+def run_interruptible(work, stop: threading.Event, say=_log):
+    """work() in a worker thread while the main thread waits, so that Ctrl-C is seen at once
+    even while JAX computes in C++: the first sets `stop` (the phase saves a checkpoint after
+    the current iteration and returns), a second ends the process at once (exit 130, the work
+    since the last checkpoint lost). Returns work()'s result or raises its exception."""
+    box, finished = {}, threading.Event()  # not Thread.join: an interrupted join can leave
+    # is_alive() false while the thread still runs
+
+    def target():
+        try:
+            box["result"] = work()
+        except BaseException as exc:  # re-raised in the main thread
+            box["error"] = exc
+        finally:
+            finished.set()
+
+    threading.Thread(target=target, name="train", daemon=True).start()
+    while not finished.is_set():
+        try:
+            finished.wait(0.25)
+        except KeyboardInterrupt:
+            if stop.is_set():
+                say("train.py: stopped at once; the work since the last checkpoint is lost")
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(INTERRUPTED)
+            stop.set()
+            say("train.py: Ctrl-C: stopping after the current iteration to save a checkpoint "
+                "(Ctrl-C again to quit at once)")
+    if "error" in box:
+        raise box["error"]
+    return box["result"]
 
 
 def check_run_dir(args) -> str | None:
@@ -292,18 +351,13 @@ def main(argv=None) -> int:
     from bricklax.checkpoint import CheckpointError
 
     runtime.enable_compilation_cache()
+    STOP.clear()
+    phase = run_dagger if args.phase == "dagger" else run_sac
     try:
-        return run_dagger(args) if args.phase == "dagger" else run_sac(args)
+        return run_interruptible(lambda: phase(args), STOP)
     except (ValueError, CheckpointError, runtime.MissingExtraError) as exc:
         print(f"train.py: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(
-            f"\ntrain.py: interrupted; `python train.py --phase {args.phase} --resume --run-dir "
-            f"{args.run_dir}` continues from the last checkpoint",
-            file=sys.stderr,
-        )
-        return 130
 
 
 if __name__ == "__main__":

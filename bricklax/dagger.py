@@ -460,14 +460,17 @@ def target_note(what: str, reached: float, target: int, n_worlds: int, chunk_ste
 
 def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = False,
           log: Callable[[str], None] = print, pool=None, stop_after: int | None = None,
-          devices: int | None = None, on_row: Callable[[dict], None] | None = None) -> dict:
+          devices: int | None = None, on_row: Callable[[dict], None] | None = None,
+          stop: Callable[[], bool] | None = None) -> dict:
     """Run both phases; returns a summary. `teacher_factory(env) -> Teacher`.
 
     `stop_after=N` returns after iteration N without the final save, as a kill would (tests).
     `devices=N` runs data-parallel over the first N devices (0: all; bricklax.parallel);
     None (the default) is the plain single-device path. `on_row(row)` sees every metrics row
-    (TensorBoard). The summary's `wall_s` counts every session of a resumed run (the elapsed
-    time is kept in each checkpoint's metadata), `session_s` this one only.
+    (TensorBoard). When `stop()` turns true (Ctrl-C in train.py) the run saves a checkpoint
+    after the current iteration and returns with `stopped` set; `--resume` continues it. The
+    summary's `wall_s` counts every session of a resumed run (the elapsed time is kept in each
+    checkpoint's metadata), `session_s` this one only.
     """
     mesh = check_devices(cfg, devices, cfg.batch_size)
     run_dir = Path(run_dir)
@@ -520,6 +523,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     t_loop, episodes_at_loop, it_at_loop = time.perf_counter(), episodes, it
     last_ckpt = time.perf_counter()
     last_phase = beta_schedule(cfg, episodes)[0]
+    stopped = False
     while episodes < total or it == 0:
         phase, beta = beta_schedule(cfg, episodes)
         if phase != last_phase:
@@ -561,6 +565,12 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
             last_ckpt = time.perf_counter()
         if stop_after is not None and it >= stop_after:
             break
+        if stop is not None and stop():
+            save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
+            stopped = True
+            log(f"[dagger] stopped after iteration {it} ({episodes:.0f} episodes) as asked; "
+                "the checkpoint is saved")
+            break
     else:  # the schedule ran to its end: final checkpoint, policy and curve
         log(f"[dagger] {target_note('DAgger', episodes, total, cfg.n_worlds, cfg.chunk_steps)}")
         save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
@@ -569,7 +579,8 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     ckpt.close()
     now = time.perf_counter()
     return {"iterations": it, "episodes": episodes, "params": ts.params,
-            "wall_s": now - t_start, "session_s": now - t_session, "target": total}
+            "wall_s": now - t_start, "session_s": now - t_session, "target": total,
+            "stopped": stopped}
 
 
 def save_state(ckpt: checkpoint.Checkpointer, ts: DaggerState, it: int, episodes: float, cfg,

@@ -1289,6 +1289,8 @@ def write_outputs(ev: Evaluation, cfg: EvalConfig, out: Path, log=print) -> list
     plot_report(ev, written[2])
     renderer = None
     if cfg.snapshots or cfg.video:
+        log(f"[eval] drawing {cfg.snapshots} snapshots and {cfg.video} videos at "
+            f"{cfg.snapshot_size} px")
         renderer = SceneRenderer(cfg.snapshot_size)
     if cfg.snapshots:
         frames, titles = snapshot_frames(ev, cfg.snapshots)

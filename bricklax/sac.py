@@ -527,6 +527,7 @@ def train(
     stop_after: int | None = None,
     devices: int | None = None,
     on_row: Callable[[dict], None] | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> dict:
     """SAC from `policy_params` (the DAgger policy), or from scratch (the baseline) when None.
 
@@ -534,8 +535,10 @@ def train(
     final policy_sac into `run_dir`. `stop_after=N` returns after iteration N without the final
     save, as a kill would (tests). `devices=N` runs data-parallel over the first N devices (0:
     all; bricklax.parallel); None (the default) is the plain single-device path. `on_row(row)`
-    sees every metrics row (TensorBoard). The summary's `wall_s` counts every session of a
-    resumed run (the elapsed time is kept in each checkpoint's metadata), `session_s` this one."""
+    sees every metrics row (TensorBoard). When `stop()` turns true (Ctrl-C in train.py) the run
+    saves a checkpoint after the current iteration and returns with `stopped` set. The
+    summary's `wall_s` counts every session of a resumed run (the elapsed time is kept in each
+    checkpoint's metadata), `session_s` this one."""
     mesh = dagger.check_devices(cfg, devices, cfg.batch_size)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -642,6 +645,12 @@ def train(
         if stop_after is not None and it >= stop_after:
             ckpt.close()
             return _summary(ts, it, episodes, t_start, t_session)
+        if stop is not None and stop():
+            dagger.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
+            ckpt.close()
+            log(f"[sac] stopped after iteration {it} ({episodes:.0f} episodes) as asked; the "
+                "checkpoint is saved")
+            return {**_summary(ts, it, episodes, t_start, t_session), "stopped": True}
     note = dagger.target_note("SAC", episodes, cfg.episodes, cfg.n_worlds, cfg.chunk_steps)
     log(f"[sac] {note}")
     dagger.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
@@ -668,6 +677,7 @@ def _summary(ts: SacState, it, episodes, t_start, t_session) -> dict:
         "grad_steps": int(ts.learner.grad_steps),
         "wall_s": now - t_start,
         "session_s": now - t_session,
+        "stopped": False,
     }
 
 

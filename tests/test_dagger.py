@@ -129,6 +129,18 @@ def test_resume_continues_to_the_same_parameters(full_run, tmp_path):
     assert all(jax.tree.leaves(same))
 
 
+def test_a_stop_request_saves_a_checkpoint_to_resume_from(tmp_path):
+    """train.py's first Ctrl-C: the phase ends after the current iteration with its state saved
+    (here long before the periodic checkpoint is due), without the final policy."""
+    cfg = dataclasses.replace(CFG, checkpoint_every_s=1e9)  # the same compiled iteration
+    lines = []
+    out = dagger.train(cfg, _teacher_factory, tmp_path, log=_log_to(lines), stop=lambda: True)
+    assert out["stopped"] and out["iterations"] == 1
+    assert checkpoint.Checkpointer(tmp_path / "checkpoints" / "dagger").latest_step() == 1
+    assert not (tmp_path / "policy_dagger").exists()
+    assert "stopped after iteration 1" in lines[-1]
+
+
 def test_resume_without_checkpoint_is_a_one_line_error(tmp_path):
     with pytest.raises(checkpoint.CheckpointError, match="train.py --phase dagger"):
         dagger.train(CFG, _teacher_factory, tmp_path / "empty", resume=True)

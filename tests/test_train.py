@@ -193,3 +193,43 @@ def test_durations_and_eta():
     assert runtime.training_eta(20, 40, 80.0, 100, 8, 64) == "ETA 80 s"
     assert runtime.training_eta(1, 24, 300.0, 40, 8, 64) == "ETA at most 24.0 min"
     assert runtime.training_eta(0, 40, 0.0, 0, 8, 64) == "ETA ?"
+
+
+def test_first_ctrl_c_asks_the_phase_to_stop_and_save(capsys):
+    """The training runs in a worker thread; Ctrl-C in the main thread (here: interrupt_main)
+    sets the stop flag at once, and the phase returns after its iteration."""
+    import _thread
+    import threading
+    import time
+
+    stop = threading.Event()
+    said = []
+
+    def work():
+        time.sleep(0.5)  # the main thread waiting on this one
+        _thread.interrupt_main()  # Ctrl-C while the "iteration" runs
+        assert stop.wait(10), "the main thread did not pass the Ctrl-C on"
+        time.sleep(0.2)  # the iteration finishing, the checkpoint being saved
+        return "saved"
+
+    assert train.run_interruptible(work, stop, said.append) == "saved"
+    assert len(said) == 1 and "stopping after the current iteration" in said[0]
+
+
+def test_a_stopped_phase_names_the_resume_command(tmp_path, capsys, monkeypatch):
+    def stopped(*args, **kwargs):
+        assert kwargs["stop"]() is False  # wired to the Ctrl-C flag, not yet set
+        return {"iterations": 2, "episodes": 5.0, "wall_s": 60.0, "session_s": 60.0,
+                "stopped": True}
+
+    monkeypatch.setattr(dagger, "train", stopped)
+    assert train.main(["--phase", "dagger", "--run-dir", str(tmp_path)]) == 130
+    out = capsys.readouterr().out
+    assert f"next: python train.py --phase dagger --resume --run-dir {tmp_path}" in out
+    assert "[dagger] done" not in out
+
+
+def test_worker_errors_reach_the_one_line_handler(tmp_path, capsys):
+    # a SAC phase without a DAgger policy fails inside the worker thread: still exit 2
+    err = _one_line_error(capsys, ["--phase", "sac", "--run-dir", str(tmp_path / "none")])
+    assert "python train.py --phase dagger --run-dir" in err
