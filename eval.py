@@ -15,7 +15,7 @@ apply; beside it <name>_errors.png (error distributions, success per template),
 Same seed, same report (except wall_clock_s).
 
 Time: 200 designs x 18 bricks (3,600 episodes) take about a minute on one GPU and over an hour
-on 2 CPU cores, where --episodes-per-design 1 (200 episodes) takes a few minutes. On a CPU the
+on 2 CPU cores, where --episodes-per-design 1 (200 episodes) takes about 6 minutes. On a CPU the
 episodes run in chunks of 16 worlds (--worlds), each reported as it ends: episodes done,
 success and strict success so far, ETA. Ctrl-C stops within a second or two and writes the
 report of the episodes done so far, marked "partial": true. Compiled programs are cached in
@@ -239,6 +239,10 @@ def run(args) -> int:
         + f": {n_ep} episodes"
         + (f" in chunks of {cfg.worlds} worlds" if cfg.backend == "mjx" else "")
     )
+    if cfg.backend == "mjx" and jax.devices()[0].platform == "cpu":
+        hint = ev.cpu_time_hint(n_ep, cfg.episode_steps, cfg.full_wall)
+        if hint:
+            _log(f"[eval] {hint}")
     progress = ev.Progress(n_ep)
     try:
         result = run_watched(lambda: ev.evaluate(cfg, policy, design_list, _log, progress),

@@ -439,6 +439,17 @@ def default_worlds(platform: str, episode_steps: int) -> int:
     return 2 ** max(0, int(math.floor(math.log2(max(fit, 1.0)))))
 
 
+def cpu_time_hint(n_episodes: int, episode_steps: int, full_wall: bool) -> str | None:
+    """A line for a long CPU evaluation: its expected length (every episode to the limit, at
+    CPU_WORLD_STEPS_PER_S) and a smaller command; None when it takes under ten minutes."""
+    seconds = n_episodes * episode_steps / CPU_WORLD_STEPS_PER_S
+    if seconds < 600:
+        return None
+    smaller = "" if full_wall else "; --episodes-per-design 1 runs one brick per design"
+    return (f"up to {runtime.format_duration(seconds)} on this CPU for {n_episodes} episodes "
+            f"(a GPU takes about a minute){smaller}")
+
+
 class Progress:
     """The episodes finished so far, chunk by chunk, and when; thread-safe, so that eval.py's
     main thread can write a partial report from it on Ctrl-C while a chunk still runs."""

@@ -304,6 +304,9 @@ def test_cpu_chunks_report_at_least_once_a_minute():
     assert worlds * 74 / ev.CPU_WORLD_STEPS_PER_S <= 60  # the slowest chunk: every world 74 steps
     assert ev.default_worlds("cpu", 210) == 4
     assert ev.default_worlds("cpu", 10_000) == 1
+    hint = ev.cpu_time_hint(3600, 74, False)  # eval.py --unseen 200 says what it costs
+    assert "up to 1.9 h" in hint and "--episodes-per-design 1" in hint
+    assert ev.cpu_time_hint(200, 74, False) is None
 
 
 def _rows_of(n, success):
