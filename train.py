@@ -255,6 +255,8 @@ STOP = threading.Event()  # set by the first Ctrl-C: save a checkpoint after thi
 
 def resume_command(args) -> str:
     flags = " --baseline" if args.baseline else ""
+    if args.from_dir is not None:
+        flags += f" --from {args.from_dir}"
     return (f"python train.py --phase {args.phase}{_preset_flag(args)}{flags} --resume "
             f"--run-dir {args.run_dir}")
 
