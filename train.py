@@ -1,15 +1,31 @@
 """Train a bricklaying policy: `python train.py --phase dagger`, then `--phase sac`.
 
-python train.py --phase dagger                       # CPU preset, a few minutes
+python train.py --phase dagger                       # CPU preset: a smoke run, see below
 python train.py --phase dagger --preset gpu          # placement to the millimetre (one GPU)
 python train.py --phase dagger --preset paper        # the paper's 1000 + 700 episodes and rule
 python train.py --phase dagger --resume              # continue a killed run
+python train.py --phase dagger --overwrite           # start afresh, the old run moved aside
 python train.py --phase sac                          # fine-tune runs/default's DAgger policy
 python train.py --phase sac --from runs/d --run-dir runs/s   # DAgger policy from another run
 python train.py --phase sac --baseline               # SAC from scratch into runs/baseline
 python train.py --phase dagger --preset gpu --devices 4     # data-parallel over 4 GPUs
 python train.py --phase dagger --preset gpu --wall-contacts rigid --integrator implicitfast \
     --substeps 4                                     # the cheapest physics (RESULTS.md)
+
+The cpu preset (the default) is a smoke run that checks the whole pipeline on a laptop; it
+does not train a useful policy (its SAC phase ends near 0% success). On 2 CPU cores
+`--phase dagger` takes 6-10 minutes (13 iterations, 40 episodes: 384 s to 577 s measured)
+and `--phase sac` 20 minutes or more (40-95 s an iteration, 1-2 min of it compiling). The
+compiled programs are cached (~/.cache/bricklax/jax, or $BRICKLAX_JAX_CACHE;
+BRICKLAX_JAX_CACHE=off: no cache), so a second run or a resume skips most of the compile
+(the DAgger iteration: 85 s cold, 8 s cached). A trained policy takes the gpu preset (minutes
+on one GPU).
+
+A phase started on a run directory that already holds that phase's run exits 2 unless
+--resume (continue it) or --overwrite (move its files into <run-dir>.<phase>-<timestamp>/) is
+given. Each phase ends with a "next:" line naming the command to run after it. Ctrl-C stops
+a run after the current iteration with a checkpoint saved (exit 130; a second Ctrl-C quits at
+once), and --resume continues it (checkpoints are also saved every 3 minutes).
 """
 
 from __future__ import annotations
@@ -17,8 +33,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
 from pathlib import Path
 
+INTERRUPTED = 130  # the exit code of Ctrl-C (128 + SIGINT)
 # DaggerConfig / SacConfig fields set by the flags of the same names
 PHYSICS_FLAGS = ("wall_contacts", "integrator", "substeps", "success")
 PHASES = {
@@ -36,9 +54,14 @@ class _OneLineParser(argparse.ArgumentParser):
 def parse_args(argv=None):
     p = _OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--phase", choices=sorted(PHASES), required=True)
-    p.add_argument("--preset", choices=("cpu", "gpu", "paper"), default="cpu",
-                   help="cpu: a smoke run; gpu: placement to the millimetre on one GPU; paper: "
-                   "the paper's episode budget, end rule and reward")
+    p.add_argument(
+        "--preset",
+        choices=("cpu", "gpu", "paper"),
+        default="cpu",
+        help="cpu (default): a smoke run of the pipeline, not a trained policy (about "
+        "6-10 minutes for --phase dagger on 2 cores); gpu: placement to the millimetre on "
+        "one GPU; paper: the paper's episode budget, end rule and reward",
+    )
     p.add_argument(
         "--run-dir",
         type=Path,
@@ -61,6 +84,19 @@ def parse_args(argv=None):
                          "is placed at rest within 10 mm / 2 deg) or paper (0.15 m / 7 deg); "
                          "default: the preset's")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start afresh on a run directory that holds this phase's run: its files are moved "
+        "into <run-dir>.<phase>-<timestamp>/ (the DAgger phase moves the SAC files and "
+        "reports built on it too)",
+    )
+    p.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="also write the metrics rows as TensorBoard scalars into <run-dir>/tensorboard/"
+        "<phase> (needs the extra: pip install -e '.[tensorboard]')",
+    )
     p.add_argument(
         "--devices",
         type=int,
@@ -94,6 +130,36 @@ def parse_args(argv=None):
     return args
 
 
+def _log(line: str) -> None:
+    print(line, flush=True)
+
+
+def _scalar_writer(args, phase: str):
+    """The TensorBoard writer of --tensorboard (None without the flag)."""
+    if not args.tensorboard:
+        return None
+    from bricklax.runtime import ScalarWriter
+
+    return ScalarWriter(args.run_dir / "tensorboard" / phase, phase)
+
+
+def _preset_flag(args) -> str:
+    return " --preset gpu" if args.preset == "gpu" else ""
+
+
+def eval_command(run_dir: Path, preset: str) -> str:
+    """The evaluation to run after training: the full 200 x 18 on a GPU, a sample on a CPU."""
+    size = "" if preset == "gpu" else " --unseen 20 --episodes-per-design 1"
+    return f"python eval.py --checkpoint {run_dir}{size}"
+
+
+def _spent(out: dict) -> str:
+    text = f"{out['wall_s']:.0f} s"
+    if out["session_s"] < out["wall_s"] - 1:
+        text += f" ({out['session_s']:.0f} s in this session, the rest before the resume)"
+    return text
+
+
 def run_dagger(args) -> int:
     import jax
 
@@ -106,22 +172,32 @@ def run_dagger(args) -> int:
                   *PHYSICS_FLAGS)
     }
     cfg = dagger.config_from_args(args.preset, overrides)
-    print(
-        f"[dagger] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}", flush=True
-    )
-
-    out = dagger.train(
-        cfg,
-        make_expert_policy,
-        args.run_dir,
-        resume=args.resume,
-        log=lambda s: print(s, flush=True),
-        devices=args.devices,
-    )
-    print(
+    writer = _scalar_writer(args, "dagger")
+    _log(f"[dagger] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}")
+    try:
+        out = dagger.train(
+            cfg,
+            make_expert_policy,
+            args.run_dir,
+            resume=args.resume,
+            log=_log,
+            devices=args.devices,
+            on_row=None if writer is None else writer.add_row,
+            stop=STOP.is_set,
+        )
+    finally:
+        if writer is not None:
+            writer.close()
+    if out.get("stopped"):
+        return _stopped(args)
+    _log(
         f"[dagger] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes in "
-        f"{out['wall_s']:.0f} s; policy in {args.run_dir / dagger.POLICY_DIR}, metrics in "
+        f"{_spent(out)}; policy in {args.run_dir / dagger.POLICY_DIR}, metrics in "
         f"{args.run_dir / 'metrics.csv'}"
+    )
+    _log(
+        f"[dagger] next: python train.py --phase sac{_preset_flag(args)} --run-dir "
+        f"{args.run_dir}   (or evaluate this policy: {eval_command(args.run_dir, args.preset)})"
     )
     return 0
 
@@ -157,21 +233,100 @@ def run_sac(args) -> int:
             if args.seed is None and "seed" in d:  # the seed draws the training pool
                 overrides["seed"] = d["seed"]
     cfg = sac.config_from_args(args.preset, overrides)
-    print(f"[sac] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}", flush=True)
-    out = sac.train(
-        cfg,
-        args.run_dir,
-        policy_params=policy,
-        resume=args.resume,
-        log=lambda s: print(s, flush=True),
-        devices=args.devices,
-    )
-    print(
+    writer = _scalar_writer(args, "sac")
+    _log(f"[sac] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}")
+    try:
+        out = sac.train(
+            cfg,
+            args.run_dir,
+            policy_params=policy,
+            resume=args.resume,
+            log=_log,
+            devices=args.devices,
+            on_row=None if writer is None else writer.add_row,
+            stop=STOP.is_set,
+        )
+    finally:
+        if writer is not None:
+            writer.close()
+    if out.get("stopped"):
+        return _stopped(args)
+    _log(
         f"[sac] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes, "
-        f"{out['grad_steps']} gradient steps in {out['wall_s']:.0f} s; policy in "
+        f"{out['grad_steps']} gradient steps in {_spent(out)}; policy in "
         f"{args.run_dir / sac.POLICY_DIR}, metrics in {args.run_dir / 'metrics_sac.csv'}"
     )
+    _log(f"[sac] next: {eval_command(args.run_dir, args.preset)}")
     return 0
+
+
+STOP = threading.Event()  # set by the first Ctrl-C: save a checkpoint after this iteration
+
+
+def resume_command(args) -> str:
+    flags = " --baseline" if args.baseline else ""
+    if args.from_dir is not None:
+        flags += f" --from {args.from_dir}"
+    return (f"python train.py --phase {args.phase}{_preset_flag(args)}{flags} --resume "
+            f"--run-dir {args.run_dir}")
+
+
+def _stopped(args) -> int:
+    _log(f"[{args.phase}] next: {resume_command(args)}   (continues from that checkpoint)")
+    return INTERRUPTED
+
+
+def run_interruptible(work, stop: threading.Event, say=_log):
+    """work() in a worker thread while the main thread waits, so that Ctrl-C is seen at once
+    even while JAX computes in C++: the first sets `stop` (the phase saves a checkpoint after
+    the current iteration and returns), a second ends the process at once (exit 130, the work
+    since the last checkpoint lost). Returns work()'s result or raises its exception."""
+    box, finished = {}, threading.Event()  # not Thread.join: an interrupted join can leave
+    # is_alive() false while the thread still runs
+
+    def target():
+        try:
+            box["result"] = work()
+        except BaseException as exc:  # re-raised in the main thread
+            box["error"] = exc
+        finally:
+            finished.set()
+
+    threading.Thread(target=target, name="train", daemon=True).start()
+    while not finished.is_set():
+        try:
+            finished.wait(0.25)
+        except KeyboardInterrupt:
+            if stop.is_set():
+                say("train.py: stopped at once; the work since the last checkpoint is lost")
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(INTERRUPTED)
+            stop.set()
+            say("train.py: Ctrl-C: stopping after the current iteration to save a checkpoint "
+                "(Ctrl-C again to quit at once)")
+    if "error" in box:
+        raise box["error"]
+    return box["result"]
+
+
+def check_run_dir(args) -> str | None:
+    """None when the phase may start on --run-dir; else the one-line refusal. With --overwrite
+    the phase's old files are moved aside first (printed)."""
+    from bricklax import runs
+
+    if args.resume and args.overwrite:
+        return "--resume continues the run in --run-dir, --overwrite starts afresh: pick one"
+    if args.resume:
+        return None
+    found = runs.existing(args.run_dir, args.phase)
+    if not found:
+        return None
+    if not args.overwrite:
+        return runs.refusal(args.run_dir, args.phase, found)
+    moved = runs.move_aside(args.run_dir, args.phase)
+    _log(f"[{args.phase}] moved the earlier {args.phase} run of {args.run_dir} into {moved}")
+    return None
 
 
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
@@ -195,11 +350,26 @@ def main(argv=None) -> int:
         print("train.py: --baseline, --from, --episodes and --reward belong to --phase sac",
               file=sys.stderr)
         return 2
+    from bricklax import runtime
+
+    if args.tensorboard:
+        try:
+            runtime.require_tensorboard()
+        except runtime.MissingExtraError as exc:
+            print(f"train.py: {exc}", file=sys.stderr)
+            return 2
+    refused = check_run_dir(args)
+    if refused is not None:
+        print(f"train.py: {refused}", file=sys.stderr)
+        return 2
     from bricklax.checkpoint import CheckpointError
 
+    runtime.enable_compilation_cache()
+    STOP.clear()
+    phase = run_dagger if args.phase == "dagger" else run_sac
     try:
-        return run_dagger(args) if args.phase == "dagger" else run_sac(args)
-    except (ValueError, CheckpointError) as exc:
+        return run_interruptible(lambda: phase(args), STOP)
+    except (ValueError, CheckpointError, runtime.MissingExtraError) as exc:
         print(f"train.py: {exc}", file=sys.stderr)
         return 2
 
