@@ -546,7 +546,8 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     t_session = time.perf_counter()
     t_start = t_session - wall_before
     iteration_fn = runtime.compile_timed(
-        iteration_fn, (ts, jnp.float32(beta_schedule(cfg, episodes)[1])),
+        iteration_fn, (ts, jnp.float32(beta_schedule(cfg, episodes)[1]),
+                       jnp.float32(learning_rate_scale(cfg, episodes))),
         "the DAgger iteration", "1-2", log, "[dagger]",
     )
     t_loop, episodes_at_loop, it_at_loop = time.perf_counter(), episodes, it
