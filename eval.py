@@ -187,31 +187,20 @@ def run_watched(work, progress, heartbeat_s: float = HEARTBEAT_S):
     is seen at once even while JAX computes in C++ (a chunk, a compile); prints a line when
     nothing was reported for `heartbeat_s`. Returns work()'s result or raises its exception;
     a KeyboardInterrupt here leaves the worker running (the caller exits the process)."""
-    import threading
     import time
 
-    box, finished = {}, threading.Event()
+    from bricklax import runtime
 
-    def target():
-        try:
-            box["result"] = work()
-        except BaseException as exc:  # re-raised in the main thread
-            box["error"] = exc
-        finally:
-            finished.set()
-
-    threading.Thread(target=target, name="eval", daemon=True).start()
+    worker = runtime.Worker(work, "eval")
     last, seen = time.perf_counter(), progress.done
-    while not finished.wait(0.25):
+    while not worker.wait(0.25):
         if progress.done != seen:
             last, seen = time.perf_counter(), progress.done
         elif time.perf_counter() - last > heartbeat_s:
             _log(f"[eval] still working ({time.perf_counter() - progress.started:.0f} s in): "
                  f"{progress.line()}")
             last = time.perf_counter()
-    if "error" in box:
-        raise box["error"]
-    return box["result"]
+    return worker.result()
 
 
 def write_partial(cfg, policy, design_list, progress, out) -> tuple:

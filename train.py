@@ -160,6 +160,21 @@ def _spent(out: dict) -> str:
     return text
 
 
+def _train_phase(train_fn, args, phase: str, *train_args, **train_kwargs) -> dict:
+    """`train_fn` (dagger.train or sac.train) with what both phases pass from the command line:
+    resume, devices, the console log, the TensorBoard rows and the Ctrl-C stop."""
+    writer = _scalar_writer(args, phase)
+    try:
+        return train_fn(
+            *train_args, resume=args.resume, log=_log, devices=args.devices,
+            on_row=None if writer is None else writer.add_row, stop=STOP.is_set,
+            **train_kwargs,
+        )
+    finally:
+        if writer is not None:
+            writer.close()
+
+
 def run_dagger(args) -> int:
     import jax
 
@@ -172,22 +187,8 @@ def run_dagger(args) -> int:
                   *PHYSICS_FLAGS)
     }
     cfg = dagger.config_from_args(args.preset, overrides)
-    writer = _scalar_writer(args, "dagger")
     _log(f"[dagger] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}")
-    try:
-        out = dagger.train(
-            cfg,
-            make_expert_policy,
-            args.run_dir,
-            resume=args.resume,
-            log=_log,
-            devices=args.devices,
-            on_row=None if writer is None else writer.add_row,
-            stop=STOP.is_set,
-        )
-    finally:
-        if writer is not None:
-            writer.close()
+    out = _train_phase(dagger.train, args, "dagger", cfg, make_expert_policy, args.run_dir)
     if out.get("stopped"):
         return _stopped(args)
     _log(
@@ -233,22 +234,8 @@ def run_sac(args) -> int:
             if args.seed is None and "seed" in d:  # the seed draws the training pool
                 overrides["seed"] = d["seed"]
     cfg = sac.config_from_args(args.preset, overrides)
-    writer = _scalar_writer(args, "sac")
     _log(f"[sac] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}")
-    try:
-        out = sac.train(
-            cfg,
-            args.run_dir,
-            policy_params=policy,
-            resume=args.resume,
-            log=_log,
-            devices=args.devices,
-            on_row=None if writer is None else writer.add_row,
-            stop=STOP.is_set,
-        )
-    finally:
-        if writer is not None:
-            writer.close()
+    out = _train_phase(sac.train, args, "sac", cfg, args.run_dir, policy_params=policy)
     if out.get("stopped"):
         return _stopped(args)
     _log(
@@ -281,21 +268,12 @@ def run_interruptible(work, stop: threading.Event, say=_log):
     even while JAX computes in C++: the first sets `stop` (the phase saves a checkpoint after
     the current iteration and returns), a second ends the process at once (exit 130, the work
     since the last checkpoint lost). Returns work()'s result or raises its exception."""
-    box, finished = {}, threading.Event()  # not Thread.join: an interrupted join can leave
-    # is_alive() false while the thread still runs
+    from bricklax import runtime
 
-    def target():
+    worker = runtime.Worker(work, "train")
+    while not worker.finished.is_set():
         try:
-            box["result"] = work()
-        except BaseException as exc:  # re-raised in the main thread
-            box["error"] = exc
-        finally:
-            finished.set()
-
-    threading.Thread(target=target, name="train", daemon=True).start()
-    while not finished.is_set():
-        try:
-            finished.wait(0.25)
+            worker.wait(0.25)
         except KeyboardInterrupt:
             if stop.is_set():
                 say("train.py: stopped at once; the work since the last checkpoint is lost")
@@ -305,9 +283,7 @@ def run_interruptible(work, stop: threading.Event, say=_log):
             stop.set()
             say("train.py: Ctrl-C: stopping after the current iteration to save a checkpoint "
                 "(Ctrl-C again to quit at once)")
-    if "error" in box:
-        raise box["error"]
-    return box["result"]
+    return worker.result()
 
 
 def check_run_dir(args) -> str | None:
