@@ -58,7 +58,7 @@ from brax import envs as brax_envs
 from brax.envs.base import Env, State
 from mujoco import mjx
 
-from bricklax import cell, designs, model, render, render_kernel, reward
+from bricklax import cell, contract, designs, model, render, render_kernel, reward
 from bricklax import contact as contact_lib
 from bricklax.rotations import quat_mul, quat_normalize, quat_to_matrix, quat_to_rpy
 
@@ -74,8 +74,8 @@ INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
     "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
 }
-STATE_SIZE = 17  # 6 joints, target position + rpy, 5 design parameters
-ACTION_SIZE = 6
+STATE_SIZE = contract.STATE_DIM  # 6 joints, target position + rpy, 5 design parameters
+ACTION_SIZE = contract.ACTION_DIM
 BRAX_NAME = "bricklax"  # brax.envs.get_environment(BRAX_NAME, ...) builds `make_env(...)`
 # what brax's AutoResetWrapper keeps in State.info and puts back where an episode is done
 FIRST_STATE_KEYS = ("first_pipeline_state", "first_obs")
@@ -158,14 +158,8 @@ class EnvConfig:
             )
 
 
-def normalize_joints(q):
-    lo, hi = jnp.asarray(cell.JOINT_LOWER), jnp.asarray(cell.JOINT_UPPER)
-    return 2.0 * (q - lo) / (hi - lo) - 1.0
-
-
-def denormalize_joints(a):
-    lo, hi = jnp.asarray(cell.JOINT_LOWER), jnp.asarray(cell.JOINT_UPPER)
-    return lo + (jnp.clip(a, -1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
+normalize_joints = contract.normalize_joints
+denormalize_joints = contract.denormalize_joints
 
 
 class BrickEnv(Env):

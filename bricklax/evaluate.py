@@ -53,6 +53,7 @@ import numpy as np
 from bricklax import (
     cell,
     checkpoint,
+    contract,
     designs,
     model,
     networks,
@@ -822,10 +823,9 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
     return Episodes(design_idx, brick_idx, metrics, np.stack(final_qpos), traj), walls, None
 
 
-def joints_from_obs(obs) -> np.ndarray:  # noqa: N802 (reads as "env denormalize")
+def joints_from_obs(obs) -> np.ndarray:
     """Arm joint angles from an observation's normalized state (float32, about 1e-6 rad)."""
-    q = np.asarray(obs["state"][:6], np.float64)
-    return cell.JOINT_LOWER + (q + 1.0) * 0.5 * (cell.JOINT_UPPER - cell.JOINT_LOWER)
+    return contract.denormalize_joints(obs["state"][contract.JOINTS], xp=np, clip=False)
 
 
 # --- Report ----------------------------------------------------------------------------------

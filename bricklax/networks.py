@@ -65,26 +65,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import cell, kinematics
+from bricklax import contract, kinematics
 
 Params = Mapping[str, Any]
 Observation = Mapping[str, jax.Array]
 
-STATE_DIM = 17
+STATE_DIM = contract.STATE_DIM
 STATE_FEATURES = STATE_DIM + 2 * (6 + 3) + kinematics.TOOL_FEATURES  # `state_features`
-# where env.observe_state puts the target's position and its roll, pitch, yaw: after 6 joints
-_TARGET_POS = slice(6, 9)
-_TARGET_RPY = slice(9, 12)
-ACTION_DIM = 6
+ACTION_DIM = contract.ACTION_DIM
 FEATURE_DIM = 128
 LOG_STD_MIN = -5.0
 LOG_STD_MAX = 2.0
 
-CONTROL_DT = 0.04  # s, the env's default control step (8 physics steps of 5 ms)
-# per joint, in normalized action units: 1.25 x the largest joint step the env executes
-ACTION_STEP = (
-    1.25 * 2.0 * cell.JOINT_MAX_SPEED * CONTROL_DT / (cell.JOINT_UPPER - cell.JOINT_LOWER)
-).astype(np.float32)
+CONTROL_DT = contract.CONTROL_DT
+ACTION_STEP = contract.ACTION_STEP
 STEP_POWER = 3  # joint step = ACTION_STEP * unit ** STEP_POWER (odd, so the sign is kept)
 # below |unit| = STEP_KNEE the step is linear instead, with the same value at the knee
 # (KNEE ** 3 = 0.1% of ACTION_STEP): the inverse (the labels) then has a slope of at most
@@ -102,12 +96,10 @@ def state_features(state: jax.Array) -> jax.Array:
     in radians (un-normalized from [-1, 1] over the joint ranges) and of the target's rpy, then
     the tool features (`kinematics.tool_features`)."""
     state = state.astype(jnp.float32)
-    # env.denormalize_joints without its clip (networks sits below env and cannot import it)
-    lo, hi = jnp.asarray(cell.JOINT_LOWER, jnp.float32), jnp.asarray(cell.JOINT_UPPER, jnp.float32)
-    q = lo + (state[..., :ACTION_DIM] + 1.0) * 0.5 * (hi - lo)
-    rpy = state[..., _TARGET_RPY]
+    q = contract.denormalize_joints(state[..., contract.JOINTS], clip=False)
+    rpy = state[..., contract.TARGET_RPY]
     angles = jnp.concatenate([q, rpy], axis=-1)
-    tool = kinematics.tool_features(q, state[..., _TARGET_POS], rpy[..., 2])
+    tool = kinematics.tool_features(q, state[..., contract.TARGET_POS], rpy[..., 2])
     return jnp.concatenate([state, jnp.sin(angles), jnp.cos(angles), tool], axis=-1)
 
 

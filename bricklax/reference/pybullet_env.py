@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 import pybullet as pb
 
-from bricklax import cell, designs, model, render, reward
+from bricklax import cell, contract, designs, model, render, reward
 from bricklax.env import EnvConfig
 from bricklax.rotations import quat_to_rpy
 
@@ -91,14 +91,13 @@ class ReferenceConfig(EnvConfig):
 
 
 def normalize_joints(q) -> np.ndarray:
-    """NumPy twin of `bricklax.env.normalize_joints`."""
-    return 2.0 * (np.asarray(q) - cell.JOINT_LOWER) / (cell.JOINT_UPPER - cell.JOINT_LOWER) - 1.0
+    """`contract.normalize_joints` in NumPy (float64)."""
+    return contract.normalize_joints(q, xp=np)
 
 
 def denormalize_joints(a) -> np.ndarray:
-    """NumPy twin of `bricklax.env.denormalize_joints`."""
-    a = np.clip(np.asarray(a, np.float64), -1.0, 1.0)
-    return cell.JOINT_LOWER + (a + 1.0) * 0.5 * (cell.JOINT_UPPER - cell.JOINT_LOWER)
+    """`contract.denormalize_joints` in NumPy (float64), clipped to [-1, 1] first."""
+    return contract.denormalize_joints(a, xp=np)
 
 
 def state_bounds() -> tuple[np.ndarray, np.ndarray]:
