@@ -1361,7 +1361,8 @@ def write_outputs(ev: Evaluation, cfg: EvalConfig, out: Path, log=print) -> list
     for name, frames in video_frames(ev, cfg.video, stride=2 if cfg.full_wall else 1):
         images = renderer.render(frames)
         gif, strip = Path(f"{stem}_{name}.gif"), Path(f"{stem}_{name}.png")
-        frame_ms = 1e3 * 0.005 * 8 * (2 if cfg.full_wall else 1)
+        # one frame per control step (every second one for a whole wall), in real time
+        frame_ms = 1e3 * contract.CONTROL_DT * (2 if cfg.full_wall else 1)
         video.write_gif(images, gif, fps=1e3 / frame_ms)
         video.write_strip(images, strip, ncols=8, max_frames=16)
         written += [gif, strip]
