@@ -400,7 +400,7 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, case):
 def test_cli_schema_describes_what_load_designs_accepts(tmp_path):
     """`python -m bricklax.designs schema` (eval.py --help points to it) prints a JSON Schema
     that accepts the designs load_designs accepts and rejects the ones it rejects."""
-    jsonschema = pytest.importorskip("jsonschema")
+    import jsonschema  # a dev dependency (pyproject.toml)
     done = run_cli("schema")
     assert done.returncode == 0, done.stderr
     schema = json.loads(done.stdout)
