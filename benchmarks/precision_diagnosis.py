@@ -218,10 +218,7 @@ def main(argv=None) -> int:
     expert = BatchedExpert(env)
     reset = ev.make_reset(env)
     run = make_runner(env, expert, args.max_steps, args.driver)
-    targets = [designs.brick_targets(d) for d in design_list]
-    wall_pos = np.stack([t[0] for t in targets]).astype(np.float32)
-    wall_quat = np.stack([t[1] for t in targets]).astype(np.float32)
-    params5 = np.stack([d.params for d in design_list]).astype(np.float32)
+    wall_pos, wall_quat, params5 = ev.wall_targets(design_list)
 
     t0 = time.perf_counter()
     chunk = min(args.worlds, len(d_idx))

@@ -299,8 +299,8 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
             ts = parallel.constrain(ts, shardings)
         return (ts, stats.add(s), beta), None
 
-    def update_step(carry, key):
-        params, opt_state, data, lr_scale = carry
+    def update_step(carry, key, lr_scale):
+        params, opt_state, data = carry
         idx = jax.random.randint(key, (cfg.batch_size,), 0, jnp.maximum(data.size, 1))
         if mesh is None:
             obs, label = {"image": data.image[idx], "state": data.state[idx]}, data.label[idx]
@@ -316,7 +316,7 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
         updates, opt_state = tx.update(grads, opt_state, params)
         # Adam's step is proportional to the learning rate: scaling it is the schedule
         updates = jax.tree.map(lambda u: u * lr_scale, updates)
-        return (optax.apply_updates(params, updates), opt_state, data, lr_scale), loss
+        return (optax.apply_updates(params, updates), opt_state, data), loss
 
     def iteration(ts: DaggerState, beta, lr_scale=1.0):
         key, k_collect, k_update = jax.random.split(ts.key, 3)
@@ -324,8 +324,9 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
             collect_step, (ts, rollout.EpisodeStats.zeros(), beta),
             jax.random.split(k_collect, cfg.chunk_steps),
         )
-        (params, opt_state, _, _), losses = jax.lax.scan(
-            update_step, (ts.params, ts.opt_state, ts.data, jnp.asarray(lr_scale, jnp.float32)),
+        scale = jnp.asarray(lr_scale, jnp.float32)
+        (params, opt_state, _), losses = jax.lax.scan(
+            lambda carry, key: update_step(carry, key, scale), (ts.params, ts.opt_state, ts.data),
             jax.random.split(k_update, cfg.updates_per_chunk),
         )
         ts = ts._replace(params=params, opt_state=opt_state, key=key)

@@ -534,16 +534,23 @@ def _compile_chunk(run, args, log):
     )
 
 
+def wall_targets(design_list):
+    """float32 (D, 18, 3) target positions, (D, 18, 4) quaternions and (D, 5) parameters of the
+    designs: what the batched `reset_to` takes per world (rows picked by design index)."""
+    targets = [designs.brick_targets(d) for d in design_list]
+    wall_pos = np.stack([t[0] for t in targets]).astype(np.float32)
+    wall_quat = np.stack([t[1] for t in targets]).astype(np.float32)
+    params5 = np.stack([d.params for d in design_list]).astype(np.float32)
+    return wall_pos, wall_quat, params5
+
+
 def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print,
             progress: Progress | None = None):
     """Per-brick episodes in the batched env; returns (Episodes, wall poses (D, 18, 3/4), None)."""
     env, reset, run, branch, params = _mjx_setup(cfg, policy, design_list)
     design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
     progress = progress or Progress(len(design_idx))
-    targets = [designs.brick_targets(d) for d in design_list]
-    wall_pos = np.stack([t[0] for t in targets]).astype(np.float32)
-    wall_quat = np.stack([t[1] for t in targets]).astype(np.float32)
-    params5 = np.stack([d.params for d in design_list]).astype(np.float32)
+    wall_pos, wall_quat, params5 = wall_targets(design_list)
     recorded = set(showcase(design_idx, brick_idx, cfg.video))
 
     n_ep = len(design_idx)
@@ -586,10 +593,7 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print,
     env, reset, run, branch, params = _mjx_setup(cfg, policy, design_list)
     n_d, n_b = len(design_list), cell.N_WALL_BRICKS
     progress = progress or Progress(n_d * n_b)
-    targets = [designs.brick_targets(d) for d in design_list]
-    wall_pos = np.stack([t[0] for t in targets]).astype(np.float32)
-    wall_quat = np.stack([t[1] for t in targets]).astype(np.float32)
-    params5 = np.stack([d.params for d in design_list]).astype(np.float32)
+    wall_pos, wall_quat, params5 = wall_targets(design_list)
     placed = np.zeros(n_d, np.int32)
     alive = np.ones(n_d, bool)
     recorded_walls = set(range(min(cfg.video, n_d)))
