@@ -91,13 +91,14 @@ class EnvConfig:
     substeps: int = 8  # physics steps per control step
     physics_dt: float = 0.0  # s per physics step; 0: the MJCF's 5 ms (control step = dt * substeps)
     solver_iterations: int = 0  # constraint-solver iterations (and line-search); 0: the MJCF's
+    # (kept for benchmarks/env_throughput.py's solverN variants and tests/test_env.py)
     # "": the MJCF's (Euler); "euler" or "implicitfast" (implicit in the actuator and joint
     # damping: stable at the longer physics steps where Euler is not; benchmarks/RESULTS.md)
     integrator: str = ""
     # compile the scene with MuJoCo's fusestatic (model.load_model): the same dynamics, a
     # shallower tree, a cheaper MJX step (benchmarks/RESULTS.md)
     fuse_static: bool = True
-    max_steps: int = 64  # control steps before truncation (2.56 s; README: why not 50)
+    max_steps: int = 64  # control steps before truncation (2.56 s; docs/environment.md: why not 50)
     settle_steps: int = 0  # control steps of settling after a success (0: end at success)
     collision_depth: float = 0.005  # m of penetration that counts as a collision
     rest_speed: float = 0.02  # m/s: below this (and rest_rate) the held brick is at rest
@@ -108,7 +109,9 @@ class EnvConfig:
     # the reward (reward.step_reward): "paper" is eq. 1-4 and +1 on placing, "precision" adds
     # a term that keeps its slope near the target
     reward: str = "paper"
-    curriculum_max_brick: int = cell.N_WALL_BRICKS  # reset draws k uniformly in [0, this)
+    # reset draws k uniformly in [0, this); no caller, test or benchmark sets it below the
+    # default (every brick), so it is the hook for a brick-index curriculum only
+    curriculum_max_brick: int = cell.N_WALL_BRICKS
     auto_reset: bool = True  # False: a finished world keeps its terminal state (evaluation)
     # "physics": MJX contact pairs between the held brick and every wall brick (collisions read
     # from the contacts, settling possible); "analytic": those pairs are dropped and collisions
@@ -125,7 +128,8 @@ class EnvConfig:
     # how the ray caster visits the geoms: "scan" one at a time (render.nearest_hit),
     # "stacked" all of a kind at once, "pallas" every geom in one fused GPU kernel
     # (bricklax.render_kernel; off a GPU it runs interpreted, slowly); "auto": "pallas" on a
-    # GPU, else "scan" (benchmarks/RESULTS.md compares them)
+    # GPU, else "scan" (benchmarks/RESULTS.md compares them). "stacked" is kept for the
+    # comparison in benchmarks/env_throughput.py and benchmarks/render_throughput.py
     render_method: str = "auto"
 
     def __post_init__(self):

@@ -52,8 +52,8 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
     with MuJoCo's `fusestatic`: the bodies without joints that nothing refers to (base_link,
     flange, tool0) are merged into their parents, their geoms and sites kept. The dynamics are
     the same (tests/test_model.py: 1e-12 apart after 2 s of simulation), and MJX's tree passes,
-    which loop over the tree's levels, have three fewer (benchmarks/physics_throughput.py:
-    2.3x faster per physics step on the H100). The env compiles the scene so by default
+    which loop over the tree's levels, have three fewer (benchmarks/physics_throughput.py times
+    the gain). The env compiles the scene so by default
     (`EnvConfig.fuse_static`); this function's default stays the plain compile.
 
     `rigid_grasp=True` (needs `held_pairs=False`) makes the held brick a part of the gripper

@@ -37,17 +37,16 @@ precision a placement needs; standing still, which is how a brick is placed, is 
 
 Why the step is the *cube* of the unit output (`STEP_POWER`): success needs the brick at rest
 (below 0.02 m/s), i.e. joint steps under ~0.4% of ACTION_STEP for the base joints, and no
-regressor is that exact around zero. Measured on the CPU (8 worlds, the expert's unit output
-plus Gaussian noise of std 0.03, as a student's regression error): with a linear step 12.5%
-success (87.5% time-outs, never at rest); with the cubed step 100%. The cube keeps full speed
-at |unit| = 1 and gives a 0.03 error near zero a step of 3e-5 of ACTION_STEP.
+regressor is that exact around zero. The cube keeps full speed at |unit| = 1 and gives a 0.03
+regression error near zero a step of 3e-5 of ACTION_STEP (benchmarks/RESULTS.md, "The joint
+step is cubed", compares it with a linear step).
 
 Why the state is expanded (`state_features`): the 17-d state gives the joints normalized over
-their ranges, and joints 4 and 6 range over +-400 deg, so the 20 deg wrist error that left the
-GPU's DAgger students hovering at the pre-place height (RESULTS.md, session 5) is a change of
-0.05 in one input of range 2, against the jump from "stand still" to "turn at full speed" in the
-label. sin and cos of the angles in radians make that change 0.35; the raw state stays in (it tells
-the wrist's turns apart, which sin and cos do not).
+their ranges, and joints 4 and 6 range over +-400 deg, so a 20 deg wrist error (enough to keep
+a brick from aligning at the pre-place height) is a change of 0.05 in one input of range 2,
+against the jump from "stand still" to "turn at full speed" in the label. sin and cos of the
+angles in radians make that change 0.35; the raw state stays in (it tells the wrist's turns
+apart, which sin and cos do not).
 
 Parameter trees are the inner "params" dicts (no {"params": ...} wrapper), so
 `actor_params["policy"] = policy_params` is the whole DAgger -> SAC hand-over

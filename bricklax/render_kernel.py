@@ -9,14 +9,14 @@ world's rays in registers, tests them against every geom in turn (the closed-for
 
 Same images as `render.composite` / `render.static_layer` up to float rounding (the hit normals
 are dotted with the light in the geom's frame here, in the world frame there): in Pallas'
-interpreter on the CPU byte for byte (tests/test_render_kernel.py); on the H100 0.12% of the
-moving layer's pixels and 0.14% of the static layer's differ, at silhouette edges, where the
-compiled kernel's fused multiply-adds decide differently which geom a grazing ray hits
-(benchmarks/render_throughput.py counts them). Off the GPU the kernel runs interpreted
-(correct, slow), so the env picks it only on a GPU (`EnvConfig.render_method = "auto"`).
+interpreter on the CPU byte for byte (tests/test_render_kernel.py); compiled on a GPU, a small
+fraction of the pixels differ at silhouette edges, where the kernel's fused multiply-adds decide
+differently which geom a grazing ray hits (benchmarks/render_throughput.py counts them). Off
+the GPU the kernel runs interpreted (correct, slow), so the env picks it only on a GPU
+(`EnvConfig.render_method = "auto"`).
 One program per block of 256 rays per world, skipping the geoms whose bounding sphere none of
 its rays can meet (`cull_mask`); vmapped over worlds, the worlds become CUDA's
-second grid axis, so one call can draw at most 65,535 worlds (measured at 16,384).
+second grid axis, so one call can draw at most 65,535 worlds.
 """
 
 from __future__ import annotations

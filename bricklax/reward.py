@@ -71,7 +71,7 @@ def placement_reward(err: PlacementError, placed):
     """Shaped reward plus the sparse +1 on the step that places the brick (`placed`: the env's
     episode-ending success, the pose in tolerance *and* the brick at rest). Not on every step
     inside the tolerance: that paid about +0.9 a step for hovering there, so a policy gained by
-    never coming to rest (measured: a 34-step expert episode returned +10)."""
+    never coming to rest (benchmarks/RESULTS.md, "The placing bonus")."""
     return shaped_reward(err) + SUCCESS_BONUS * jnp.asarray(placed).astype(err.position.dtype)
 
 

@@ -27,22 +27,15 @@ then UPDATE `updates_per_chunk` gradient steps of `batch_size` transitions: the 
 ratio is updates_per_chunk * batch_size / (chunk_steps * n_worlds) samples per transition.
 
 Collisions are absorbing. The per-step reward is negative (distance and orientation terms), so
-with a plain terminal target ending an episode early by crashing beats placing slowly: measured
-on an H100, fine-tuning then drove 99.8% of evaluation episodes into collisions (mean return up
-from -41 to -18); with the absorbing target below, 0%. With `absorbing_collisions`
-the target at a collision is r / (1 - gamma), the value of staying at the crash pose forever (the
-absorbing-state view of a failure), while success stays a true terminal (r + 1, then nothing).
+with a plain terminal target ending an episode early by crashing beats placing slowly. With
+`absorbing_collisions` the target at a collision is r / (1 - gamma), the value of staying at the
+crash pose forever (the absorbing-state view of a failure), while success stays a true terminal
+(r + 1, then nothing). benchmarks/RESULTS.md has the run that showed it.
 
 Keeping the DAgger policy: fine-tuning adds `bc_weight` * mean|Q| * ||tanh(mean) - DAgger
 action||^2 to the actor loss (the TD3+BC normalisation: dimensionless weight, scale of Q taken
-out), the actor starts with a low std (`init_log_std`) and learns slowly. Measured on an H100
-(1024 worlds, benchmarks/sac_pipeline.py) with bc_weight 0.5, init_log_std -2.5 and actor rate
-1e-4, fine-tuning took the DAgger policy's deterministic success from 18.5% to 0% on the
-training pool (all time-outs), and no collected episode succeeded. The cause, found later on
-the CPU: the env paid the +1 on every step inside the 0.15 m / 7 deg tolerance, not on the
-placing step (an expert episode returned +10), so hovering inside the tolerance without coming
-to rest was worth most; the bonus now goes to the placing step only (bricklax.reward). The
-defaults (2.0, -4.0, 3e-5) predate that fix and are not yet measured on a GPU with it.
+out), the actor starts with a low std (`init_log_std`) and learns slowly
+(`actor_learning_rate`), so that fine-tuning starts from the DAgger policy and stays near it.
 """
 
 from __future__ import annotations

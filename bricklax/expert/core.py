@@ -54,22 +54,21 @@ class ExpertConfig:
 
     clearance: float = 0.12  # m, pre-place height above the target
     # m/s of the descent waypoint below the brick; the servos lag, so the brick moves at about
-    # 60% of it (18 control steps for the 0.12 m). 0.50 (12 steps) made the wrist lag past the
-    # 1 deg alignment gate on some bricks: the phase rule sent the brick back up, over and over
+    # 60% of it (18 control steps for the 0.12 m). Slow enough that the wrist keeps within the
+    # alignment gate on the way down (a faster descent sent some bricks back up, over and over)
     descent_speed: float = 0.30
-    # m, horizontal error below which the brick is "above" its target, and the angle gate. 2 cm /
-    # 4 deg (was 4 mm / 1 deg until session 6): the expert still places every CPU test brick
-    # within 10 mm / 2 deg in the same steps (the descent waypoint lies on the vertical through
-    # the target, so its IK takes out what the gate lets through), and its students no longer
-    # hover at the pre-place height waiting for an alignment their regression cannot resolve:
-    # with these gates and demo noise, DAgger's unseen success rose from 42.6% to 76-86% (H100,
-    # benchmarks/RESULTS.md, session 6)
+    # m, horizontal error below which the brick is "above" its target, and the angle gate. Loose
+    # enough that a student's regression can meet them (it need not hover at the pre-place height
+    # for an alignment it cannot resolve); the placement stays exact because the descent
+    # waypoint lies on the vertical through the target, so its IK takes out what the gate lets
+    # through (benchmarks/RESULTS.md compares these gates with tighter ones)
     align_pos: float = 0.02
     align_angle_deg: float = 4.0
     # the same gates at the target height; between the pre-place height and the target they
     # are interpolated linearly in the height (looser low gates keep a descending brick going
     # down instead of sending it back up over a few millimetres). Equal to the top gates by
-    # default
+    # default, so the interpolation is a no-op; kept for tests/test_expert.py and the gate
+    # variants of benchmarks/dagger_sweep.py (`expert.align_pos_low=...`)
     align_pos_low: float = 0.02
     align_angle_low_deg: float = 4.0
     speed_fraction: float = 0.98  # of the rated joint speeds: the env's clip never bites
@@ -81,8 +80,9 @@ class ExpertConfig:
     # which of the two pre-place yaws (yaw, yaw + pi: the same brick pose) to take: the one whose
     # joint goal is reached sooner from the post-pick configuration ("post_pick": a function of
     # the target alone, so every state of an episode, the expert's or a student's, is labelled
-    # towards the same yaw) or from the current joints ("current", the rule before session 5:
-    # a student halfway between the two is labelled towards either, a label that flips there)
+    # towards the same yaw) or from the current joints ("current": a student halfway between the
+    # two is labelled towards either, a label that flips there). "current" is kept for
+    # tests/test_expert.py, which shows that flip against the default
     yaw_reference: str = "post_pick"
 
     def __post_init__(self):

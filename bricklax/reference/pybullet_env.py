@@ -225,7 +225,7 @@ class PyBulletBrickEnv(gym.Env):
             cell.CAMERA_FOVY_DEG, w / h, CAMERA_NEAR, CAMERA_FAR
         ))
         # TinyRenderer samples pixel corners, MuJoCo's camera rays pass through pixel centres:
-        # move the principal point half a pixel (measured: 92.7% -> 95.0% of depth pixels agree)
+        # move the principal point half a pixel so that both sample the same points
         proj[8] += 1.0 / w
         proj[9] += 1.0 / h
         self._proj = proj
@@ -524,7 +524,7 @@ class PyBulletBrickEnv(gym.Env):
         """The paper's 17-d state: joints, target position + rpy, design (normalized).
 
         The joints read clamped to their ranges: PyBullet's joint limits are soft, and the
-        servo pushes a joint a few percent of its range past one (joint_5 by 3%, measured)."""
+        servo pushes a joint a few percent of its range past one."""
         ep = self._episode
         return np.concatenate(
             [np.clip(normalize_joints(q), -1.0, 1.0), ep["target_pos"], ep["target_rpy"],
