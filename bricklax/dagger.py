@@ -37,6 +37,7 @@ from bricklax import (
     designs,
     networks,
     parallel,
+    replay,
     rollout,
     runtime,
 )
@@ -162,14 +163,15 @@ PRESETS = {
 }
 
 
-class Dataset(NamedTuple):
-    """Ring buffer on the device: observations and expert labels."""
+class Rows(NamedTuple):
+    """One world's dataset entry; in the ring (`Dataset`) each field is (T, N, ...)."""
 
-    image: jax.Array  # (C, H, W, 4) uint8
-    state: jax.Array  # (C, 17) float32
-    label: jax.Array  # (C, 6) float32
-    size: jax.Array  # rows filled
-    ptr: jax.Array  # next row to write (a multiple of n_worlds)
+    image: jax.Array  # (H, W, 4) uint8
+    state: jax.Array  # (17,) float32
+    label: jax.Array  # (6,) float32: the expert's action
+
+
+Dataset = replay.Ring  # of Rows: observations and expert labels, time-major on the device
 
 
 class DaggerState(NamedTuple):
@@ -182,70 +184,24 @@ class DaggerState(NamedTuple):
 
 
 def empty_dataset(cfg: DaggerConfig) -> Dataset:
-    c, s = cfg.capacity, cfg.image_size
-    return Dataset(
-        image=jnp.zeros((c, s, s, 4), jnp.uint8),
-        state=jnp.zeros((c, E.STATE_SIZE), jnp.float32),
-        label=jnp.zeros((c, E.ACTION_SIZE), jnp.float32),
-        size=jnp.zeros((), jnp.int32),
-        ptr=jnp.zeros((), jnp.int32),
+    s, f32 = cfg.image_size, jnp.float32
+    spec = Rows(
+        image=jax.ShapeDtypeStruct((s, s, 4), jnp.uint8),
+        state=jax.ShapeDtypeStruct((E.STATE_SIZE,), f32),
+        label=jax.ShapeDtypeStruct((E.ACTION_SIZE,), f32),
     )
-
-
-def _kept_rows(obs, label, keep):
-    """(image, state, label) of one step of all worlds, the rows with keep == False zeroed."""
-    image = jnp.where(keep[:, None, None, None], obs["image"], 0)
-    state = jnp.where(keep[:, None], jnp.nan_to_num(obs["state"]), 0.0)
-    label = jnp.where(keep[:, None], jnp.nan_to_num(label), 0.0)
-    return image, state, label
+    return replay.Ring.zeros(cfg.capacity // cfg.n_worlds, cfg.n_worlds, spec)
 
 
 def dataset_add(data: Dataset, obs, label, keep) -> Dataset:
     """Write one step of all worlds at `ptr`. Rows with keep == False (a non-finite state or
     label) are written as zeros, i.e. "stand still at the normalized joint centre", never as
     NaNs; the rollout counts and resets such worlds, so they are rare by construction."""
-    n = label.shape[0]
-    image, state, label = _kept_rows(obs, label, keep)
-    ptr = data.ptr
-    data = data._replace(
-        image=jax.lax.dynamic_update_slice_in_dim(data.image, image, ptr, 0),
-        state=jax.lax.dynamic_update_slice_in_dim(data.state, state, ptr, 0),
-        label=jax.lax.dynamic_update_slice_in_dim(data.label, label, ptr, 0),
-    )
-    cap = data.label.shape[0]
-    return data._replace(size=jnp.minimum(data.size + n, cap), ptr=(ptr + n) % cap)
-
-
-def dataset_add_time_major(data: Dataset, obs, label, keep) -> Dataset:
-    """`dataset_add` for a dataset held time-major, (C / n_worlds, n_worlds, ...): the layout
-    of the data-parallel path, where one step of all worlds is one row and each world's rows
-    stay on the device that steps it (a flat write at `ptr` would gather the whole dataset)."""
-    n = label.shape[0]
-    image, state, label = _kept_rows(obs, label, keep)
-    ptr, row = data.ptr, data.ptr // n
-    data = data._replace(
-        image=data.image.at[row].set(image),
-        state=data.state.at[row].set(state),
-        label=data.label.at[row].set(label),
-    )
-    cap = data.label.shape[0] * n
-    return data._replace(size=jnp.minimum(data.size + n, cap), ptr=(ptr + n) % cap)
-
-
-def time_major(data: Dataset, n_worlds: int) -> Dataset:
-    """The flat (C, ...) dataset viewed as (C / n_worlds, n_worlds, ...) (same rows)."""
-    return data._replace(
-        **{k: getattr(data, k).reshape(-1, n_worlds, *getattr(data, k).shape[1:])
-           for k in ("image", "state", "label")}
-    )
-
-
-def flat(data: Dataset) -> Dataset:
-    """The inverse of `time_major`: the (C, ...) layout of checkpoints and of one device."""
-    return data._replace(
-        **{k: getattr(data, k).reshape(-1, *getattr(data, k).shape[2:])
-           for k in ("image", "state", "label")}
-    )
+    return data.add(Rows(
+        image=jnp.where(keep[:, None, None, None], obs["image"], 0),
+        state=jnp.where(keep[:, None], jnp.nan_to_num(obs["state"]), 0.0),
+        label=jnp.where(keep[:, None], jnp.nan_to_num(label), 0.0),
+    ))
 
 
 def bc_loss(params, module, obs, label):
@@ -290,8 +246,7 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
         shown = demo_action(state.obs["state"], label, k_noise, cfg.demo_noise)
         action = jnp.where(use_teacher[:, None], shown, student)
         keep = jnp.all(jnp.isfinite(label), -1) & jnp.all(jnp.isfinite(state.obs["state"]), -1)
-        add = dataset_add if mesh is None else dataset_add_time_major
-        data = add(ts.data, state.obs, label, keep)
+        data = dataset_add(ts.data, state.obs, label, keep)
         state = E.step_batch(env, state, action)
         s, ret = rollout.step_stats(state, ts.episode_return)
         ts = ts._replace(env_state=state, episode_return=ret, data=data)
@@ -301,14 +256,10 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
 
     def update_step(carry, key, lr_scale):
         params, opt_state, data = carry
-        idx = jax.random.randint(key, (cfg.batch_size,), 0, jnp.maximum(data.size, 1))
-        if mesh is None:
-            obs, label = {"image": data.image[idx], "state": data.state[idx]}, data.label[idx]
-        else:  # the same rows from the time-major dataset; a data-parallel loss, whose
-            # gradient mean becomes an all-reduce
-            t, w = idx // cfg.n_worlds, idx % cfg.n_worlds
-            obs = {"image": data.image[t, w], "state": data.state[t, w]}
-            obs, label = parallel.constrain_batch((obs, data.label[t, w]), mesh)
+        rows = data.sample(key, cfg.batch_size)
+        obs, label = {"image": rows.image, "state": rows.state}, rows.label
+        if mesh is not None:  # a data-parallel loss, whose gradient mean becomes an all-reduce
+            obs, label = parallel.constrain_batch((obs, label), mesh)
         if cfg.augment_shift:  # its own stream, so the rows drawn do not depend on it
             k_aug = jax.random.fold_in(key, 1)
             obs = {**obs, "image": augment.random_shift(k_aug, obs["image"], cfg.augment_shift)}
@@ -339,34 +290,35 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
 
 
 def place_state(ts: DaggerState, cfg: DaggerConfig, mesh) -> DaggerState:
-    """Worlds and episode returns sharded over the mesh, the dataset time-major with its world
-    axis sharded; params, optimizer state and key replicated."""
+    """Worlds, episode returns and the dataset's world axis (axis 1 of the time-major ring)
+    sharded over the mesh; params, optimizer state and key replicated."""
     return DaggerState(
         params=parallel.replicate(ts.params, mesh),
         opt_state=parallel.replicate(ts.opt_state, mesh),
         env_state=parallel.shard(ts.env_state, mesh, cfg.n_worlds),
         episode_return=parallel.shard(ts.episode_return, mesh, cfg.n_worlds),
-        data=parallel.shard(time_major(ts.data, cfg.n_worlds), mesh, cfg.n_worlds, axis=1),
+        data=parallel.shard(ts.data, mesh, cfg.n_worlds, axis=1),
         key=parallel.replicate(ts.key, mesh),
     )
 
 
 def disk_layout(cfg: DaggerConfig, mesh):
-    """(to_disk, from_disk) for a placed DaggerState: checkpoints hold the flat dataset (rows
-    sharded, so they restore on any device count); identities without a mesh."""
-    if mesh is None:
-        return (lambda ts: ts), (lambda ts: ts)
+    """(to_disk, from_disk) for a (placed) DaggerState: checkpoints hold the dataset flat,
+    (C, ...) with its counters in entries (`replay.FlatRing`; sharded along C under a mesh),
+    so they restore on any device count."""
     n = cfg.n_worlds
 
     def relayout(fn, data, size, axis):
+        if mesh is None:
+            return fn(data)
         out = parallel.tree_shardings(jax.eval_shape(fn, data), mesh, size, axis)
         return jax.jit(fn, out_shardings=out)(data)
 
     def to_disk(ts):
-        return ts._replace(data=relayout(flat, ts.data, cfg.capacity, 0))
+        return ts._replace(data=relayout(replay.to_flat, ts.data, cfg.capacity, 0))
 
     def from_disk(ts):
-        return ts._replace(data=relayout(lambda d: time_major(d, n), ts.data, n, 1))
+        return ts._replace(data=relayout(lambda d: replay.from_flat(d, n), ts.data, n, 1))
 
     return to_disk, from_disk
 
@@ -572,7 +524,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
         episodes += rates["episodes"]
         row = {
             **rates, "episodes": episodes, "phase": phase, "beta": beta, "loss": loss,
-            "dataset_size": int(ts.data.size), "iteration": it,
+            "dataset_size": int(ts.data.entries), "iteration": it,
             "env_steps_per_s": cfg.n_worlds * cfg.chunk_steps / dt,
             "wall_s": time.perf_counter() - t_start,
         }

@@ -1,6 +1,14 @@
-"""On-device replay buffer for SAC over batched worlds: a time-major ring of (T, n_worlds) rows.
+"""The on-device ring buffer of DAgger's dataset and SAC's replay: time-major, (T, n_worlds, ...).
 
-Each `add` writes one control step of every world as one row: the observation the action was
+`Ring` holds named fields (a NamedTuple of arrays, each (T, N, ...)); one `add` writes one control
+step of all N worlds as row `ptr`. Entry (t, w) is also flat index t * N + w, the order of the
+(T * N, ...) view (`flat`), so drawing flat indices over the `count` filled entries (`sample`)
+is the same as drawing rows of a flat ring written N at a time. Under data parallelism the world
+axis (axis 1) is sharded (bricklax.parallel), so each world's rows stay on the device that steps
+it; without a mesh it is the same layout on one device.
+
+SAC's replay (`ReplayBuffer`, the rest of this module) is a `Ring` of transitions:
+each `add` stores the observation the action was
 taken in (image uint8, state float32), the action, and the step's reward / done / truncation /
 invalid flags. The next observation of row t is row t + 1 of the same world, so no image is
 stored twice (a 64 x 64 RGB-D transition costs 16 KiB + 112 bytes).
@@ -19,27 +27,106 @@ episode's first observation, which is what row t + 1 holds):
 Non-finite values are stored as zeros and their row gets weight 0 (nothing non-finite reaches a
 loss; the finite parts of the row still serve as row t - 1's next observation).
 
-Pure functions over a NamedTuple pytree: `init`, `add`, `sample`, `nbytes`.
+SAC's functions: `init`, `add`, `sample`; `nbytes` of any ring.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 
-class ReplayBuffer(NamedTuple):
-    image: jax.Array  # (T, N, H, W, 4) uint8
-    state: jax.Array  # (T, N, S) float32
-    action: jax.Array  # (T, N, A) float32
-    reward: jax.Array  # (T, N) float32
-    discount: jax.Array  # (T, N) float32: 0 where the episode ended terminally at this step
-    weight: jax.Array  # (T, N) float32: 1 for a trainable transition, 0 for truncation/invalid
-    absorbing: jax.Array  # (T, N) float32: 1 where a terminal end's last reward repeats forever
-    size: jax.Array  # rows filled, <= T
+class Ring(NamedTuple):
+    """A time-major ring of named fields: `fields` is a NamedTuple of (T, N, ...) arrays."""
+
+    fields: Any
+    size: jax.Array  # rows (steps of all N worlds) filled, <= T
     ptr: jax.Array  # next row to write
+
+    @classmethod
+    def zeros(cls, rows: int, n_worlds: int, spec) -> Ring:
+        """An empty ring; `spec` is a NamedTuple of jax.ShapeDtypeStruct, one world's entry."""
+        return cls(
+            fields=jax.tree.map(lambda s: jnp.zeros((rows, n_worlds, *s.shape), s.dtype), spec),
+            size=jnp.zeros((), jnp.int32),
+            ptr=jnp.zeros((), jnp.int32),
+        )
+
+    @property
+    def rows(self) -> int:
+        return jax.tree.leaves(self.fields)[0].shape[0]
+
+    @property
+    def n_worlds(self) -> int:
+        return jax.tree.leaves(self.fields)[0].shape[1]
+
+    @property
+    def entries(self) -> jax.Array:
+        """Entries filled (one per world per step)."""
+        return self.size * self.n_worlds
+
+    def add(self, row) -> Ring:
+        """Write one step of all worlds (`row`: the fields' NamedTuple of (N, ...)) at `ptr`."""
+        fields = jax.tree.map(lambda x, v: x.at[self.ptr].set(v.astype(x.dtype)), self.fields, row)
+        rows = self.rows
+        return Ring(fields, jnp.minimum(self.size + 1, rows), (self.ptr + 1) % rows)
+
+    def at(self, t, w):
+        """The entries of rows `t`, worlds `w` (index arrays of one shape)."""
+        return jax.tree.map(lambda x: x[t, w], self.fields)
+
+    def take(self, idx):
+        """The entries at flat indices `idx` (t * N + w, the order of `to_flat`)."""
+        return self.at(idx // self.n_worlds, idx % self.n_worlds)
+
+    def sample(self, key: jax.Array, batch_size: int):
+        """`batch_size` entries drawn uniformly (flat indices) over the filled ones."""
+        idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(self.entries, 1))
+        return self.take(idx)
+
+
+class FlatRing(NamedTuple):
+    """A `Ring` viewed as (T * N, ...) with its counters in entries: DAgger's checkpoint layout."""
+
+    fields: Any
+    size: jax.Array
+    ptr: jax.Array
+
+
+def to_flat(ring: Ring) -> FlatRing:
+    n = ring.n_worlds
+    fields = jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), ring.fields)
+    return FlatRing(fields, ring.size * n, ring.ptr * n)
+
+
+def from_flat(flat: FlatRing, n_worlds: int) -> Ring:
+    """The inverse of `to_flat` (the flat ring was written `n_worlds` entries at a time)."""
+    fields = jax.tree.map(lambda x: x.reshape(-1, n_worlds, *x.shape[1:]), flat.fields)
+    return Ring(fields, flat.size // n_worlds, flat.ptr // n_worlds)
+
+
+def nbytes(ring) -> int:
+    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(ring))
+
+
+# ----- SAC's replay: a ring of transitions -----------------------------------------------------
+
+
+class Transition(NamedTuple):
+    """One world's stored step; in the ring each field is (T, N, ...)."""
+
+    image: jax.Array  # (H, W, 4) uint8
+    state: jax.Array  # (S,) float32
+    action: jax.Array  # (A,) float32
+    reward: jax.Array  # () float32
+    discount: jax.Array  # () float32: 0 where the episode ended terminally at this step
+    weight: jax.Array  # () float32: 1 for a trainable transition, 0 for truncation/invalid
+    absorbing: jax.Array  # () float32: 1 where a terminal end's last reward repeats forever
+
+
+ReplayBuffer = Ring  # of Transition fields
 
 
 class Batch(NamedTuple):
@@ -61,23 +148,13 @@ def rows_for(capacity: int, n_worlds: int) -> int:
 
 def init(rows: int, n_worlds: int, image_shape, state_dim: int, action_dim: int) -> ReplayBuffer:
     def z(*shape, dtype=jnp.float32):
-        return jnp.zeros((rows, n_worlds, *shape), dtype)
+        return jax.ShapeDtypeStruct(shape, dtype)
 
-    return ReplayBuffer(
-        image=z(*image_shape, dtype=jnp.uint8),
-        state=z(state_dim),
-        action=z(action_dim),
-        reward=z(),
-        discount=z(),
-        weight=z(),
-        absorbing=z(),
-        size=jnp.zeros((), jnp.int32),
-        ptr=jnp.zeros((), jnp.int32),
+    spec = Transition(
+        image=z(*image_shape, dtype=jnp.uint8), state=z(state_dim), action=z(action_dim),
+        reward=z(), discount=z(), weight=z(), absorbing=z(),
     )
-
-
-def nbytes(buf: ReplayBuffer) -> int:
-    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(buf))
+    return Ring.zeros(rows, n_worlds, spec)
 
 
 def _finite_or_zero(x):
@@ -95,39 +172,35 @@ def add(buf: ReplayBuffer, obs, action, reward, done, truncation, invalid, absor
     )
     ended = done > 0
     cut = (truncation > 0) | (invalid > 0)
-    row = {
-        "image": obs["image"].astype(jnp.uint8),
-        "state": _finite_or_zero(obs["state"]),
-        "action": _finite_or_zero(action),
-        "reward": _finite_or_zero(reward),
-        "discount": jnp.where(ended & ~cut, 0.0, 1.0),
-        "weight": (finite & ~cut).astype(jnp.float32),
-        "absorbing": ended & ~cut & (jnp.zeros_like(ended) if absorbing is None else absorbing > 0),
-    }
-    ptr = buf.ptr
-    new = {k: getattr(buf, k).at[ptr].set(v.astype(getattr(buf, k).dtype)) for k, v in row.items()}
-    rows = buf.reward.shape[0]
-    buf = buf._replace(**new, size=jnp.minimum(buf.size + 1, rows), ptr=(ptr + 1) % rows)
-    return buf, jnp.sum(~finite)
+    row = Transition(
+        image=obs["image"].astype(jnp.uint8),
+        state=_finite_or_zero(obs["state"]),
+        action=_finite_or_zero(action),
+        reward=_finite_or_zero(reward),
+        discount=jnp.where(ended & ~cut, 0.0, 1.0),
+        weight=(finite & ~cut).astype(jnp.float32),
+        absorbing=ended & ~cut & (jnp.zeros_like(ended) if absorbing is None else absorbing > 0),
+    )
+    return buf.add(row), jnp.sum(~finite)
 
 
 def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int) -> Batch:
     """Uniform over the stored transitions that have a successor row (weight 0 until two rows
     are filled)."""
-    rows, n_worlds = buf.reward.shape
+    rows, n_worlds = buf.rows, buf.n_worlds
     k_t, k_w = jax.random.split(key)
     oldest = (buf.ptr - buf.size) % rows
     offset = jax.random.randint(k_t, (batch_size,), 0, jnp.maximum(buf.size - 1, 1))
     t = (oldest + offset) % rows
-    t1 = (t + 1) % rows
     w = jax.random.randint(k_w, (batch_size,), 0, n_worlds)
+    now, nxt = buf.at(t, w), buf.at((t + 1) % rows, w)
     usable = (buf.size >= 2).astype(jnp.float32)
     return Batch(
-        obs={"image": buf.image[t, w], "state": buf.state[t, w]},
-        action=buf.action[t, w],
-        reward=buf.reward[t, w],
-        discount=buf.discount[t, w],
-        next_obs={"image": buf.image[t1, w], "state": buf.state[t1, w]},
-        weight=buf.weight[t, w] * usable,
-        absorbing=buf.absorbing[t, w],
+        obs={"image": now.image, "state": now.state},
+        action=now.action,
+        reward=now.reward,
+        discount=now.discount,
+        next_obs={"image": nxt.image, "state": nxt.state},
+        weight=now.weight * usable,
+        absorbing=now.absorbing,
     )

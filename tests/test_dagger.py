@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax import checkpoint, curves, dagger, designs, networks, rollout
+from bricklax import checkpoint, curves, dagger, designs, networks, replay, rollout
 from bricklax import env as E
 
 # one tiny configuration for every run in this file, so the jitted iteration compiles once
@@ -116,6 +116,7 @@ def test_resume_continues_to_the_same_parameters(full_run, tmp_path):
     # a run killed after two iterations (checkpoints every iteration, no final save)
     dagger.train(CFG, _teacher_factory, run_dir, log=print, stop_after=2)
     assert len(_read_metrics(run_dir)) == 2
+    _assert_flat_dataset_on_disk(run_dir, steps=2 * CFG.chunk_steps)
     resumed = dagger.train(CFG, _teacher_factory, run_dir, resume=True, log=print)
     rows = _read_metrics(run_dir)
     assert [int(r["iteration"]) for r in rows] == list(range(1, len(rows) + 1))  # no dup/loss
@@ -127,6 +128,20 @@ def test_resume_continues_to_the_same_parameters(full_run, tmp_path):
     same = jax.tree.map(lambda a, b: np.allclose(a, b, atol=1e-6), resumed["params"],
                         out["params"])
     assert all(jax.tree.leaves(same))
+
+
+def _assert_flat_dataset_on_disk(run_dir, steps):
+    """The checkpoint holds the dataset as the flat ring of before the time-major one did:
+    image (C, H, W, 4), state (C, 17), label (C, 6), then size and ptr counted in entries; so
+    checkpoints of either version restore into the other."""
+    with checkpoint.Checkpointer(run_dir / "checkpoints" / "dagger") as c:
+        leaves = c.restore()[0]["leaves"]
+    shapes = [tuple(np.shape(x)) for x in leaves]
+    c_, s = CFG.capacity, CFG.image_size
+    i = shapes.index((c_, s, s, 4))
+    assert shapes[i:i + 5] == [(c_, s, s, 4), (c_, E.STATE_SIZE), (c_, E.ACTION_SIZE), (), ()]
+    entries = min(steps, c_ // CFG.n_worlds) * CFG.n_worlds
+    assert int(leaves[i + 3]) == entries and int(leaves[i + 4]) == steps * CFG.n_worlds % c_
 
 
 def test_a_stop_request_saves_a_checkpoint_to_resume_from(tmp_path):
@@ -173,17 +188,25 @@ def test_config_validation_and_presets():
 def test_dataset_ring_buffer():
     cfg = dataclasses.replace(CFG, dataset_capacity=8, n_worlds=4)
     data = dagger.empty_dataset(cfg)
+    assert data.fields.image.shape == (2, 4, 16, 16, 4)  # time-major: 2 steps of 4 worlds
     keep = jnp.array([True, True, False, True])
     for step in range(3):
         obs = {"image": jnp.full((4, 16, 16, 4), step, jnp.uint8),
                "state": jnp.full((4, E.STATE_SIZE), float(step))}
         label = jnp.full((4, E.ACTION_SIZE), float(step)).at[2].set(jnp.nan)
         data = dagger.dataset_add(data, obs, label, keep)
-    assert int(data.size) == 8 and int(data.ptr) == 4
-    # the third step overwrote rows 0..3; row 2 was not kept: zeros, never NaN
-    np.testing.assert_array_equal(np.asarray(data.label[:4, 0]), [2.0, 2.0, 0.0, 2.0])
-    np.testing.assert_array_equal(np.asarray(data.label[4:, 0]), [1.0, 1.0, 0.0, 1.0])
-    assert np.all(np.isfinite(np.asarray(data.label)))
+    assert int(data.size) == 2 and int(data.ptr) == 1 and int(data.entries) == 8
+    # the third step overwrote row 0; world 2 was not kept: zeros, never NaN
+    np.testing.assert_array_equal(np.asarray(data.fields.label[0, :, 0]), [2.0, 2.0, 0.0, 2.0])
+    np.testing.assert_array_equal(np.asarray(data.fields.label[1, :, 0]), [1.0, 1.0, 0.0, 1.0])
+    assert np.all(np.isfinite(np.asarray(data.fields.label)))
+    # the checkpoint layout is the flat (C, ...) ring of before, counters in entries
+    flat = replay.to_flat(data)
+    assert int(flat.size) == 8 and int(flat.ptr) == 4
+    np.testing.assert_array_equal(np.asarray(flat.fields.label[:, 0]), [2, 2, 0, 2, 1, 1, 0, 1])
+    back = replay.from_flat(flat, 4)
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(data), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_demo_action_adds_noise_only_to_full_speed_steps():

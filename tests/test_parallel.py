@@ -260,31 +260,6 @@ def test_indivisible_worlds_and_too_many_devices_are_one_line_errors(runs):
     assert "is not divisible by 4 devices" in errors["replay"]
 
 
-def test_time_major_dataset_holds_the_same_rows():
-    """The data-parallel path's (C / n, n, ...) dataset writes what the flat ring writes."""
-    import jax.numpy as jnp
-    import numpy as np
-
-    from bricklax import dagger
-    from bricklax import env as E
-
-    cfg = _dagger_cfg()
-    n = cfg.n_worlds
-    flat, tm = dagger.empty_dataset(cfg), dagger.time_major(dagger.empty_dataset(cfg), n)
-    assert tm.image.shape == (cfg.capacity // n, n, 16, 16, 4)
-    keep = jnp.array([True, False, True, True])
-    for step in range(3):
-        obs = {"image": jnp.full((n, 16, 16, 4), step, jnp.uint8),
-               "state": jnp.arange(n * E.STATE_SIZE, dtype=jnp.float32).reshape(n, -1) + step}
-        label = jnp.full((n, E.ACTION_SIZE), float(step)).at[3].set(jnp.nan)
-        flat = dagger.dataset_add(flat, obs, label, keep)
-        tm = dagger.dataset_add_time_major(tm, obs, label, keep)
-    for a, b in zip(flat, dagger.flat(tm), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    for a, b in zip(dagger.time_major(flat, n), tm, strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-
-
 def test_default_path_places_nothing():
     """devices=None resolves to no mesh: the existing single-device code path."""
     from bricklax import dagger, parallel

@@ -1,3 +1,5 @@
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -65,13 +67,13 @@ def test_auto_reset_boundaries_and_nonfinite_rows():
     buf, bad = _add(buf, 1, reward=jnp.array([1.0, jnp.nan, 1.0]))
     assert int(bad) == 1
     buf, _ = _add(buf, 2)
-    np.testing.assert_array_equal(np.asarray(buf.discount[0]), [0.0, 1.0, 1.0])
-    np.testing.assert_array_equal(np.asarray(buf.weight[0]), [1.0, 0.0, 0.0])
-    np.testing.assert_array_equal(np.asarray(buf.absorbing[0]), [1.0, 0.0, 0.0])
-    assert float(buf.absorbing[1:].sum()) == 0.0
-    np.testing.assert_array_equal(np.asarray(buf.weight[1]), [1.0, 0.0, 1.0])
-    np.testing.assert_array_equal(np.asarray(buf.reward[1]), [1.0, 0.0, 1.0])
-    for leaf in (buf.state, buf.action, buf.reward):
+    np.testing.assert_array_equal(np.asarray(buf.fields.discount[0]), [0.0, 1.0, 1.0])
+    np.testing.assert_array_equal(np.asarray(buf.fields.weight[0]), [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(buf.fields.absorbing[0]), [1.0, 0.0, 0.0])
+    assert float(buf.fields.absorbing[1:].sum()) == 0.0
+    np.testing.assert_array_equal(np.asarray(buf.fields.weight[1]), [1.0, 0.0, 1.0])
+    np.testing.assert_array_equal(np.asarray(buf.fields.reward[1]), [1.0, 0.0, 1.0])
+    for leaf in (buf.fields.state, buf.fields.action, buf.fields.reward):
         assert np.all(np.isfinite(np.asarray(leaf)))
     b = replay.sample(buf, jax.random.PRNGKey(2), 512)
     code = np.asarray(b.obs["state"][:, 0]).astype(int)
@@ -89,3 +91,64 @@ def test_one_row_is_not_enough_to_sample():
     buf, _ = _add(buf, 0)
     assert float(replay.sample(buf, jax.random.PRNGKey(0), 8).weight.sum()) == 0.0
     assert replay.rows_for(10, 4) == 2 and replay.rows_for(4096, 8) == 512
+
+
+# ----- the shared ring (DAgger's dataset, SAC's replay) ----------------------------------------
+
+
+class _Entry(NamedTuple):
+    x: jax.Array  # (2,) float32
+    tag: jax.Array  # () uint8
+
+
+_SPEC = _Entry(jax.ShapeDtypeStruct((2,), jnp.float32), jax.ShapeDtypeStruct((), jnp.uint8))
+
+
+def _step(t):
+    x = jnp.stack([10.0 * t + jnp.arange(N), -jnp.ones(N)], -1)
+    return _Entry(x=x, tag=jnp.full((N,), t + 1))
+
+
+def test_ring_add_wraps_around_time_major():
+    ring = replay.Ring.zeros(3, N, _SPEC)
+    assert ring.fields.x.shape == (3, N, 2) and ring.fields.tag.dtype == jnp.uint8
+    assert (ring.rows, ring.n_worlds, int(ring.entries)) == (3, N, 0)
+    for t in range(5):  # rows hold steps 3, 4, 2
+        ring = ring.add(_step(t))
+    assert int(ring.size) == 3 and int(ring.ptr) == 2 and int(ring.entries) == 3 * N
+    np.testing.assert_array_equal(np.asarray(ring.fields.tag[:, 0]), [4, 5, 3])
+    np.testing.assert_array_equal(np.asarray(ring.fields.x[1, :, 0]), 40.0 + np.arange(N))
+    at = ring.at(jnp.array([2, 0]), jnp.array([1, 2]))
+    np.testing.assert_array_equal(np.asarray(at.x[:, 0]), [21.0, 32.0])
+
+
+def test_ring_sampled_by_flat_index_is_the_flat_ring():
+    """Entry (t, w) is flat index t * N + w: drawing flat indices over the filled entries picks
+    the rows a flat (C, ...) ring written N at a time holds there (DAgger's sampling)."""
+    rows = 4
+    ring = replay.Ring.zeros(rows, N, _SPEC)
+    flat_x, size, ptr = np.zeros((rows * N, 2), np.float32), 0, 0  # the flat reference
+    key = jax.random.PRNGKey(0)
+    for t in range(6):  # partly filled, full, wrapped
+        step = _step(t)
+        ring = ring.add(step)
+        flat_x[ptr:ptr + N] = np.asarray(step.x)
+        size, ptr = min(size + N, rows * N), (ptr + N) % (rows * N)
+        key, k = jax.random.split(key)
+        idx = jax.random.randint(k, (64,), 0, max(size, 1))
+        np.testing.assert_array_equal(np.asarray(ring.sample(k, 64).x), flat_x[np.asarray(idx)])
+        np.testing.assert_array_equal(np.asarray(ring.take(idx).x), flat_x[np.asarray(idx)])
+        flat = replay.to_flat(ring)
+        assert (int(flat.size), int(flat.ptr)) == (size, ptr)
+        np.testing.assert_array_equal(np.asarray(flat.fields.x), flat_x)
+        back = replay.from_flat(flat, N)
+        for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(ring), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_replay_is_a_ring_of_transitions_in_the_checkpoint_order():
+    """SAC's checkpoints hold the replay's leaves in this order: it must not change."""
+    buf = replay.init(4, N, IMG, S, A)
+    assert isinstance(buf, replay.Ring) and isinstance(buf.fields, replay.Transition)
+    shapes = [x.shape for x in jax.tree.leaves(buf)]
+    assert shapes == [(4, N, *IMG), (4, N, S), (4, N, A)] + [(4, N)] * 4 + [(), ()]
