@@ -1,0 +1,111 @@
+"""The golden end-to-end CPU run: a short fixed-seed DAgger run and an expert evaluation.
+
+`record(run_dir)` runs both and returns the numbers that must not change under a refactor:
+the DAgger run's metrics rows (all but the wall-clock columns), a checksum of its final policy
+parameters (per-leaf sum and L2 norm), the policy's actions on a fixed observation, and the
+report of `evaluate()` with the expert on two unseen designs (all but wall_clock_s and the
+device). tests/golden/make_golden.py writes them to golden.json; tests/test_golden.py holds the
+code to them.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import jax
+import numpy as np
+
+GOLDEN_DIR = Path(__file__).resolve().parent
+GOLDEN_JSON = GOLDEN_DIR / "golden.json"
+GOLDEN_RUN = GOLDEN_DIR / "run"  # the golden run's policy directory (and config), pre-refactor
+TIMING_COLUMNS = ("env_steps_per_s", "wall_s", "updates_per_s")
+REPORT_SKIP = ("wall_clock_s", "device", "checkpoint")
+IMAGE = 16
+
+
+def dagger_config():
+    """The tiny configuration of tests/test_dagger.py (its compiled iteration is shared)."""
+    from bricklax import dagger
+
+    return dagger.DaggerConfig(
+        n_worlds=4, image_size=IMAGE, bc_episodes=6, dagger_episodes=4, chunk_steps=20,
+        updates_per_chunk=48, batch_size=64, dataset_capacity=1024, max_steps=40,
+        designs_per_template=2, checkpoint_every_s=1e9,
+    )
+
+
+def eval_config():
+    """The expert on two unseen designs, two bricks each (tests/test_evaluate.py's shape)."""
+    from bricklax import evaluate as ev
+
+    return ev.EvalConfig(policy="expert", n_designs=2, episodes_per_design=2, worlds=4,
+                         image_size=IMAGE, seed=3, snapshots=0, snapshot_size=32)
+
+
+def fixed_observation():
+    """A fixed batch of 3 observations (a seeded image and a state in the joints' range)."""
+    rng = np.random.default_rng(27)
+    image = rng.integers(0, 256, (3, IMAGE, IMAGE, 4), dtype=np.uint8)
+    state = rng.uniform(-0.9, 0.9, (3, 17)).astype(np.float32)
+    return {"image": image, "state": state}
+
+
+def policy_actions(params) -> list:
+    from bricklax import networks
+
+    return np.asarray(networks.apply_policy(params, fixed_observation())).tolist()
+
+
+def param_summary(params) -> dict:
+    flat = jax.tree_util.tree_flatten_with_path(params)[0]
+    leaves = {}
+    for path, x in flat:
+        x = np.asarray(x, np.float64)
+        leaves[jax.tree_util.keystr(path)] = {"sum": float(x.sum()),
+                                              "l2": float(np.sqrt((x**2).sum())),
+                                              "shape": list(x.shape)}
+    return {"leaves": leaves, "total_sum": sum(v["sum"] for v in leaves.values()),
+            "total_l2": float(np.sqrt(sum(v["l2"] ** 2 for v in leaves.values())))}
+
+
+def metrics_rows(run_dir: Path) -> list[dict]:
+    with (Path(run_dir) / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    return [{k: (float(v) if v != "" else None) for k, v in r.items()
+             if k not in TIMING_COLUMNS} for r in rows]
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def run_dagger(run_dir: Path):
+    from bricklax import dagger
+    from bricklax.expert import make_expert_policy
+
+    out = dagger.train(dagger_config(), make_expert_policy, run_dir, log=lambda s: None)
+    return out["params"]
+
+
+def run_expert_eval() -> dict:
+    from bricklax import evaluate as ev
+
+    cfg = eval_config()
+    result = ev.evaluate(cfg, ev.Policy("expert"), ev.eval_designs(cfg), log=lambda s: None)
+    return _jsonable({k: v for k, v in result.report.items() if k not in REPORT_SKIP})
+
+
+def record(run_dir: Path) -> dict:
+    params = run_dagger(run_dir)
+    return {
+        "dagger": {"metrics": metrics_rows(run_dir), "params": param_summary(params),
+                   "actions": policy_actions(params)},
+        "eval_expert": run_expert_eval(),
+    }

@@ -1,0 +1,84 @@
+"""No behaviour change: a short fixed-seed DAgger run and an expert evaluation on the CPU give
+the numbers recorded in tests/golden/golden.json (python tests/golden/make_golden.py), and the
+policy directory written before the refactor still loads and acts as it did."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
+
+import golden  # noqa: E402
+
+RTOL, ATOL = 1e-4, 1e-6
+EXACT = {"episodes", "phase", "iteration", "dataset_size", "nonfinite", "n_designs",
+         "n_episodes", "seed", "shape"}
+
+
+def assert_close(got, want, where="", exact=False):
+    """`got` equals `want` key by key: counts (and `exact` trees) exactly, floats within
+    RTOL / ATOL, strings and None as they are."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and set(got) == set(want), (where, sorted(got), sorted(want))
+        for k in want:
+            assert_close(got[k], want[k], f"{where}.{k}", exact or k in EXACT)
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), where
+        for i, (g, w) in enumerate(zip(got, want, strict=True)):
+            assert_close(g, w, f"{where}[{i}]", exact)
+    elif isinstance(want, bool) or want is None or isinstance(want, str):
+        assert got == want, (where, got, want)
+    elif exact or isinstance(want, int):
+        assert got == want, (where, got, want)
+    elif math.isnan(want):
+        assert math.isnan(got), (where, got)
+    else:
+        assert got == pytest.approx(want, rel=RTOL, abs=ATOL), (where, got, want)
+
+
+@pytest.fixture(scope="module")
+def want():
+    return json.loads(golden.GOLDEN_JSON.read_text())
+
+
+@pytest.fixture(scope="module")
+def got(tmp_path_factory):
+    return golden.record(tmp_path_factory.mktemp("golden") / "run")
+
+
+def test_dagger_metrics_rows_are_the_golden_ones(got, want):
+    assert_close(got["dagger"]["metrics"], want["dagger"]["metrics"], "metrics")
+
+
+def test_dagger_parameters_are_the_golden_ones(got, want):
+    assert_close(got["dagger"]["params"], want["dagger"]["params"], "params")
+    assert_close(got["dagger"]["actions"], want["dagger"]["actions"], "actions")
+
+
+def test_expert_evaluation_is_the_golden_one(got, want):
+    assert_close(got["eval_expert"], want["eval_expert"], "eval")
+
+
+def test_the_pre_refactor_policy_directory_loads_and_acts_the_same(want):
+    from bricklax import evaluate as ev
+
+    policy = ev.load_policy(golden.GOLDEN_RUN)
+    assert policy.image_size == golden.IMAGE and policy.trained_by == "dagger"
+    assert_close(golden.param_summary(policy.params), want["dagger"]["params"], "params")
+    np.testing.assert_allclose(golden.policy_actions(policy.params),
+                               want["dagger"]["actions"], rtol=RTOL, atol=ATOL)
+
+
+def test_the_comparison_can_fail(want):
+    """A changed number is caught (the test compares real numbers)."""
+    bad = json.loads(json.dumps(want))
+    bad["dagger"]["metrics"][-1]["loss"] *= 1.001
+    with pytest.raises(AssertionError):
+        assert_close(bad["dagger"]["metrics"], want["dagger"]["metrics"])
+    bad["eval_expert"]["n_episodes"] += 1
+    with pytest.raises(AssertionError):
+        assert_close(bad["eval_expert"], want["eval_expert"])
