@@ -43,7 +43,6 @@ def parse_args(argv=None):
     p.add_argument(
         "--unseen",
         type=int,
-        default=200,
         metavar="N",
         help="designs of the unseen split, linear and curvilinear alternating",
     )
@@ -60,23 +59,21 @@ def parse_args(argv=None):
         help="a run directory (policy_sac if present, else policy_dagger) or a policy "
         "directory; default runs/default",
     )
-    p.add_argument("--policy", choices=("trained", "expert", "random"), default="trained")
-    p.add_argument("--backend", choices=("mjx", "pybullet"), default="mjx")
+    p.add_argument("--policy", choices=("trained", "expert", "random"))
+    p.add_argument("--backend", choices=("mjx", "pybullet"))
     p.add_argument(
         "--pybullet-image",
         choices=("pybullet", "proxy"),
-        default="pybullet",
         help="pybullet backend, trained policy: the camera image from PyBullet's TinyRenderer "
         "(default) or the MJX proxy's render of the same PyBullet state (isolates the render)",
     )
     p.add_argument(
         "--episodes-per-design",
         type=int,
-        default=18,
         metavar="K",
         help="18: every brick once; fewer: K distinct bricks per design, drawn with the seed",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int)
     p.add_argument(
         "--worlds",
         type=int,
@@ -86,21 +83,18 @@ def parse_args(argv=None):
     p.add_argument(
         "--image-size",
         type=int,
-        default=64,
         help="camera side for expert/random (a trained policy uses its own)",
     )
-    p.add_argument("--max-steps", type=int, default=64,
-                   help="control steps before a time-out (the env's default)")
+    p.add_argument("--max-steps", type=int,
+                   help="control steps before a time-out (the env's default: 64)")
     p.add_argument(
         "--settle-steps",
         type=int,
-        default=10,
         help="mjx: steps of release and settling after a success",
     )
     p.add_argument(
         "--success",
         choices=("paper", "strict"),
-        default="paper",
         help="mjx: the episode's end rule: paper (placed at the first rest within 0.15 m / "
         "7 deg, the paper's) or strict (only at a rest within 10 mm / 2 deg)",
     )
@@ -112,18 +106,25 @@ def parse_args(argv=None):
     p.add_argument(
         "--video",
         type=int,
-        default=0,
         metavar="N",
         help="record N episodes (walls with --full-wall) as GIF + PNG strip",
     )
     p.add_argument(
         "--snapshots",
         type=int,
-        default=12,
         metavar="N",
         help="final placements in the snapshot grid (0: none)",
     )
-    p.add_argument("--snapshot-size", type=int, default=112, metavar="PX")
+    p.add_argument("--snapshot-size", type=int, metavar="PX")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set any leaf of EvalConfig by its dotted key, typed by the field, e.g. --set "
+        "env.rest_speed=0.01 --set worlds=64 (repeatable; after the flags above); the flags "
+        "are shorthands for these keys",
+    )
     p.add_argument("--out", type=Path, metavar="report.json", help="where the report goes")
     p.add_argument(
         "--compare",
@@ -132,7 +133,10 @@ def parse_args(argv=None):
         metavar=("A", "B"),
         help="print two saved reports (run dirs or report files) side by side",
     )
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.policy is None:
+        args.policy = "trained"
+    return args
 
 
 INTERRUPTED = 130  # the exit code of Ctrl-C (128 + SIGINT)
@@ -143,40 +147,59 @@ def _log(line: str) -> None:
     print(line, flush=True)
 
 
+# the flags that set a leaf of EvalConfig (sugar for --set KEY=VALUE): the dotted keys of each
+SETTING_FLAGS = {
+    "policy": ("policy",),
+    "backend": ("backend",),
+    "unseen": ("n_designs",),
+    "episodes_per_design": ("episodes_per_design",),
+    "seed": ("seed",),
+    "worlds": ("worlds",),
+    "image_size": ("env.image_height", "env.image_width"),
+    "max_steps": ("env.max_steps",),
+    "settle_steps": ("env.settle_steps",),
+    "success": ("env.success",),
+    "full_wall": ("full_wall",),
+    "video": ("video",),
+    "snapshots": ("snapshots",),
+    "snapshot_size": ("snapshot_size",),
+    "pybullet_image": ("pybullet_image",),
+}
+
+
+def overrides_of(args) -> dict:
+    """The dotted EvalConfig overrides of the command line: the setting flags given (a
+    store_true flag when set), then every --set."""
+    from bricklax import config
+
+    out = {}
+    for flag, keys in SETTING_FLAGS.items():
+        value = getattr(args, flag)
+        if value is not None and value is not False:
+            out.update(dict.fromkeys(keys, value))
+    out.update(config.parse_assignments(args.set))
+    return out
+
+
 def build(args):
     """(EvalConfig, Policy, designs, report path) of the command line."""
     import jax
 
+    from bricklax import config
     from bricklax import evaluate as ev
 
-    episode_steps = args.max_steps + (args.settle_steps if args.backend == "mjx" else 0)
-    worlds = args.worlds
-    if worlds is None:
-        worlds = ev.default_worlds(jax.devices()[0].platform, episode_steps)
-    cfg = ev.EvalConfig(
-        policy=args.policy,
-        backend=args.backend,
-        n_designs=args.unseen,
-        episodes_per_design=args.episodes_per_design,
-        seed=args.seed,
-        worlds=worlds,
-        image_size=args.image_size,
-        max_steps=args.max_steps,
-        settle_steps=args.settle_steps,
-        full_wall=args.full_wall,
-        video=args.video,
-        snapshots=args.snapshots,
-        snapshot_size=args.snapshot_size,
-        pybullet_image=args.pybullet_image,
-        success=args.success,
-    )
-    if args.policy == "trained":
+    overrides = overrides_of(args)
+    cfg = config.override(ev.EvalConfig(), overrides, "eval")
+    if "worlds" not in overrides:
+        worlds = ev.default_worlds(jax.devices()[0].platform, cfg.episode_steps)
+        cfg = ev.dataclasses.replace(cfg, worlds=worlds)
+    if cfg.policy == "trained":
         policy = ev.load_policy(args.checkpoint or ev.DEFAULT_RUN_DIR)
         cfg = ev.dataclasses.replace(cfg, **ev.split_of_policy(policy))
     else:
         if args.checkpoint is not None:
-            raise ValueError(f"--checkpoint needs --policy trained (got --policy {args.policy})")
-        policy = ev.Policy(args.policy)
+            raise ValueError(f"--checkpoint needs --policy trained (got --policy {cfg.policy})")
+        policy = ev.Policy(cfg.policy)
     design_list = ev.eval_designs(cfg, args.designs)
     out = args.out or ev.default_out(cfg, policy, args.designs)
     return cfg, policy, design_list, out

@@ -37,8 +37,23 @@ import threading
 from pathlib import Path
 
 INTERRUPTED = 130  # the exit code of Ctrl-C (128 + SIGINT)
-# DaggerConfig / SacConfig fields set by the flags of the same names
-PHYSICS_FLAGS = ("wall_contacts", "integrator", "substeps", "success")
+# the flags that set a leaf of the phase's config tree (sugar for --set KEY=VALUE): the dotted
+# keys each one sets; --image-size sets both image sides, --substeps keeps the 40 ms control step
+SETTING_FLAGS = {
+    "n_worlds": ("n_worlds",),
+    "bc_episodes": ("bc_episodes",),
+    "dagger_episodes": ("dagger_episodes",),
+    "episodes": ("episodes",),
+    "image_size": ("env.image_height", "env.image_width"),
+    "seed": ("seed",),
+    "wall_contacts": ("env.wall_contacts",),
+    "integrator": ("env.integrator",),
+    "substeps": ("env.substeps",),
+    "success": ("env.success",),
+    "reward": ("env.reward",),
+}
+PHASE_ONLY = {"bc_episodes": "dagger", "dagger_episodes": "dagger", "episodes": "sac",
+              "reward": "sac"}
 PHASES = {
     "dagger": "behaviour cloning on expert demonstrations, then DAgger",
     "sac": "SAC fine-tuning from the DAgger checkpoint, or from scratch with --baseline",
@@ -72,9 +87,19 @@ def parse_args(argv=None):
     p.add_argument("--dagger-episodes", type=int, help="phase 2 episodes (student drives)")
     p.add_argument("--image-size", type=int, help="square image side in pixels")
     p.add_argument("--seed", type=int)
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set any leaf of the phase's config tree by its dotted key, typed by the field, "
+        "e.g. --set batch_size=256 --set env.wall_contacts=rigid (repeatable; applied after "
+        "the flags above). The keys: the fields of DaggerConfig / SacConfig, env.* those of "
+        "EnvConfig",
+    )
     physics = p.add_argument_group(
-        "training physics (either phase; not inherited by --phase sac; eval.py keeps the env's "
-        "full physics)")
+        "training physics (either phase, the env.* keys of the config tree; not inherited by "
+        "--phase sac; eval.py keeps the env's full physics)")
     physics.add_argument("--wall-contacts", help="physics, analytic, kinematic or rigid "
                          "(EnvConfig.wall_contacts; default: the preset's)")
     physics.add_argument("--integrator", help="euler or implicitfast (default: the MJCF's Euler)")
@@ -175,25 +200,37 @@ def _train_phase(train_fn, args, phase: str, *train_args, **train_kwargs) -> dic
             writer.close()
 
 
+def overrides_of(args, phase: str) -> dict:
+    """The dotted overrides of the command line for `phase`: the setting flags given, then
+    every --set (a one-line ValueError for a malformed one)."""
+    from bricklax import config, contract
+
+    out = {}
+    for flag, keys in SETTING_FLAGS.items():
+        value = getattr(args, flag, None)
+        if value is None or PHASE_ONLY.get(flag, phase) != phase:
+            continue
+        out.update(dict.fromkeys(keys, value))
+        if flag == "substeps":
+            out["env.physics_dt"] = contract.CONTROL_DT / value
+    out.update(config.parse_assignments(args.set))
+    return out
+
+
 def run_dagger(args) -> int:
     import jax
 
-    from bricklax import dagger
+    from bricklax import config, dagger, run
     from bricklax.expert import make_expert_policy
 
-    overrides = {
-        k: getattr(args, k)
-        for k in ("n_worlds", "bc_episodes", "dagger_episodes", "image_size", "seed",
-                  *PHYSICS_FLAGS)
-    }
-    cfg = dagger.config_from_args(args.preset, overrides)
-    _log(f"[dagger] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}")
+    cfg = dagger.config_from_args(args.preset, overrides_of(args, "dagger"))
+    _log(f"[dagger] device {jax.devices()[0].device_kind}, config {config.describe(cfg)}")
     out = _train_phase(dagger.train, args, "dagger", cfg, make_expert_policy, args.run_dir)
     if out.get("stopped"):
         return _stopped(args)
     _log(
         f"[dagger] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes in "
-        f"{_spent(out)}; policy in {args.run_dir / dagger.POLICY_DIR}, metrics in "
+        f"{_spent(out)}; policy in {args.run_dir / run.POLICY_DIRS['dagger']}, metrics in "
         f"{args.run_dir / 'metrics.csv'}"
     )
     _log(
@@ -206,42 +243,34 @@ def run_dagger(args) -> int:
 def run_sac(args) -> int:
     import jax
 
-    from bricklax import checkpoint, dagger, sac
+    from bricklax import config, run, sac
 
-    overrides = {
-        k: getattr(args, k)
-        for k in ("n_worlds", "episodes", "image_size", "seed", "reward", *PHYSICS_FLAGS)
-    }
+    overrides = overrides_of(args, "sac")
     policy = None
     if not args.baseline:
         source = args.from_dir or args.run_dir
-        if not (source / dagger.POLICY_DIR).is_dir():
-            raise ValueError(
-                f"no DAgger policy in {source / dagger.POLICY_DIR}: run `python train.py --phase "
-                f"dagger --run-dir {source}` first (or pass --baseline for SAC from scratch)"
-            )
-        policy, meta = dagger.load_policy(source)
+        policy, meta = run.dagger_policy(source)
         if args.image_size not in (None, meta["image_size"]):
             raise ValueError(
                 f"--image-size {args.image_size} does not match the DAgger policy's "
                 f"{meta['image_size']} px in {source}"
             )
-        overrides["image_size"] = meta["image_size"]
-        dagger_cfg = source / "dagger_config.json"
-        if dagger_cfg.exists():  # fine-tune on the DAgger run's training pool and time limit
-            d = checkpoint.load_json(dagger_cfg)
-            overrides.update({k: d[k] for k in ("designs_per_template", "max_steps") if k in d})
-            if args.seed is None and "seed" in d:  # the seed draws the training pool
-                overrides["seed"] = d["seed"]
+        # fine-tune on the DAgger run's image size, training pool, time limit and seed (the
+        # seed draws the pool), unless the command line says otherwise
+        inherited = run.inherited_settings(source, meta)
+        overrides = {**inherited, **overrides,
+                     "env.image_height": meta["image_size"], "env.image_width": meta["image_size"]}
     cfg = sac.config_from_args(args.preset, overrides)
-    _log(f"[sac] device {jax.devices()[0].device_kind}, config {dagger.describe(cfg)}")
+    if policy is not None:
+        run.carry_config(source, args.run_dir)
+    _log(f"[sac] device {jax.devices()[0].device_kind}, config {config.describe(cfg)}")
     out = _train_phase(sac.train, args, "sac", cfg, args.run_dir, policy_params=policy)
     if out.get("stopped"):
         return _stopped(args)
     _log(
         f"[sac] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes, "
         f"{out['grad_steps']} gradient steps in {_spent(out)}; policy in "
-        f"{args.run_dir / sac.POLICY_DIR}, metrics in {args.run_dir / 'metrics_sac.csv'}"
+        f"{args.run_dir / run.POLICY_DIRS['sac']}, metrics in {args.run_dir / 'metrics_sac.csv'}"
     )
     _log(f"[sac] next: {eval_command(args.run_dir, args.preset)}")
     return 0
@@ -289,18 +318,18 @@ def run_interruptible(work, stop: threading.Event, say=_log):
 def check_run_dir(args) -> str | None:
     """None when the phase may start on --run-dir; else the one-line refusal. With --overwrite
     the phase's old files are moved aside first (printed)."""
-    from bricklax import runs
+    from bricklax import run
 
     if args.resume and args.overwrite:
         return "--resume continues the run in --run-dir, --overwrite starts afresh: pick one"
     if args.resume:
         return None
-    found = runs.existing(args.run_dir, args.phase)
+    found = run.existing(args.run_dir, args.phase)
     if not found:
         return None
     if not args.overwrite:
-        return runs.refusal(args.run_dir, args.phase, found)
-    moved = runs.move_aside(args.run_dir, args.phase)
+        return run.refusal(args.run_dir, args.phase, found)
+    moved = run.move_aside(args.run_dir, args.phase)
     _log(f"[{args.phase}] moved the earlier {args.phase} run of {args.run_dir} into {moved}")
     return None
 

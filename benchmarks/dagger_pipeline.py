@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import dagger, designs, networks
+from bricklax import config, dagger, designs, networks
 from bricklax import env as E
 
 
@@ -48,7 +48,7 @@ def make_evaluator(cfg, pool, n_worlds: int, seed: int):
     the failures looked like: for time-outs the final position / angle error, the brick's
     speed and the share that sat inside the paper's tolerance (kept from success only by not
     coming to rest); for collisions the mean step at which they happened."""
-    env = E.BrickEnv(pool, dataclasses.replace(cfg.env_config(), auto_reset=False))
+    env = E.BrickEnv(pool, dataclasses.replace(cfg.env, auto_reset=False))
     module = networks.PolicyNetwork()
     names = ("success", "strict_success", "collision", "timeout")
     brick_speed = jax.vmap(lambda d: jnp.linalg.norm(env.held_brick_velocity(d)[0]))
@@ -75,7 +75,7 @@ def make_evaluator(cfg, pool, n_worlds: int, seed: int):
         zeros = jnp.zeros(n_worlds)
         init = (state, jnp.zeros(n_worlds, bool), zeros, {k: jnp.zeros(()) for k in names},
                 {k: zeros for k in ("pos", "ang", "speed", "steps", "timeout", "collision")})
-        (_, finished, ret, acc, last), _ = jax.lax.scan(body, init, None, length=cfg.max_steps)
+        (_, finished, ret, acc, last), _ = jax.lax.scan(body, init, None, length=cfg.env.max_steps)
         return finished.sum(), ret.mean(), acc, last
 
     def evaluate(params) -> dict:
@@ -133,7 +133,7 @@ def main(argv=None) -> int:
     overrides = parse_overrides(args.set)
     cfg = dagger.config_from_args(args.preset, overrides)
     dev = jax.devices()[0]
-    print(f"device {dev.device_kind}, jax {jax.__version__}, config {dagger.describe(cfg)}",
+    print(f"device {dev.device_kind}, jax {jax.__version__}, config {config.describe(cfg)}",
           flush=True)
     t0 = time.perf_counter()
     out = dagger.train(cfg, teacher_factory, args.run_dir, log=lambda s: print(s, flush=True))

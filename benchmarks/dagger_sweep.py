@@ -31,7 +31,7 @@ if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks import dagger_pipeline as pipeline  # noqa: E402
-from bricklax import dagger, designs  # noqa: E402
+from bricklax import config, dagger, designs, run  # noqa: E402
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     evaluators: dict = {}
     results = {}
     for name, cfg in configs.items():
-        log(f"== {name}: {dagger.describe(cfg)} expert {experts[name]}")
+        log(f"== {name}: {config.describe(cfg)} expert {experts[name]}")
         run_dir = args.work_dir / name
         shutil.rmtree(run_dir, ignore_errors=True)
         t0 = time.perf_counter()
@@ -84,9 +84,9 @@ def main(argv=None) -> int:
         train_s = time.perf_counter() - t0
         shutil.copy(run_dir / "metrics.csv", args.out_dir / f"metrics_{name}.csv")
         # the trained policy alone (a few MB; eval.py --checkpoint takes the directory)
-        shutil.copytree(run_dir / dagger.POLICY_DIR, args.out_dir / name / dagger.POLICY_DIR,
-                        dirs_exist_ok=True)
-        env_key = (cfg.env_config(), cfg.designs_per_template, cfg.seed)
+        policy_dir = run.POLICY_DIRS["dagger"]
+        shutil.copytree(run_dir / policy_dir, args.out_dir / name / policy_dir, dirs_exist_ok=True)
+        env_key = (cfg.env, cfg.designs_per_template, cfg.seed)
         if env_key not in evaluators:
             train_pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
             unseen = designs.unseen_split(args.unseen, seed=cfg.seed,

@@ -34,7 +34,7 @@ from benchmarks.dagger_pipeline import (  # noqa: E402
     parse_overrides,
     teacher_factory,
 )
-from bricklax import dagger, designs, sac  # noqa: E402
+from bricklax import config, dagger, designs, run, sac  # noqa: E402
 
 
 def _rows(path: Path) -> list[dict]:
@@ -86,22 +86,23 @@ def main(argv=None) -> int:
 
     dcfg = dagger.config_from_args(args.preset, parse_overrides(args.dagger_set))
     # SAC fine-tunes on DAgger's image size, training pool and time limit unless told otherwise
-    shared = {k: getattr(dcfg, k)
-              for k in ("image_size", "designs_per_template", "max_steps", "wall_contacts")}
+    shared = {"env.image_height": dcfg.image_size, "env.image_width": dcfg.image_size,
+              "env.max_steps": dcfg.env.max_steps, "env.wall_contacts": dcfg.env.wall_contacts,
+              "designs_per_template": dcfg.designs_per_template}
     scfg = sac.config_from_args(args.preset, {**shared, **parse_overrides(args.sac_set)})
     dev = jax.devices()[0]
     log = lambda s: print(s, flush=True)  # noqa: E731
     log(
-        f"device {dev.device_kind}, jax {jax.__version__}\n dagger {dagger.describe(dcfg)}\n"
-        f" sac {dagger.describe(scfg)}"
+        f"device {dev.device_kind}, jax {jax.__version__}\n dagger {config.describe(dcfg)}\n"
+        f" sac {config.describe(scfg)}"
     )
     args.out_dir.mkdir(parents=True, exist_ok=True)
     main_dir, base_dir = args.out_dir / "dagger_sac", args.out_dir / "baseline"
     res = {
         "device": dev.device_kind,
         "jax": jax.__version__,
-        "dagger_config": vars(dcfg),
-        "sac_config": vars(scfg),
+        "dagger_config": config.to_dict(dcfg),
+        "sac_config": config.to_dict(scfg),
         "expert_set": args.expert_set,
         "phases": {},
     }
@@ -149,7 +150,7 @@ def main(argv=None) -> int:
     if args.dagger_policy is None:
         d_out = timed("dagger", lambda: dagger.train(dcfg, teacher, main_dir, log=log))
     else:  # a policy trained earlier (benchmarks/dagger_sweep.py keeps them)
-        params, meta = dagger.load_policy(args.dagger_policy)
+        params, meta = run.dagger_policy(args.dagger_policy)
         d_out = {"params": params, "episodes": dcfg.bc_episodes + dcfg.dagger_episodes}
         log(f"== dagger: loaded {args.dagger_policy} ({meta})")
     evaluate("dagger", d_out["params"])

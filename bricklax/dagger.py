@@ -15,10 +15,7 @@ logs, writes metrics.csv and checkpoints.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +35,7 @@ from bricklax import (
     networks,
     parallel,
     rollout,
+    run,
     runtime,
 )
 from bricklax import env as E
@@ -53,10 +51,12 @@ METRIC_FIELDS = (
 
 @dataclasses.dataclass(frozen=True)
 class DaggerConfig:
-    """Everything a DAgger run depends on; validated on construction."""
+    """Everything a DAgger run depends on, its env included; validated on construction."""
 
+    # the training env (evaluation keeps the env's default physics: 8 x 5 ms Euler, physics
+    # wall contacts); "analytic", "kinematic" wall contacts are cheaper
+    env: E.EnvConfig = dataclasses.field(default_factory=run.train_env)
     n_worlds: int = 8
-    image_size: int = 24
     bc_episodes: int = 1000
     dagger_episodes: int = 700
     beta_start: float = 0.0
@@ -68,19 +68,9 @@ class DaggerConfig:
     # this fraction of it at the end of the schedule (1: constant)
     lr_final_fraction: float = 1.0
     dataset_capacity: int = 65_536
-    max_steps: int = 64
     designs_per_template: int = 100
     seed: int = 0
     checkpoint_every_s: float = 180.0
-    wall_contacts: str = "physics"  # EnvConfig.wall_contacts ("analytic", "kinematic": cheaper)
-    # the training env's physics: `substeps` steps per 40 ms control step with `integrator`
-    # (EnvConfig's); evaluation keeps the env's default 8 x 5 ms Euler
-    integrator: str = ""
-    substeps: int = 8
-    # the training episode's end rule (EnvConfig.success): "strict" places a brick only at rest
-    # within 10 mm / 2 deg, so a student that stops above its mark keeps being labelled there;
-    # "paper" (the paper's 0.15 m / 7 deg) ends such an episode as a success
-    success: str = "strict"
     # DART-style noise on the teacher's executed steps (`demo_action`): std as a fraction of
     # networks.ACTION_STEP, only where the teacher moves at full speed; 0 = clean demonstrations
     demo_noise: float = 0.0
@@ -89,12 +79,11 @@ class DaggerConfig:
 
     def __post_init__(self):
         positive = ("n_worlds", "chunk_steps", "updates_per_chunk", "batch_size",
-                    "dataset_capacity", "max_steps", "designs_per_template", "substeps")
+                    "dataset_capacity", "designs_per_template")
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"dagger.{name} = {getattr(self, name)} must be at least 1")
-        if self.image_size < 16:
-            raise ValueError(f"dagger.image_size = {self.image_size} must be at least 16 pixels")
+        run.check_train_env(self.env, "dagger")
         if self.bc_episodes < 0 or self.dagger_episodes < 0:
             raise ValueError("dagger.bc_episodes and dagger.dagger_episodes must be >= 0")
         if not 0.0 <= self.beta_start <= 1.0:
@@ -111,54 +100,38 @@ class DaggerConfig:
             raise ValueError(
                 f"dagger.lr_final_fraction = {self.lr_final_fraction} is outside (0, 1]"
             )
-        if self.success not in E.SUCCESS_RULES:
-            raise ValueError(
-                f"dagger.success = {self.success!r}: choose one of {tuple(E.SUCCESS_RULES)}"
-            )
-        if self.integrator not in E.INTEGRATORS:
-            raise ValueError(
-                f"dagger.integrator = {self.integrator!r}: choose one of {tuple(E.INTEGRATORS)}"
-            )
-        if self.wall_contacts not in E.WALL_CONTACT_MODES:
-            raise ValueError(
-                f"dagger.wall_contacts = {self.wall_contacts!r}: choose one of "
-                f"{E.WALL_CONTACT_MODES}"
-            )
         if self.dataset_capacity < self.n_worlds:
             raise ValueError("dagger.dataset_capacity must hold at least one step of all worlds")
+
+    @property
+    def image_size(self) -> int:
+        """The side of the env's square images (the policy's input)."""
+        return self.env.image_height
 
     @property
     def capacity(self) -> int:
         """Dataset rows, rounded down to whole steps of all worlds (the ring's unit)."""
         return (self.dataset_capacity // self.n_worlds) * self.n_worlds
 
-    def env_config(self) -> E.EnvConfig:
-        return E.EnvConfig(
-            image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps,
-            wall_contacts=self.wall_contacts, integrator=self.integrator,
-            substeps=self.substeps, physics_dt=networks.CONTROL_DT / self.substeps,
-            success=self.success,
-        )
-
 
 PRESETS = {
     # a smoke run on a 2-core CPU: every piece once, not a trained policy
-    "cpu": DaggerConfig(n_worlds=8, image_size=24, bc_episodes=24, dagger_episodes=16,
+    "cpu": DaggerConfig(env=run.train_env(24), n_worlds=8, bc_episodes=24, dagger_episodes=16,
                         chunk_steps=20, updates_per_chunk=64, batch_size=64,
                         dataset_capacity=4096, demo_noise=0.5),
     # the paper's 1000 + 700 episodes and its end rule, over 1,024 worlds on one GPU (10-step
     # chunks with 2,000 updates each: with this many worlds the episode budget is few env
     # steps, and the gradient steps between them decide; benchmarks/RESULTS.md)
-    "paper": DaggerConfig(n_worlds=1024, image_size=64, bc_episodes=1000, dagger_episodes=700,
+    "paper": DaggerConfig(env=run.train_env(64, wall_contacts="kinematic", success="paper"),
+                          n_worlds=1024, bc_episodes=1000, dagger_episodes=700,
                           chunk_steps=10, updates_per_chunk=2000, batch_size=512,
-                          dataset_capacity=131_072, wall_contacts="kinematic", demo_noise=0.5,
-                          success="paper"),
+                          dataset_capacity=131_072, demo_noise=0.5),
     # placement to the millimetre: the strict end rule, more episodes and data, and the
     # learning rate decayed to a tenth for the fine regression at the end
-    "gpu": DaggerConfig(n_worlds=2048, image_size=64, bc_episodes=2000, dagger_episodes=4000,
+    "gpu": DaggerConfig(env=run.train_env(64, wall_contacts="kinematic", success="strict"),
+                        n_worlds=2048, bc_episodes=2000, dagger_episodes=4000,
                         chunk_steps=10, updates_per_chunk=1500, batch_size=512,
-                        dataset_capacity=262_144, wall_contacts="kinematic", demo_noise=0.5,
-                        success="strict", lr_final_fraction=0.1),
+                        dataset_capacity=262_144, demo_noise=0.5, lr_final_fraction=0.1),
 }
 
 
@@ -371,16 +344,6 @@ def disk_layout(cfg: DaggerConfig, mesh):
     return to_disk, from_disk
 
 
-def check_devices(cfg, devices: int | None, batch_size: int):
-    """The mesh for `devices` (None: none) after one-line checks of the divisibility."""
-    n = parallel.resolve(devices)
-    if n is None:
-        return None
-    parallel.check_divisible("n_worlds", cfg.n_worlds, n)
-    parallel.check_divisible("batch_size", batch_size, n)
-    return parallel.make_mesh(n)
-
-
 def _init_keys(cfg: DaggerConfig):
     return jax.random.split(jax.random.PRNGKey(cfg.seed), 3)  # params, env, the rest
 
@@ -426,68 +389,6 @@ def policy_fn(params, module):
     return lambda key, state: networks.apply_policy(params, state.obs, module)
 
 
-EPISODE_RATES = ("mean_return", "success_rate", "strict_success_rate", "collision_rate",
-                 "timeout_rate")
-
-
-def episode_rates(stats: rollout.EpisodeStats) -> dict[str, float]:
-    """`stats.rates()`, with the per-episode rates NaN when no episode ended in the iteration:
-    nothing was measured, which a 0 would hide (the csv leaves those cells empty and the
-    learning curves skip them)."""
-    rates = stats.rates()
-    if rates["episodes"] == 0:
-        rates.update(dict.fromkeys(EPISODE_RATES, math.nan))
-    return rates
-
-
-def fmt(value, spec: str, width: int = 0) -> str:
-    """`value` formatted with `spec`, or "-" (right-aligned to `width`) where it is NaN."""
-    if isinstance(value, float) and math.isnan(value):
-        return "-".rjust(width)
-    return format(value, spec)
-
-
-def _cell(value):
-    return "" if isinstance(value, float) and math.isnan(value) else value
-
-
-class MetricsLog:
-    """metrics.csv in the run directory: one row per iteration, rewritten on resume. A NaN
-    (no episode ended: `episode_rates`) is written as an empty cell."""
-
-    def __init__(self, path: Path, resume_iteration: int | None, fields=METRIC_FIELDS):
-        self.path = path
-        self.fields = tuple(fields)
-        rows = []
-        if resume_iteration is not None and path.exists():
-            with path.open() as f:
-                rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= resume_iteration]
-        with path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self.fields)
-            writer.writeheader()
-            writer.writerows(rows)
-        self.rows = rows
-
-    def append(self, row: dict):
-        row = {k: _cell(row[k]) for k in self.fields}
-        with self.path.open("a", newline="") as f:
-            csv.DictWriter(f, fieldnames=self.fields).writerow(row)
-        self.rows.append(row)
-
-
-def target_note(what: str, reached: float, target: int, n_worlds: int, chunk_steps: int) -> str:
-    """What the log says when a phase passes its episode target: iterations are whole
-    (`chunk_steps` steps of all `n_worlds` worlds), so the last one may end a few more."""
-    extra = reached - target
-    if extra <= 0:
-        return f"{what} reached its {target} episodes"
-    return (
-        f"{what} reached {reached:.0f} episodes, {extra:.0f} past its target of {target}: a phase "
-        f"stops at the end of the iteration that reaches it ({chunk_steps} steps of {n_worlds} "
-        "worlds, whose episodes end together)"
-    )
-
-
 def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = False,
           log: Callable[[str], None] = print, pool=None, stop_after: int | None = None,
           devices: int | None = None, on_row: Callable[[dict], None] | None = None,
@@ -502,7 +403,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     summary's `wall_s` counts every session of a resumed run (the elapsed time is kept in each
     checkpoint's metadata), `session_s` this one only.
     """
-    mesh = check_devices(cfg, devices, cfg.batch_size)
+    mesh = run.check_devices(cfg.n_worlds, cfg.batch_size, devices)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     ckpt = checkpoint.Checkpointer(
@@ -511,7 +412,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     )
     if pool is None:
         pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
-    env = E.BrickEnv(pool, cfg.env_config())
+    env = E.BrickEnv(pool, cfg.env)
     module = networks.PolicyNetwork()
     tx = optax.adam(cfg.learning_rate)
     teacher = teacher_factory(env)
@@ -534,14 +435,14 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
                 f"no DAgger checkpoint in {ckpt.directory} to resume: run "
                 f"`python train.py --phase dagger --run-dir {run_dir}` first"
             )
-        ts, meta = restore_state(ckpt, to_disk(ts))
+        ts, meta = run.restore_state(ckpt, to_disk(ts))
         ts = from_disk(ts)
         it, episodes = int(meta["iteration"]), float(meta["episodes"])
         wall_before = float(meta.get("wall_s", 0.0))
         log(f"[dagger] resumed from iteration {it} ({episodes:.0f} episodes, "
             f"{runtime.format_duration(wall_before)} of training before)")
-    checkpoint.save_json(run_dir / "dagger_config.json", dataclasses.asdict(cfg))
-    metrics = MetricsLog(run_dir / "metrics.csv", it if resume else None)
+    run.write_config(run_dir, "dagger", cfg)
+    metrics = run.MetricsLog(run_dir / "metrics.csv", it if resume else None, METRIC_FIELDS)
 
     total = cfg.bc_episodes + cfg.dagger_episodes
     t_session = time.perf_counter()
@@ -558,7 +459,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     while episodes < total or it == 0:
         phase, beta = beta_schedule(cfg, episodes)
         if phase != last_phase:
-            note = target_note("behaviour cloning", episodes, cfg.bc_episodes, cfg.n_worlds,
+            note = run.target_note("behaviour cloning", episodes, cfg.bc_episodes, cfg.n_worlds,
                                cfg.chunk_steps)
             log(f"[dagger] {note}; the student drives from here")
             last_phase = phase
@@ -568,7 +469,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
         loss = float(loss)
         dt = time.perf_counter() - t0
         it += 1
-        rates = episode_rates(stats)
+        rates = run.episode_rates(stats)
         episodes += rates["episodes"]
         row = {
             **rates, "episodes": episodes, "phase": phase, "beta": beta, "loss": loss,
@@ -581,83 +482,39 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
             on_row(row)
         eta = runtime.training_eta(
             episodes - episodes_at_loop, total - episodes_at_loop, time.perf_counter() - t_loop,
-            (it - it_at_loop) * cfg.chunk_steps, cfg.n_worlds, cfg.max_steps,
+            (it - it_at_loop) * cfg.chunk_steps, cfg.n_worlds, cfg.env.max_steps,
         )
         log(
             f"[dagger] it {it:4d} phase {phase} beta {beta:.2f} | episodes {episodes:6.0f}/{total}"
-            f" | loss {loss:.4f} | return {fmt(rates['mean_return'], '7.3f', 7)} | success "
-            f"{fmt(rates['success_rate'], '.2f', 4)} strict "
-            f"{fmt(rates['strict_success_rate'], '.2f', 4)} | "
+            f" | loss {loss:.4f} | return {run.fmt(rates['mean_return'], '7.3f', 7)} | success "
+            f"{run.fmt(rates['success_rate'], '.2f', 4)} strict "
+            f"{run.fmt(rates['strict_success_rate'], '.2f', 4)} | "
             f"{row['env_steps_per_s']:,.0f} env steps/s | {eta}"
         )
         if not np.isfinite(loss):
             raise FloatingPointError(f"DAgger loss is {loss} at iteration {it}: stopping")
         if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
-            save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
+            run.save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
             last_ckpt = time.perf_counter()
         if stop_after is not None and it >= stop_after:
             break
         if stop is not None and stop():
-            save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
+            run.save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
             stopped = True
             log(f"[dagger] stopped after iteration {it} ({episodes:.0f} episodes) as asked; "
                 "the checkpoint is saved")
             break
     else:  # the schedule ran to its end: final checkpoint, policy and curve
-        log(f"[dagger] {target_note('DAgger', episodes, total, cfg.n_worlds, cfg.chunk_steps)}")
-        save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
-        save_policy(run_dir, ts.params if mesh is None else parallel.to_host(ts.params), cfg)
+        log(f"[dagger] {run.target_note('DAgger', episodes, total, cfg.n_worlds, cfg.chunk_steps)}")
+        run.save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
+        params = ts.params if mesh is None else parallel.to_host(ts.params)
+        run.save_policy(run_dir, "dagger", params, cfg.image_size)
         plot_learning_curve(metrics.rows, run_dir / "learning_curve.png", "DAgger")
     ckpt.close()
     now = time.perf_counter()
     return {"iterations": it, "episodes": episodes, "params": ts.params,
             "wall_s": now - t_start, "session_s": now - t_session, "target": total,
             "stopped": stopped}
-
-
-def save_state(ckpt: checkpoint.Checkpointer, ts: DaggerState, it: int, episodes: float, cfg,
-               wall_s: float = 0.0):
-    """The whole training state (params, optimizer, worlds, dataset, key) as a flat leaf list;
-    empty arrays (MJX keeps some for unused features) are rebuilt from the template instead.
-    `wall_s`, the run's training time so far, lets a resume keep counting it."""
-    leaves = [x for x in jax.tree.leaves(ts) if x.size > 0]
-    ckpt.save(it, {"leaves": leaves}, {"iteration": it, "episodes": episodes, "wall_s": wall_s,
-                                       "config": dataclasses.asdict(cfg)})
-
-
-def restore_state(ckpt: checkpoint.Checkpointer, like: DaggerState):
-    """Restore a DaggerState saved by `save_state` into the structure of `like`."""
-    leaves, treedef = jax.tree.flatten(like)
-    stored = [x for x in leaves if x.size > 0]
-    restored, meta = ckpt.restore(like={"leaves": stored})
-    it = iter(restored["leaves"])
-    full = [next(it) if x.size > 0 else x for x in leaves]
-    return jax.tree.unflatten(treedef, full), meta
-
-
-POLICY_DIR = "policy_dagger"
-
-
-def save_policy(run_dir: Path, params, cfg: DaggerConfig):
-    """The trained policy alone, for SAC and evaluation: run_dir/policy_dagger."""
-    with checkpoint.Checkpointer(run_dir / POLICY_DIR, max_to_keep=1) as c:
-        c.save(0, {"params": params}, {"image_size": cfg.image_size, "source": "dagger"})
-
-
-def load_policy(run_dir: Path):
-    """(params, metadata) of a run's DAgger policy; a one-line error if there is none."""
-    path = Path(run_dir) / POLICY_DIR
-    c = checkpoint.Checkpointer(
-        path, hint=f"run `python train.py --phase dagger --run-dir {run_dir}` first"
-    )
-    if c.latest_step() is None:
-        raise checkpoint.CheckpointError(
-            f"no DAgger policy in {path}: run `python train.py --phase dagger --run-dir "
-            f"{run_dir}` first"
-        )
-    tree, meta = c.restore()
-    c.close()
-    return tree["params"], meta
 
 
 def plot_learning_curve(rows, out: Path, title: str):
@@ -675,8 +532,5 @@ def plot_learning_curve(rows, out: Path, title: str):
 
 
 def config_from_args(preset: str, overrides: dict) -> DaggerConfig:
+    """A preset with the dotted `overrides` (`config.override`) replaced."""
     return config.from_preset(PRESETS, preset, overrides, "DAgger")
-
-
-def describe(cfg: DaggerConfig) -> str:
-    return json.dumps(dataclasses.asdict(cfg))

@@ -60,6 +60,7 @@ from bricklax import (
     render,
     reward,
     rollout,
+    run,
     runtime,
     video,
 )
@@ -69,7 +70,7 @@ from bricklax.expert import BatchedExpert
 POLICIES = ("trained", "expert", "random")
 BACKENDS = ("mjx", "pybullet")
 PYBULLET_IMAGES = ("pybullet", "proxy")
-POLICY_DIRS = ("policy_sac", "policy_dagger")  # a run directory's policies, preferred first
+POLICY_DIRS = run.PREFERRED_POLICY_DIRS  # a run directory's policies, preferred first
 DEFAULT_RUN_DIR = Path("runs/default")
 _BRANCH = {"expert": 0, "random": 1, "trained": 2}  # lax.switch index of each policy source
 
@@ -119,6 +120,9 @@ def train_command(run_dir) -> str:
     return f"python train.py --phase dagger --run-dir {run_dir}"
 
 
+EVAL_ENV = E.EnvConfig(max_steps=64, settle_steps=10, auto_reset=False, success="paper")
+
+
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
     """Everything an evaluation depends on; validated on construction."""
@@ -129,9 +133,12 @@ class EvalConfig:
     episodes_per_design: int = cell.N_WALL_BRICKS
     seed: int = 0
     worlds: int = 1024  # mjx: worlds per chunk
-    image_size: int = 64  # camera side for expert/random (a trained policy sets its own)
-    max_steps: int = 64
-    settle_steps: int = 10  # mjx: control steps of release and settling after a success
+    # the evaluation env: the env's full physics, no auto-reset; its image size is the camera
+    # side for expert/random (a trained policy sets its own); settle_steps (mjx): control
+    # steps of release and settling after a success; success (mjx): the episode's end rule,
+    # "paper" places a brick at its first rest within 0.15 m / 7 deg, "strict" only at a rest
+    # within 10 mm / 2 deg
+    env: E.EnvConfig = dataclasses.field(default_factory=lambda: EVAL_ENV)
     full_wall: bool = False
     video: int = 0  # episodes (walls with full_wall) recorded as GIF + PNG strip
     snapshots: int = 12  # final placements in the snapshot grid
@@ -142,19 +149,12 @@ class EvalConfig:
     # meshes) or the MJX proxy's of the same PyBullet state ("proxy": the arm's capsules and
     # boxes as in training), which separates the render's part of a transfer gap from the rest
     pybullet_image: str = "pybullet"
-    # mjx: the episode's end rule (EnvConfig.success): "paper" places a brick at its first
-    # rest within 0.15 m / 7 deg, "strict" only at a rest within 10 mm / 2 deg
-    success: str = "paper"
 
     def __post_init__(self):
         if self.policy not in POLICIES:
             raise ValueError(f"policy = {self.policy!r} is not one of {', '.join(POLICIES)}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend = {self.backend!r} is not one of {', '.join(BACKENDS)}")
-        if self.success not in E.SUCCESS_RULES:
-            raise ValueError(
-                f"success = {self.success!r} is not one of {', '.join(E.SUCCESS_RULES)}"
-            )
         if self.pybullet_image not in PYBULLET_IMAGES:
             raise ValueError(
                 f"pybullet_image = {self.pybullet_image!r} is not one of "
@@ -164,9 +164,8 @@ class EvalConfig:
             "n_designs": self.n_designs >= 1,
             "episodes_per_design": 1 <= self.episodes_per_design <= cell.N_WALL_BRICKS,
             "worlds": self.worlds >= 1,
-            "image_size": self.image_size >= 16,
-            "max_steps": self.max_steps >= 1,
-            "settle_steps": self.settle_steps >= 0,
+            "env.image_height": self.env.image_height >= 16,
+            "env.image_width": self.env.image_width == self.env.image_height,
             "video": self.video >= 0,
             "snapshots": self.snapshots >= 0,
             "snapshot_size": self.snapshot_size >= 16,
@@ -174,7 +173,9 @@ class EvalConfig:
         }
         for name, ok in checks.items():
             if not ok:
-                raise ValueError(f"{name} = {getattr(self, name)!r} is out of range")
+                value = getattr(self.env, name[4:]) if name.startswith("env.") else getattr(
+                    self, name)
+                raise ValueError(f"{name} = {value!r} is out of range")
         if self.full_wall and self.backend != "mjx":
             raise ValueError(
                 "full-wall evaluation needs the mjx backend (the PyBullet reference stands "
@@ -184,7 +185,12 @@ class EvalConfig:
     @property
     def episode_steps(self) -> int:
         """Control steps that bound every episode: the time limit plus the settling."""
-        return self.max_steps + (self.settle_steps if self.backend == "mjx" else 0)
+        return self.env.max_steps + (self.env.settle_steps if self.backend == "mjx" else 0)
+
+    @property
+    def image_size(self) -> int:
+        """The camera side for expert and random policies (a trained one sets its own)."""
+        return self.env.image_height
 
 
 # --- Policies --------------------------------------------------------------------------------
@@ -199,18 +205,14 @@ class Policy(NamedTuple):
     trained_by: str | None = None  # the checkpoint's "source" metadata: dagger | sac
 
 
-def _has_steps(path: Path) -> bool:
-    return path.is_dir() and any(p.is_dir() and p.name.isdigit() for p in path.iterdir())
-
-
 def find_policy_dir(path: str | Path) -> Path:
     """The policy directory of `path`: a run directory's policy_sac if present, else its
     policy_dagger, or `path` itself when it is a policy (checkpoint) directory."""
     path = Path(path)
     for name in POLICY_DIRS:
-        if _has_steps(path / name):
+        if run.has_steps(path / name):
             return path / name
-    if _has_steps(path):
+    if run.has_steps(path):
         return path
     run_dir = path.parent if path.name in POLICY_DIRS else path
     raise checkpoint.CheckpointError(
@@ -219,34 +221,30 @@ def find_policy_dir(path: str | Path) -> Path:
     )
 
 
+def _holds_config(path: Path) -> bool:
+    return any((path / n).exists() for n in (run.CONFIG_FILE, *run.LEGACY_CONFIG_FILES.values()))
+
+
 def outputs_dir(policy_dir: Path) -> Path:
     """Where a policy's evaluation outputs go: its run directory (the parent of policy_sac or
-    policy_dagger, or of a policy folder beside a run's dagger_config.json); for a policy
-    directory anywhere else (a shipped pretrained/<name>), runs/<name>, so that nothing is
-    written beside it."""
+    policy_dagger, or of a policy folder beside a run's config.json); for a policy directory
+    anywhere else (a shipped pretrained/<name>), runs/<name>, so that nothing is written
+    beside it."""
     policy_dir = Path(policy_dir)
     parent = policy_dir.parent
-    if policy_dir.name in POLICY_DIRS or (parent / "dagger_config.json").exists():
+    if policy_dir.name in POLICY_DIRS or _holds_config(parent):
         return parent
     return Path("runs") / policy_dir.name
 
 
 def load_policy(path: str | Path) -> Policy:
-    """A trained policy from a run directory or a policy directory (`checkpoint.Checkpointer`
-    tree {"params": PolicyNetwork params}, metadata {"image_size", "source"})."""
+    """A trained policy from a run directory or a policy directory (`run.load_policy`)."""
     policy_dir = find_policy_dir(path)
     run_dir = outputs_dir(policy_dir)
-    with checkpoint.Checkpointer(policy_dir, hint=f"run `{train_command(run_dir)}` first") as ckpt:
-        tree, meta = ckpt.restore()
-    if not isinstance(tree, dict) or "params" not in tree or "image_size" not in meta:
-        raise checkpoint.CheckpointError(
-            f"{policy_dir} is not a policy checkpoint (needs params and image_size metadata): "
-            f"run `{train_command(run_dir)}` to write one"
-        )
-    params = jax.tree.map(jnp.asarray, tree["params"])
+    params, meta = run.load_policy(policy_dir, f"run `{train_command(run_dir)}` first")
     return Policy(
         "trained",
-        params,
+        jax.tree.map(jnp.asarray, params),
         int(meta["image_size"]),
         str(policy_dir),
         run_dir,
@@ -255,21 +253,19 @@ def load_policy(path: str | Path) -> Policy:
 
 
 def split_of_run(run_dir: Path | None) -> dict[str, int]:
-    """The training pool a run used (seed, designs per template), from its dagger_config.json,
-    so that the unseen split excludes exactly those designs; {} when unknown."""
-    path = None if run_dir is None else Path(run_dir) / "dagger_config.json"
-    if path is None or not path.exists():
+    """The training pool a run used (seed, designs per template), from its config.json (or an
+    older dagger_config.json), so that the unseen split excludes exactly those designs; {}
+    when unknown."""
+    found = run.training_split(run_dir)
+    if not found:
         return {}
-    cfg = checkpoint.load_json(path)
-    return {
-        "split_seed": int(cfg["seed"]),
-        "train_designs_per_template": int(cfg["designs_per_template"]),
-    }
+    return {"split_seed": found["seed"],
+            "train_designs_per_template": found["designs_per_template"]}
 
 
 def split_of_policy(policy: Policy) -> dict[str, int]:
-    """`split_of_run` of the policy's run directory, else of a dagger_config.json shipped in
-    the policy directory itself (a pretrained policy); {} when neither says."""
+    """`split_of_run` of the policy's run directory, else of a config.json shipped in the
+    policy directory itself (a pretrained policy); {} when neither says."""
     found = split_of_run(policy.run_dir)
     if not found and policy.checkpoint is not None:
         found = split_of_run(Path(policy.checkpoint))
@@ -661,14 +657,7 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print,
 
 def _mjx_setup(cfg: EvalConfig, policy: Policy, design_list):
     size = policy.image_size if policy.source == "trained" else cfg.image_size
-    env_cfg = E.EnvConfig(
-        image_height=size,
-        image_width=size,
-        max_steps=cfg.max_steps,
-        settle_steps=cfg.settle_steps,
-        auto_reset=False,
-        success=cfg.success,
-    )
+    env_cfg = dataclasses.replace(cfg.env, image_height=size, image_width=size)
     env = E.BrickEnv(design_list, env_cfg)
     params = policy.params if policy.source == "trained" else placeholder_params(size)
     branch = jnp.int32(_BRANCH[policy.source])
@@ -759,7 +748,7 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
     ref_cfg = ref.ReferenceConfig(
         image_height=size,
         image_width=size,
-        max_steps=cfg.max_steps,
+        max_steps=cfg.env.max_steps,
         render_camera=policy.source == "trained" and not _proxy_image(cfg, policy),
     )
     env = ref.PyBulletBrickEnv([d.params for d in design_list], ref_cfg)
@@ -932,7 +921,7 @@ def build_report(
             else f"{policy.source} ({policy.trained_by})",
             "checkpoint": policy.checkpoint,
             "seed": cfg.seed,
-            "success_rule": cfg.success if cfg.backend == "mjx" else "paper",
+            "success_rule": cfg.env.success if cfg.backend == "mjx" else "paper",
             "device": device,
             "wall_clock_s": float(wall_clock_s),
         }

@@ -62,12 +62,12 @@ from bricklax import (
     checkpoint,
     config,
     curves,
-    dagger,
     designs,
     networks,
     parallel,
     replay,
     rollout,
+    run,
     runtime,
 )
 from bricklax import env as E
@@ -97,15 +97,17 @@ METRIC_FIELDS = (
     "updates_per_s",
     "wall_s",
 )
-POLICY_DIR = "policy_sac"
 
 
 @dataclasses.dataclass(frozen=True)
 class SacConfig:
-    """Everything a SAC run depends on; validated on construction."""
+    """Everything a SAC run depends on, its env included; validated on construction."""
 
+    # the training env (run.train_env; the gpu preset: the cheapest wall contacts), with the
+    # strict end rule and the precision reward: "paper" / "paper" is the paper's setup exactly
+    env: E.EnvConfig = dataclasses.field(
+        default_factory=lambda: run.train_env(reward="precision"))
     n_worlds: int = 8
-    image_size: int = 24
     episodes: int = 1300
     critic_warmup_steps: int = 5000
     chunk_steps: int = 10
@@ -122,15 +124,6 @@ class SacConfig:
     init_log_std: float = -4.0
     bc_weight: float = 2.0  # fine-tuning only; the baseline uses 0
     absorbing_collisions: bool = True
-    max_steps: int = E.EnvConfig.max_steps  # the env's time limit (DAgger uses the same)
-    wall_contacts: str = "physics"  # EnvConfig.wall_contacts (the gpu preset: the cheapest)
-    integrator: str = ""  # the training env's physics, as DaggerConfig's
-    substeps: int = 8
-    # the training episode's end rule and reward (EnvConfig.success, EnvConfig.reward):
-    # "strict" pays the placing bonus only within 10 mm / 2 deg; "paper" / "paper" is the
-    # paper's setup exactly
-    success: str = "strict"
-    reward: str = "precision"
     designs_per_template: int = 100
     seed: int = 0
     checkpoint_every_s: float = 180.0
@@ -142,17 +135,14 @@ class SacConfig:
             "updates_per_chunk",
             "batch_size",
             "replay_capacity",
-            "max_steps",
             "designs_per_template",
-            "substeps",
         )
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"sac.{name} = {getattr(self, name)} must be at least 1")
         if self.chunk_steps < 2:
             raise ValueError(f"sac.chunk_steps = {self.chunk_steps} must be at least 2")
-        if self.image_size < 16:
-            raise ValueError(f"sac.image_size = {self.image_size} must be at least 16 pixels")
+        run.check_train_env(self.env, "sac")
         if self.critic_warmup_steps < 0:
             raise ValueError("sac.critic_warmup_steps must be >= 0")
         if not 0.0 < self.tau <= 1.0 or not 0.0 <= self.gamma < 1.0:
@@ -169,41 +159,23 @@ class SacConfig:
             raise ValueError(f"sac.bc_weight = {self.bc_weight} must be >= 0")
         if self.replay_capacity < 2 * self.n_worlds:
             raise ValueError("sac.replay_capacity must hold at least two steps of all worlds")
-        if self.integrator not in E.INTEGRATORS:
-            raise ValueError(
-                f"sac.integrator = {self.integrator!r}: choose one of {tuple(E.INTEGRATORS)}"
-            )
-        if self.wall_contacts not in E.WALL_CONTACT_MODES:
-            raise ValueError(
-                f"sac.wall_contacts = {self.wall_contacts!r}: choose one of {E.WALL_CONTACT_MODES}"
-            )
-        if self.success not in E.SUCCESS_RULES:
-            raise ValueError(
-                f"sac.success = {self.success!r}: choose one of {tuple(E.SUCCESS_RULES)}"
-            )
-        if self.reward not in E.reward.REWARDS:
-            raise ValueError(
-                f"sac.reward = {self.reward!r}: choose one of {E.reward.REWARDS}"
-            )
+
+    @property
+    def image_size(self) -> int:
+        """The side of the env's square images (the actor's and critics' input)."""
+        return self.env.image_height
 
     @property
     def replay_rows(self) -> int:
         return replay.rows_for(self.replay_capacity, self.n_worlds)
 
-    def env_config(self) -> E.EnvConfig:
-        return E.EnvConfig(
-            image_height=self.image_size, image_width=self.image_size, max_steps=self.max_steps,
-            wall_contacts=self.wall_contacts, integrator=self.integrator,
-            substeps=self.substeps, physics_dt=networks.CONTROL_DT / self.substeps,
-            success=self.success, reward=self.reward,
-        )
 
-
+_GPU_ENV = run.train_env(64, reward="precision", wall_contacts="kinematic")
 PRESETS = {
     # minutes on a 2-core CPU (MJX there: ~8 env steps/s); the warm-up scaled to the budget
     "cpu": SacConfig(
+        env=run.train_env(24, reward="precision"),
         n_worlds=8,
-        image_size=24,
         episodes=24,
         critic_warmup_steps=100,
         chunk_steps=10,
@@ -214,19 +186,19 @@ PRESETS = {
     # the paper's 1300 episodes over 1024 worlds (about 65 control steps of all worlds), with
     # the paper's 5000-step critic warm-up scaled to the gradient steps that budget affords
     "gpu": SacConfig(
+        env=_GPU_ENV,
         n_worlds=1024,
-        image_size=64,
         episodes=1300,
         critic_warmup_steps=1000,
         chunk_steps=5,
         updates_per_chunk=250,
         batch_size=256,
         replay_capacity=131_072,
-        wall_contacts="kinematic",
     ),
 }
 # the paper's end rule and reward exactly, with the gpu preset's budget
-PRESETS["paper"] = dataclasses.replace(PRESETS["gpu"], success="paper", reward="paper")
+PRESETS["paper"] = dataclasses.replace(
+    PRESETS["gpu"], env=dataclasses.replace(_GPU_ENV, success="paper", reward="paper"))
 
 
 class Learner(NamedTuple):
@@ -547,15 +519,15 @@ def train(
 ) -> dict:
     """SAC from `policy_params` (the DAgger policy), or from scratch (the baseline) when None.
 
-    Writes metrics_sac.csv, learning_curve_sac.png, sac_config.json, checkpoints/sac and the
-    final policy_sac into `run_dir`. `stop_after=N` returns after iteration N without the final
-    save, as a kill would (tests). `devices=N` runs data-parallel over the first N devices (0:
-    all; bricklax.parallel); None (the default) is the plain single-device path. `on_row(row)`
-    sees every metrics row (TensorBoard). When `stop()` turns true (Ctrl-C in train.py) the run
-    saves a checkpoint after the current iteration and returns with `stopped` set. The
-    summary's `wall_s` counts every session of a resumed run (the elapsed time is kept in each
-    checkpoint's metadata), `session_s` this one."""
-    mesh = dagger.check_devices(cfg, devices, cfg.batch_size)
+    Writes metrics_sac.csv, learning_curve_sac.png, config.json's "sac" entry, checkpoints/sac
+    and the final policy_sac into `run_dir`. `stop_after=N` returns after iteration N without
+    the final save, as a kill would (tests). `devices=N` runs data-parallel over the first N
+    devices (0: all; bricklax.parallel); None (the default) is the plain single-device path.
+    `on_row(row)` sees every metrics row (TensorBoard). When `stop()` turns true (Ctrl-C in
+    train.py) the run saves a checkpoint after the current iteration and returns with `stopped`
+    set. The summary's `wall_s` counts every session of a resumed run (the elapsed time is kept
+    in each checkpoint's metadata), `session_s` this one."""
+    mesh = run.check_devices(cfg.n_worlds, cfg.batch_size, devices)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     baseline = policy_params is None
@@ -570,7 +542,7 @@ def train(
         )
     if pool is None:
         pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
-    env = E.BrickEnv(pool, cfg.env_config())
+    env = E.BrickEnv(pool, cfg.env)
     # the baseline is plain SAC: no DAgger anchor, no critic warm-up in front of a random actor
     bc_weight = jnp.float32(0.0 if baseline else cfg.bc_weight)
     warmup = jnp.int32(0 if baseline else cfg.critic_warmup_steps)
@@ -592,15 +564,13 @@ def train(
     )
     it, episodes, wall_before = 0, 0.0, 0.0
     if resume:
-        ts, meta = dagger.restore_state(ckpt, ts)
+        ts, meta = run.restore_state(ckpt, ts)
         it, episodes = int(meta["iteration"]), float(meta["episodes"])
         wall_before = float(meta.get("wall_s", 0.0))
         log(f"[sac] resumed from iteration {it} ({episodes:.0f} episodes, "
             f"{runtime.format_duration(wall_before)} of training before)")
-    checkpoint.save_json(
-        run_dir / "sac_config.json", {**dataclasses.asdict(cfg), "baseline": baseline}
-    )
-    metrics = dagger.MetricsLog(
+    run.write_config(run_dir, "sac", cfg, baseline=baseline)
+    metrics = run.MetricsLog(
         run_dir / "metrics_sac.csv", it if resume else None, fields=METRIC_FIELDS
     )
 
@@ -617,7 +587,7 @@ def train(
         m = {k: float(v) for k, v in m.items()}
         dt = time.perf_counter() - t0
         it += 1
-        rates = dagger.episode_rates(stats)
+        rates = run.episode_rates(stats)
         new_episodes = rates["episodes"]
         episodes += new_episodes
         grad_steps = int(ts.learner.grad_steps)
@@ -642,9 +612,9 @@ def train(
         eta = runtime.training_eta(
             episodes - episodes_at_loop, cfg.episodes - episodes_at_loop,
             time.perf_counter() - t_loop, (it - it_at_loop) * cfg.chunk_steps, cfg.n_worlds,
-            cfg.max_steps,
+            cfg.env.max_steps,
         )
-        fmt = dagger.fmt
+        fmt = run.fmt
         log(
             f"[sac] it {it:4d} {phase:6s} | episodes {episodes:6.0f}/{cfg.episodes} | return "
             f"{fmt(rates['mean_return'], '7.3f', 7)} | success "
@@ -656,23 +626,24 @@ def train(
         if not np.isfinite(m["critic_loss"]):
             raise FloatingPointError(f"SAC critic loss is {m['critic_loss']} at iteration {it}")
         if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
-            dagger.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
+            run.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
             last_ckpt = time.perf_counter()
         if stop_after is not None and it >= stop_after:
             ckpt.close()
             return _summary(ts, it, episodes, t_start, t_session)
         if stop is not None and stop():
-            dagger.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
+            run.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
             ckpt.close()
             log(f"[sac] stopped after iteration {it} ({episodes:.0f} episodes) as asked; the "
                 "checkpoint is saved")
             return {**_summary(ts, it, episodes, t_start, t_session), "stopped": True}
-    note = dagger.target_note("SAC", episodes, cfg.episodes, cfg.n_worlds, cfg.chunk_steps)
+    note = run.target_note("SAC", episodes, cfg.episodes, cfg.n_worlds, cfg.chunk_steps)
     log(f"[sac] {note}")
-    dagger.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
+    run.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
     policy = ts.learner.actor["policy"]
     # replicated arrays to host numpy: policy_sac then loads on any number of devices
-    save_policy(run_dir, policy if mesh is None else parallel.to_host(policy), cfg, baseline)
+    run.save_policy(run_dir, "sac", policy if mesh is None else parallel.to_host(policy),
+                    cfg.image_size, baseline=baseline)
     plot_learning_curve(
         metrics.rows,
         run_dir / "learning_curve_sac.png",
@@ -695,23 +666,6 @@ def _summary(ts: SacState, it, episodes, t_start, t_session) -> dict:
         "session_s": now - t_session,
         "stopped": False,
     }
-
-
-def save_policy(run_dir: Path, policy_params, cfg: SacConfig, baseline: bool = False):
-    """The actor's mean head in policy_dagger's format: run_dir/policy_sac."""
-    meta = {"image_size": cfg.image_size, "source": "sac", "baseline": baseline}
-    with checkpoint.Checkpointer(Path(run_dir) / POLICY_DIR, max_to_keep=1) as c:
-        c.save(0, {"params": policy_params}, meta)
-
-
-def load_policy(run_dir: Path):
-    """(params, metadata) of a run's SAC policy; a one-line error if there is none."""
-    c = checkpoint.Checkpointer(
-        Path(run_dir) / POLICY_DIR, hint=f"run `python train.py --phase sac --run-dir {run_dir}`"
-    )
-    with c:
-        tree, meta = c.restore()
-    return tree["params"], meta
 
 
 def episode_rows(rows) -> list[dict]:
@@ -738,5 +692,5 @@ def plot_learning_curve(rows, out: Path, title: str, cfg: SacConfig):
 
 
 def config_from_args(preset: str, overrides: dict) -> SacConfig:
-    """A preset with the given (non-None) fields replaced; unknown names are an error."""
+    """A preset with the dotted `overrides` (`config.override`) replaced."""
     return config.from_preset(PRESETS, preset, overrides, "SAC")

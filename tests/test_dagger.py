@@ -7,14 +7,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax import checkpoint, curves, dagger, designs, networks, rollout
+from bricklax import checkpoint, config, curves, dagger, designs, networks, rollout, run
 from bricklax import env as E
 
 # one tiny configuration for every run in this file, so the jitted iteration compiles once
 # (later runs hit the persistent compilation cache)
 CFG = dagger.DaggerConfig(
-    n_worlds=4, image_size=16, bc_episodes=6, dagger_episodes=4, chunk_steps=20,
-    updates_per_chunk=48, batch_size=64, dataset_capacity=1024, max_steps=40,
+    env=run.train_env(16, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
+    chunk_steps=20, updates_per_chunk=48, batch_size=64, dataset_capacity=1024,
     designs_per_template=2, checkpoint_every_s=0.0,
 )
 
@@ -60,8 +60,8 @@ def test_full_run_writes_its_outputs_and_learns(full_run):
     bc = [r for r in rows if int(r["phase"]) == 1 and curves.value(r, "success_rate") > 0]
     assert bc, "the expert never succeeded in phase 1"
     assert (run_dir / "learning_curve.png").stat().st_size > 10_000
-    assert (run_dir / "dagger_config.json").exists()
-    params, meta = dagger.load_policy(run_dir)
+    assert config.from_dict(dagger.DaggerConfig, run.read_config(run_dir)["dagger"]) == CFG
+    params, meta = run.dagger_policy(run_dir)
     assert meta["image_size"] == CFG.image_size
     chex_equal = jax.tree.map(lambda a, b: np.array_equal(a, b), params, out["params"])
     assert all(jax.tree.leaves(chex_equal))
@@ -86,7 +86,7 @@ def test_full_run_talks(full_run):
 def test_trained_policy_beats_the_untrained_one(full_run):
     run_dir, out, _ = full_run
     pool = designs.training_pool(CFG.designs_per_template, seed=CFG.seed).designs
-    env = E.BrickEnv(pool, CFG.env_config())
+    env = E.BrickEnv(pool, CFG.env)
     from bricklax import networks, rollout
 
     module = networks.PolicyNetwork()
@@ -96,7 +96,7 @@ def test_trained_policy_beats_the_untrained_one(full_run):
     def evaluate(params, key):
         state = E.reset_batch(env, key, 8)
         _, _, stats = rollout.rollout(
-            env, dagger.policy_fn(params, module), state, jnp.zeros(8), key, CFG.max_steps
+            env, dagger.policy_fn(params, module), state, jnp.zeros(8), key, CFG.env.max_steps
         )
         return stats
 
@@ -145,7 +145,7 @@ def test_resume_without_checkpoint_is_a_one_line_error(tmp_path):
     with pytest.raises(checkpoint.CheckpointError, match="train.py --phase dagger"):
         dagger.train(CFG, _teacher_factory, tmp_path / "empty", resume=True)
     with pytest.raises(checkpoint.CheckpointError, match="--phase dagger"):
-        dagger.load_policy(tmp_path / "nothing")
+        run.dagger_policy(tmp_path / "nothing")
 
 
 def test_config_validation_and_presets():
@@ -153,11 +153,16 @@ def test_config_validation_and_presets():
         dagger.DaggerConfig(n_worlds=0)
     with pytest.raises(ValueError, match="beta_start"):
         dagger.DaggerConfig(beta_start=1.5)
-    with pytest.raises(ValueError, match="dagger.integrator"):
-        dagger.DaggerConfig(integrator="rk4")
-    with pytest.raises(ValueError, match="dagger.substeps"):
-        dagger.DaggerConfig(substeps=0)
-    env_cfg = dagger.DaggerConfig(integrator="implicitfast", substeps=4).env_config()
+    with pytest.raises(ValueError, match="EnvConfig.integrator"):
+        dagger.DaggerConfig(env=run.train_env(integrator="rk4"))
+    with pytest.raises(ValueError, match="EnvConfig.substeps"):
+        dagger.DaggerConfig(env=run.train_env(substeps=0))
+    with pytest.raises(ValueError, match="dagger.env.substeps x env.physics_dt"):
+        dagger.DaggerConfig(env=run.train_env(substeps=4))  # 4 x 5 ms: not the control step
+    with pytest.raises(ValueError, match="square images"):
+        dagger.DaggerConfig(env=run.train_env(image_width=32))
+    env_cfg = dagger.config_from_args(
+        "cpu", {"env.integrator": "implicitfast", "env.substeps": 4, "env.physics_dt": 0.01}).env
     assert env_cfg.integrator == "implicitfast" and env_cfg.substeps == 4
     assert env_cfg.substeps * env_cfg.physics_dt == pytest.approx(networks.CONTROL_DT)
     with pytest.raises(ValueError, match="unknown"):
@@ -213,11 +218,11 @@ def test_demo_action_adds_noise_only_to_full_speed_steps():
 def test_paper_preset_keeps_the_papers_budget_and_rule():
     paper, gpu = dagger.PRESETS["paper"], dagger.PRESETS["gpu"]
     assert (paper.bc_episodes, paper.dagger_episodes) == (1000, 700)
-    assert paper.success == "paper" and paper.env_config().success == "paper"
-    assert gpu.success == "strict" and gpu.env_config().success == "strict"
+    assert paper.env.success == "paper" and gpu.env.success == "strict"
+    assert (paper.image_size, gpu.env.wall_contacts) == (64, "kinematic")
     assert gpu.bc_episodes + gpu.dagger_episodes > paper.bc_episodes + paper.dagger_episodes
-    with pytest.raises(ValueError, match="dagger.success"):
-        dagger.DaggerConfig(success="loose")
+    with pytest.raises(ValueError, match="EnvConfig.success"):
+        dagger.DaggerConfig(env=run.train_env(success="loose"))
     with pytest.raises(ValueError, match="lr_final_fraction"):
         dagger.DaggerConfig(lr_final_fraction=0.0)
 
@@ -233,13 +238,13 @@ def test_learning_rate_decays_on_a_cosine_over_the_episodes():
 def test_an_iteration_without_ended_episodes_is_blank_not_zero(tmp_path):
     """No episode ended: the console shows "-", the csv cell is empty and the curve's reward
     and success panels leave the iteration out (a 0 would read as a measured failure)."""
-    rates = dagger.episode_rates(rollout.EpisodeStats.zeros())
+    rates = run.episode_rates(rollout.EpisodeStats.zeros())
     assert rates["episodes"] == 0.0
     for key in dagger.EPISODE_RATES:
         assert math.isnan(rates[key])
-    assert dagger.fmt(rates["success_rate"], ".2f", 4) == "   -"
-    assert dagger.fmt(0.5, ".2f", 4) == "0.50"
-    log = dagger.MetricsLog(tmp_path / "metrics.csv", None)
+    assert run.fmt(rates["success_rate"], ".2f", 4) == "   -"
+    assert run.fmt(0.5, ".2f", 4) == "0.50"
+    log = run.MetricsLog(tmp_path / "metrics.csv", None, dagger.METRIC_FIELDS)
     base = dict.fromkeys(dagger.METRIC_FIELDS, 0)
     ended = {**base, "episodes": 8.0, "phase": 1, "iteration": 1, "mean_return": -3.0,
              "success_rate": 0.5}
@@ -256,6 +261,6 @@ def test_an_iteration_without_ended_episodes_is_blank_not_zero(tmp_path):
 
 
 def test_target_note_says_when_a_phase_passed_its_target():
-    assert dagger.target_note("DAgger", 40, 40, 8, 20) == "DAgger reached its 40 episodes"
-    note = dagger.target_note("DAgger", 43, 40, 8, 20)
+    assert run.target_note("DAgger", 40, 40, 8, 20) == "DAgger reached its 40 episodes"
+    note = run.target_note("DAgger", 43, 40, 8, 20)
     assert "43 episodes, 3 past its target of 40" in note and "20 steps of 8 worlds" in note

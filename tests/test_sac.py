@@ -8,7 +8,7 @@ import pytest
 
 import train
 from benchmarks.dagger_pipeline import teacher_factory
-from bricklax import checkpoint, dagger, designs, networks, replay, rollout, sac
+from bricklax import checkpoint, config, dagger, designs, networks, replay, rollout, run, sac
 from bricklax import env as E
 
 # ----- losses and the update on stub networks (a linear actor and two linear critics) ----------
@@ -136,10 +136,14 @@ def test_config_validation_and_presets():
         sac.SacConfig(n_worlds=0)
     with pytest.raises(ValueError, match="tau"):
         sac.SacConfig(tau=0.0)
-    with pytest.raises(ValueError, match="sac.integrator"):
-        sac.SacConfig(integrator="rk4")
-    env_cfg = sac.SacConfig(integrator="implicitfast", substeps=4).env_config()
+    with pytest.raises(ValueError, match="EnvConfig.integrator"):
+        sac.SacConfig(env=run.train_env(integrator="rk4"))
+    env_cfg = sac.config_from_args(
+        "cpu", {"env.integrator": "implicitfast", "env.substeps": "4", "env.physics_dt": "0.01"}
+    ).env
     assert env_cfg.integrator == "implicitfast" and env_cfg.physics_dt == pytest.approx(0.01)
+    assert sac.SacConfig().env.reward == "precision" and sac.SacConfig().env.success == "strict"
+    assert (sac.PRESETS["paper"].env.success, sac.PRESETS["paper"].env.reward) == ("paper",) * 2
     with pytest.raises(ValueError, match="unknown SAC"):
         sac.config_from_args("cpu", {"episods": 3})
     cfg = sac.config_from_args("gpu", {"n_worlds": 512, "seed": None})
@@ -153,28 +157,26 @@ def test_config_validation_and_presets():
 # the shapes of tests/test_dagger.py's config (its compiled iteration is then in the cache), one
 # round of episodes per phase
 DCFG = dagger.DaggerConfig(
+    env=run.train_env(16, max_steps=40),
     n_worlds=4,
-    image_size=16,
     bc_episodes=4,
     dagger_episodes=4,
     chunk_steps=20,
     updates_per_chunk=48,
     batch_size=64,
     dataset_capacity=1024,
-    max_steps=40,
     designs_per_template=2,
     checkpoint_every_s=0.0,
 )
 SCFG = sac.SacConfig(
+    env=run.train_env(16, max_steps=40, reward="precision"),
     n_worlds=4,
-    image_size=16,
     episodes=4,
     critic_warmup_steps=20,
     chunk_steps=10,
     updates_per_chunk=10,
     batch_size=32,
     replay_capacity=1024,
-    max_steps=40,
     designs_per_template=2,
     checkpoint_every_s=0.0,
 )
@@ -185,7 +187,7 @@ def _evaluator(cfg, n_worlds):
     """Deterministic actions on the training pool, a fixed seed, params as an argument (one
     compile for every policy): EpisodeStats rates of `max_steps` steps with auto-reset."""
     pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
-    env = E.BrickEnv(pool, cfg.env_config())
+    env = E.BrickEnv(pool, cfg.env)
     module = networks.PolicyNetwork()
 
     @jax.jit
@@ -193,7 +195,7 @@ def _evaluator(cfg, n_worlds):
         key = jax.random.PRNGKey(EVAL_SEED)
         state = E.reset_batch(env, key, n_worlds)
         policy = dagger.policy_fn(params, module)
-        return rollout.rollout(env, policy, state, jnp.zeros(n_worlds), key, cfg.max_steps)[2]
+        return rollout.rollout(env, policy, state, jnp.zeros(n_worlds), key, cfg.env.max_steps)[2]
 
     return lambda params: run(params).rates()
 
@@ -212,7 +214,7 @@ def dagger_run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def finetuned(dagger_run):
-    params, _ = dagger.load_policy(dagger_run)
+    params, _ = run.dagger_policy(dagger_run)
     out = sac.train(SCFG, dagger_run, policy_params=params)
     return dagger_run, params, out
 
@@ -225,9 +227,12 @@ def test_finetuning_runs_end_to_end_and_keeps_the_dagger_policy(finetuned):
     assert out["grad_steps"] == len(rows) * SCFG.updates_per_chunk
     assert all(np.isfinite(float(r["critic_loss"])) for r in rows)
     assert all(float(r["nonfinite_updates"]) == 0 for r in rows)
-    for name in ("metrics.csv", "learning_curve_sac.png", "sac_config.json"):
+    for name in ("metrics.csv", "learning_curve_sac.png", "config.json"):
         assert (run_dir / name).exists()
-    params, meta = sac.load_policy(run_dir)
+    trees = run.read_config(run_dir)
+    assert config.from_dict(sac.SacConfig, trees["sac"]) == SCFG and not trees["sac"]["baseline"]
+    assert config.from_dict(dagger.DaggerConfig, trees["dagger"]) == DCFG  # kept beside it
+    params, meta = run.load_policy(run_dir / "policy_sac", "")
     assert meta["source"] == "sac" and meta["image_size"] == SCFG.image_size
     same = jax.tree.map(np.array_equal, params, out["params"])
     assert all(jax.tree.leaves(same))
@@ -262,7 +267,7 @@ def test_baseline_runs_end_to_end_through_the_cli(tmp_path, capsys, monkeypatch)
     rows = _rows(run_dir)
     assert {r["phase"] for r in rows} == {"sac"}  # no warm-up from scratch
     assert float(rows[-1]["episodes"]) >= 4
-    _, meta = sac.load_policy(run_dir)
+    _, meta = run.load_policy(run_dir / "policy_sac", "")
     assert meta["baseline"] is True
     assert "[sac] done" in capsys.readouterr().out
 

@@ -26,11 +26,11 @@ IMAGE = 16
 
 def dagger_config():
     """The tiny configuration of tests/test_dagger.py (its compiled iteration is shared)."""
-    from bricklax import dagger
+    from bricklax import dagger, run
 
     return dagger.DaggerConfig(
-        n_worlds=4, image_size=IMAGE, bc_episodes=6, dagger_episodes=4, chunk_steps=20,
-        updates_per_chunk=48, batch_size=64, dataset_capacity=1024, max_steps=40,
+        env=run.train_env(IMAGE, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
+        chunk_steps=20, updates_per_chunk=48, batch_size=64, dataset_capacity=1024,
         designs_per_template=2, checkpoint_every_s=1e9,
     )
 
@@ -39,8 +39,9 @@ def eval_config():
     """The expert on two unseen designs, two bricks each (tests/test_evaluate.py's shape)."""
     from bricklax import evaluate as ev
 
+    env = ev.dataclasses.replace(ev.EVAL_ENV, image_height=IMAGE, image_width=IMAGE)
     return ev.EvalConfig(policy="expert", n_designs=2, episodes_per_design=2, worlds=4,
-                         image_size=IMAGE, seed=3, snapshots=0, snapshot_size=32)
+                         env=env, seed=3, snapshots=0, snapshot_size=32)
 
 
 def fixed_observation():
