@@ -19,18 +19,19 @@ import numpy as np
 import pytest
 
 import eval as eval_cli
-from bricklax import checkpoint, dagger, designs, networks
+from bricklax import checkpoint, dagger, designs, networks, run
 from bricklax import evaluate as ev
 
 IMAGE = 16
 N_DESIGNS = 2  # one linear, one curvilinear
 PER_DESIGN = 2
 WORLDS = N_DESIGNS * PER_DESIGN
+ENV = dataclasses.replace(ev.EVAL_ENV, image_height=IMAGE, image_width=IMAGE)
 BASE = ev.EvalConfig(
     n_designs=N_DESIGNS,
     episodes_per_design=PER_DESIGN,
     worlds=WORLDS,
-    image_size=IMAGE,
+    env=ENV,
     seed=3,
     snapshots=2,
     snapshot_size=32,
@@ -159,9 +160,9 @@ def _tiny_trained_checkpoint(run_dir):
         grads = jax.grad(dagger.bc_loss)(params, module, obs, label)
         updates, opt = tx.update(grads, opt, params)
         params = optax.apply_updates(params, updates)
-    cfg = dagger.DaggerConfig(image_size=IMAGE)
-    dagger.save_policy(run_dir, params, cfg)
-    checkpoint.save_json(run_dir / "dagger_config.json", ev.dataclasses.asdict(cfg))
+    cfg = dagger.DaggerConfig(env=run.train_env(IMAGE))
+    run.save_policy(run_dir, "dagger", params, cfg.image_size)
+    run.write_config(run_dir, "dagger", cfg)
     return params
 
 
@@ -233,7 +234,7 @@ def test_pybullet_backend_expert_smoke():
         backend="pybullet",
         n_designs=2,
         episodes_per_design=1,
-        image_size=IMAGE,
+        env=ENV,
         seed=1,
         snapshots=0,
     )
@@ -401,15 +402,45 @@ def test_ctrl_c_writes_the_partial_report_and_exits_130(tmp_path):
 
 def test_a_policy_directory_outside_a_run(tmp_path, monkeypatch):
     """pretrained/<name>: a policy folder of its own loads, its reports go to runs/<name>, and
-    a dagger_config.json shipped inside it names the training split to exclude."""
+    a config.json shipped inside it names the training split to exclude."""
     monkeypatch.chdir(tmp_path)
     _tiny_trained_checkpoint(tmp_path / "run")
     shipped = tmp_path / "pretrained" / "tiny"
     shipped.parent.mkdir()
     (tmp_path / "run" / "policy_dagger").rename(shipped)
-    (tmp_path / "run" / "dagger_config.json").rename(shipped / "dagger_config.json")
+    (tmp_path / "run" / "config.json").rename(shipped / "config.json")
     policy = ev.load_policy(Path("pretrained/tiny"))
     assert policy.image_size == IMAGE and policy.trained_by == "dagger"
     assert policy.run_dir == Path("runs/tiny")
     assert ev.default_out(BASE, policy, None) == Path("runs/tiny/eval/report.json")
     assert ev.split_of_policy(policy) == {"split_seed": 0, "train_designs_per_template": 100}
+
+
+def test_an_older_run_directory_names_its_split_and_env(tmp_path):
+    """A run written before config.json (dagger_config.json, the env's fields flat) is read:
+    its split for the unseen designs, its env rebuilt as the nested tree."""
+    flat = {**{k: v for k, v in dataclasses.asdict(dagger.DaggerConfig()).items() if k != "env"},
+            "image_size": 32, "max_steps": 50, "wall_contacts": "kinematic", "integrator": "",
+            "substeps": 4, "success": "paper", "seed": 7, "designs_per_template": 9}
+    checkpoint.save_json(tmp_path / "dagger_config.json", flat)
+    assert ev.split_of_run(tmp_path) == {"split_seed": 7, "train_designs_per_template": 9}
+    cfg = run.phase_config(tmp_path, "dagger", dagger.DaggerConfig)
+    assert (cfg.image_size, cfg.env.max_steps, cfg.env.wall_contacts) == (32, 50, "kinematic")
+    assert cfg.env.substeps * cfg.env.physics_dt == pytest.approx(networks.CONTROL_DT)
+
+
+def test_eval_flags_and_set_reach_the_config():
+    args = eval_cli.parse_args(["--policy", "expert", "--image-size", "32", "--success",
+                                "strict", "--worlds", "8", "--set", "env.rest_speed=0.01",
+                                "--set", "snapshots=0"])
+    cfg, policy, _, _ = eval_cli.build(args)
+    assert policy.source == "expert" and cfg.worlds == 8 and cfg.snapshots == 0
+    assert (cfg.env.image_height, cfg.env.image_width, cfg.env.success) == (32, 32, "strict")
+    assert cfg.env.rest_speed == 0.01 and cfg.env.settle_steps == 10 and not cfg.env.auto_reset
+
+
+def test_eval_bad_set_is_one_line_exit_2(capsys):
+    err = _one_line_error(capsys, ["--policy", "expert", "--set", "env.rest_sped=1"])
+    assert "env.rest_sped" in err and "env.rest_speed" in err
+    err = _one_line_error(capsys, ["--policy", "expert", "--set", "worlds=many"])
+    assert "worlds='many' is not an int" in err

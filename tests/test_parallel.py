@@ -37,25 +37,25 @@ ITERATIONS = 2
 
 
 def _dagger_cfg():
-    from bricklax import dagger
-
     # short chunks: contact physics amplifies the last-bit differences between the 1- and the
     # 4-device programs (1 world per device changes XLA's loop and dot blocking), so compared
     # runs stay a few control steps long
+    from bricklax import dagger, run
+
     return dagger.DaggerConfig(
-        n_worlds=4, image_size=16, bc_episodes=6, dagger_episodes=4, chunk_steps=2,
-        updates_per_chunk=8, batch_size=64, dataset_capacity=1024, max_steps=40,
+        env=run.train_env(16, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
+        chunk_steps=2, updates_per_chunk=8, batch_size=64, dataset_capacity=1024,
         designs_per_template=2, checkpoint_every_s=0.0,
     )
 
 
 def _sac_cfg():
-    from bricklax import sac
+    from bricklax import run, sac
 
     return sac.SacConfig(
-        n_worlds=4, image_size=16, episodes=4, critic_warmup_steps=2, chunk_steps=4,
-        updates_per_chunk=4, batch_size=16, replay_capacity=128, max_steps=40,
-        designs_per_template=2, checkpoint_every_s=0.0,
+        env=run.train_env(16, max_steps=40, reward="precision"), n_worlds=4, episodes=4,
+        critic_warmup_steps=2, chunk_steps=4, updates_per_chunk=4, batch_size=16,
+        replay_capacity=128, designs_per_template=2, checkpoint_every_s=0.0,
     )
 
 
@@ -287,10 +287,10 @@ def test_time_major_dataset_holds_the_same_rows():
 
 def test_default_path_places_nothing():
     """devices=None resolves to no mesh: the existing single-device code path."""
-    from bricklax import dagger, parallel
+    from bricklax import parallel, run
 
     assert parallel.resolve(None) is None
-    assert dagger.check_devices(_dagger_cfg(), None, 64) is None
+    assert run.check_devices(_dagger_cfg().n_worlds, 64, None) is None
     assert parallel.resolve(0) == parallel.resolve(1) == 1  # this process has one CPU device
     with pytest.raises(ValueError, match="--devices 2: this process sees 1"):
         parallel.resolve(2)

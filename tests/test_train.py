@@ -7,7 +7,7 @@ import sys
 import pytest
 
 import train
-from bricklax import dagger, runs, runtime, sac
+from bricklax import config, dagger, run, runtime, sac
 
 
 def _touch(run_dir, *names):
@@ -99,11 +99,11 @@ def test_sac_overwrite_moves_only_the_sac_run(tmp_path, stub_training):
     # a second overwrite in the same second gets its own folder
     _touch(run_dir, "metrics_sac.csv")
     now = 1_700_000_000.0
-    first = runs.move_aside(run_dir, "sac", now)
+    first = run.move_aside(run_dir, "sac", now)
     _touch(run_dir, "metrics_sac.csv")
-    second = runs.move_aside(run_dir, "sac", now)
+    second = run.move_aside(run_dir, "sac", now)
     assert first != second and first.exists() and second.exists()
-    assert runs.move_aside(run_dir, "sac", now) is None  # nothing left to move
+    assert run.move_aside(run_dir, "sac", now) is None  # nothing left to move
 
 
 def test_resume_starts_on_an_existing_run(tmp_path, stub_training):
@@ -233,3 +233,59 @@ def test_worker_errors_reach_the_one_line_handler(tmp_path, capsys):
     # a SAC phase without a DAgger policy fails inside the worker thread: still exit 2
     err = _one_line_error(capsys, ["--phase", "sac", "--run-dir", str(tmp_path / "none")])
     assert "python train.py --phase dagger --run-dir" in err
+
+
+def test_sac_from_another_directory_inherits_the_dagger_run(tmp_path, monkeypatch, capsys):
+    """--phase sac --from D --run-dir S: the SAC config takes D's image size, time limit, pool
+    and seed, and S's config.json carries D's DAgger config (evaluating S then excludes D's
+    training pool instead of falling back to the defaults)."""
+    import numpy as np
+
+    from bricklax import evaluate as ev
+
+    source, target = tmp_path / "d", tmp_path / "s"
+    dcfg = dagger.DaggerConfig(env=run.train_env(16, max_steps=40), seed=3,
+                               designs_per_template=5)
+    run.write_config(source, "dagger", dcfg)
+    run.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, 16)
+    seen = []
+
+    def sac_stub(cfg, run_dir, policy_params=None, **kwargs):
+        seen.append(cfg)
+        run.write_config(run_dir, "sac", cfg, baseline=policy_params is None)
+        return {"iterations": 1, "episodes": 4.0, "wall_s": 1.0, "session_s": 1.0,
+                "grad_steps": 1}
+
+    monkeypatch.setattr(sac, "train", sac_stub)
+    argv = ["--phase", "sac", "--from", str(source), "--run-dir", str(target),
+            "--set", "batch_size=32"]
+    assert train.main(argv) == 0, capsys.readouterr().err
+    (cfg,) = seen
+    assert (cfg.image_size, cfg.env.max_steps, cfg.seed, cfg.designs_per_template) == (
+        16, 40, 3, 5)
+    assert cfg.batch_size == 32 and cfg.env.reward == "precision"  # the sac preset's own
+    carried = run.phase_config(target, "dagger", dagger.DaggerConfig)
+    assert carried == dcfg
+    assert ev.split_of_run(target) == {"split_seed": 3, "train_designs_per_template": 5}
+    # an explicit --seed wins over the inherited one
+    assert train.main([*argv, "--seed", "8", "--overwrite"]) == 0
+    assert seen[-1].seed == 8
+
+
+def test_set_and_flags_are_one_override_path(capsys):
+    args = train.parse_args(["--phase", "dagger", "--preset", "gpu", "--substeps", "4",
+                             "--image-size", "32", "--set", "env.wall_contacts=rigid",
+                             "--set", "batch_size=256"])
+    overrides = train.overrides_of(args, "dagger")
+    cfg = dagger.config_from_args("gpu", overrides)
+    assert (cfg.env.substeps, cfg.env.physics_dt) == (4, 0.01)
+    assert (cfg.env.image_height, cfg.env.image_width, cfg.image_size) == (32, 32, 32)
+    assert (cfg.env.wall_contacts, cfg.batch_size) == ("rigid", 256)
+    assert cfg.n_worlds == dagger.PRESETS["gpu"].n_worlds  # the rest is the preset's
+    for bad, says in ((["--set", "env.wall_contact=rigid"], "did you mean env.wall_contacts"),
+                      (["--set", "batch_size=big"], "batch_size='big' is not an int"),
+                      (["--set", "batch_size"], "write KEY=VALUE"),
+                      (["--set", "env.wall_contacts=glue"], "EnvConfig.wall_contacts")):
+        err = _one_line_error(capsys, ["--phase", "dagger", *bad])
+        assert says in err, err
+    assert config.leaf_keys(dagger.DaggerConfig).count("env.wall_contacts") == 1
