@@ -11,6 +11,8 @@ python train.py --phase sac --baseline               # SAC from scratch into run
 python train.py --phase dagger --preset gpu --devices 4     # data-parallel over 4 GPUs
 python train.py --phase dagger --preset gpu --wall-contacts rigid --integrator implicitfast \
     --substeps 4                                     # the cheapest physics (RESULTS.md)
+python train.py --phase dagger --set env.wall_contacts=rigid --set batch_size=256
+                                                     # any leaf of the config tree, dotted
 
 The cpu preset (the default) is a smoke run that checks the whole pipeline on a laptop; it
 does not train a useful policy (its SAC phase ends near 0% success). On 2 CPU cores

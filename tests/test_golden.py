@@ -73,6 +73,18 @@ def test_the_pre_refactor_policy_directory_loads_and_acts_the_same(want):
                                want["dagger"]["actions"], rtol=RTOL, atol=ATOL)
 
 
+def test_the_pre_refactor_run_config_reads_as_the_golden_config():
+    """The golden run directory holds the dagger_config.json written before config.json: it
+    reads back as the nested config tree, its training split included."""
+    from bricklax import dagger, run
+    from bricklax import evaluate as ev
+
+    assert run.phase_config(golden.GOLDEN_RUN, "dagger", dagger.DaggerConfig) == (
+        golden.dagger_config())
+    assert ev.split_of_run(golden.GOLDEN_RUN) == {"split_seed": 0,
+                                                  "train_designs_per_template": 2}
+
+
 def test_the_comparison_can_fail(want):
     """A changed number is caught (the test compares real numbers)."""
     bad = json.loads(json.dumps(want))
