@@ -45,7 +45,7 @@ def parse_args(argv=None):
         "--unseen",
         type=int,
         metavar="N",
-        help="designs of the unseen split, linear and curvilinear alternating",
+        help="designs of the unseen split, linear and curvilinear alternating (default 200)",
     )
     p.add_argument(
         "--designs",
@@ -84,14 +84,14 @@ def parse_args(argv=None):
     p.add_argument(
         "--image-size",
         type=int,
-        help="camera side for expert/random (a trained policy uses its own)",
+        help="camera side for expert/random, default 64 (a trained policy uses its own)",
     )
     p.add_argument("--max-steps", type=int,
                    help="control steps before a time-out (the env's default: 64)")
     p.add_argument(
         "--settle-steps",
         type=int,
-        help="mjx: steps of release and settling after a success",
+        help="mjx: steps of release and settling after a success (default 10)",
     )
     p.add_argument(
         "--success",

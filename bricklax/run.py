@@ -62,8 +62,8 @@ def train_env(image_size: int = 24, **fields) -> E.EnvConfig:
     of 5 ms per 40 ms control step, and the strict end rule ("strict" places a brick only at
     rest within 10 mm / 2 deg, so a student that stops above its mark keeps being labelled
     there; "paper", the paper's 0.15 m / 7 deg, ends such an episode as a success)."""
-    base = {"physics_dt": contract.CONTROL_DT / 8, "success": "strict", **fields}
-    return E.EnvConfig(image_height=image_size, image_width=image_size, **base)
+    return E.EnvConfig(**{"image_height": image_size, "image_width": image_size,
+                          "physics_dt": contract.CONTROL_DT / 8, "success": "strict", **fields})
 
 
 def check_train_env(env: E.EnvConfig, phase: str) -> None:

@@ -240,7 +240,7 @@ def test_an_iteration_without_ended_episodes_is_blank_not_zero(tmp_path):
     and success panels leave the iteration out (a 0 would read as a measured failure)."""
     rates = run.episode_rates(rollout.EpisodeStats.zeros())
     assert rates["episodes"] == 0.0
-    for key in dagger.EPISODE_RATES:
+    for key in run.EPISODE_RATES:
         assert math.isnan(rates[key])
     assert run.fmt(rates["success_rate"], ".2f", 4) == "   -"
     assert run.fmt(0.5, ".2f", 4) == "0.50"
