@@ -27,6 +27,7 @@ checkpoint (one line on stderr), 130 interrupted (partial report written).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import signal
 import sys
@@ -187,16 +188,16 @@ def build(args):
     import jax
 
     from bricklax import config
-    from bricklax import evaluate as ev
+    from bricklax import evaluation as ev
 
     overrides = overrides_of(args)
     cfg = config.override(ev.EvalConfig(), overrides, "eval")
     if "worlds" not in overrides:
         worlds = ev.default_worlds(jax.devices()[0].platform, cfg.episode_steps)
-        cfg = ev.dataclasses.replace(cfg, worlds=worlds)
+        cfg = dataclasses.replace(cfg, worlds=worlds)
     if cfg.policy == "trained":
         policy = ev.load_policy(args.checkpoint or ev.DEFAULT_RUN_DIR)
-        cfg = ev.dataclasses.replace(cfg, **ev.split_of_policy(policy))
+        cfg = dataclasses.replace(cfg, **ev.split_of_policy(policy))
     else:
         if args.checkpoint is not None:
             raise ValueError(f"--checkpoint needs --policy trained (got --policy {cfg.policy})")
@@ -230,20 +231,20 @@ def run_watched(work, progress, heartbeat_s: float = HEARTBEAT_S):
 def write_partial(cfg, policy, design_list, progress, out) -> tuple:
     """The partial report (and its config) of an interrupted evaluation: (report, paths)."""
     from bricklax import checkpoint
-    from bricklax import evaluate as ev
+    from bricklax import evaluation as ev
 
     report = ev.partial_report(cfg, policy, design_list, progress)
     out = Path(out)
     config = out.parent / f"{out.stem}_config.json"
     checkpoint.save_json(out, report)
-    checkpoint.save_json(config, ev.dataclasses.asdict(cfg))
+    checkpoint.save_json(config, dataclasses.asdict(cfg))
     return report, [out, config]
 
 
 def run(args) -> int:
     import jax
 
-    from bricklax import evaluate as ev
+    from bricklax import evaluation as ev
 
     if args.compare:
         a, b = (ev.load_report(p) for p in args.compare)

@@ -28,7 +28,8 @@ import numpy as np
 
 from bricklax import designs, networks
 from bricklax import env as E
-from bricklax import evaluate as ev
+from bricklax import evaluation as ev
+from bricklax.evaluation import episodes, mjx_runner
 from bricklax.expert import APPROACH, DESCEND, BatchedExpert
 
 PHASES = ("transfer", "alignment", "descent", "at target")
@@ -216,16 +217,16 @@ def main(argv=None) -> int:
         image_height=size, image_width=size, max_steps=args.max_steps, auto_reset=False,
         success=args.success))
     expert = BatchedExpert(env)
-    reset = ev.make_reset(env)
+    reset = mjx_runner.make_reset(env)
     run = make_runner(env, expert, args.max_steps, args.driver)
-    wall_pos, wall_quat, params5 = ev.wall_targets(design_list)
+    wall_pos, wall_quat, params5 = mjx_runner.wall_targets(design_list)
 
     t0 = time.perf_counter()
     chunk = min(args.worlds, len(d_idx))
     ends, steps_all = [], []
     for c in range(0, len(d_idx), chunk):
         ids = np.arange(c, min(c + chunk, len(d_idx)))
-        d, b = ev._pad(d_idx[ids], chunk), ev._pad(b_idx[ids], chunk)
+        d, b = episodes.pad(d_idx[ids], chunk), episodes.pad(b_idx[ids], chunk)
         key = jax.random.fold_in(jax.random.PRNGKey(args.seed), c)
         states = reset(jax.random.split(key, chunk), params5[d], b, wall_pos[d], wall_quat[d])
         _, end, steps = jax.device_get(run(policy.params, states))

@@ -1,4 +1,4 @@
-"""eval.py and bricklax.evaluate on the CPU: a handful of episodes through one compiled program.
+"""eval.py and bricklax.evaluation on the CPU: a handful of episodes through one compiled program.
 
 Every MJX run here has the same shape (WORLDS worlds, IMAGE px, the same EnvConfig), so the
 episode loop compiles once per session (the policy is chosen inside it) and later runs hit the
@@ -20,7 +20,9 @@ import pytest
 
 import eval as eval_cli
 from bricklax import checkpoint, dagger, designs, networks, run
-from bricklax import evaluate as ev
+from bricklax import evaluation as ev
+from bricklax.evaluation import pybullet_runner
+from bricklax.evaluation import report as report_lib
 
 IMAGE = 16
 N_DESIGNS = 2  # one linear, one curvilinear
@@ -55,7 +57,7 @@ FLAGS = [
 
 
 def _evaluate(policy, **changes):
-    cfg = ev.dataclasses.replace(BASE, policy=policy.source, **changes)
+    cfg = dataclasses.replace(BASE, policy=policy.source, **changes)
     return ev.evaluate(cfg, policy, ev.eval_designs(cfg))
 
 
@@ -272,7 +274,7 @@ def test_proxy_camera_is_the_envs_own_image():
     benv = E.BrickEnv(design_list, E.EnvConfig(image_height=IMAGE, image_width=IMAGE))
     state = benv.reset_to(jax.random.PRNGKey(5), design_list[0].params, k)
     qpos = np.asarray(state.pipeline_state.qpos)
-    camera = ev._proxy_camera(design_list, IMAGE)(0, k)
+    camera = pybullet_runner.proxy_camera(design_list, IMAGE)(0, k)
     got = camera(qpos)
     np.testing.assert_array_equal(got, np.asarray(state.obs["image"]))
     # another arm pose gives another image (the camera follows the qpos it is given)
@@ -302,7 +304,7 @@ def test_strict_wall_count_on_a_hand_made_wall():
     metrics["settled_strict_success"] = strict
     ep = ev.Episodes(design, np.tile(np.arange(n), 2), metrics, np.zeros((2 * n, 1)), {})
     np.testing.assert_array_equal(ev.strict_bricks_per_wall(ep, 2), [18, 17])
-    block = ev._placed_block(np.array([18, 18]), ev.strict_bricks_per_wall(ep, 2))
+    block = report_lib.placed_block(np.array([18, 18]), ev.strict_bricks_per_wall(ep, 2))
     assert block["walls_completed_rate"] == 1.0
     assert block["walls_completed_rate_strict"] == 0.5
 
@@ -312,7 +314,7 @@ def test_report_gives_binomial_standard_errors():
     metrics = {f: np.zeros(n) for f in ev.EPISODE_FIELDS}
     metrics["success"][: n // 2] = 1.0
     ep = ev.Episodes(np.zeros(n, int), np.zeros(n, int), metrics, np.zeros((n, 1)), {})
-    block = ev._block(ep, np.ones(n, bool), settled=True)
+    block = report_lib.metrics_block(ep, np.ones(n, bool), settled=True)
     assert block["standard_error"]["success_rate"] == pytest.approx(0.025)  # sqrt(.25 / 400)
     assert block["standard_error"]["success_rate_strict"] == 0.0
     assert set(block["standard_error"]) == {

@@ -64,7 +64,7 @@ def test_expert_evaluation_is_the_golden_one(got, want):
 
 
 def test_the_pre_refactor_policy_directory_loads_and_acts_the_same(want):
-    from bricklax import evaluate as ev
+    from bricklax import evaluation as ev
 
     policy = ev.load_policy(golden.GOLDEN_RUN)
     assert policy.image_size == golden.IMAGE and policy.trained_by == "dagger"
@@ -77,7 +77,7 @@ def test_the_pre_refactor_run_config_reads_as_the_golden_config():
     """The golden run directory holds the dagger_config.json written before config.json: it
     reads back as the nested config tree, its training split included."""
     from bricklax import dagger, run
-    from bricklax import evaluate as ev
+    from bricklax import evaluation as ev
 
     assert run.phase_config(golden.GOLDEN_RUN, "dagger", dagger.DaggerConfig) == (
         golden.dagger_config())

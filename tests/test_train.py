@@ -241,7 +241,7 @@ def test_sac_from_another_directory_inherits_the_dagger_run(tmp_path, monkeypatc
     training pool instead of falling back to the defaults)."""
     import numpy as np
 
-    from bricklax import evaluate as ev
+    from bricklax import evaluation as ev
 
     source, target = tmp_path / "d", tmp_path / "s"
     dcfg = dagger.DaggerConfig(env=run.train_env(16, max_steps=40), seed=3,

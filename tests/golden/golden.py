@@ -11,6 +11,7 @@ code to them.
 from __future__ import annotations
 
 import csv
+import dataclasses
 from pathlib import Path
 
 import jax
@@ -37,9 +38,9 @@ def dagger_config():
 
 def eval_config():
     """The expert on two unseen designs, two bricks each (tests/test_evaluate.py's shape)."""
-    from bricklax import evaluate as ev
+    from bricklax import evaluation as ev
 
-    env = ev.dataclasses.replace(ev.EVAL_ENV, image_height=IMAGE, image_width=IMAGE)
+    env = dataclasses.replace(ev.EVAL_ENV, image_height=IMAGE, image_width=IMAGE)
     return ev.EvalConfig(policy="expert", n_designs=2, episodes_per_design=2, worlds=4,
                          env=env, seed=3, snapshots=0, snapshot_size=32)
 
@@ -96,7 +97,7 @@ def run_dagger(run_dir: Path):
 
 
 def run_expert_eval() -> dict:
-    from bricklax import evaluate as ev
+    from bricklax import evaluation as ev
 
     cfg = eval_config()
     result = ev.evaluate(cfg, ev.Policy("expert"), ev.eval_designs(cfg), log=lambda s: None)

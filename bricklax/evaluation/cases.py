@@ -1,0 +1,61 @@
+"""The episodes of an evaluation: its designs (the unseen split or a user's file) and the (design,
+brick) pairs drawn from them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bricklax import (
+    cell,
+    designs,
+)
+from bricklax.evaluation.config import EvalConfig
+
+
+def eval_designs(cfg: EvalConfig, designs_file: str | Path | None = None) -> list[designs.Design]:
+    """The designs to evaluate: a user's JSON file (validated, one-line errors), or the first
+    `n_designs` of the unseen split (linear and curvilinear alternating)."""
+    if designs_file is None:
+        return list(
+            designs.unseen_split(
+                cfg.n_designs,
+                seed=cfg.split_seed,
+                n_train_per_template=cfg.train_designs_per_template,
+            ).designs
+        )
+    path = Path(designs_file)
+    if not path.is_file():
+        raise ValueError(f"designs file {path} does not exist")
+    found = designs.load_designs(path)
+    if not found:
+        raise ValueError(f"designs file {path} holds no designs")
+    return found
+
+
+def episode_cases(n_designs: int, per_design: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(design index, brick index) of every episode, design-major: every brick in order, or
+    `per_design` distinct bricks per design drawn with default_rng(seed), sorted."""
+    n = cell.N_WALL_BRICKS
+    if per_design == n:
+        bricks = [np.arange(n)] * n_designs
+    else:
+        rng = np.random.default_rng(seed)
+        bricks = [np.sort(rng.choice(n, per_design, replace=False)) for _ in range(n_designs)]
+    design = np.repeat(np.arange(n_designs), per_design)
+    return design, np.concatenate(bricks).astype(np.int32)
+
+
+def showcase(design_idx: np.ndarray, brick_idx: np.ndarray, n: int) -> list[int]:
+    """n episode ids to show: round robin over designs, each design's highest brick first (the
+    most wall in the picture)."""
+    per = {}
+    for e in np.lexsort((-brick_idx, design_idx)):
+        per.setdefault(int(design_idx[e]), []).append(int(e))
+    queues = [per[d] for d in sorted(per)]
+    out = []
+    for rank in range(max(map(len, queues), default=0)):
+        out.extend(q[rank] for q in queues if rank < len(q))
+    return out[:n]

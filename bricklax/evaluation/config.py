@@ -1,0 +1,99 @@
+"""What an evaluation depends on: its settings (`EvalConfig`) and the evaluation env."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from bricklax import (
+    cell,
+)
+from bricklax import env as E
+
+POLICIES = ("trained", "expert", "random")
+
+
+BACKENDS = ("mjx", "pybullet")
+
+
+PYBULLET_IMAGES = ("pybullet", "proxy")
+
+
+DEFAULT_RUN_DIR = Path("runs/default")
+
+
+def train_command(run_dir) -> str:
+    return f"python train.py --phase dagger --run-dir {run_dir}"
+
+
+EVAL_ENV = E.EnvConfig(max_steps=64, settle_steps=10, auto_reset=False, success="paper")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """Everything an evaluation depends on; validated on construction."""
+
+    policy: str = "trained"  # trained | expert | random
+    backend: str = "mjx"  # mjx | pybullet
+    n_designs: int = 200  # of the unseen split (ignored when designs come from a file)
+    episodes_per_design: int = cell.N_WALL_BRICKS
+    seed: int = 0
+    worlds: int = 1024  # mjx: worlds per chunk
+    # the evaluation env: the env's full physics, no auto-reset; its image size is the camera
+    # side for expert/random (a trained policy sets its own); settle_steps (mjx): control
+    # steps of release and settling after a success; success (mjx): the episode's end rule,
+    # "paper" places a brick at its first rest within 0.15 m / 7 deg, "strict" only at a rest
+    # within 10 mm / 2 deg
+    env: E.EnvConfig = dataclasses.field(default_factory=lambda: EVAL_ENV)
+    full_wall: bool = False
+    video: int = 0  # episodes (walls with full_wall) recorded as GIF + PNG strip
+    snapshots: int = 12  # final placements in the snapshot grid
+    snapshot_size: int = 112  # pixels, snapshots and video frames
+    split_seed: int = 0  # the training pool's seed: the unseen split excludes that pool
+    train_designs_per_template: int = 100
+    # pybullet: the camera image a trained policy sees, PyBullet's own (TinyRenderer: the arm's
+    # meshes) or the MJX proxy's of the same PyBullet state ("proxy": the arm's capsules and
+    # boxes as in training), which separates the render's part of a transfer gap from the rest
+    pybullet_image: str = "pybullet"
+
+    def __post_init__(self):
+        if self.policy not in POLICIES:
+            raise ValueError(f"policy = {self.policy!r} is not one of {', '.join(POLICIES)}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend = {self.backend!r} is not one of {', '.join(BACKENDS)}")
+        if self.pybullet_image not in PYBULLET_IMAGES:
+            raise ValueError(
+                f"pybullet_image = {self.pybullet_image!r} is not one of "
+                f"{', '.join(PYBULLET_IMAGES)}"
+            )
+        checks = {
+            "n_designs": self.n_designs >= 1,
+            "episodes_per_design": 1 <= self.episodes_per_design <= cell.N_WALL_BRICKS,
+            "worlds": self.worlds >= 1,
+            "env.image_height": self.env.image_height >= 16,
+            "env.image_width": self.env.image_width == self.env.image_height,
+            "video": self.video >= 0,
+            "snapshots": self.snapshots >= 0,
+            "snapshot_size": self.snapshot_size >= 16,
+            "train_designs_per_template": self.train_designs_per_template >= 1,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                value = getattr(self.env, name[4:]) if name.startswith("env.") else getattr(
+                    self, name)
+                raise ValueError(f"{name} = {value!r} is out of range")
+        if self.full_wall and self.backend != "mjx":
+            raise ValueError(
+                "full-wall evaluation needs the mjx backend (the PyBullet reference stands "
+                "earlier bricks at their targets only)"
+            )
+
+    @property
+    def episode_steps(self) -> int:
+        """Control steps that bound every episode: the time limit plus the settling."""
+        return self.env.max_steps + (self.env.settle_steps if self.backend == "mjx" else 0)
+
+    @property
+    def image_size(self) -> int:
+        """The camera side for expert and random policies (a trained one sets its own)."""
+        return self.env.image_height

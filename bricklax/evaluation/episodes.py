@@ -1,0 +1,158 @@
+"""What the runners return and share: the per-episode table, the finished evaluation, chunk sizes
+and the progress lines of a long run.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from bricklax import (
+    runtime,
+)
+
+EPISODE_FIELDS = (
+    "success",
+    "strict_success",
+    "settled_success",
+    "settled_strict_success",
+    "collision",
+    "timeout",
+    "nonfinite",
+    "position_error",
+    "angle_error_deg",
+    "settled_position_error",
+    "settled_angle_error_deg",
+    "episode_steps",
+)
+
+
+def pad(x: np.ndarray, size: int) -> np.ndarray:
+    if len(x) == size:
+        return x
+    return np.concatenate([x, np.repeat(x[-1:], size - len(x), axis=0)])
+
+
+class Episodes(NamedTuple):
+    """Every episode of an evaluation, host arrays in episode order."""
+
+    design: np.ndarray  # (N,) index into the design list
+    brick: np.ndarray  # (N,)
+    metrics: dict[str, np.ndarray]  # EPISODE_FIELDS, (N,) float
+    final_qpos: np.ndarray  # (N, nq) joint positions at the episode's end
+    traj: dict[int, np.ndarray]  # episode id -> (T_e + 1, nq), for the recorded episodes
+
+
+# measured on 2 shared CPU cores (MJX, the expert, 16-32 worlds at 24-64 px): about 40 world
+# steps a second, the batch helping little past 16 worlds
+CPU_WORLD_STEPS_PER_S = 40.0
+
+
+CPU_CHUNK_S = 30.0  # the longest a CPU chunk should take: a progress line at least every minute
+
+
+GPU_WORLDS = 1024
+
+
+def default_worlds(platform: str, episode_steps: int) -> int:
+    """Worlds per chunk when --worlds is not given: 1,024 on an accelerator; on a CPU the
+    largest power of two whose chunk of `episode_steps` control steps takes at most
+    CPU_CHUNK_S (16 at the default 74 steps), so progress is reported often and Ctrl-C loses
+    little."""
+    if platform != "cpu":
+        return GPU_WORLDS
+    fit = CPU_WORLD_STEPS_PER_S * CPU_CHUNK_S / max(episode_steps, 1)
+    return 2 ** max(0, int(math.floor(math.log2(max(fit, 1.0)))))
+
+
+def cpu_time_hint(n_episodes: int, episode_steps: int, full_wall: bool) -> str | None:
+    """A line for a long CPU evaluation: its expected length (every episode to the limit, at
+    CPU_WORLD_STEPS_PER_S) and a smaller command; None when it takes under ten minutes."""
+    seconds = n_episodes * episode_steps / CPU_WORLD_STEPS_PER_S
+    if seconds < 600:
+        return None
+    smaller = "" if full_wall else "; --episodes-per-design 1 runs one brick per design"
+    return (f"up to {runtime.format_duration(seconds)} on this CPU for {n_episodes} episodes "
+            f"(a GPU takes about a minute){smaller}")
+
+
+class Progress:
+    """The episodes finished so far, chunk by chunk, and when; thread-safe, so that eval.py's
+    main thread can write a partial report from it on Ctrl-C while a chunk still runs."""
+
+    def __init__(self, planned: int):
+        self.planned = planned  # episodes planned (full wall: an upper bound)
+        self.started = time.perf_counter()
+        self.compiled_at: float | None = None  # when the first chunk's compile ended
+        self.compiled_done = 0  # episodes finished by then (the ETA's rate starts there)
+        self._lock = threading.Lock()
+        self._parts: list[tuple[np.ndarray, np.ndarray, dict, np.ndarray]] = []
+
+    def mark_compiled(self) -> None:
+        with self._lock:
+            self.compiled_at = time.perf_counter()
+            self.compiled_done = self._count()
+
+    def add(self, design, brick, rows: dict, final_qpos) -> None:
+        """Record finished episodes: (n,) design and brick indices, EPISODE_FIELDS rows (n,),
+        final joint positions (n, nq)."""
+        part = (np.asarray(design), np.asarray(brick, np.int32),
+                {k: np.asarray(v, np.float64) for k, v in rows.items()}, np.asarray(final_qpos))
+        with self._lock:
+            self._parts.append(part)
+
+    def _count(self) -> int:
+        return sum(len(p[0]) for p in self._parts)
+
+    @property
+    def done(self) -> int:
+        with self._lock:
+            return self._count()
+
+    def episodes(self) -> Episodes | None:
+        """Every finished episode, ordered by (design, brick); None before the first."""
+        with self._lock:
+            parts = list(self._parts)
+        if not parts:
+            return None
+        design = np.concatenate([p[0] for p in parts])
+        brick = np.concatenate([p[1] for p in parts])
+        order = np.lexsort((brick, design))
+        metrics = {k: np.concatenate([p[2][k] for p in parts])[order] for k in EPISODE_FIELDS}
+        qpos = np.concatenate([p[3] for p in parts])[order]
+        return Episodes(design[order], brick[order], metrics, qpos, {})
+
+    def line(self) -> str:
+        """'120/3600 episodes (3.3%) | success 97.5%, strict 80.0% so far | ETA 1.2 h'."""
+        ep = self.episodes()
+        done = 0 if ep is None else len(ep.design)
+        text = f"{done}/{self.planned} episodes ({100 * done / max(self.planned, 1):.1f}%)"
+        if ep is not None:
+            strict = ep.metrics["strict_success"] * ep.metrics["success"]
+            text += (
+                f" | success {pct(float(ep.metrics['success'].mean()))}, strict "
+                f"{pct(float(strict.mean()))} so far"
+            )
+        if self.compiled_at is not None:
+            text += " | " + runtime.format_eta(
+                done - self.compiled_done, self.planned - self.compiled_done,
+                time.perf_counter() - self.compiled_at,
+            )
+        return text
+
+
+class Evaluation(NamedTuple):
+    report: dict
+    episodes: Episodes
+    designs: list
+    walls: tuple  # (D, 18, 3), (D, 18, 4): targets, or where bricks settled (full wall)
+    placed: np.ndarray | None
+
+
+def pct(x) -> str:
+    """A rate as a percentage for the console, "n/a" for None."""
+    return "n/a" if x is None else f"{100 * x:.1f}%"

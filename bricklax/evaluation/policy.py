@@ -1,0 +1,106 @@
+"""The policy under evaluation: a trained network found in a run or policy directory, the expert or
+a random one, and the training split to keep out.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from bricklax import (
+    checkpoint,
+    networks,
+    run,
+)
+from bricklax.evaluation.config import train_command
+
+POLICY_DIRS = run.PREFERRED_POLICY_DIRS  # a run directory's policies, preferred first
+
+
+class Policy(NamedTuple):
+    """What acts: `source` trained | expert | random; a trained one has its network params."""
+
+    source: str
+    params: Any = None  # PolicyNetwork params (trained only)
+    image_size: int | None = None  # the camera side the network was trained on
+    checkpoint: str | None = None  # the policy directory it was read from
+    run_dir: Path | None = None  # where its run's outputs (and eval reports) live
+    trained_by: str | None = None  # the checkpoint's "source" metadata: dagger | sac
+
+
+def find_policy_dir(path: str | Path) -> Path:
+    """The policy directory of `path`: a run directory's policy_sac if present, else its
+    policy_dagger, or `path` itself when it is a policy (checkpoint) directory."""
+    path = Path(path)
+    for name in POLICY_DIRS:
+        if run.has_steps(path / name):
+            return path / name
+    if run.has_steps(path):
+        return path
+    run_dir = path.parent if path.name in POLICY_DIRS else path
+    raise checkpoint.CheckpointError(
+        f"no policy in {path} (looked for {', '.join(POLICY_DIRS)} and checkpoint steps): run "
+        f"`{train_command(run_dir)}` first"
+    )
+
+
+def _holds_config(path: Path) -> bool:
+    return any((path / n).exists() for n in (run.CONFIG_FILE, *run.LEGACY_CONFIG_FILES.values()))
+
+
+def outputs_dir(policy_dir: Path) -> Path:
+    """Where a policy's evaluation outputs go: its run directory (the parent of policy_sac or
+    policy_dagger, or of a policy folder beside a run's config.json); for a policy directory
+    anywhere else (a shipped pretrained/<name>), runs/<name>, so that nothing is written
+    beside it."""
+    policy_dir = Path(policy_dir)
+    parent = policy_dir.parent
+    if policy_dir.name in POLICY_DIRS or _holds_config(parent):
+        return parent
+    return Path("runs") / policy_dir.name
+
+
+def load_policy(path: str | Path) -> Policy:
+    """A trained policy from a run directory or a policy directory (`run.load_policy`)."""
+    policy_dir = find_policy_dir(path)
+    run_dir = outputs_dir(policy_dir)
+    params, meta = run.load_policy(policy_dir, f"run `{train_command(run_dir)}` first")
+    return Policy(
+        "trained",
+        jax.tree.map(jnp.asarray, params),
+        int(meta["image_size"]),
+        str(policy_dir),
+        run_dir,
+        str(meta.get("source", policy_dir.name.removeprefix("policy_"))),
+    )
+
+
+def split_of_run(run_dir: Path | None) -> dict[str, int]:
+    """The training pool a run used (seed, designs per template), from its config.json (or an
+    older dagger_config.json), so that the unseen split excludes exactly those designs; {}
+    when unknown."""
+    found = run.training_split(run_dir)
+    if not found:
+        return {}
+    return {"split_seed": found["seed"],
+            "train_designs_per_template": found["designs_per_template"]}
+
+
+def split_of_policy(policy: Policy) -> dict[str, int]:
+    """`split_of_run` of the policy's run directory, else of a config.json shipped in the
+    policy directory itself (a pretrained policy); {} when neither says."""
+    found = split_of_run(policy.run_dir)
+    if not found and policy.checkpoint is not None:
+        found = split_of_run(Path(policy.checkpoint))
+    return found
+
+
+def placeholder_params(image_size: int):
+    """Zero PolicyNetwork params of the right shapes (the network branch is compiled, unused)."""
+    shapes = jax.eval_shape(
+        lambda k: networks.init_policy(k, (image_size, image_size, 4)), jax.random.PRNGKey(0)
+    )
+    return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
