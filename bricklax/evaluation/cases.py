@@ -8,10 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bricklax import (
-    cell,
-    designs,
-)
+from bricklax import cell, designs
 from bricklax.evaluation.config import EvalConfig
 
 

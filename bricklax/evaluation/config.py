@@ -5,9 +5,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from bricklax import (
-    cell,
-)
+from bricklax import cell
 from bricklax import env as E
 
 POLICIES = ("trained", "expert", "random")

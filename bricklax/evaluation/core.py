@@ -10,9 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bricklax import (
-    designs,
-)
+from bricklax import designs
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Episodes, Evaluation, Progress
 from bricklax.evaluation.mjx_runner import run_mjx, run_mjx_full_wall

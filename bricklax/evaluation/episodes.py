@@ -11,9 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from bricklax import (
-    runtime,
-)
+from bricklax import runtime
 
 EPISODE_FIELDS = (
     "success",

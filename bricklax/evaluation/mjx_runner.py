@@ -19,13 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import (
-    cell,
-    designs,
-    networks,
-    rollout,
-    runtime,
-)
+from bricklax import cell, designs, networks, rollout, runtime
 from bricklax import env as E
 from bricklax.evaluation.cases import episode_cases, showcase
 from bricklax.evaluation.config import EvalConfig

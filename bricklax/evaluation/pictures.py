@@ -14,15 +14,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bricklax import (
-    checkpoint,
-    contract,
-    designs,
-    model,
-    render,
-    reward,
-    video,
-)
+from bricklax import checkpoint, contract, designs, model, render, reward, video
 from bricklax.evaluation.cases import showcase
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Evaluation, pad, pct

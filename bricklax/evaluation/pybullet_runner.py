@@ -16,12 +16,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bricklax import (
-    contract,
-    designs,
-    model,
-    networks,
-)
+from bricklax import contract, designs, model, networks
 from bricklax import env as E
 from bricklax.evaluation.cases import episode_cases, showcase
 from bricklax.evaluation.config import EvalConfig

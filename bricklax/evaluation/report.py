@@ -19,10 +19,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from bricklax import (
-    cell,
-    designs,
-)
+from bricklax import cell, designs
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import Episodes, pct
 from bricklax.evaluation.policy import Policy

@@ -1,0 +1,143 @@
+"""SAC's settings (`SacConfig`), its presets and the metrics a run logs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from bricklax import config, replay, run
+from bricklax import env as E
+
+METRIC_FIELDS = (
+    "episodes",
+    "new_episodes",
+    "phase",
+    "mean_return",
+    "success_rate",
+    "strict_success_rate",
+    "collision_rate",
+    "timeout_rate",
+    "critic_loss",
+    "actor_loss",
+    "alpha_loss",
+    "alpha",
+    "entropy",
+    "q_mean",
+    "bc_error",
+    "grad_steps",
+    "replay_size",
+    "nonfinite",
+    "nonfinite_updates",
+    "iteration",
+    "env_steps_per_s",
+    "updates_per_s",
+    "wall_s",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class SacConfig:
+    """Everything a SAC run depends on, its env included; validated on construction."""
+
+    # the training env (run.train_env; the gpu preset: the cheapest wall contacts), with the
+    # strict end rule and the precision reward: "paper" / "paper" is the paper's setup exactly
+    env: E.EnvConfig = dataclasses.field(
+        default_factory=lambda: run.train_env(reward="precision"))
+    n_worlds: int = 8
+    episodes: int = 1300
+    critic_warmup_steps: int = 5000
+    chunk_steps: int = 10
+    updates_per_chunk: int = 40
+    batch_size: int = 128
+    replay_capacity: int = 65_536  # transitions (rounded down to whole steps of all worlds)
+    actor_learning_rate: float = 3e-5
+    critic_learning_rate: float = 3e-4
+    alpha_learning_rate: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.005
+    target_entropy: float = -6.0
+    init_alpha: float = 0.01
+    init_log_std: float = -4.0
+    bc_weight: float = 2.0  # fine-tuning only; the baseline uses 0
+    absorbing_collisions: bool = True
+    designs_per_template: int = 100
+    seed: int = 0
+    checkpoint_every_s: float = 180.0
+
+    def __post_init__(self):
+        positive = (
+            "n_worlds",
+            "episodes",
+            "updates_per_chunk",
+            "batch_size",
+            "replay_capacity",
+            "designs_per_template",
+        )
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"sac.{name} = {getattr(self, name)} must be at least 1")
+        if self.chunk_steps < 2:
+            raise ValueError(f"sac.chunk_steps = {self.chunk_steps} must be at least 2")
+        run.check_train_env(self.env, "sac")
+        if self.critic_warmup_steps < 0:
+            raise ValueError("sac.critic_warmup_steps must be >= 0")
+        if not 0.0 < self.tau <= 1.0 or not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"sac.tau = {self.tau} must be in (0, 1], gamma in [0, 1)")
+        rates = (
+            self.actor_learning_rate,
+            self.critic_learning_rate,
+            self.alpha_learning_rate,
+            self.init_alpha,
+        )
+        if min(rates) <= 0:
+            raise ValueError("sac learning rates and init_alpha must be positive")
+        if self.bc_weight < 0:
+            raise ValueError(f"sac.bc_weight = {self.bc_weight} must be >= 0")
+        if self.replay_capacity < 2 * self.n_worlds:
+            raise ValueError("sac.replay_capacity must hold at least two steps of all worlds")
+
+    @property
+    def image_size(self) -> int:
+        """The side of the env's square images (the actor's and critics' input)."""
+        return self.env.image_height
+
+    @property
+    def replay_rows(self) -> int:
+        return replay.rows_for(self.replay_capacity, self.n_worlds)
+
+
+_GPU_ENV = run.train_env(64, reward="precision", wall_contacts="kinematic")
+
+
+PRESETS = {
+    # minutes on a 2-core CPU (MJX there: ~8 env steps/s); the warm-up scaled to the budget
+    "cpu": SacConfig(
+        env=run.train_env(24, reward="precision"),
+        n_worlds=8,
+        episodes=24,
+        critic_warmup_steps=100,
+        chunk_steps=10,
+        updates_per_chunk=25,
+        batch_size=64,
+        replay_capacity=4096,
+    ),
+    # the paper's 1300 episodes over 1024 worlds (about 65 control steps of all worlds), with
+    # the paper's 5000-step critic warm-up scaled to the gradient steps that budget affords
+    "gpu": SacConfig(
+        env=_GPU_ENV,
+        n_worlds=1024,
+        episodes=1300,
+        critic_warmup_steps=1000,
+        chunk_steps=5,
+        updates_per_chunk=250,
+        batch_size=256,
+        replay_capacity=131_072,
+    ),
+}
+# the paper's end rule and reward exactly, with the gpu preset's budget
+PRESETS["paper"] = dataclasses.replace(
+    PRESETS["gpu"], env=dataclasses.replace(_GPU_ENV, success="paper", reward="paper"))
+
+
+def config_from_args(preset: str, overrides: dict) -> SacConfig:
+    """A preset with the dotted `overrides` (`config.override`) replaced."""
+    return config.from_preset(PRESETS, preset, overrides, "SAC")

@@ -1,0 +1,311 @@
+"""The SAC run: the jitted iteration (collect `chunk_steps` control steps of all worlds into the
+replay ring, then `updates_per_chunk` gradient steps), its state, and `train()` with
+checkpoints, metrics and the learning curve.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bricklax import checkpoint, curves, designs, networks, parallel, replay, rollout, run, runtime
+from bricklax import env as E
+from bricklax.sac.config import METRIC_FIELDS, SacConfig
+from bricklax.sac.update import Learner, init_learner, make_optimizers, make_update
+
+
+class SacState(NamedTuple):
+    learner: Learner
+    env_state: object
+    episode_return: jax.Array
+    buffer: replay.ReplayBuffer
+    key: jax.Array
+
+
+def modules(cfg: SacConfig):
+    return networks.GaussianActor(init_log_std=cfg.init_log_std), networks.TwinQ()
+
+
+def make_iteration(env: E.BrickEnv, cfg: SacConfig, mesh=None, shardings=None):
+    """The jitted COLLECT + UPDATE step: (SacState, warmup_steps, bc_weight) ->
+    (SacState, EpisodeStats, mean update metrics, non-finite replay rows).
+
+    With a `mesh` (bricklax.parallel) and the placed state's `shardings` the carry keeps them,
+    minibatches are split over the mesh and the outputs are pinned to the inputs' shardings."""
+    actor_m, q_m = modules(cfg)
+    policy_m = networks.PolicyNetwork()
+    actor_apply = lambda p, obs: networks.apply_actor(p, obs, actor_m)  # noqa: E731
+    q_apply = lambda p, obs, a: networks.apply_twin_q(p, obs, a, q_m)  # noqa: E731
+    prior_apply = lambda p, obs: networks.apply_policy(p, obs, policy_m, unit=True)  # noqa: E731
+    update = make_update(actor_apply, q_apply, prior_apply, cfg, make_optimizers(cfg))
+
+    def collect_step(carry, key):
+        ts, stats, bad = carry
+        state = ts.env_state
+        mean, log_std = actor_apply(ts.learner.actor, state.obs)
+        action, _ = networks.sample_tanh_gaussian(mean, log_std, key)  # a unit step
+        nxt = E.step_batch(env, state, networks.unit_to_action(state.obs["state"], action))
+        absorbing = nxt.metrics["collision"] if cfg.absorbing_collisions else None
+        buf, n_bad = replay.add(
+            ts.buffer,
+            state.obs,
+            action,
+            nxt.reward,
+            nxt.done,
+            nxt.info["truncation"],
+            nxt.info["invalid"],
+            absorbing,
+        )
+        s, ret = rollout.step_stats(nxt, ts.episode_return)
+        ts = ts._replace(env_state=nxt, episode_return=ret, buffer=buf)
+        if shardings is not None:
+            ts = parallel.constrain(ts, shardings)
+        return (ts, stats.add(s), bad + n_bad), None
+
+    def update_step(carry, key):
+        ln, buf, warmup, bc_weight = carry
+        k_sample, k_update = jax.random.split(key)
+        batch = replay.sample(buf, k_sample, cfg.batch_size)
+        if mesh is not None:  # data-parallel losses: the gradient means become all-reduces
+            batch = parallel.constrain_batch(batch, mesh)
+        ln, metrics = update(ln, batch, k_update, warmup, bc_weight)
+        return (ln, buf, warmup, bc_weight), metrics
+
+    def iteration(ts: SacState, warmup_steps, bc_weight):
+        key, k_collect, k_update = jax.random.split(ts.key, 3)
+        (ts, stats, bad), _ = jax.lax.scan(
+            collect_step,
+            (ts, rollout.EpisodeStats.zeros(), jnp.zeros((), jnp.int32)),
+            jax.random.split(k_collect, cfg.chunk_steps),
+        )
+        (ln, _, _, _), metrics = jax.lax.scan(
+            update_step,
+            (ts.learner, ts.buffer, warmup_steps, bc_weight),
+            jax.random.split(k_update, cfg.updates_per_chunk),
+        )
+        metrics = jax.tree.map(jnp.mean, metrics)
+        metrics["nonfinite_updates"] = metrics["nonfinite_updates"] * cfg.updates_per_chunk
+        return ts._replace(learner=ln, key=key), stats, metrics, bad
+
+    if shardings is None:
+        return jax.jit(iteration)
+    rep = parallel.replicated(mesh)
+    return jax.jit(iteration, out_shardings=(shardings, rep, rep, rep))
+
+
+def place_state(ts: SacState, cfg: SacConfig, mesh) -> SacState:
+    """Worlds, episode returns and the replay's world axis (axis 1 of the time-major ring)
+    sharded over the mesh; the learner and the key replicated."""
+    return SacState(
+        learner=parallel.replicate(ts.learner, mesh),
+        env_state=parallel.shard(ts.env_state, mesh, cfg.n_worlds),
+        episode_return=parallel.shard(ts.episode_return, mesh, cfg.n_worlds),
+        buffer=parallel.shard(ts.buffer, mesh, cfg.n_worlds, axis=1),
+        key=parallel.replicate(ts.key, mesh),
+    )
+
+
+def init_state(env: E.BrickEnv, cfg: SacConfig, policy_params=None) -> SacState:
+    """Fresh SAC state; the actor's mean head is `policy_params` (DAgger) when given."""
+    key = jax.random.PRNGKey(cfg.seed)
+    k_actor, k_critic, k_env, key = jax.random.split(key, 4)
+    actor_m, q_m = modules(cfg)
+    image_shape = (cfg.image_size, cfg.image_size, 4)
+    actor = networks.init_actor(k_actor, image_shape, module=actor_m, policy_params=policy_params)
+    critic = networks.init_twin_q(k_critic, image_shape, module=q_m)
+    learner = init_learner(actor, critic, cfg, make_optimizers(cfg))
+    env_state = jax.jit(lambda k: E.reset_batch(env, k, cfg.n_worlds))(k_env)
+    buf = replay.init(cfg.replay_rows, cfg.n_worlds, image_shape, E.STATE_SIZE, E.ACTION_SIZE)
+    return SacState(learner, env_state, jnp.zeros((cfg.n_worlds,), jnp.float32), buf, key)
+
+
+def train(
+    cfg: SacConfig,
+    run_dir: Path,
+    policy_params=None,
+    resume: bool = False,
+    log: Callable[[str], None] = print,
+    pool=None,
+    stop_after: int | None = None,
+    devices: int | None = None,
+    on_row: Callable[[dict], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+) -> dict:
+    """SAC from `policy_params` (the DAgger policy), or from scratch (the baseline) when None.
+
+    Writes metrics_sac.csv, learning_curve_sac.png, config.json's "sac" entry, checkpoints/sac
+    and the final policy_sac into `run_dir`. `stop_after=N` returns after iteration N without
+    the final save, as a kill would (tests). `devices=N` runs data-parallel over the first N
+    devices (0: all; bricklax.parallel); None (the default) is the plain single-device path.
+    `on_row(row)` sees every metrics row (TensorBoard). When `stop()` turns true (Ctrl-C in
+    train.py) the run saves a checkpoint after the current iteration and returns with `stopped`
+    set. The summary's `wall_s` counts every session of a resumed run (the elapsed time is kept
+    in each checkpoint's metadata), `session_s` this one."""
+    mesh = run.check_devices(cfg.n_worlds, cfg.batch_size, devices)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    baseline = policy_params is None
+    flag = " --baseline" if baseline else ""
+    hint = f"run `python train.py --phase sac{flag} --run-dir {run_dir}`"
+    ckpt = checkpoint.Checkpointer(
+        run_dir / "checkpoints" / "sac", hint=f"nothing to resume: {hint}"
+    )
+    if resume and ckpt.latest_step() is None:
+        raise checkpoint.CheckpointError(
+            f"no SAC checkpoint in {ckpt.directory} to resume: {hint} first"
+        )
+    if pool is None:
+        pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
+    env = E.BrickEnv(pool, cfg.env)
+    # the baseline is plain SAC: no DAgger anchor, no critic warm-up in front of a random actor
+    bc_weight = jnp.float32(0.0 if baseline else cfg.bc_weight)
+    warmup = jnp.int32(0 if baseline else cfg.critic_warmup_steps)
+
+    ts = init_state(env, cfg, policy_params)
+    if mesh is None:
+        iteration_fn = make_iteration(env, cfg)
+    else:
+        ts = place_state(ts, cfg, mesh)
+        iteration_fn = make_iteration(env, cfg, mesh, parallel.shardings_of(ts))
+        log(f"[sac] data-parallel over {mesh.devices.size} devices: "
+            f"{cfg.n_worlds // mesh.devices.size} worlds each")
+    mib = replay.nbytes(ts.buffer) / 2**20
+    log(
+        f"[sac] {'baseline (from scratch)' if baseline else 'fine-tuning the DAgger policy'}; "
+        f"replay {cfg.replay_rows} rows x {cfg.n_worlds} worlds = "
+        f"{cfg.replay_rows * cfg.n_worlds:,} transitions, {mib:,.1f} MiB on "
+        f"{jax.devices()[0].platform}"
+    )
+    it, episodes, wall_before = 0, 0.0, 0.0
+    if resume:
+        ts, meta = run.restore_state(ckpt, ts)
+        it, episodes = int(meta["iteration"]), float(meta["episodes"])
+        wall_before = float(meta.get("wall_s", 0.0))
+        log(f"[sac] resumed from iteration {it} ({episodes:.0f} episodes, "
+            f"{runtime.format_duration(wall_before)} of training before)")
+    run.write_config(run_dir, "sac", cfg, baseline=baseline)
+    metrics = run.MetricsLog(
+        run_dir / "metrics_sac.csv", it if resume else None, fields=METRIC_FIELDS
+    )
+
+    t_session = time.perf_counter()
+    t_start = t_session - wall_before
+    iteration_fn = runtime.compile_timed(
+        iteration_fn, (ts, warmup, bc_weight), "the SAC iteration", "1", log, "[sac]"
+    )
+    t_loop, episodes_at_loop, it_at_loop = time.perf_counter(), episodes, it
+    last_ckpt = time.perf_counter()
+    while episodes < cfg.episodes or it == 0:
+        t0 = time.perf_counter()
+        ts, stats, m, bad = iteration_fn(ts, warmup, bc_weight)
+        m = {k: float(v) for k, v in m.items()}
+        dt = time.perf_counter() - t0
+        it += 1
+        rates = run.episode_rates(stats)
+        new_episodes = rates["episodes"]
+        episodes += new_episodes
+        grad_steps = int(ts.learner.grad_steps)
+        phase = "warmup" if grad_steps - cfg.updates_per_chunk < int(warmup) else "sac"
+        row = {
+            **rates,
+            **m,
+            "episodes": episodes,
+            "new_episodes": new_episodes,
+            "phase": phase,
+            "grad_steps": grad_steps,
+            "replay_size": int(ts.buffer.size) * cfg.n_worlds,
+            "nonfinite": rates["nonfinite"] + int(bad),
+            "iteration": it,
+            "env_steps_per_s": cfg.n_worlds * cfg.chunk_steps / dt,
+            "updates_per_s": cfg.updates_per_chunk / dt,
+            "wall_s": time.perf_counter() - t_start,
+        }
+        metrics.append(row)
+        if on_row is not None:
+            on_row(row)
+        eta = runtime.training_eta(
+            episodes - episodes_at_loop, cfg.episodes - episodes_at_loop,
+            time.perf_counter() - t_loop, (it - it_at_loop) * cfg.chunk_steps, cfg.n_worlds,
+            cfg.env.max_steps,
+        )
+        fmt = run.fmt
+        log(
+            f"[sac] it {it:4d} {phase:6s} | episodes {episodes:6.0f}/{cfg.episodes} | return "
+            f"{fmt(rates['mean_return'], '7.3f', 7)} | success "
+            f"{fmt(rates['success_rate'], '.2f', 4)} strict "
+            f"{fmt(rates['strict_success_rate'], '.2f', 4)} | critic {m['critic_loss']:.4f} "
+            f"actor {m['actor_loss']:.4f} alpha {m['alpha']:.4f} | "
+            f"{row['env_steps_per_s']:,.0f} env steps/s | {eta}"
+        )
+        if not np.isfinite(m["critic_loss"]):
+            raise FloatingPointError(f"SAC critic loss is {m['critic_loss']} at iteration {it}")
+        if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
+            run.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
+            last_ckpt = time.perf_counter()
+        if stop_after is not None and it >= stop_after:
+            ckpt.close()
+            return _summary(ts, it, episodes, t_start, t_session)
+        if stop is not None and stop():
+            run.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
+            ckpt.close()
+            log(f"[sac] stopped after iteration {it} ({episodes:.0f} episodes) as asked; the "
+                "checkpoint is saved")
+            return {**_summary(ts, it, episodes, t_start, t_session), "stopped": True}
+    note = run.target_note("SAC", episodes, cfg.episodes, cfg.n_worlds, cfg.chunk_steps)
+    log(f"[sac] {note}")
+    run.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
+    policy = ts.learner.actor["policy"]
+    # replicated arrays to host numpy: policy_sac then loads on any number of devices
+    run.save_policy(run_dir, "sac", policy if mesh is None else parallel.to_host(policy),
+                    cfg.image_size, baseline=baseline)
+    plot_learning_curve(
+        metrics.rows,
+        run_dir / "learning_curve_sac.png",
+        "SAC from scratch" if baseline else "DAgger + SAC",
+        cfg,
+    )
+    ckpt.close()
+    return _summary(ts, it, episodes, t_start, t_session)
+
+
+def _summary(ts: SacState, it, episodes, t_start, t_session) -> dict:
+    now = time.perf_counter()
+    return {
+        "iterations": it,
+        "episodes": episodes,
+        "actor": ts.learner.actor,
+        "params": ts.learner.actor["policy"],
+        "grad_steps": int(ts.learner.grad_steps),
+        "wall_s": now - t_start,
+        "session_s": now - t_session,
+        "stopped": False,
+    }
+
+
+def episode_rows(rows) -> list[dict]:
+    """The metrics rows of iterations in which episodes ended (their return and success exist)."""
+    return [r for r in rows if float(r.get("new_episodes", 1)) > 0]
+
+
+def plot_learning_curve(rows, out: Path, title: str, cfg: SacConfig):
+    """Reward and success per batch of ended episodes, critic loss and alpha per iteration;
+    the dashed line ends the critic warm-up."""
+    if not rows:
+        return
+    ended = episode_rows(rows)
+    panels = []
+    for key, label in (("mean_return", "mean episodic reward"), ("success_rate", "success rate"),
+                       ("critic_loss", "critic loss"), ("alpha", "temperature alpha")):
+        shown = ended if key in ("mean_return", "success_rate") else rows
+        panels.append((label, *curves.points(shown, key)))
+    warm = [float(r["episodes"]) for r in rows if r["phase"] == "warmup"]
+    curves.plot_panels(
+        panels, out, f"{title}: critic warm-up ({cfg.critic_warmup_steps} gradient steps) | SAC",
+        max(warm) if warm else None,
+    )
