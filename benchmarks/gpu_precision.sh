@@ -11,7 +11,7 @@
 # checkpoints) land in $OUT.
 #   bash benchmarks/gpu_precision.sh [SECONDS [RUN ...]]
 # stops waiting after SECONDS (default 560); RUNs among gpu_run (which starts sac after its
-# DAgger), ablation and baseline (default: gpu_run ablation)
+# DAgger), ablation, baseline and quick (default: gpu_run ablation)
 set -u
 OUT=${OUT:-runs/gpu_out}
 LIMIT=${1:-560}
@@ -53,6 +53,21 @@ ablation() {
   } > "$OUT/gpu_paper_rule.log" 2>&1
   say gpu_paper_rule "exit $?"
 }
+quick() {  # the paper's budget (1,024 worlds, 1000 + 700 episodes, ~2 min on an H100) with the
+  # strict end rule and the cosine decay, then the same budget under the paper's rule: the short
+  # call for when too little device time is left for the gpu preset
+  { python train.py --phase dagger --preset paper --success strict --set lr_final_fraction=0.1 \
+      --run-dir runs/paper_strict && pack paper_strict && say paper_strict trained &&
+    python eval.py --checkpoint runs/paper_strict --unseen 200 --snapshots 0 && pack paper_strict &&
+    say paper_strict evaluated &&
+    { { python train.py --phase dagger --preset paper --run-dir runs/paper_rule &&
+        pack paper_rule && say paper_rule trained &&
+        python eval.py --checkpoint runs/paper_rule --unseen 200 --snapshots 0 && pack paper_rule
+      } > "$OUT/paper_rule.log" 2>&1; say paper_rule "exit $?"; } &
+    diagnose paper_strict && pack paper_strict
+  } > "$OUT/paper_strict.log" 2>&1
+  say paper_strict "exit $?"
+}
 baseline() {
   { python train.py --phase sac --preset gpu --baseline --run-dir runs/baseline &&
     python eval.py --checkpoint runs/baseline --unseen 200 --snapshots 0 && pack baseline
@@ -70,7 +85,7 @@ for r in $RUNS; do "$r" & done
 sleep 30
 while [ "$(busy)" -gt 0 ] && [ "$SECONDS" -lt "$LIMIT" ]; do sleep 5; done
 say all "stopped waiting, $(busy) still running"
-for r in gpu gpu_paper_rule sac baseline; do pack "$r"; done
+for r in gpu gpu_paper_rule sac baseline paper_strict paper_rule; do pack "$r"; done
 grep -h "done:\|^success (0.15\|^strict (10\|^settled strict\|^position error median\|walls completed" \
   "$OUT"/*.log >> "$S"
 cat "$S"
