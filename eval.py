@@ -52,7 +52,7 @@ def parse_args(argv=None):
         "--designs",
         type=Path,
         metavar="FILE.json",
-        help="evaluate these designs instead (python -m bricklax.designs schema)",
+        help="evaluate these designs instead (python -m bricklax.sim.designs schema)",
     )
     p.add_argument(
         "--checkpoint",

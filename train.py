@@ -222,8 +222,9 @@ def overrides_of(args, phase: str) -> dict:
 def run_dagger(args) -> int:
     import jax
 
-    from bricklax import config, dagger, run
+    from bricklax import config, run
     from bricklax.expert import make_expert_policy
+    from bricklax.learn import dagger
 
     cfg = dagger.config_from_args(args.preset, overrides_of(args, "dagger"))
     _log(f"[dagger] device {jax.devices()[0].device_kind}, config {config.describe(cfg)}")
@@ -245,7 +246,8 @@ def run_dagger(args) -> int:
 def run_sac(args) -> int:
     import jax
 
-    from bricklax import config, run, sac
+    from bricklax import config, run
+    from bricklax.learn import sac
 
     overrides = overrides_of(args, "sac")
     policy = None

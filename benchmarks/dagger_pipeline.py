@@ -21,8 +21,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import config, dagger, designs, networks
-from bricklax import env as E
+from bricklax import config
+from bricklax.learn import dagger, networks
+from bricklax.sim import designs
+from bricklax.sim import env as E
 
 
 def teacher_factory(env, expert_config=None):

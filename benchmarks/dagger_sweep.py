@@ -31,7 +31,9 @@ if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks import dagger_pipeline as pipeline  # noqa: E402
-from bricklax import config, dagger, designs, run  # noqa: E402
+from bricklax import config, run  # noqa: E402
+from bricklax.learn import dagger  # noqa: E402
+from bricklax.sim import designs  # noqa: E402
 
 
 def parse_variant(text: str) -> tuple[str, dict]:

@@ -59,8 +59,9 @@ from benchmarks.trace_summary import (  # noqa: E402
     markdown,
     summarize_trace,
 )
-from bricklax import designs, networks  # noqa: E402
-from bricklax import env as E  # noqa: E402
+from bricklax.learn import networks  # noqa: E402
+from bricklax.sim import designs  # noqa: E402
+from bricklax.sim import env as E  # noqa: E402
 
 # A variant is its wall-contact mode, then "+"-joined options, then an optional
 # "/render_method" (EnvConfig.render_method; none: "auto", the fused kernel on a GPU):

@@ -18,10 +18,10 @@ import jax
 import mujoco
 import numpy as np
 
-from bricklax import designs
-from bricklax import env as envlib
 from bricklax.expert import BatchedExpert, ExpertConfig
 from bricklax.expert.reference import MinkExpert
+from bricklax.sim import designs
+from bricklax.sim import env as envlib
 
 
 def main() -> None:

@@ -28,10 +28,11 @@ if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.sweep import device_header  # noqa: E402
-from bricklax import designs, networks  # noqa: E402
-from bricklax import env as E  # noqa: E402
 from bricklax.expert.__main__ import episode_cases  # noqa: E402
 from bricklax.expert.core import BatchedExpert  # noqa: E402
+from bricklax.learn import networks  # noqa: E402
+from bricklax.sim import designs  # noqa: E402
+from bricklax.sim import env as E  # noqa: E402
 
 
 def compare(fast: E.EnvConfig, n_worlds: int, image: int, seed: int = 0) -> dict:

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import jax
 
-from bricklax import env as E
 from bricklax.expert.core import TcpIK, solve_placement
+from bricklax.sim import env as E
 
 
 def reach_actions(env: E.BrickEnv, states) -> jax.Array:

@@ -26,11 +26,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import designs, networks
-from bricklax import env as E
 from bricklax import evaluation as ev
 from bricklax.evaluation import episodes, mjx_runner
 from bricklax.expert import APPROACH, DESCEND, BatchedExpert
+from bricklax.learn import networks
+from bricklax.sim import designs
+from bricklax.sim import env as E
 
 PHASES = ("transfer", "alignment", "descent", "at target")
 NEAR_HORIZONTAL_M = 0.05

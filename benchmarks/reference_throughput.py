@@ -16,8 +16,8 @@ import time
 import numpy as np
 import pybullet
 
-from bricklax import designs
 from bricklax.reference import PyBulletBrickEnv, ReferenceConfig
+from bricklax.sim import designs
 
 
 def measure_reference(

@@ -16,7 +16,7 @@ Each render variant is jitted over the whole batch, run once to compile, then ti
 - `composite`: the moving geoms drawn over a cached static layer (what every env step draws),
   `composite-stacked` with the stacked tests,
 - `static-layer-pallas`, `composite-pallas`: the same two through the fused Pallas kernel
-  (`bricklax.render_kernel`), with how many pixels differ from the scan's image;
+  (`bricklax.sim.render_kernel`), with how many pixels differ from the scan's image;
   `composite-pallas-nocull` without the kernel's per-block culling, `composite-pallas-b1024`
   with 1,024-ray blocks instead of 256,
 - `mjx.ray-depth`: depth only, through `mjx.ray` per pixel (the library's caster, for scale;
@@ -39,8 +39,8 @@ if __name__ == "__main__":
 
 from benchmarks import poses  # noqa: E402
 from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
-from bricklax import designs, render, render_kernel  # noqa: E402
-from bricklax import env as E  # noqa: E402
+from bricklax.sim import designs, render, render_kernel  # noqa: E402
+from bricklax.sim import env as E  # noqa: E402
 
 VARIANTS = ("full", "full-stacked", "static-layer", "static-layer-pallas", "composite",
             "composite-stacked", "composite-pallas", "composite-pallas-nocull",

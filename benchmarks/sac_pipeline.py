@@ -34,7 +34,9 @@ from benchmarks.dagger_pipeline import (  # noqa: E402
     parse_overrides,
     teacher_factory,
 )
-from bricklax import config, dagger, designs, run, sac  # noqa: E402
+from bricklax import config, run  # noqa: E402
+from bricklax.learn import dagger, sac  # noqa: E402
+from bricklax.sim import designs  # noqa: E402
 
 
 def _rows(path: Path) -> list[dict]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import cell
+from bricklax.sim import cell
 
 STATE_DIM = 17
 ACTION_DIM = 6

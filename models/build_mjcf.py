@@ -6,7 +6,7 @@ Reads models/urdf/{irb2600,onrobot_2fgp20,brick}.urdf (written by models/build_u
 writes models/mjcf/{irb2600,onrobot_2fgp20,brick,scene}.xml. Each URDF goes through
 `mujoco.MjSpec.from_file`; actuators, default classes, materials, sites, keyframes, contact
 pairs and the rest of the cell are added through the MjSpec API and saved with `spec.to_xml()`.
-The post_pick joint vector lives in bricklax/cell.py (`Q_POST_PICK`); this script checks that it
+The post_pick joint vector lives in bricklax/sim/cell.py (`Q_POST_PICK`); this script checks that it
 still puts the tcp where the keyframe promises and, if not, prints the IK solution to paste there.
 """
 
@@ -20,7 +20,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from bricklax import cell  # noqa: E402
+from bricklax.sim import cell  # noqa: E402
 
 URDF_DIR = ROOT / "models" / "urdf"
 MJCF_DIR = ROOT / "models" / "mjcf"
@@ -398,7 +398,7 @@ def check_post_pick(spec: mujoco.MjSpec) -> None:
     ):
         q = solve_post_pick(model, cell.Q_POST_PICK)
         raise SystemExit(
-            "bricklax/cell.py Q_POST_PICK no longer reaches the post_pick tcp pose; set it to\n"
+            "bricklax/sim/cell.py Q_POST_PICK no longer reaches the post_pick tcp pose; set it to\n"
             f"Q_POST_PICK = np.array({np.array2string(q, precision=10, separator=', ')})"
         )
 

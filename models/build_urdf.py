@@ -1,4 +1,4 @@
-"""Write the bricklax URDFs (arm, gripper, brick, cell) from the kinematics in bricklax/cell.py.
+"""Write the bricklax URDFs (arm, gripper, brick, cell) from the kinematics in bricklax/sim/cell.py.
 
     python models/build_urdf.py
 
@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from bricklax import cell  # noqa: E402
+from bricklax.sim import cell  # noqa: E402
 
 URDF_DIR = ROOT / "models" / "urdf"
 MESH_DIR = ROOT / "models" / "assets" / "irb2600" / "meshes"

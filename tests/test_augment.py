@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax import augment
+from bricklax.learn import augment
 
 
 def _ramp(b=64, h=16, w=16):

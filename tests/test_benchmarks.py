@@ -93,8 +93,8 @@ def test_sweep_keeps_going_past_a_failure_and_tables_it(capsys):
 
 def test_env_variants_parse_into_env_configs():
     from benchmarks.env_throughput import VARIANTS, parse_variant
-    from bricklax import designs
-    from bricklax import env as E
+    from bricklax.sim import designs
+    from bricklax.sim import env as E
 
     for name in VARIANTS:  # every listed variant is a valid EnvConfig
         E.EnvConfig(**parse_variant(name)["env"])
@@ -124,9 +124,9 @@ def test_reach_actions_put_the_tcp_at_each_worlds_target():
     import numpy as np
 
     from benchmarks.poses import reach_actions
-    from bricklax import designs
-    from bricklax import env as E
     from bricklax.expert.core import ArmChain
+    from bricklax.sim import designs
+    from bricklax.sim import env as E
 
     env = E.BrickEnv(designs.training_pool(2).designs,
                      E.EnvConfig(image_height=16, image_width=16, render=False,
@@ -208,7 +208,7 @@ def test_hlo_sources_name_each_instruction_s_jax_op_and_line():
 
     text = "\n".join([
         "HloModule jit_step, is_scheduled=true", "",
-        "FileNames", '1 "/src/bricklax/env.py"', '2 "/src/bricklax/render.py"', "",
+        "FileNames", '1 "/src/bricklax/sim/env.py"', '2 "/src/bricklax/sim/render.py"', "",
         "FunctionNames", '1 "step"', '2 "render_rgbd"', "",
         "FileLocations",
         "1 {file_name_id=1 function_name_id=1 line=304 end_line=304 column=1 end_column=9}",

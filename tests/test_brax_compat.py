@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from brax.envs.wrappers import training
 
-from bricklax import designs
-from bricklax import env as E
+from bricklax.sim import designs
+from bricklax.sim import env as E
 
 N_WORLDS = 2
 MAX_STEPS = 6

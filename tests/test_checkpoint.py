@@ -8,8 +8,8 @@ import numpy as np
 import optax
 import pytest
 
-from bricklax import networks as N
 from bricklax.checkpoint import Checkpointer, CheckpointError, load_json, save_json
+from bricklax.learn import networks as N
 
 
 def _train_state(seed=0):

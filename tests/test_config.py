@@ -50,7 +50,7 @@ def test_train_physics_flags_reach_both_configs(capsys):
     keys of the tree); a bad value is the env's one-line error and exit code 2, before
     anything is compiled."""
     import train
-    from bricklax import dagger, sac
+    from bricklax.learn import dagger, sac
 
     args = train.parse_args(["--phase", "dagger", "--wall-contacts", "rigid", "--integrator",
                              "implicitfast", "--substeps", "4"])
@@ -104,7 +104,8 @@ def test_dotted_override_errors_are_one_line():
 def test_config_json_round_trip_rebuilds_the_env(tmp_path):
     """A run directory's config.json holds each phase's whole tree: written, read back, the
     same config and the same EnvConfig; other phases' entries are kept."""
-    from bricklax import dagger, run, sac
+    from bricklax import run
+    from bricklax.learn import dagger, sac
 
     dcfg = config.override(dagger.PRESETS["gpu"], {"env.wall_contacts": "rigid", "seed": 4})
     scfg = sac.PRESETS["paper"]

@@ -3,9 +3,9 @@
 import mujoco
 import numpy as np
 
-from bricklax import cell
-from bricklax.contact import box_penetration
-from bricklax.rotations import quat_to_matrix
+from bricklax.sim import cell
+from bricklax.sim.contact import box_penetration
+from bricklax.sim.rotations import quat_to_matrix
 
 HALF = 0.5 * np.asarray(cell.BRICK_SIZE)
 

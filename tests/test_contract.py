@@ -3,9 +3,11 @@
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import cell, contract, networks
-from bricklax import env as E
+from bricklax import contract
+from bricklax.learn import networks
 from bricklax.reference import pybullet_env as P
+from bricklax.sim import cell
+from bricklax.sim import env as E
 
 
 def test_normalisation_round_trips_and_agrees_between_numpy_and_jax():

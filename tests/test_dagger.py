@@ -7,8 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax import checkpoint, config, curves, dagger, designs, networks, replay, rollout, run
-from bricklax import env as E
+from bricklax import checkpoint, config, run
+from bricklax.learn import curves, dagger, networks, replay
+from bricklax.sim import designs, rollout
+from bricklax.sim import env as E
 
 # one tiny configuration for every run in this file, so the jitted iteration compiles once
 # (later runs hit the persistent compilation cache)
@@ -87,7 +89,8 @@ def test_trained_policy_beats_the_untrained_one(full_run):
     run_dir, out, _ = full_run
     pool = designs.training_pool(CFG.designs_per_template, seed=CFG.seed).designs
     env = E.BrickEnv(pool, CFG.env)
-    from bricklax import networks, rollout
+    from bricklax.learn import networks
+    from bricklax.sim import rollout
 
     module = networks.PolicyNetwork()
     untrained = networks.init_policy(jax.random.PRNGKey(123), (CFG.image_size,) * 2 + (4,))
@@ -215,7 +218,7 @@ def test_dataset_ring_buffer():
 
 
 def test_demo_action_adds_noise_only_to_full_speed_steps():
-    from bricklax import networks
+    from bricklax.learn import networks
 
     n = 4096
     state = jnp.zeros((n, E.STATE_SIZE))

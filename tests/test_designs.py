@@ -1,4 +1,4 @@
-"""Tests of bricklax.designs: sampling, wall geometry, NumPy/JAX agreement, JSON and the CLI."""
+"""Tests of bricklax.sim.designs: sampling, wall geometry, NumPy/JAX agreement, JSON and the CLI."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from bricklax import cell
-from bricklax import designs as D
+from bricklax.sim import cell
+from bricklax.sim import designs as D
 
 REPO = Path(__file__).resolve().parents[1]
 N, C = cell.BRICKS_PER_COURSE, cell.COURSES
@@ -345,7 +345,7 @@ def test_load_designs_names_the_entry_and_problem(tmp_path, case):
 # --- CLI ------------------------------------------------------------------------------------
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "bricklax.designs", *args],
+        [sys.executable, "-m", "bricklax.sim.designs", *args],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -398,7 +398,7 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, case):
 
 
 def test_cli_schema_describes_what_load_designs_accepts(tmp_path):
-    """`python -m bricklax.designs schema` (eval.py --help points to it) prints a JSON Schema
+    """`python -m bricklax.sim.designs schema` (eval.py --help points to it) prints a JSON Schema
     that accepts the designs load_designs accepts and rejects the ones it rejects."""
     import jsonschema  # a dev dependency (pyproject.toml)
     done = run_cli("schema")

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax import cell, designs, render
-from bricklax import env as E
+from bricklax.sim import cell, designs, render
+from bricklax.sim import env as E
 
 N_WORLDS = 4
 MAX_STEPS = 6

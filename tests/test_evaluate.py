@@ -19,10 +19,12 @@ import numpy as np
 import pytest
 
 import eval as eval_cli
-from bricklax import checkpoint, dagger, designs, networks, run
+from bricklax import checkpoint, run
 from bricklax import evaluation as ev
 from bricklax.evaluation import pybullet_runner
 from bricklax.evaluation import report as report_lib
+from bricklax.learn import dagger, networks
+from bricklax.sim import designs
 
 IMAGE = 16
 N_DESIGNS = 2  # one linear, one curvilinear
@@ -266,8 +268,8 @@ def test_proxy_camera_is_the_envs_own_image():
     """`--pybullet-image proxy` shows a trained policy in PyBullet the image the MJX env would
     render of the same state: at a reset (the post-pick arm, bricks 0..k-1 placed) the two are
     the same pixels."""
-    from bricklax import env as E
-    from bricklax import model
+    from bricklax.sim import env as E
+    from bricklax.sim import model
 
     design_list = ev.eval_designs(dataclasses.replace(BASE, n_designs=1))
     k = 4

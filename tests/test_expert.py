@@ -8,8 +8,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax import cell, designs
-from bricklax import env as envlib
 from bricklax.expert import (
     DESCEND,
     BatchedExpert,
@@ -26,6 +24,8 @@ from bricklax.expert.core import (
     yaw_times,
 )
 from bricklax.expert.reference import MinkExpert, agreement_states
+from bricklax.sim import cell, designs
+from bricklax.sim import env as envlib
 
 N_WORLDS = 6
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from bricklax import cell, designs
 from bricklax.reference import ENV_ID, PyBulletBrickEnv, ReferenceConfig
 from bricklax.reference import pybullet_env as R
+from bricklax.sim import cell, designs
 
 SMALL = {"image_height": 16, "image_width": 16, "max_steps": 10}
 

@@ -5,9 +5,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax import cell, designs, model, networks
-from bricklax import env as E
-from bricklax import kinematics as K
+from bricklax.learn import networks
+from bricklax.sim import cell, designs, model
+from bricklax.sim import env as E
+from bricklax.sim import kinematics as K
 
 
 @pytest.fixture(scope="module")

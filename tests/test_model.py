@@ -14,7 +14,7 @@ import pybullet
 import pytest
 from mujoco import mjx
 
-from bricklax import cell, model
+from bricklax.sim import cell, model
 
 TOOL_DOWN = np.diag([1.0, -1.0, -1.0])  # tool0 z = world -z, tool0 x (brick length) = world x
 PILE_TOP_Z = cell.PILE_POSITION[2] + cell.PILE_LAYERS * cell.BRICK_SIZE[2]
@@ -314,8 +314,8 @@ def test_rigid_grasp_holds_the_brick_where_the_weld_does():
 def test_rigid_brick_velocity_is_its_bodys():
     """env.held_brick_velocity for a rigid grasp (qvel @ cdof) equals MuJoCo's own velocity of
     the brick's body frame."""
-    from bricklax import designs
-    from bricklax import env as E
+    from bricklax.sim import designs
+    from bricklax.sim import env as E
 
     env = E.BrickEnv(designs.training_pool(1).designs,
                      E.EnvConfig(wall_contacts="rigid", render=False))
@@ -340,9 +340,9 @@ def test_rigid_brick_pose_keeps_up_with_the_arm():
     speed (implicitfast, 10 ms; the servos close each 40 ms command step at up to 15 rad/s) it
     stays within 5 mm and 1 deg of the brick's true pose at the new joint angles (measured
     3.3 mm, 0.57 deg), where the stale body pose lags by 4.6 cm and 13.7 deg."""
-    from bricklax import designs
-    from bricklax import env as E
-    from bricklax.rotations import quat_conjugate, quat_mul, quat_to_rotvec
+    from bricklax.sim import designs
+    from bricklax.sim import env as E
+    from bricklax.sim.rotations import quat_conjugate, quat_mul, quat_to_rotvec
 
     env = E.BrickEnv(designs.training_pool(1).designs,
                      E.EnvConfig(wall_contacts="rigid", render=False, integrator="implicitfast",

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax import networks as N
+from bricklax.learn import networks as N
 
 IMAGE = (24, 24, 4)
 
@@ -80,7 +80,7 @@ def test_saturated_pre_tanh_still_bounded(params):
 def test_unit_steps_cover_every_command_the_env_executes():
     """ACTION_STEP exceeds the env's per-step joint limit, and action_to_unit inverts
     unit_to_action wherever the target is within reach."""
-    from bricklax import cell
+    from bricklax.sim import cell
 
     env_step = 2.0 * cell.JOINT_MAX_SPEED * N.CONTROL_DT / (cell.JOINT_UPPER - cell.JOINT_LOWER)
     assert np.all(N.ACTION_STEP > env_step)

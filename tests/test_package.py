@@ -14,7 +14,7 @@ def test_importing_the_env_prints_nothing_about_warp():
     """mujoco.mjx prints "Failed to import warp" (an optional NVIDIA backend bricklax never
     uses) when it is imported; bricklax drops those lines and nothing else."""
     done = subprocess.run(
-        [sys.executable, "-c", "import bricklax.env; from mujoco import mjx; print('ready')"],
+        [sys.executable, "-c", "import bricklax.sim.env; from mujoco import mjx; print('ready')"],
         cwd=REPO,
         capture_output=True,
         text=True,

@@ -1,4 +1,4 @@
-"""Data-parallel training (bricklax.parallel) on 4 CPU devices, checked against 1 device.
+"""Data-parallel training (bricklax.learn.parallel) on 4 CPU devices, checked against 1 device.
 
 JAX fixes its device count at its first import, so the 4-device runs happen in a subprocess
 started with XLA_FLAGS=--xla_force_host_platform_device_count=4; this file is also that
@@ -40,7 +40,8 @@ def _dagger_cfg():
     # short chunks: contact physics amplifies the last-bit differences between the 1- and the
     # 4-device programs (1 world per device changes XLA's loop and dot blocking), so compared
     # runs stay a few control steps long
-    from bricklax import dagger, run
+    from bricklax import run
+    from bricklax.learn import dagger
 
     return dagger.DaggerConfig(
         env=run.train_env(16, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
@@ -50,7 +51,8 @@ def _dagger_cfg():
 
 
 def _sac_cfg():
-    from bricklax import run, sac
+    from bricklax import run
+    from bricklax.learn import sac
 
     return sac.SacConfig(
         env=run.train_env(16, max_steps=40, reward="precision"), n_worlds=4, episodes=4,
@@ -81,8 +83,8 @@ def _gradient_difference() -> float:
     import jax
     import numpy as np
 
-    from bricklax import dagger, networks, parallel
-    from bricklax import env as E
+    from bricklax.learn import dagger, networks, parallel
+    from bricklax.sim import env as E
 
     module, mesh = networks.PolicyNetwork(), parallel.make_mesh(4)
     k_p, k_i, k_s, k_l = jax.random.split(jax.random.PRNGKey(5), 4)
@@ -107,7 +109,8 @@ def _worker(mode: str, out: Path) -> None:
     sys.path.insert(0, str(ROOT / "tests"))
     import conftest  # noqa: F401  (the persistent compilation cache)
 
-    from bricklax import checkpoint, dagger, networks, parallel, sac
+    from bricklax import checkpoint
+    from bricklax.learn import dagger, networks, parallel, sac
 
     report = {"devices": len(jax.devices())}
     t0 = time.perf_counter()
@@ -262,7 +265,8 @@ def test_indivisible_worlds_and_too_many_devices_are_one_line_errors(runs):
 
 def test_default_path_places_nothing():
     """devices=None resolves to no mesh: the existing single-device code path."""
-    from bricklax import parallel, run
+    from bricklax import run
+    from bricklax.learn import parallel
 
     assert parallel.resolve(None) is None
     assert run.check_devices(_dagger_cfg().n_worlds, 64, None) is None

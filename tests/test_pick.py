@@ -2,7 +2,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax import cell, model, pick
+from bricklax.sim import cell, model, pick
 
 # a start where a placement ends: arm turned to the wall, tool down over a first-course brick
 Q_PLACE_END = np.array([0.05, 0.55, 0.45, 0.0, 0.57, 0.05])
@@ -101,8 +101,8 @@ def test_expert_demo_builds_two_bricks(tmp_path, capsys):
     """`python -m bricklax.expert demo`: picks simulated, both bricks placed, a GIF written."""
     from PIL import Image
 
-    from bricklax import designs
     from bricklax.expert.__main__ import main
+    from bricklax.sim import designs
 
     walls = tmp_path / "walls.json"
     designs.save_designs(walls, designs.training_pool(2).designs)

@@ -10,10 +10,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax import cell, designs, model, render, reward
-from bricklax import env as E
 from bricklax.reference import PyBulletBrickEnv, ReferenceConfig, replay_actions
 from bricklax.reference import pybullet_env as R
+from bricklax.sim import cell, designs, model, render, reward
+from bricklax.sim import env as E
 
 N_EPISODES = 24
 N_STEPS = 50

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from bricklax import cell, render
+from bricklax.sim import cell, render
 
 YAW = 0.4
 BRICK_POS = np.array([0.25, -0.1, cell.BRICK_HALF[2]])

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax import designs, render, render_kernel
-from bricklax import env as E
+from bricklax.sim import designs, render, render_kernel
+from bricklax.sim import env as E
 from tests.test_render import SCENE
 
 

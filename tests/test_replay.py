@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import replay
+from bricklax.learn import replay
 
 N, S, A, IMG = 3, 4, 2, (2, 2, 4)
 

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from bricklax import reward
-from bricklax.rotations import (
+from bricklax.sim import reward
+from bricklax.sim.rotations import (
     matrix_to_quat,
     quat_from_axis_angle,
     quat_from_yaw,

@@ -8,8 +8,10 @@ import pytest
 
 import train
 from benchmarks.dagger_pipeline import teacher_factory
-from bricklax import checkpoint, config, dagger, designs, networks, replay, rollout, run, sac
-from bricklax import env as E
+from bricklax import checkpoint, config, run
+from bricklax.learn import dagger, networks, replay, sac
+from bricklax.sim import designs, rollout
+from bricklax.sim import env as E
 
 # ----- losses and the update on stub networks (a linear actor and two linear critics) ----------
 

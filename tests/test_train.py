@@ -7,7 +7,8 @@ import sys
 import pytest
 
 import train
-from bricklax import config, dagger, run, runtime, sac
+from bricklax import config, run, runtime
+from bricklax.learn import dagger, sac
 
 
 def _touch(run_dir, *names):

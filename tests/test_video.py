@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bricklax import cell, model, video
+from bricklax.sim import cell, model, video
 
 CLAY = np.array([0.7, 0.33, 0.22])
 

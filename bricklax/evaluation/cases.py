@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bricklax import cell, designs
 from bricklax.evaluation.config import EvalConfig
+from bricklax.sim import cell, designs
 
 
 def eval_designs(cfg: EvalConfig, designs_file: str | Path | None = None) -> list[designs.Design]:

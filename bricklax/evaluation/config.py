@@ -5,8 +5,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from bricklax import cell
-from bricklax import env as E
+from bricklax.sim import cell
+from bricklax.sim import env as E
 
 POLICIES = ("trained", "expert", "random")
 

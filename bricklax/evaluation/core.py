@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from bricklax import designs
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Episodes, Evaluation, Progress
 from bricklax.evaluation.mjx_runner import run_mjx, run_mjx_full_wall
 from bricklax.evaluation.policy import Policy
 from bricklax.evaluation.pybullet_runner import proxy_image, run_pybullet
 from bricklax.evaluation.report import build_report, device_name
+from bricklax.sim import designs
 
 
 def evaluate(

@@ -19,13 +19,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import cell, designs, networks, rollout, runtime
-from bricklax import env as E
+from bricklax import runtime
 from bricklax.evaluation.cases import episode_cases, showcase
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Episodes, Progress, pad
 from bricklax.evaluation.policy import Policy, placeholder_params
 from bricklax.expert import BatchedExpert
+from bricklax.learn import networks
+from bricklax.sim import cell, designs, rollout
+from bricklax.sim import env as E
 
 _BRANCH = {"expert": 0, "random": 1, "trained": 2}  # lax.switch index of each policy source
 

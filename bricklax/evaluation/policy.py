@@ -10,8 +10,9 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from bricklax import checkpoint, networks, run
+from bricklax import checkpoint, run
 from bricklax.evaluation.config import train_command
+from bricklax.learn import networks
 
 POLICY_DIRS = run.PREFERRED_POLICY_DIRS  # a run directory's policies, preferred first
 

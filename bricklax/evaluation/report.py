@@ -6,7 +6,7 @@ otherwise the last step) as median and 90th percentile over all episodes, the co
 and the same per template; `full_wall` adds `walls_completed_rate` and `bricks_placed_per_wall`.
 Beside it: a PNG of the error distributions and success per template, a snapshot grid of final
 placements (the paper's Figure 5), rendered with the env's ray caster from an oblique view per
-wall, and optional GIF videos with PNG strips (`bricklax.video`).
+wall, and optional GIF videos with PNG strips (`bricklax.sim.video`).
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from bricklax import cell, designs
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import Episodes, pct
 from bricklax.evaluation.policy import Policy
+from bricklax.sim import cell, designs
 
 METRIC_KEYS = (
     "n_designs",

@@ -18,9 +18,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import cell, designs, pick, video
-from bricklax import env as envlib
 from bricklax.expert.core import BatchedExpert, ExpertConfig
+from bricklax.sim import cell, designs, pick, video
+from bricklax.sim import env as envlib
 
 
 def measure(
@@ -245,7 +245,7 @@ def main(argv=None) -> int:
     d.add_argument(
         "--designs",
         required=True,
-        help="designs JSON (python -m bricklax.designs sample --out FILE)",
+        help="designs JSON (python -m bricklax.sim.designs sample --out FILE)",
     )
     d.add_argument("--design-index", type=int, default=0)
     d.add_argument(

@@ -30,9 +30,9 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from bricklax import cell, designs, model, reward
-from bricklax.env import BrickEnv, normalize_joints
-from bricklax.rotations import (
+from bricklax.sim import cell, designs, model, reward
+from bricklax.sim.env import BrickEnv, normalize_joints
+from bricklax.sim.rotations import (
     matrix_to_quat,
     quat_conjugate,
     quat_from_axis_angle,

@@ -16,9 +16,9 @@ import mink
 import mujoco
 import numpy as np
 
-from bricklax import cell
-from bricklax.env import BrickEnv
 from bricklax.expert.core import DESCEND, ExpertConfig, ExpertPlan, waypoints
+from bricklax.sim import cell
+from bricklax.sim.env import BrickEnv
 
 # the waypoint rule is shared with the JAX expert (float32, as there); jitted once per config
 _waypoints = functools.lru_cache(maxsize=None)(
@@ -168,9 +168,9 @@ def agreement_states(env: BrickEnv, base, pool, n: int, seed: int = 0):
     the experts read is set: the arm and held-brick qpos, target_pos and target_quat."""
     import jax.numpy as jnp
 
-    from bricklax import designs
     from bricklax.expert.core import TcpIK, target_yaw, tool_down_quat
-    from bricklax.rotations import matrix_to_quat
+    from bricklax.sim import designs
+    from bricklax.sim.rotations import matrix_to_quat
 
     if env.ids.rigid_grasp:
         raise ValueError("agreement_states sets the held brick's free joint: use an env whose "

@@ -1,4 +1,4 @@
-"""The PyBullet reference: the paper's simulator running the same task as `bricklax.env`.
+"""The PyBullet reference: the paper's simulator running the same task as `bricklax.sim.env`.
 
 Importing it registers `PyBulletBrickEnv` with gymnasium as "bricklax/BrickLaying-v0"
 (`gymnasium.make("bricklax/BrickLaying-v0", **ReferenceConfig fields)`; without the import,

@@ -1,6 +1,6 @@
 """The bricklaying task in PyBullet (the paper's simulator), as a Gymnasium env.
 
-It mirrors `bricklax.env.BrickEnv` one world at a time: the same cell (models/urdf/cell.urdf and
+It mirrors `bricklax.sim.env.BrickEnv` one world at a time: the same cell (models/urdf/cell.urdf and
 brick.urdf), designs, brick targets, action normalization and rate limit, 0.005 s physics with 8
 substeps per control step, 17-d state, camera, reward, success (at rest), collision and time
 limit. It exists to check the MJX env against (tests/test_reference.py) and to time the paper's
@@ -42,9 +42,10 @@ import jax.numpy as jnp
 import numpy as np
 import pybullet as pb
 
-from bricklax import cell, contract, designs, model, render, reward
-from bricklax.env import EnvConfig
-from bricklax.rotations import quat_to_rpy
+from bricklax import contract
+from bricklax.sim import cell, designs, model, render, reward
+from bricklax.sim.env import EnvConfig
+from bricklax.sim.rotations import quat_to_rpy
 
 STATE_SIZE = 17
 ACTION_SIZE = 6
@@ -56,7 +57,7 @@ CAMERA_NEAR, CAMERA_FAR = 0.05, 5.0  # OpenGL clip planes; depth is clipped to D
 _VELOCITY_MOTOR_FORCE = 1e7  # N m: the velocity motors always reach their target
 _POSITION_GAIN, _VELOCITY_GAIN = 0.3, 1.0  # "position" servo: Bullet motor gains per substep
 _FLOOR_RGBA = (0.39, 0.39, 0.37, 1.0)
-# the proxy's light (bricklax.render: ambient + Lambert from a fixed direction, no specular, no
+# the proxy's light (bricklax.sim.render: ambient + Lambert from a fixed direction, no specular, no
 # shadow) given to TinyRenderer, whose default light follows the camera and lit the arm's side
 # faces about 1.7x brighter than the proxy does
 _LIGHT = dict(
@@ -71,7 +72,7 @@ _CLAY_RGBA = (0.7, 0.33, 0.22, 1.0)
 
 @dataclasses.dataclass(frozen=True)
 class ReferenceConfig(EnvConfig):
-    """The MJX env's settings (`bricklax.env.EnvConfig`) plus the reference's own two."""
+    """The MJX env's settings (`bricklax.sim.env.EnvConfig`) plus the reference's own two."""
 
     render_camera: bool = True  # False: the image is all zeros (speed baseline without camera)
     servo: str = "matched"  # or "position"; see the module docstring
@@ -147,7 +148,7 @@ def servo_params(scene=None) -> ServoParams:
 
 @jax.jit
 def _score(pos, quat, target_pos, target_quat, at_rest):
-    """The shared reward and success tests of one brick pose (bricklax.reward), jitted once;
+    """The shared reward and success tests of one brick pose (bricklax.sim.reward), jitted once;
     the +1 only where the pose is in tolerance and the brick at rest (the episode's success)."""
     err = reward.placement_error(pos, quat, target_pos, target_quat)
     return (
@@ -609,7 +610,7 @@ def _cell_with_brick_urdf(mass: float, inertia) -> str:
 
 
 def to_uint8_image(rgb, depth) -> np.ndarray:
-    """NumPy twin of `bricklax.render.to_uint8_image` (no JAX dispatch in the hot loop)."""
+    """NumPy twin of `bricklax.sim.render.to_uint8_image` (no JAX dispatch in the hot loop)."""
     depth01 = (depth - cell.DEPTH_MIN) / (cell.DEPTH_MAX - cell.DEPTH_MIN)
     img = np.concatenate([rgb, depth01[..., None]], axis=-1)
     return np.round(np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8)

@@ -27,7 +27,8 @@ IMAGE = 16
 
 def dagger_config():
     """The tiny configuration of tests/test_dagger.py (its compiled iteration is shared)."""
-    from bricklax import dagger, run
+    from bricklax import run
+    from bricklax.learn import dagger
 
     return dagger.DaggerConfig(
         env=run.train_env(IMAGE, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
@@ -54,7 +55,7 @@ def fixed_observation():
 
 
 def policy_actions(params) -> list:
-    from bricklax import networks
+    from bricklax.learn import networks
 
     return np.asarray(networks.apply_policy(params, fixed_observation())).tolist()
 
@@ -89,8 +90,8 @@ def _jsonable(x):
 
 
 def run_dagger(run_dir: Path):
-    from bricklax import dagger
     from bricklax.expert import make_expert_policy
+    from bricklax.learn import dagger
 
     out = dagger.train(dagger_config(), make_expert_policy, run_dir, log=lambda s: None)
     return out["params"]

@@ -14,9 +14,9 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from bricklax import cell
+from bricklax.sim import cell
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 HOME_KEY = "home"
 POST_PICK_KEY = "post_pick"
 GRASP_EQUALITY = "grasp"
@@ -46,7 +46,7 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
     """Compile an MJCF file (default: the scene) into an MjModel.
 
     `wall_pairs=False` drops the contact pairs between the held brick and the wall bricks (the
-    environment then detects those collisions analytically, `bricklax.contact`); the held
+    environment then detects those collisions analytically, `bricklax.sim.contact`); the held
     brick keeps its floor and finger-pad contacts. `held_pairs=False` drops every pair of the
     held brick (floor and pads too): the grasp weld alone carries it. `fuse_static=True` compiles
     with MuJoCo's `fusestatic`: the bodies without joints that nothing refers to (base_link,

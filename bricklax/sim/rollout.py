@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from bricklax import env as E
+from bricklax.sim import env as E
 
 Policy = Callable[[jax.Array, object], jax.Array]
 

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bricklax import cell, model, render
+from bricklax.sim import cell, model, render
 
 _SKY = np.array([0.62, 0.74, 0.86])  # background where no geom is hit
 _FLOOR = np.array([0.52, 0.52, 0.50])  # the floor's albedo in videos (the model's is white)

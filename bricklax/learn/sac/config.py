@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from bricklax import config, replay, run
-from bricklax import env as E
+from bricklax import config, run
+from bricklax.learn import replay
+from bricklax.sim import env as E
 
 METRIC_FIELDS = (
     "episodes",

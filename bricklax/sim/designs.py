@@ -5,7 +5,7 @@ Hypercube Sampling. A design is five numbers, always in this order (the policy s
 
     start, angle, spacing, amplitude, wave
 
-Geometry (world frame of `bricklax.cell`: robot base at the origin, z up, +x ahead):
+Geometry (world frame of `bricklax.sim.cell`: robot base at the origin, z up, +x ahead):
 
 * The wall baseline is a curve on the floor anchored at (start, 0). With a = angle, the wall
   direction is d = (-sin a, cos a) (a = 0 deg: the wall runs along the robot's y-axis) and its
@@ -42,9 +42,9 @@ With both templates, linear and curvilinear designs alternate (linear first; an 
 extra one to curvilinear), so any prefix is balanced. `training_pool` and `unseen_split` are the
 named splits; the unseen one uses seed + 10_000 and never repeats a training design.
 
-CLI:  python -m bricklax.designs sample --n 200 --split unseen --seed 0 --out designs.json
-      python -m bricklax.designs plot designs.json --out walls.png
-      python -m bricklax.designs schema            # the JSON Schema of a designs file
+CLI:  python -m bricklax.sim.designs sample --n 200 --split unseen --seed 0 --out designs.json
+      python -m bricklax.sim.designs plot designs.json --out walls.png
+      python -m bricklax.sim.designs schema            # the JSON Schema of a designs file
 Every usage or input error exits 2 with one line on stderr.
 """
 
@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from bricklax import cell
+from bricklax.sim import cell
 
 # --- The design space ---------------------------------------------------------------------
 PARAM_NAMES = ("start", "angle", "spacing", "amplitude", "wave")
@@ -439,7 +439,7 @@ def designs_schema() -> dict[str, Any]:
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "bricklax wall designs",
         "description": "A list of wall designs (angle in degrees, lengths in metres), as read by "
-        "bricklax.designs.load_designs and eval.py --designs.",
+        "bricklax.sim.designs.load_designs and eval.py --designs.",
         "type": "array",
         "items": {"oneOf": [entry(t) for t in TEMPLATES]},
     }
@@ -612,7 +612,8 @@ class _OneLineParser(argparse.ArgumentParser):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = _OneLineParser(prog="python -m bricklax.designs", description=__doc__.split("\n")[0])
+    parser = _OneLineParser(prog="python -m bricklax.sim.designs",
+                            description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_sample = sub.add_parser("sample", help="draw designs into a JSON file")
     p_sample.add_argument("--n", type=int, required=True)

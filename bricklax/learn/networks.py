@@ -64,7 +64,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import contract, kinematics
+from bricklax import contract
+from bricklax.sim import kinematics
 
 Params = Mapping[str, Any]
 Observation = Mapping[str, jax.Array]

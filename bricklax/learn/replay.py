@@ -3,9 +3,9 @@
 `Ring` holds named fields (a NamedTuple of arrays, each (T, N, ...)); one `add` writes one control
 step of all N worlds as row `ptr`. Entry (t, w) is also flat index t * N + w, the order of the
 (T * N, ...) view (`flat`), so drawing flat indices over the `count` filled entries (`sample`)
-is the same as drawing rows of a flat ring written N at a time. Under data parallelism the world
-axis (axis 1) is sharded (bricklax.parallel), so each world's rows stay on the device that steps
-it; without a mesh it is the same layout on one device.
+is the same as drawing rows of a flat ring written N at a time. Under data parallelism the
+world axis (axis 1) is sharded (bricklax.learn.parallel), so each world's rows stay on the
+device that steps it; without a mesh it is the same layout on one device.
 
 SAC's replay (`ReplayBuffer`, the rest of this module) is a `Ring` of transitions:
 each `add` stores the observation the action was

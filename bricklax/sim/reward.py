@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from bricklax.rotations import quat_conjugate, quat_mul, quat_to_rotvec
+from bricklax.sim.rotations import quat_conjugate, quat_mul, quat_to_rotvec
 
 ORIENTATION_SCALE = 0.35  # rad, the paper's exponential scale (eq. 2-3)
 SUCCESS_POSITION_M = 0.15  # the paper's tolerance

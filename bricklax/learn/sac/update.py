@@ -11,9 +11,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from bricklax import replay
-from bricklax.sac.config import SacConfig
-from bricklax.sac.losses import (
+from bricklax.learn import replay
+from bricklax.learn.sac.config import SacConfig
+from bricklax.learn.sac.losses import (
     ActorApply,
     QApply,
     actor_loss,

@@ -27,7 +27,7 @@ import numpy as np
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pl_triton
 
-from bricklax import cell, render
+from bricklax.sim import cell, render
 
 BLOCK_RAYS = 256  # rays per program (a power of two, as Triton's blocks must be): 4 rows of
 # a 64-wide image, so that a block's culling (below) is fine-grained

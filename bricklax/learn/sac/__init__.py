@@ -37,7 +37,7 @@ action||^2 to the actor loss (the TD3+BC normalisation: dimensionless weight, sc
 out), the actor starts with a low std (`init_log_std`) and learns slowly
 (`actor_learning_rate`), so that fine-tuning starts from the DAgger policy and stays near it.
 
-Split as brax's `training/agents/sac/`, the networks being `bricklax.networks`:
+Split as brax's `training/agents/sac/`, the networks being `bricklax.learn.networks`:
 - `config`: `SacConfig`, its presets and the metrics a run logs;
 - `losses`: the critic, actor and temperature losses and the target average, pure functions;
 - `update`: the learner's state and one jitted gradient step;
@@ -46,10 +46,10 @@ Split as brax's `training/agents/sac/`, the networks being `bricklax.networks`:
 
 from __future__ import annotations
 
-from bricklax.sac.config import METRIC_FIELDS, PRESETS, SacConfig, config_from_args
-from bricklax.sac.losses import actor_loss, alpha_loss, critic_loss, polyak
-from bricklax.sac.train import SacState, episode_rows, train
-from bricklax.sac.update import Learner, init_learner, make_optimizers, make_update
+from bricklax.learn.sac.config import METRIC_FIELDS, PRESETS, SacConfig, config_from_args
+from bricklax.learn.sac.losses import actor_loss, alpha_loss, critic_loss, polyak
+from bricklax.learn.sac.train import SacState, episode_rows, train
+from bricklax.learn.sac.update import Learner, init_learner, make_optimizers, make_update
 
 __all__ = [
     "Learner",

@@ -14,10 +14,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import checkpoint, curves, designs, networks, parallel, replay, rollout, run, runtime
-from bricklax import env as E
-from bricklax.sac.config import METRIC_FIELDS, SacConfig
-from bricklax.sac.update import Learner, init_learner, make_optimizers, make_update
+from bricklax import checkpoint, run, runtime
+from bricklax.learn import curves, networks, parallel, replay
+from bricklax.learn.sac.config import METRIC_FIELDS, SacConfig
+from bricklax.learn.sac.update import Learner, init_learner, make_optimizers, make_update
+from bricklax.sim import designs, rollout
+from bricklax.sim import env as E
 
 
 class SacState(NamedTuple):
@@ -36,7 +38,7 @@ def make_iteration(env: E.BrickEnv, cfg: SacConfig, mesh=None, shardings=None):
     """The jitted COLLECT + UPDATE step: (SacState, warmup_steps, bc_weight) ->
     (SacState, EpisodeStats, mean update metrics, non-finite replay rows).
 
-    With a `mesh` (bricklax.parallel) and the placed state's `shardings` the carry keeps them,
+    With a `mesh` (bricklax.learn.parallel) and the placed state's `shardings` the carry keeps them,
     minibatches are split over the mesh and the outputs are pinned to the inputs' shardings."""
     actor_m, q_m = modules(cfg)
     policy_m = networks.PolicyNetwork()
@@ -142,7 +144,7 @@ def train(
     Writes metrics_sac.csv, learning_curve_sac.png, config.json's "sac" entry, checkpoints/sac
     and the final policy_sac into `run_dir`. `stop_after=N` returns after iteration N without
     the final save, as a kill would (tests). `devices=N` runs data-parallel over the first N
-    devices (0: all; bricklax.parallel); None (the default) is the plain single-device path.
+    devices (0: all; bricklax.learn.parallel); None (the default) is the plain single-device path.
     `on_row(row)` sees every metrics row (TensorBoard). When `stop()` turns true (Ctrl-C in
     train.py) the run saves a checkpoint after the current iteration and returns with `stopped`
     set. The summary's `wall_s` counts every session of a resumed run (the elapsed time is kept

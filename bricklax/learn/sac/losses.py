@@ -10,7 +10,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from bricklax import networks, replay
+from bricklax.learn import networks, replay
 
 ActorApply = Callable[[dict, dict], tuple[jax.Array, jax.Array]]  # -> (mean_pre_tanh, log_std)
 QApply = Callable[[dict, dict, jax.Array], jax.Array]  # -> (..., 2)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import cell
+from bricklax.sim import cell
 
 # features in `tool_features`: tcp position, error to the target in the world and tool frames,
 # the world error squashed at FINE_SCALE, the tool's z axis, and the yaw error as sin / cos of

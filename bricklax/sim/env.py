@@ -58,9 +58,10 @@ from brax import envs as brax_envs
 from brax.envs.base import Env, State
 from mujoco import mjx
 
-from bricklax import cell, contract, designs, model, render, render_kernel, reward
-from bricklax import contact as contact_lib
-from bricklax.rotations import quat_mul, quat_normalize, quat_to_matrix, quat_to_rpy
+from bricklax import contract
+from bricklax.sim import cell, designs, model, render, render_kernel, reward
+from bricklax.sim import contact as contact_lib
+from bricklax.sim.rotations import quat_mul, quat_normalize, quat_to_matrix, quat_to_rpy
 
 WALL_CONTACT_MODES = ("physics", "analytic", "kinematic", "rigid")
 # the episode's end rule: the tolerance (m, deg) within which a brick at rest is placed
@@ -115,7 +116,7 @@ class EnvConfig:
     auto_reset: bool = True  # False: a finished world keeps its terminal state (evaluation)
     # "physics": MJX contact pairs between the held brick and every wall brick (collisions read
     # from the contacts, settling possible); "analytic": those pairs are dropped and collisions
-    # with the wall are the separating-axis depth of the two boxes (bricklax.contact), much
+    # with the wall are the separating-axis depth of the two boxes (bricklax.sim.contact), much
     # cheaper per substep; no settling (the released brick would fall through the wall);
     # "kinematic": "analytic" and the held brick has no contact pairs at all (no finger pads,
     # no floor): the grasp weld alone carries it, and touching the floor is the analytic depth
@@ -127,7 +128,7 @@ class EnvConfig:
     wall_contacts: str = "physics"
     # how the ray caster visits the geoms: "scan" one at a time (render.nearest_hit),
     # "stacked" all of a kind at once, "pallas" every geom in one fused GPU kernel
-    # (bricklax.render_kernel; off a GPU it runs interpreted, slowly); "auto": "pallas" on a
+    # (bricklax.sim.render_kernel; off a GPU it runs interpreted, slowly); "auto": "pallas" on a
     # GPU, else "scan" (benchmarks/RESULTS.md compares them). "stacked" is kept for the
     # comparison in benchmarks/env_throughput.py and benchmarks/render_throughput.py
     render_method: str = "auto"

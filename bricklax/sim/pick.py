@@ -35,7 +35,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from bricklax import cell, model
+from bricklax.sim import cell, model
 
 PHASES = ("retreat", "transfer", "descend", "close", "lift", "hold")
 _DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])  # tcp (and held brick) orientation at post-pick

@@ -26,20 +26,10 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax import (
-    augment,
-    checkpoint,
-    config,
-    curves,
-    designs,
-    networks,
-    parallel,
-    replay,
-    rollout,
-    run,
-    runtime,
-)
-from bricklax import env as E
+from bricklax import checkpoint, config, run, runtime
+from bricklax.learn import augment, curves, networks, parallel, replay
+from bricklax.sim import designs, rollout
+from bricklax.sim import env as E
 
 Teacher = Callable[[object], jax.Array]  # batched State -> expert actions (n_worlds, 6)
 
@@ -206,7 +196,7 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
                    mesh=None, shardings=None):
     """The jitted COLLECT + UPDATE step: (DaggerState, beta) -> (DaggerState, stats, loss).
 
-    With a `mesh` (bricklax.parallel) and the placed state's `shardings` the carry keeps them,
+    With a `mesh` (bricklax.learn.parallel) and the placed state's `shardings` the carry keeps them,
     minibatches are split over the mesh and the outputs are pinned to the inputs' shardings."""
 
     def collect_step(carry, key):
@@ -348,7 +338,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     """Run both phases; returns a summary. `teacher_factory(env) -> Teacher`.
 
     `stop_after=N` returns after iteration N without the final save, as a kill would (tests).
-    `devices=N` runs data-parallel over the first N devices (0: all; bricklax.parallel);
+    `devices=N` runs data-parallel over the first N devices (0: all; bricklax.learn.parallel);
     None (the default) is the plain single-device path. `on_row(row)` sees every metrics row
     (TensorBoard). When `stop()` turns true (Ctrl-C in train.py) the run saves a checkpoint
     after the current iteration and returns with `stopped` set; `--resume` continues it. The

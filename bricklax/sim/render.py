@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bricklax import cell
+from bricklax.sim import cell
 
 PLANE, BOX, CAPSULE, SPHERE = 0, 1, 2, 3
 _KINDS = {
