@@ -1,6 +1,6 @@
 """train.py's command line around training: run directories never silently replaced, the
 "next:" lines, the optional TensorBoard extra and the compilation cache. Training itself is
-replaced by stubs here (tests/test_dagger.py and tests/test_sac.py run it)."""
+replaced by stubs here (tests/learn/test_dagger.py and tests/learn/test_sac.py run it)."""
 
 import sys
 

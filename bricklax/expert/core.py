@@ -67,7 +67,7 @@ class ExpertConfig:
     # the same gates at the target height; between the pre-place height and the target they
     # are interpolated linearly in the height (looser low gates keep a descending brick going
     # down instead of sending it back up over a few millimetres). Equal to the top gates by
-    # default, so the interpolation is a no-op; kept for tests/test_expert.py and the gate
+    # default, so the interpolation is a no-op; kept for tests/expert/test_expert.py and the gate
     # variants of benchmarks/dagger_sweep.py (`expert.align_pos_low=...`)
     align_pos_low: float = 0.02
     align_angle_low_deg: float = 4.0
@@ -82,7 +82,7 @@ class ExpertConfig:
     # the target alone, so every state of an episode, the expert's or a student's, is labelled
     # towards the same yaw) or from the current joints ("current": a student halfway between the
     # two is labelled towards either, a label that flips there). "current" is kept for
-    # tests/test_expert.py, which shows that flip against the default
+    # tests/expert/test_expert.py, which shows that flip against the default
     yaw_reference: str = "post_pick"
 
     def __post_init__(self):

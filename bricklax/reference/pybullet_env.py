@@ -3,8 +3,8 @@
 It mirrors `bricklax.sim.env.BrickEnv` one world at a time: the same cell (models/urdf/cell.urdf and
 brick.urdf), designs, brick targets, action normalization and rate limit, 0.005 s physics with 8
 substeps per control step, 17-d state, camera, reward, success (at rest), collision and time
-limit. It exists to check the MJX env against (tests/test_reference.py) and to time the paper's
-kind of setup (benchmarks/reference_throughput.py).
+limit. It exists to check the MJX env against (tests/reference/test_reference.py) and to time
+the paper's kind of setup (benchmarks/reference_throughput.py).
 
 The held brick hangs on the tcp link by a JOINT_FIXED constraint with the MJCF `grasp` weld's
 relative pose (brick centre at the tcp, brick axes = tcp axes). Placed bricks are static bodies

@@ -92,7 +92,7 @@ class EnvConfig:
     substeps: int = 8  # physics steps per control step
     physics_dt: float = 0.0  # s per physics step; 0: the MJCF's 5 ms (control step = dt * substeps)
     solver_iterations: int = 0  # constraint-solver iterations (and line-search); 0: the MJCF's
-    # (kept for benchmarks/env_throughput.py's solverN variants and tests/test_env.py)
+    # (kept for benchmarks/env_throughput.py's solverN variants and tests/sim/test_env.py)
     # "": the MJCF's (Euler); "euler" or "implicitfast" (implicit in the actuator and joint
     # damping: stable at the longer physics steps where Euler is not; benchmarks/RESULTS.md)
     integrator: str = ""

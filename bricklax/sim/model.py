@@ -51,7 +51,7 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
     held brick (floor and pads too): the grasp weld alone carries it. `fuse_static=True` compiles
     with MuJoCo's `fusestatic`: the bodies without joints that nothing refers to (base_link,
     flange, tool0) are merged into their parents, their geoms and sites kept. The dynamics are
-    the same (tests/test_model.py: 1e-12 apart after 2 s of simulation), and MJX's tree passes,
+    the same (tests/sim/test_model.py: 1e-12 apart after 2 s of simulation), and MJX's tree passes,
     which loop over the tree's levels, have three fewer (benchmarks/physics_throughput.py times
     the gain). The env compiles the scene so by default
     (`EnvConfig.fuse_static`); this function's default stays the plain compile.

@@ -9,7 +9,7 @@ world's rays in registers, tests them against every geom in turn (the closed-for
 
 Same images as `render.composite` / `render.static_layer` up to float rounding (the hit normals
 are dotted with the light in the geom's frame here, in the world frame there): in Pallas'
-interpreter on the CPU byte for byte (tests/test_render_kernel.py); compiled on a GPU, a small
+interpreter on the CPU byte for byte (tests/sim/test_render_kernel.py); compiled on a GPU, a small
 fraction of the pixels differ at silhouette edges, where the kernel's fused multiply-adds decide
 differently which geom a grazing ray hits (benchmarks/render_throughput.py counts them). Off
 the GPU the kernel runs interpreted (correct, slow), so the env picks it only on a GPU

@@ -26,7 +26,7 @@ IMAGE = 16
 
 
 def dagger_config():
-    """The tiny configuration of tests/test_dagger.py (its compiled iteration is shared)."""
+    """The tiny configuration of tests/learn/test_dagger.py (its compiled iteration is shared)."""
     from bricklax import run
     from bricklax.learn import dagger
 
@@ -38,7 +38,8 @@ def dagger_config():
 
 
 def eval_config():
-    """The expert on two unseen designs, two bricks each (tests/test_evaluate.py's shape)."""
+    """The expert on two unseen designs, two bricks each (the shape of
+    tests/evaluation/test_evaluate.py)."""
     from bricklax import evaluation as ev
 
     env = dataclasses.replace(ev.EVAL_ENV, image_height=IMAGE, image_width=IMAGE)

@@ -17,7 +17,7 @@ from scipy.integrate import quad
 from bricklax.sim import cell
 from bricklax.sim import designs as D
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 N, C = cell.BRICKS_PER_COURSE, cell.COURSES
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from bricklax.sim import designs, render, render_kernel
 from bricklax.sim import env as E
-from tests.test_render import SCENE
+from tests.sim.test_render import SCENE
 
 
 def _close(got, want, max_differing=1e-3):

@@ -15,7 +15,7 @@ MAX_STEPS = 6
 def setup():
     pool = designs.training_pool(3).designs
     # the scan renderer on every backend: these tests compare images byte for byte, which the
-    # GPU kernel ("auto" there) matches only up to edge pixels (tests/test_render_kernel.py)
+    # GPU kernel ("auto" there) matches only up to edge pixels (tests/sim/test_render_kernel.py)
     env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, max_steps=MAX_STEPS,
                                        render_method="scan"))
     reset = jax.jit(lambda key: E.reset_batch(env, key, N_WORLDS))

@@ -156,8 +156,8 @@ def test_config_validation_and_presets():
 
 # ----- end to end on the CPU: a tiny DAgger run, SAC fine-tuning from it, the baseline ---------
 
-# the shapes of tests/test_dagger.py's config (its compiled iteration is then in the cache), one
-# round of episodes per phase
+# the shapes of tests/learn/test_dagger.py's config (its compiled iteration is then in the
+# cache), one round of episodes per phase
 DCFG = dagger.DaggerConfig(
     env=run.train_env(16, max_steps=40),
     n_worlds=4,

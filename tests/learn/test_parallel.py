@@ -2,7 +2,7 @@
 
 JAX fixes its device count at its first import, so the 4-device runs happen in a subprocess
 started with XLA_FLAGS=--xla_force_host_platform_device_count=4; this file is also that
-subprocess's script (`python tests/test_parallel.py MODE DIR`). The 1-device reference runs in
+subprocess's script (`python tests/learn/test_parallel.py MODE DIR`). The 1-device reference runs in
 a second subprocess on the plain path (`devices=None`), which then resumes the 4-device run's
 checkpoint. Compiled programs go to the persistent cache of tests/conftest.py.
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # Parameters of the same run on 4 devices and on 1. One iteration from the same checkpoint is
 # deterministic up to float reduction order: 3.7e-7 largest absolute difference (2-core CPU),
 # checked at ATOL. Two fresh iterations are not: the labels pass the expert's joint targets

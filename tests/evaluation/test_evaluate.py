@@ -378,8 +378,8 @@ def test_ctrl_c_writes_the_partial_report_and_exits_130(tmp_path):
     argv = [sys.executable, "eval.py", "--policy", "expert", "--unseen", str(N_DESIGNS),
             "--episodes-per-design", str(2 * PER_DESIGN), "--worlds", str(WORLDS),
             "--image-size", str(IMAGE), "--seed", "3", "--snapshots", "0", "--out", str(out)]
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}
-    proc = subprocess.Popen(argv, cwd=Path(__file__).parents[1], stdout=subprocess.PIPE,
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
+    proc = subprocess.Popen(argv, cwd=Path(__file__).parents[2], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=env)
     lines = []
     try:
