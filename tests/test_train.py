@@ -1,13 +1,14 @@
 """train.py's command line around training: run directories never silently replaced, the
 "next:" lines, the optional TensorBoard extra and the compilation cache. Training itself is
-replaced by stubs here (tests/test_dagger.py and tests/test_sac.py run it)."""
+replaced by stubs here (tests/learn/test_dagger.py and tests/learn/test_sac.py run it)."""
 
 import sys
 
 import pytest
 
 import train
-from bricklax import config, dagger, run, runtime, sac
+from bricklax import config, run, runtime
+from bricklax.learn import dagger, sac
 
 
 def _touch(run_dir, *names):

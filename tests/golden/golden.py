@@ -26,8 +26,9 @@ IMAGE = 16
 
 
 def dagger_config():
-    """The tiny configuration of tests/test_dagger.py (its compiled iteration is shared)."""
-    from bricklax import dagger, run
+    """The tiny configuration of tests/learn/test_dagger.py (its compiled iteration is shared)."""
+    from bricklax import run
+    from bricklax.learn import dagger
 
     return dagger.DaggerConfig(
         env=run.train_env(IMAGE, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
@@ -37,7 +38,8 @@ def dagger_config():
 
 
 def eval_config():
-    """The expert on two unseen designs, two bricks each (tests/test_evaluate.py's shape)."""
+    """The expert on two unseen designs, two bricks each (the shape of
+    tests/evaluation/test_evaluate.py)."""
     from bricklax import evaluation as ev
 
     env = dataclasses.replace(ev.EVAL_ENV, image_height=IMAGE, image_width=IMAGE)
@@ -54,7 +56,7 @@ def fixed_observation():
 
 
 def policy_actions(params) -> list:
-    from bricklax import networks
+    from bricklax.learn import networks
 
     return np.asarray(networks.apply_policy(params, fixed_observation())).tolist()
 
@@ -89,8 +91,8 @@ def _jsonable(x):
 
 
 def run_dagger(run_dir: Path):
-    from bricklax import dagger
     from bricklax.expert import make_expert_policy
+    from bricklax.learn import dagger
 
     out = dagger.train(dagger_config(), make_expert_policy, run_dir, log=lambda s: None)
     return out["params"]

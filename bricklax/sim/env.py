@@ -1,0 +1,729 @@
+"""The batched bricklaying environment: one brick placement per episode, over MJX.
+
+A world is one wall design and one target brick k of it. At reset the bricks 0..k-1 of that
+design stand at their targets (mocap bodies: they differ per world, so they live in Data), and
+the arm is in the post-pick configuration holding brick k (the scripted pick's end state,
+`scripted_pick` gives the motion itself). Each step the policy sends 6 joint-angle targets in
+[-1, 1] (normalized over the joint ranges); the command is limited to the rated joint speeds
+and tracked by the position actuators for `substeps` physics steps.
+
+An episode ends on
+- success: the held brick at rest (speed below `rest_speed`, turn rate below `rest_rate`) within
+  the tolerance of `EnvConfig.success`: "paper" (0.15 m, 7 deg about every axis, the paper's
+  rule), or "strict" (10 mm, 2 deg: a brick that comes to rest farther away, hovering above its
+  mark say, keeps its episode going until it is placed or times out). The policy has no release
+  action, so bringing the brick to a stop is how it says "here"; the strict (10 mm, 2 deg)
+  success and the errors are read at that same moment; with
+  `settle_steps > 0` the grasp weld is then released, the gripper opens and the brick settles
+  under physics for that many control steps before the episode ends (its settled error is
+  recorded); training configs skip the settling (`settle_steps = 0`),
+- collision: a contact of the held brick with a placed brick or the floor deeper than
+  `collision_depth` (resting on the course below at the target is contact, not collision),
+- the time limit `max_steps` (a truncation),
+- non-finite physics: counted in `metrics["nonfinite"]`, flagged in `info["invalid"]` so that
+  learners drop the transition, and the world is reset.
+Finished worlds are reset inside `step` with a new design and brick drawn from the pool; the
+returned state then holds the new episode's first observation while `reward`/`done` and the
+episode metrics describe the step that ended (brax's convention). With
+`EnvConfig(auto_reset=False)` (evaluation) the returned state is the terminal one; stepping a
+finished world further is the caller's business (the evaluator masks it).
+
+Everything is a pure function of a `State` pytree (brax's), vmapped over worlds by the caller
+(`reset_batch`, `step_batch`).
+
+brax's training wrappers (`brax.envs.wrappers.training.wrap`, what brax's agents apply; the env
+is registered as "bricklax", built by `make_env`) work on it as they are: every key they keep
+in `State.info` and `State.metrics` is carried through. The env counts its steps in
+`info["env_steps"]`; `info["steps"]` and `info["truncation"]` are then the EpisodeWrapper's.
+Both auto-resets stay on: where the env resets a world itself it also writes the new world into
+the AutoResetWrapper's `FIRST_STATE_KEYS`, so that the wrapper's restore puts back the world
+that `info` describes (a fresh design and brick after each, not the first one forever);
+where the wrapper's `episode_length` ends an episode first, the world's start is restored and
+the env's bookkeeping restarts with its clock. brax's learners bootstrap through
+`info["truncation"]`, which the wrapper sets at its own limit only: keep `episode_length`
+below `max_steps` for the time limit to read as one.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax import envs as brax_envs
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from bricklax import contract
+from bricklax.sim import cell, designs, model, render, render_kernel, reward
+from bricklax.sim import contact as contact_lib
+from bricklax.sim.rotations import quat_mul, quat_normalize, quat_to_matrix, quat_to_rpy
+
+WALL_CONTACT_MODES = ("physics", "analytic", "kinematic", "rigid")
+# the episode's end rule: the tolerance (m, deg) within which a brick at rest is placed
+SUCCESS_RULES = {
+    "paper": (reward.SUCCESS_POSITION_M, reward.SUCCESS_ANGLE_DEG),
+    "strict": (reward.STRICT_POSITION_M, reward.STRICT_ANGLE_DEG),
+}
+RENDER_METHODS = (*render.NEAREST_METHODS, "pallas", "auto")
+INTEGRATORS = {
+    "": None,
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+STATE_SIZE = contract.STATE_DIM  # 6 joints, target position + rpy, 5 design parameters
+ACTION_SIZE = contract.ACTION_DIM
+BRAX_NAME = "bricklax"  # brax.envs.get_environment(BRAX_NAME, ...) builds `make_env(...)`
+# what brax's AutoResetWrapper keeps in State.info and puts back where an episode is done
+FIRST_STATE_KEYS = ("first_pipeline_state", "first_obs")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Environment settings; validated on construction."""
+
+    image_height: int = 64
+    image_width: int = 64
+    render: bool = True  # False: image is all zeros (physics-only benchmarks, state policies)
+    substeps: int = 8  # physics steps per control step
+    physics_dt: float = 0.0  # s per physics step; 0: the MJCF's 5 ms (control step = dt * substeps)
+    solver_iterations: int = 0  # constraint-solver iterations (and line-search); 0: the MJCF's
+    # (kept for benchmarks/env_throughput.py's solverN variants and tests/sim/test_env.py)
+    # "": the MJCF's (Euler); "euler" or "implicitfast" (implicit in the actuator and joint
+    # damping: stable at the longer physics steps where Euler is not; benchmarks/RESULTS.md)
+    integrator: str = ""
+    # compile the scene with MuJoCo's fusestatic (model.load_model): the same dynamics, a
+    # shallower tree, a cheaper MJX step (benchmarks/RESULTS.md)
+    fuse_static: bool = True
+    max_steps: int = 64  # control steps before truncation (2.56 s; docs/environment.md: why not 50)
+    settle_steps: int = 0  # control steps of settling after a success (0: end at success)
+    collision_depth: float = 0.005  # m of penetration that counts as a collision
+    rest_speed: float = 0.02  # m/s: below this (and rest_rate) the held brick is at rest
+    rest_rate: float = 0.1  # rad/s
+    # the end rule (SUCCESS_RULES): "paper" places a brick at rest within 0.15 m / 7 deg,
+    # "strict" only within 10 mm / 2 deg
+    success: str = "paper"
+    # the reward (reward.step_reward): "paper" is eq. 1-4 and +1 on placing, "precision" adds
+    # a term that keeps its slope near the target
+    reward: str = "paper"
+    # reset draws k uniformly in [0, this); no caller, test or benchmark sets it below the
+    # default (every brick), so it is the hook for a brick-index curriculum only
+    curriculum_max_brick: int = cell.N_WALL_BRICKS
+    auto_reset: bool = True  # False: a finished world keeps its terminal state (evaluation)
+    # "physics": MJX contact pairs between the held brick and every wall brick (collisions read
+    # from the contacts, settling possible); "analytic": those pairs are dropped and collisions
+    # with the wall are the separating-axis depth of the two boxes (bricklax.sim.contact), much
+    # cheaper per substep; no settling (the released brick would fall through the wall);
+    # "kinematic": "analytic" and the held brick has no contact pairs at all (no finger pads,
+    # no floor): the grasp weld alone carries it, and touching the floor is the analytic depth
+    # of its lowest corner below z = 0. The cheapest physics; the same no-settling rule
+    # "rigid": "kinematic" with the brick a rigid part of the gripper (model.rigid_grasp_spec:
+    # no weld, fingers fixed closed, the arm's joint limits off, so no constraint rows and no
+    # solver); the brick's pose is then its body's carried over the last substep by the new
+    # joint velocities (held_brick_pose), its velocity its body's, not a free joint's
+    wall_contacts: str = "physics"
+    # how the ray caster visits the geoms: "scan" one at a time (render.nearest_hit),
+    # "stacked" all of a kind at once, "pallas" every geom in one fused GPU kernel
+    # (bricklax.sim.render_kernel; off a GPU it runs interpreted, slowly); "auto": "pallas" on a
+    # GPU, else "scan" (benchmarks/RESULTS.md compares them). "stacked" is kept for the
+    # comparison in benchmarks/env_throughput.py and benchmarks/render_throughput.py
+    render_method: str = "auto"
+
+    def __post_init__(self):
+        checks = {
+            "image_height": self.image_height >= 8,
+            "image_width": self.image_width >= 8,
+            "substeps": self.substeps >= 1,
+            "physics_dt": 0.0 <= self.physics_dt <= 0.02,
+            "solver_iterations": self.solver_iterations >= 0,
+            "integrator": self.integrator in INTEGRATORS,
+            "max_steps": self.max_steps >= 1,
+            "settle_steps": self.settle_steps >= 0,
+            "collision_depth": self.collision_depth > 0,
+            "rest_speed": self.rest_speed > 0,
+            "rest_rate": self.rest_rate > 0,
+            "success": self.success in SUCCESS_RULES,
+            "reward": self.reward in reward.REWARDS,
+            "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
+            "wall_contacts": self.wall_contacts in WALL_CONTACT_MODES,
+            "render_method": self.render_method in RENDER_METHODS,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                kind = type(self).__name__
+                raise ValueError(f"{kind}.{name} = {getattr(self, name)!r} is invalid")
+        if self.wall_contacts != "physics" and self.settle_steps > 0:
+            raise ValueError(
+                "settle_steps > 0 needs wall_contacts='physics': with analytic wall contacts a "
+                "released brick has nothing to rest on"
+            )
+
+
+normalize_joints = contract.normalize_joints
+denormalize_joints = contract.denormalize_joints
+
+
+class BrickEnv(Env):
+    """brax `Env` over MJX: `reset(rng)` draws a design from the pool, `step` places brick k."""
+
+    def __init__(
+        self, pool, config: EnvConfig = EnvConfig(), mj_model: mujoco.MjModel | None = None
+    ):
+        pool = np.asarray([d.params if isinstance(d, designs.Design) else d for d in pool], float)
+        if pool.ndim != 2 or pool.shape[1] != 5 or len(pool) == 0:
+            raise ValueError(f"the design pool must be a non-empty (P, 5) array, got {pool.shape}")
+        for row in pool:  # validates every design once, at the edge
+            designs.Design.from_params(row)
+        self.config = config
+        if mj_model is None:
+            mj_model = model.load_model(
+                wall_pairs=config.wall_contacts == "physics",
+                held_pairs=config.wall_contacts not in ("kinematic", "rigid"),
+                fuse_static=config.fuse_static,
+                rigid_grasp=config.wall_contacts == "rigid",
+            )
+        if config.physics_dt or config.solver_iterations or config.integrator:
+            mj_model = copy.deepcopy(mj_model)  # never edit a caller's model in place
+            if config.integrator:
+                mj_model.opt.integrator = INTEGRATORS[config.integrator]
+            if config.physics_dt:
+                mj_model.opt.timestep = config.physics_dt
+            if config.solver_iterations:
+                mj_model.opt.iterations = config.solver_iterations
+                mj_model.opt.ls_iterations = config.solver_iterations
+        self.mj_model = mj_model
+        self.ids = model.scene_ids(self.mj_model)
+        self.mjx_model = model.load_mjx_model(self.mj_model)
+        self.pool = jnp.asarray(pool, jnp.float32)
+        self.rays = render.camera_rays(config.image_height, config.image_width)
+        self.render_scene = render.build_render_scene(self.mj_model)
+        # the floor, the pile, the robot base and the (mocap) wall bricks stand still within an
+        # episode: drawn once at reset into info["static_layer"], and the 12 moving geoms over
+        # it every step (render.composite)
+        bodies = self.mj_model.geom_bodyid[np.asarray(self.render_scene.geom_ids)]
+        is_static = (self.mj_model.body_weldid[bodies] == 0) | (
+            self.mj_model.body_mocapid[bodies] >= 0
+        )
+        self.static_scene, self.dynamic_scene = render.split_scene(self.render_scene, is_static)
+        self.render_method = config.render_method
+        if self.render_method == "auto":
+            self.render_method = "pallas" if jax.default_backend() == "gpu" else "scan"
+        self.control_dt = float(self.mj_model.opt.timestep) * config.substeps
+        self.max_joint_step = jnp.asarray(cell.JOINT_MAX_SPEED * self.control_dt, jnp.float32)
+
+        key = self.mj_model.key(model.POST_PICK_KEY)
+        data0 = mujoco.MjData(self.mj_model)
+        mujoco.mj_resetDataKeyframe(self.mj_model, data0, key.id)
+        data0.mocap_pos[self.ids.wall_mocap] = _parked_positions()
+        mujoco.mj_forward(self.mj_model, data0)
+        self._data0 = mjx.put_data(self.mj_model, data0, impl="jax")
+        self._start_time = float(data0.time)  # every episode's physics clock starts here
+        # gripper commands: as the post-pick keyframe holds the brick, and open (settling);
+        # a rigid grasp has no gripper actuator and never uses them
+        self._hold_grip = (0.0 if self.ids.rigid_grasp
+                           else float(key.ctrl[self.ids.gripper_actuator]))
+        self._open_grip = float(cell.GRIPPER_CTRL_OPEN)
+        self._parked = jnp.asarray(_parked_positions(), jnp.float32)
+        self._wall_geom_rot = np.stack(
+            [_quat_mat(self.mj_model.geom_quat[g]) for g in self.ids.wall_geoms]
+        ).astype(np.float32)
+
+    # --- brax Env interface -------------------------------------------------------------
+    @property
+    def observation_size(self) -> dict[str, tuple[int, ...]]:
+        return {"image": (self.config.image_height, self.config.image_width, 4), "state": (17,)}
+
+    @property
+    def action_size(self) -> int:
+        return ACTION_SIZE
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng: jax.Array) -> State:
+        """A world from the pool: random design and brick index, arm at the post-pick pose."""
+        data, info = self._reset_world(rng)
+        info = self._with_static_layer(data, info)
+        zero = jnp.zeros((), jnp.float32)
+        return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
+
+    def reset_to(self, rng: jax.Array, params, brick_index, wall=None) -> State:
+        """A world for an explicit design 5-vector and brick index (evaluation, demos).
+
+        `wall = (pos (18, 3), quat (18, 4))` puts the placed bricks 0..k-1 at those poses (a
+        whole wall built brick by brick, each where it actually settled) instead of at their
+        targets; rows k.. are ignored."""
+        if not isinstance(params, jax.core.Tracer):  # concrete input: validate at the edge
+            designs.Design.from_params(np.asarray(params, float))
+        if not isinstance(brick_index, jax.core.Tracer) and not (
+            0 <= int(brick_index) < cell.N_WALL_BRICKS
+        ):
+            raise ValueError(
+                f"brick_index = {int(brick_index)} is outside [0, {cell.N_WALL_BRICKS - 1}]"
+            )
+        if wall is not None:
+            wall = (jnp.asarray(wall[0], jnp.float32), jnp.asarray(wall[1], jnp.float32))
+            if wall[0].shape[-2:] != (cell.N_WALL_BRICKS, 3) or wall[1].shape[-2:] != (
+                cell.N_WALL_BRICKS, 4
+            ):
+                raise ValueError(
+                    f"wall poses must be ({cell.N_WALL_BRICKS}, 3) positions and "
+                    f"({cell.N_WALL_BRICKS}, 4) quaternions, got {wall[0].shape}, {wall[1].shape}"
+                )
+        data, info = self._world(
+            rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index), wall
+        )
+        info = self._with_static_layer(data, info)
+        zero = jnp.zeros((), jnp.float32)
+        return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One control step of one world (brax's interface; `step_batch` is the batched one and
+        gives the same result, drawing the static layer of reset worlds only). Under brax's
+        AutoResetWrapper a world the env resets is also the wrapper's new first state."""
+        state, restarted = self.advance(state, action)
+        info = state.info
+        if self.config.render and self.config.auto_reset:  # else no world ever restarts
+            layer = self.static_layer(state.pipeline_state)
+            info = {**info, "static_layer": _select(restarted, layer, info["static_layer"])}
+        obs = self._observe(state.pipeline_state, info)
+        if self.config.auto_reset and _under_auto_reset_wrapper(info):
+            # the wrapper puts its first state back where done: make that the new world
+            first = dict(zip(FIRST_STATE_KEYS, (state.pipeline_state, obs), strict=True))
+            info = {**info, **_select(restarted, first, {k: info[k] for k in first})}
+        return state.replace(obs=obs, info=info)
+
+    def advance(self, state: State, action: jax.Array) -> tuple[State, jax.Array]:
+        """The step without its observation: physics, reward, metrics and the auto-reset.
+
+        Returns (state with `obs` still the previous one, restarted): `restarted` says that the
+        world was reset in this step, so its `info["static_layer"]` is stale (the caller draws
+        it again: `step` always, `step_batch` for the reset worlds only)."""
+        if action.shape[-1:] != (ACTION_SIZE,):
+            raise ValueError(f"action must have shape ({ACTION_SIZE},), got {action.shape}")
+        cfg, ids, info = self.config, self.ids, state.info
+        data = state.pipeline_state
+        if _under_auto_reset_wrapper(info):  # decided at trace time
+            info = self._restart_restored(data, info)
+        settling = info["settle_left"] > 0
+
+        q = data.qpos[ids.arm_qpos]
+        q_goal = denormalize_joints(action.astype(jnp.float32))
+        q_cmd = q + jnp.clip(q_goal - q, -self.max_joint_step, self.max_joint_step)
+        q_cmd = jnp.where(settling, info["q_cmd"], q_cmd)  # the arm holds still while settling
+        if ids.rigid_grasp:  # no gripper to command and no weld to release (no settling)
+            data = data.replace(ctrl=data.ctrl.at[ids.arm_actuators].set(q_cmd))
+        else:
+            grip = jnp.where(settling, self._open_grip, self._hold_grip)
+            ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
+            eq_active = data.eq_active.at[ids.grasp_eq].set(~settling)
+            data = data.replace(ctrl=ctrl, eq_active=eq_active)
+        data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+
+        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        err = self._placement_error(data, info)
+        success = (reward.is_success(err, *SUCCESS_RULES[cfg.success]) & self._at_rest(data)
+                   & ~settling & finite)
+        collision = self._collision(data) & ~settling & ~success & finite
+        steps = info["env_steps"] + 1
+        timeout = (steps >= cfg.max_steps) & ~settling & ~success & ~collision & finite
+        r = jnp.where(settling | ~finite, 0.0, reward.step_reward(err, success, cfg.reward))
+
+        settle_left = jnp.where(
+            success, cfg.settle_steps, jnp.maximum(info["settle_left"] - 1, 0)
+        ).astype(jnp.int32)
+        settle_done = settling & (settle_left == 0)
+        placed = success & (cfg.settle_steps == 0)
+        done = placed | settle_done | collision | timeout | ~finite
+
+        # episode summaries, valid where `done`; the settled error is the error at the end
+        # of settling, or the success-step error when settling is off
+        ep_success = jnp.where(settling, info["succeeded"], success)
+        metrics = {
+            "success": ep_success.astype(jnp.float32),
+            "strict_success": (
+                ep_success & jnp.where(settling, info["strict"], reward.is_strict_success(err))
+            ).astype(jnp.float32),  # strict is a kind of success: never without one
+            "settled_success": (ep_success & reward.is_success(err)).astype(jnp.float32),
+            "settled_strict_success": (ep_success & reward.is_strict_success(err)).astype(
+                jnp.float32
+            ),
+            "collision": collision.astype(jnp.float32),
+            "timeout": timeout.astype(jnp.float32),
+            "nonfinite": (~finite).astype(jnp.float32),
+            "position_error": jnp.where(settling, info["final_pos_err"], err.position),
+            "angle_error_deg": jnp.where(
+                settling, info["final_ang_err"], jnp.rad2deg(jnp.max(err.angles))
+            ),
+            "settled_position_error": err.position,
+            "settled_angle_error_deg": jnp.rad2deg(jnp.max(err.angles)),
+            "episode_steps": steps.astype(jnp.float32),
+            "brick_index": info["brick_index"].astype(jnp.float32),
+        }
+        assert tuple(metrics) == METRIC_NAMES  # trace-time check: reset and step agree
+        metrics = {**state.metrics, **metrics}  # a wrapper's own metrics ride along
+        info = {
+            **info,
+            "env_steps": steps,
+            "q_cmd": q_cmd,
+            "settle_left": settle_left,
+            "succeeded": info["succeeded"] | success,
+            "strict": jnp.where(success, reward.is_strict_success(err), info["strict"]),
+            "final_pos_err": jnp.where(success, err.position, info["final_pos_err"]),
+            "final_ang_err": jnp.where(
+                success, jnp.rad2deg(jnp.max(err.angles)), info["final_ang_err"]
+            ),
+            "truncation": timeout.astype(jnp.float32),
+            "invalid": (~finite).astype(jnp.float32),
+        }
+
+        # auto-reset: a new world where done; physics selected first so that one render serves
+        restarted = jnp.zeros((), bool)
+        if cfg.auto_reset:
+            rng, key = jax.random.split(info["rng"])
+            info["rng"] = rng
+            data_new, info_new = self._reset_world(key)
+            data = _select(done, data_new, data)
+            # the env's own keys only: the static layer (redrawn by the caller) and whatever a
+            # wrapper keeps in info are carried through as they are
+            info = {**info, **_select(done, info_new, {k: info[k] for k in info_new})}
+            restarted = done
+        state = State(data, state.obs, r.astype(jnp.float32), done.astype(jnp.float32), metrics,
+                      info)
+        return state, restarted
+
+    # --- pieces ---------------------------------------------------------------------------
+    def _reset_world(self, rng):
+        k_design, k_brick, k_world = jax.random.split(rng, 3)
+        params = self.pool[jax.random.randint(k_design, (), 0, self.pool.shape[0])]
+        brick = jax.random.randint(k_brick, (), 0, self.config.curriculum_max_brick)
+        return self._world(k_world, params, brick)
+
+    def _world(self, rng, params, brick_index, wall=None):
+        ids = self.ids
+        pos, quat = designs.brick_targets_jax(params)
+        pos, quat = pos.astype(jnp.float32), quat.astype(jnp.float32)
+        wall_pos, wall_quat = (pos, quat) if wall is None else wall
+        placed = jnp.arange(cell.N_WALL_BRICKS) < brick_index
+        mocap_pos = self._data0.mocap_pos.at[ids.wall_mocap].set(
+            jnp.where(placed[:, None], wall_pos, self._parked)
+        )
+        mocap_quat = self._data0.mocap_quat.at[ids.wall_mocap].set(
+            jnp.where(placed[:, None], wall_quat, quat)
+        )
+        data = self._place_wall(mocap_pos, mocap_quat)
+        q0 = data.qpos[ids.arm_qpos]
+        info = {
+            "rng": rng,
+            "design": params,
+            "brick_index": brick_index.astype(jnp.int32),
+            "target_pos": pos[brick_index],
+            "target_quat": quat[brick_index],
+            **_episode_start(q0),
+        }
+        return data, info
+
+    def _restart_restored(self, data, info):
+        """The episode bookkeeping started afresh where the physics is back at its start time.
+
+        brax's AutoResetWrapper ends an episode by putting `info["first_pipeline_state"]` back
+        into the state, behind the env's back (its EpisodeWrapper's time limit does this while
+        the env's episode goes on); the clock of the restored data reads the start time, and
+        the env's own counters, settling and success flags then restart with it. Only under
+        that wrapper: elsewhere the bookkeeping is reset together with the world."""
+        fresh = data.time < self._start_time + 0.5 * float(self.mj_model.opt.timestep)
+        start = _episode_start(data.qpos[self.ids.arm_qpos])
+        return {**info, **_select(fresh, start, {k: info[k] for k in start})}
+
+    def _place_wall(self, mocap_pos, mocap_quat):
+        """The post-pick data with the wall bricks moved: the wall bodies are mocap roots, so
+        their body and geom frames are the mocap poses (composed with the geoms' fixed offsets)
+        and nothing else in the forward kinematics changes; contacts and constraint rows are
+        recomputed by the next `mjx.step`. This replaces an `mjx.forward` per reset, which the
+        auto-reset would pay in every world at every step (tests check it equals one)."""
+        ids, m = self.ids, self.mj_model
+        rot = quat_to_matrix(mocap_quat[ids.wall_mocap])
+        geom_rot = jnp.asarray(self._wall_geom_rot)
+        d = self._data0
+        return d.replace(
+            mocap_pos=mocap_pos,
+            mocap_quat=mocap_quat,
+            xpos=d.xpos.at[ids.wall_bodies].set(mocap_pos[ids.wall_mocap]),
+            xquat=d.xquat.at[ids.wall_bodies].set(mocap_quat[ids.wall_mocap]),
+            xmat=d.xmat.at[ids.wall_bodies].set(rot),
+            geom_xpos=d.geom_xpos.at[ids.wall_geoms].set(
+                mocap_pos[ids.wall_mocap]
+                + jnp.einsum("bij,bj->bi", rot, jnp.asarray(m.geom_pos[ids.wall_geoms]))
+            ),
+            geom_xmat=d.geom_xmat.at[ids.wall_geoms].set(rot @ geom_rot),
+        )
+
+    def held_brick_pose(self, data):
+        """Position and quaternion of the held brick from its free joint: after `mjx.step`
+        `xpos` is one substep old (kinematics run before the integration), `qpos` is not. A
+        rigid grasp has no free joint: its body's pose carried forward over that last substep
+        by its new velocity (the integration's own first-order step, cheaper than a second
+        kinematics pass; the stale pose lags by up to 4 cm at 10 ms)."""
+        if self.ids.rigid_grasp:
+            body = self.ids.brick_held_body
+            lin, ang = self.held_brick_velocity(data)
+            dt = self.mj_model.opt.timestep
+            turn = quat_normalize(jnp.concatenate([jnp.ones(1, ang.dtype), 0.5 * dt * ang]))
+            return data.xpos[body] + dt * lin, quat_normalize(quat_mul(turn, data.xquat[body]))
+        adr = self.ids.brick_held_qpos
+        return data.qpos[adr : adr + 3], data.qpos[adr + 3 : adr + 7]
+
+    def held_brick_velocity(self, data):
+        """The held brick's linear (m/s, of its centre) and angular (rad/s) velocity, world
+        frame, after the step: its free joint's, or for a rigid grasp its body's at the new
+        joint velocities (every dof of a rigid model moves the brick, so `qvel @ cdof` is its
+        spatial velocity (ang, lin) about the tree root's subtree centre of mass, MuJoCo's
+        com-based frame; `cvel` holds the same at the old qvel)."""
+        if self.ids.rigid_grasp:
+            body = self.ids.brick_held_body
+            twist = data.qvel @ data.cdof
+            ang, lin = twist[:3], twist[3:]
+            root = int(self.mj_model.body_rootid[body])
+            return lin + jnp.cross(ang, data.xpos[body] - data.subtree_com[root]), ang
+        dof = self.ids.brick_held_dof
+        return data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6]
+
+    def _placement_error(self, data, info):
+        pos, quat = self.held_brick_pose(data)
+        return reward.placement_error(pos, quat, info["target_pos"], info["target_quat"])
+
+    def _at_rest(self, data):
+        lin, ang = self.held_brick_velocity(data)
+        return (jnp.linalg.norm(lin) < self.config.rest_speed) & (
+            jnp.linalg.norm(ang) < self.config.rest_rate
+        )
+
+    def _collision(self, data):
+        contact = data._impl.contact
+        ids = self.ids
+        held = ids.brick_held_geom
+        involves_brick = (contact.geom1 == held) | (contact.geom2 == held)
+        other = jnp.where(contact.geom1 == held, contact.geom2, contact.geom1)
+        obstacle = jnp.isin(other, jnp.asarray(ids.obstacle_geoms))
+        deep = contact.dist < -self.config.collision_depth
+        hit = jnp.any(involves_brick & obstacle & deep)
+        if self.config.wall_contacts != "physics":
+            hit = hit | (jnp.max(self.wall_penetration(data)) > self.config.collision_depth)
+        if self.config.wall_contacts in ("kinematic", "rigid"):
+            hit = hit | (self.floor_penetration(data) > self.config.collision_depth)
+        return hit
+
+    def floor_penetration(self, data):
+        """How far (m) the held brick's lowest corner is below the floor plane z = 0."""
+        pos, quat = self.held_brick_pose(data)
+        half = 0.5 * jnp.asarray(cell.BRICK_SIZE, jnp.float32)
+        reach = jnp.sum(jnp.abs(quat_to_matrix(quat)[2, :]) * half)
+        return reach - pos[2]
+
+    def wall_penetration(self, data):
+        """(18,) overlap depth of the held brick with each wall brick (m; parked bricks are
+        metres away, so negative), by the separating-axis test on the two boxes."""
+        pos, quat = self.held_brick_pose(data)
+        half = 0.5 * jnp.asarray(cell.BRICK_SIZE, jnp.float32)
+        wall_pos = data.mocap_pos[self.ids.wall_mocap]
+        wall_rot = quat_to_matrix(data.mocap_quat[self.ids.wall_mocap])
+        depth = contact_lib.box_penetration(
+            pos[None], quat_to_matrix(quat)[None], half, wall_pos, wall_rot, half
+        )
+        return depth
+
+    def observe_state(self, data, info):
+        """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
+        q = normalize_joints(data.qpos[self.ids.arm_qpos])
+        rpy = quat_to_rpy(info["target_quat"])
+        return jnp.concatenate(
+            [q, info["target_pos"], rpy, designs.normalize_params(info["design"])]
+        ).astype(jnp.float32)
+
+    def _observe(self, data, info) -> dict[str, jax.Array]:
+        state = self.observe_state(data, info)
+        if not self.config.render:
+            image = jnp.zeros(self.observation_size["image"], jnp.uint8)
+        else:
+            cam = self.ids.camera
+            poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam])
+            if self.render_method == "pallas":
+                image = render_kernel.composite(
+                    self.dynamic_scene, info["static_layer"], self.rays, *poses)
+            else:
+                image = render.composite(self.dynamic_scene, info["static_layer"], self.rays,
+                                         *poses, method=self.render_method)
+        return {"image": image, "state": state}
+
+    def static_layer(self, data) -> render.StaticLayer:
+        """The image of what stands still in this world's episode (floor, pile, robot base,
+        placed bricks) and each ray's distance to it."""
+        cam = self.ids.camera
+        return self.static_layer_from(
+            data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam]
+        )
+
+    def static_layer_from(self, geom_xpos, geom_xmat, cam_pos, cam_xmat) -> render.StaticLayer:
+        """`static_layer` from the poses alone (what `refresh_static_layers` gathers)."""
+        poses = (geom_xpos, geom_xmat, cam_pos, cam_xmat)
+        if self.render_method == "pallas":
+            return render_kernel.static_layer(self.static_scene, self.rays, *poses)
+        return render.static_layer(self.static_scene, self.rays, *poses,
+                                   method=self.render_method)
+
+    def _with_static_layer(self, data, info):
+        if not self.config.render:
+            return info
+        return {**info, "static_layer": self.static_layer(data)}
+
+    def render_full(self, data):
+        """The uint8 RGB-D image with every geom ray cast in one pass (no static layer): what
+        `_observe` composites, for tests and benchmarks."""
+        cam = self.ids.camera
+        rgb, depth = render.render_rgbd(
+            self.render_scene, self.rays, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
+            data.cam_xmat[cam], method="stacked" if self.render_method == "stacked" else "scan",
+        )
+        return render.to_uint8_image(rgb, depth)
+
+
+def _under_auto_reset_wrapper(info) -> bool:
+    """Whether brax's AutoResetWrapper keeps its first state in this `State.info`."""
+    return all(k in info for k in FIRST_STATE_KEYS)
+
+
+def _select(pred, on_true, on_false):
+    """`jnp.where(pred, a, b)` leaf by leaf over two pytrees of one structure."""
+    return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
+
+
+def _episode_start(q0) -> dict[str, jax.Array]:
+    """The env's per-episode bookkeeping in `State.info` at an episode's start (arm at q0).
+
+    `env_steps` is the env's own count of control steps (brax's EpisodeWrapper keeps its own in
+    `info["steps"]`); `truncation` says that the step ended the episode at the time limit, as
+    brax's `info["truncation"]` does (under the EpisodeWrapper, its own limit writes it)."""
+    return {
+        "env_steps": jnp.zeros((), jnp.int32),
+        "q_cmd": jnp.asarray(q0, jnp.float32),
+        "settle_left": jnp.zeros((), jnp.int32),
+        "succeeded": jnp.zeros((), bool),
+        "strict": jnp.zeros((), bool),
+        "final_pos_err": jnp.zeros((), jnp.float32),
+        "final_ang_err": jnp.zeros((), jnp.float32),
+        "truncation": jnp.zeros((), jnp.float32),
+        "invalid": jnp.zeros((), jnp.float32),
+    }
+
+
+def _quat_mat(quat) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
+    return mat.reshape(3, 3)
+
+
+def _parked_positions() -> np.ndarray:
+    """Where unplaced wall bricks wait: below the floor, spread out, never seen or touched."""
+    x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0
+    return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
+
+
+METRIC_NAMES = (
+    "success", "strict_success", "settled_success", "settled_strict_success", "collision",
+    "timeout", "nonfinite", "position_error", "angle_error_deg", "settled_position_error",
+    "settled_angle_error_deg", "episode_steps", "brick_index",
+)  # the keys of State.metrics, the same at reset and after every step
+
+
+def _zero_metrics() -> dict[str, jax.Array]:
+    return {n: jnp.zeros((), jnp.float32) for n in METRIC_NAMES}
+
+
+def make_env(pool=None, config: EnvConfig | None = None, mj_model: mujoco.MjModel | None = None,
+             **overrides) -> BrickEnv:
+    """A `BrickEnv` by keywords, as `brax.envs.get_environment("bricklax", ...)` builds it.
+
+    `pool` defaults to the training designs (`designs.training_pool()`, what DAgger and SAC
+    train on); `overrides` replace fields of `config` (default `EnvConfig()`), e.g.
+    `make_env(image_height=32, image_width=32, max_steps=50)`."""
+    if pool is None:
+        pool = designs.training_pool().designs
+    config = dataclasses.replace(config if config is not None else EnvConfig(), **overrides)
+    return BrickEnv(pool, config, mj_model)
+
+
+def reset_batch(env: BrickEnv, rng: jax.Array, n_worlds: int) -> State:
+    """`n_worlds` independent worlds (vmapped reset)."""
+    return jax.vmap(env.reset)(jax.random.split(rng, n_worlds))
+
+
+def step_batch(env: BrickEnv, state: State, action: jax.Array) -> State:
+    """One control step of every world; `action` is (n_worlds, 6)."""
+    if action.ndim != 2 or action.shape[1] != ACTION_SIZE:
+        raise ValueError(f"actions must have shape (n_worlds, {ACTION_SIZE}), got {action.shape}")
+    state, restarted = jax.vmap(env.advance)(state, action)
+    info = state.info
+    if env.config.render and env.config.auto_reset:  # else no world ever restarts
+        info = {**info, "static_layer": refresh_static_layers(
+            env, state.pipeline_state, info["static_layer"], restarted
+        )}
+    return state.replace(obs=jax.vmap(env._observe)(state.pipeline_state, info), info=info)
+
+
+def refresh_static_layers(env: BrickEnv, data, layers, restarted):
+    """Draw the static layer again for the worlds reset in this step, and only for them.
+
+    Up to `reset_capacity(n)` reset worlds are gathered, drawn and scattered back (a few
+    percent of the worlds end in any one step); when more end together (a batch that started
+    together and times out together) every world is drawn, by a `lax.cond` at the batch level.
+    The result equals drawing every reset world's layer."""
+    n = restarted.shape[0]
+    cap = reset_capacity(n)
+
+    cam = env.ids.camera
+    # only what the layer is drawn from, so that the gather moves a few KB per world
+    poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[:, cam], data.cam_xmat[:, cam])
+
+    def draw(poses):
+        return jax.vmap(env.static_layer_from)(*poses)
+
+    def gathered(layers):
+        idx = jnp.nonzero(restarted, size=cap, fill_value=n)[0]
+        fresh = draw(jax.tree.map(lambda a: a[jnp.minimum(idx, n - 1)], poses))
+        return jax.tree.map(lambda old, new: old.at[idx].set(new, mode="drop"), layers, fresh)
+
+    def every(layers):
+        fresh = draw(poses)
+        return jax.tree.map(
+            lambda old, new: jnp.where(restarted.reshape((-1,) + (1,) * (old.ndim - 1)), new, old),
+            layers, fresh,
+        )
+
+    if cap >= n:
+        return every(layers)
+    return jax.lax.cond(jnp.sum(restarted) > cap, every, gathered, layers)
+
+
+def reset_capacity(n_worlds: int) -> int:
+    """How many worlds' static layers `step_batch` draws per step without falling back to all:
+    1/16 of the worlds (an episode lasts 20-64 steps, so about 1/30 end per step), at least 8."""
+    return min(n_worlds, max(8, n_worlds // 16))
+
+
+def episode_summary(metrics: dict[str, Any], done) -> dict[str, float]:
+    """Mean of each episode metric over the episodes that ended (done == 1)."""
+    done = np.asarray(done, bool)
+    n = int(done.sum())
+    out = {"episodes": float(n)}
+    for k, v in metrics.items():
+        v = np.asarray(v)
+        out[k] = float(v[done].mean()) if n else float("nan")
+    return out
+
+
+brax_envs.register_environment(BRAX_NAME, make_env)
