@@ -267,7 +267,12 @@ def test_env_throughput_profiles_one_step_on_the_cpu(tmp_path, capsys):
     assert row["peak_gib"] is None and row["compile_s"] > 0
     assert prof["source"] == "host" and len(prof["top"]) == 10 and prof["busy_us"] > 0
     assert 0.0 < sum(op["share"] for op in prof["top"]) <= 1.0
-    assert all(op["op_name"] for op in prof["top"])  # every op traced back to its jax op
+    # every op is traced back to its jax op, except the copies and the like that XLA inserts
+    # itself (no jax op behind them; one can rank in the top ten on a loaded machine)
+    xla_own = {"copy", "bitcast", "tuple", "get-tuple-element", "parameter", "constant"}
+    assert all(op["op_name"] or op["name"].split(".")[0] in xla_own for op in prof["top"])
+    assert sum(op["share"] for op in prof["top"] if op["op_name"]) >= 0.8 * sum(
+        op["share"] for op in prof["top"])
     assert (tmp_path / "prof" / "2-kinematic+image" / "summary.md").exists()
     text = capsys.readouterr().out
     assert "| n/a |" in text and "Top 10 of" in text and "no device events" in text
