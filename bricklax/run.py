@@ -126,9 +126,14 @@ def phase_config(run_dir, phase: str, cls):
 def write_config(run_dir: str | Path, phase: str, cfg, **extra) -> Path:
     """Put `phase`'s whole config tree (and `extra` entries) into run_dir/config.json, keeping
     the other phases' entries."""
+    return _put_entry(run_dir, phase, {**config.to_dict(cfg), **extra})
+
+
+def _put_entry(run_dir: str | Path, phase: str, entry: dict) -> Path:
+    """run_dir/config.json with its `phase` entry set to `entry`, the other phases' kept."""
     path = Path(run_dir) / CONFIG_FILE
     tree = dict(checkpoint.load_json(path)) if path.is_file() else {}
-    tree[phase] = {**config.to_dict(cfg), **extra}
+    tree[phase] = entry
     checkpoint.save_json(path, tree)
     return path
 
@@ -183,10 +188,7 @@ def carry_config(source: str | Path, run_dir: str | Path, phase: str = "dagger")
     if tree is None:
         return
     run_dir.mkdir(parents=True, exist_ok=True)
-    path = run_dir / CONFIG_FILE
-    out = dict(checkpoint.load_json(path)) if path.is_file() else {}
-    out[phase] = {**tree, "run_dir": str(source)}
-    checkpoint.save_json(path, out)
+    _put_entry(run_dir, phase, {**tree, "run_dir": str(source)})
 
 
 # ----- devices ---------------------------------------------------------------------------------

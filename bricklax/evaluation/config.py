@@ -20,10 +20,6 @@ PYBULLET_IMAGES = ("pybullet", "proxy")
 DEFAULT_RUN_DIR = Path("runs/default")
 
 
-def train_command(run_dir) -> str:
-    return f"python train.py --phase dagger --run-dir {run_dir}"
-
-
 EVAL_ENV = E.EnvConfig(max_steps=64, settle_steps=10, auto_reset=False, success="paper")
 
 

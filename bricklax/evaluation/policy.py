@@ -11,7 +11,6 @@ import jax
 import jax.numpy as jnp
 
 from bricklax import checkpoint, run
-from bricklax.evaluation.config import train_command
 from bricklax.learn import networks
 
 POLICY_DIRS = run.PREFERRED_POLICY_DIRS  # a run directory's policies, preferred first
@@ -40,7 +39,7 @@ def find_policy_dir(path: str | Path) -> Path:
     run_dir = path.parent if path.name in POLICY_DIRS else path
     raise checkpoint.CheckpointError(
         f"no policy in {path} (looked for {', '.join(POLICY_DIRS)} and checkpoint steps): run "
-        f"`{train_command(run_dir)}` first"
+        f"`{run.train_command('dagger', run_dir)}` first"
     )
 
 
@@ -64,7 +63,8 @@ def load_policy(path: str | Path) -> Policy:
     """A trained policy from a run directory or a policy directory (`run.load_policy`)."""
     policy_dir = find_policy_dir(path)
     run_dir = outputs_dir(policy_dir)
-    params, meta = run.load_policy(policy_dir, f"run `{train_command(run_dir)}` first")
+    hint = f"run `{run.train_command('dagger', run_dir)}` first"
+    params, meta = run.load_policy(policy_dir, hint)
     return Policy(
         "trained",
         jax.tree.map(jnp.asarray, params),

@@ -350,7 +350,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     run_dir.mkdir(parents=True, exist_ok=True)
     ckpt = checkpoint.Checkpointer(
         run_dir / "checkpoints" / "dagger",
-        hint=f"nothing to resume: run `python train.py --phase dagger --run-dir {run_dir}`",
+        hint=f"nothing to resume: run `{run.train_command('dagger', run_dir)}`",
     )
     if pool is None:
         pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
@@ -375,7 +375,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
         if ckpt.latest_step() is None:
             raise checkpoint.CheckpointError(
                 f"no DAgger checkpoint in {ckpt.directory} to resume: run "
-                f"`python train.py --phase dagger --run-dir {run_dir}` first"
+                f"`{run.train_command('dagger', run_dir)}` first"
             )
         ts, meta = run.restore_state(ckpt, to_disk(ts))
         ts = from_disk(ts)
