@@ -61,107 +61,17 @@ from mujoco import mjx
 from bricklax import contract
 from bricklax.sim import cell, designs, model, render, render_kernel, reward
 from bricklax.sim import contact as contact_lib
+from bricklax.sim import engine as engine_lib
 from bricklax.sim.rotations import quat_mul, quat_normalize, quat_to_matrix, quat_to_rpy
 
-WALL_CONTACT_MODES = ("physics", "analytic", "kinematic", "rigid")
-# the episode's end rule: the tolerance (m, deg) within which a brick at rest is placed
-SUCCESS_RULES = {
-    "paper": (reward.SUCCESS_POSITION_M, reward.SUCCESS_ANGLE_DEG),
-    "strict": (reward.STRICT_POSITION_M, reward.STRICT_ANGLE_DEG),
-}
-RENDER_METHODS = (*render.NEAREST_METHODS, "pallas", "auto")
-INTEGRATORS = {
-    "": None,
-    "euler": mujoco.mjtIntegrator.mjINT_EULER,
-    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-}
+from bricklax.sim.env_config import (  # noqa: F401  (re-exported)
+    INTEGRATORS, RENDER_METHODS, SUCCESS_RULES, WALL_CONTACT_MODES, EnvConfig,
+)
 STATE_SIZE = contract.STATE_DIM  # 6 joints, target position + rpy, 5 design parameters
 ACTION_SIZE = contract.ACTION_DIM
 BRAX_NAME = "bricklax"  # brax.envs.get_environment(BRAX_NAME, ...) builds `make_env(...)`
 # what brax's AutoResetWrapper keeps in State.info and puts back where an episode is done
 FIRST_STATE_KEYS = ("first_pipeline_state", "first_obs")
-
-
-@dataclasses.dataclass(frozen=True)
-class EnvConfig:
-    """Environment settings; validated on construction."""
-
-    image_height: int = 64
-    image_width: int = 64
-    render: bool = True  # False: image is all zeros (physics-only benchmarks, state policies)
-    substeps: int = 8  # physics steps per control step
-    physics_dt: float = 0.0  # s per physics step; 0: the MJCF's 5 ms (control step = dt * substeps)
-    solver_iterations: int = 0  # constraint-solver iterations (and line-search); 0: the MJCF's
-    # (kept for benchmarks/env_throughput.py's solverN variants and tests/sim/test_env.py)
-    # "": the MJCF's (Euler); "euler" or "implicitfast" (implicit in the actuator and joint
-    # damping: stable at the longer physics steps where Euler is not; benchmarks/RESULTS.md)
-    integrator: str = ""
-    # compile the scene with MuJoCo's fusestatic (model.load_model): the same dynamics, a
-    # shallower tree, a cheaper MJX step (benchmarks/RESULTS.md)
-    fuse_static: bool = True
-    max_steps: int = 64  # control steps before truncation (2.56 s; docs/environment.md: why not 50)
-    settle_steps: int = 0  # control steps of settling after a success (0: end at success)
-    collision_depth: float = 0.005  # m of penetration that counts as a collision
-    rest_speed: float = 0.02  # m/s: below this (and rest_rate) the held brick is at rest
-    rest_rate: float = 0.1  # rad/s
-    # the end rule (SUCCESS_RULES): "paper" places a brick at rest within 0.15 m / 7 deg,
-    # "strict" only within 10 mm / 2 deg
-    success: str = "paper"
-    # the reward (reward.step_reward): "paper" is eq. 1-4 and +1 on placing, "precision" adds
-    # a term that keeps its slope near the target
-    reward: str = "paper"
-    # reset draws k uniformly in [0, this); no caller, test or benchmark sets it below the
-    # default (every brick), so it is the hook for a brick-index curriculum only
-    curriculum_max_brick: int = cell.N_WALL_BRICKS
-    auto_reset: bool = True  # False: a finished world keeps its terminal state (evaluation)
-    # "physics": MJX contact pairs between the held brick and every wall brick (collisions read
-    # from the contacts, settling possible); "analytic": those pairs are dropped and collisions
-    # with the wall are the separating-axis depth of the two boxes (bricklax.sim.contact), much
-    # cheaper per substep; no settling (the released brick would fall through the wall);
-    # "kinematic": "analytic" and the held brick has no contact pairs at all (no finger pads,
-    # no floor): the grasp weld alone carries it, and touching the floor is the analytic depth
-    # of its lowest corner below z = 0. The cheapest physics; the same no-settling rule
-    # "rigid": "kinematic" with the brick a rigid part of the gripper (model.rigid_grasp_spec:
-    # no weld, fingers fixed closed, the arm's joint limits off, so no constraint rows and no
-    # solver); the brick's pose is then its body's carried over the last substep by the new
-    # joint velocities (held_brick_pose), its velocity its body's, not a free joint's
-    wall_contacts: str = "physics"
-    # how the ray caster visits the geoms: "scan" one at a time (render.nearest_hit),
-    # "stacked" all of a kind at once, "pallas" every geom in one fused GPU kernel
-    # (bricklax.sim.render_kernel; off a GPU it runs interpreted, slowly); "auto": "pallas" on a
-    # GPU, else "scan" (benchmarks/RESULTS.md compares them). "stacked" is kept for the
-    # comparison in benchmarks/env_throughput.py and benchmarks/render_throughput.py
-    render_method: str = "auto"
-
-    def __post_init__(self):
-        checks = {
-            "image_height": self.image_height >= 8,
-            "image_width": self.image_width >= 8,
-            "substeps": self.substeps >= 1,
-            "physics_dt": 0.0 <= self.physics_dt <= 0.02,
-            "solver_iterations": self.solver_iterations >= 0,
-            "integrator": self.integrator in INTEGRATORS,
-            "max_steps": self.max_steps >= 1,
-            "settle_steps": self.settle_steps >= 0,
-            "collision_depth": self.collision_depth > 0,
-            "rest_speed": self.rest_speed > 0,
-            "rest_rate": self.rest_rate > 0,
-            "success": self.success in SUCCESS_RULES,
-            "reward": self.reward in reward.REWARDS,
-            "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
-            "wall_contacts": self.wall_contacts in WALL_CONTACT_MODES,
-            "render_method": self.render_method in RENDER_METHODS,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                kind = type(self).__name__
-                raise ValueError(f"{kind}.{name} = {getattr(self, name)!r} is invalid")
-        if self.wall_contacts != "physics" and self.settle_steps > 0:
-            raise ValueError(
-                "settle_steps > 0 needs wall_contacts='physics': with analytic wall contacts a "
-                "released brick has nothing to rest on"
-            )
-
 
 normalize_joints = contract.normalize_joints
 denormalize_joints = contract.denormalize_joints
@@ -179,12 +89,14 @@ class BrickEnv(Env):
         for row in pool:  # validates every design once, at the edge
             designs.Design.from_params(row)
         self.config = config
+        self.engine_name = engine_lib.resolve(config.engine)
         if mj_model is None:
             mj_model = model.load_model(
                 wall_pairs=config.wall_contacts == "physics",
                 held_pairs=config.wall_contacts not in ("kinematic", "rigid"),
                 fuse_static=config.fuse_static,
                 rigid_grasp=config.wall_contacts == "rigid",
+                contact_sensors=self.engine_name == "native",
             )
         if config.physics_dt or config.solver_iterations or config.integrator:
             mj_model = copy.deepcopy(mj_model)  # never edit a caller's model in place
@@ -222,6 +134,7 @@ class BrickEnv(Env):
         mujoco.mj_forward(self.mj_model, data0)
         self._data0 = mjx.put_data(self.mj_model, data0, impl="jax")
         self._start_time = float(data0.time)  # every episode's physics clock starts here
+        self.engine = self._make_engine()
         # gripper commands: as the post-pick keyframe holds the brick, and open (settling);
         # a rigid grasp has no gripper actuator and never uses them
         self._hold_grip = (0.0 if self.ids.rigid_grasp
@@ -323,7 +236,7 @@ class BrickEnv(Env):
             ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
             eq_active = data.eq_active.at[ids.grasp_eq].set(~settling)
             data = data.replace(ctrl=ctrl, eq_active=eq_active)
-        data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+        data = self.engine.step(data)
 
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         err = self._placement_error(data, info)
@@ -398,6 +311,23 @@ class BrickEnv(Env):
         return state, restarted
 
     # --- pieces ---------------------------------------------------------------------------
+    def _make_engine(self):
+        """The physics stepper of `config.engine` (bricklax.sim.engine)."""
+        if self.engine_name == "mjx":
+            return engine_lib.MjxEngine(self.mjx_model, self.config.substeps)
+        contacts = engine_lib.ContactReport.from_model(self.mj_model, model.CONTACT_SENSOR_PREFIX)
+        g1, g2, held = self.mj_model.pair_geom1, self.mj_model.pair_geom2, self.ids.brick_held_geom
+        obstacle = np.isin(np.where(g1 == held, g2, g1), self.ids.obstacle_geoms)
+        n_pairs = int(np.sum(((g1 == held) | (g2 == held)) & obstacle))
+        if contacts.size < n_pairs:
+            raise ValueError(
+                "engine='native' needs the held brick's contact sensors: build the model with "
+                "bricklax.sim.model.load_model(..., contact_sensors=True)"
+            )
+        return engine_lib.NativeEngine(self.mj_model, self.config.substeps, contacts,
+                                       int(self._data0._impl.contact.dist.shape[0]),
+                                       self.config.native_threads)
+
     def _reset_world(self, rng):
         k_design, k_brick, k_world = jax.random.split(rng, 3)
         params = self.pool[jax.random.randint(k_design, (), 0, self.pool.shape[0])]

@@ -25,6 +25,10 @@ FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
 FINGER_PADS = ("left_pad_collision", "right_pad_collision")
 HELD_BRICK_GEOM = "brick_held"
 WALL_BRICK_NAMES = tuple(f"wall_brick_{i:02d}" for i in range(cell.N_WALL_BRICKS))
+FLOOR_GEOM = "floor"
+# the contact sensors `load_model(contact_sensors=True)` adds: the held brick against each
+# obstacle it has a contact pair with (what the native engine reports of the contacts)
+CONTACT_SENSOR_PREFIX = "held_contact_"
 
 # Which file each loaded model came from, so a missing name can be reported against it.
 _SOURCES: weakref.WeakKeyDictionary[mujoco.MjModel, Path] = weakref.WeakKeyDictionary()
@@ -42,7 +46,7 @@ def cell_urdf_path() -> Path:
 
 def load_model(path: str | Path | None = None, wall_pairs: bool = True,
                held_pairs: bool = True, fuse_static: bool = False,
-               rigid_grasp: bool = False) -> mujoco.MjModel:
+               rigid_grasp: bool = False, contact_sensors: bool = False) -> mujoco.MjModel:
     """Compile an MJCF file (default: the scene) into an MjModel.
 
     `wall_pairs=False` drops the contact pairs between the held brick and the wall bricks (the
@@ -59,7 +63,12 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
     `rigid_grasp=True` (needs `held_pairs=False`) makes the held brick a part of the gripper
     (`rigid_grasp_spec`): no free joint, no weld, the fingers fixed where the post-pick
     keyframe closes them and the arm's joint limits off, so the model has no constraint
-    rows at all and MJX skips its solver."""
+    rows at all and MJX skips its solver.
+
+    `contact_sensors=True` adds one contact sensor (data "found dist", reduce "mindist") for each
+    contact pair of the held brick with the floor or a wall brick (`CONTACT_SENSOR_PREFIX`):
+    sensors change no dynamics, and they are how the native engine (`bricklax.sim.engine`)
+    reports the contacts the env's collision test reads."""
     path = Path(path) if path is not None else scene_path()
     if not path.is_file():
         raise FileNotFoundError(
@@ -67,7 +76,7 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
         )
     if rigid_grasp and held_pairs:
         raise ValueError("rigid_grasp=True needs held_pairs=False: a rigid brick has no contacts")
-    if wall_pairs and held_pairs and not fuse_static:
+    if wall_pairs and held_pairs and not fuse_static and not contact_sensors:
         mj_model = mujoco.MjModel.from_xml_path(str(path))
     else:
         drop = (set() if wall_pairs else set(WALL_BRICK_NAMES)) | (
@@ -80,9 +89,31 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
                 spec.delete(pair)
         if rigid_grasp:
             rigid_grasp_spec(spec)
+        if contact_sensors:
+            add_contact_sensors(spec)
         mj_model = spec.compile()
     _SOURCES[mj_model] = path
     return mj_model
+
+
+def add_contact_sensors(spec: mujoco.MjSpec) -> None:
+    """Edit `spec`: a "found dist" / "mindist" contact sensor for each contact pair of the held
+    brick with an obstacle (the floor, a wall brick), named `CONTACT_SENSOR_PREFIX` + obstacle."""
+    obstacles = (FLOOR_GEOM, *WALL_BRICK_NAMES)
+    for pair in list(spec.pairs):
+        names = {pair.geomname1, pair.geomname2}
+        if HELD_BRICK_GEOM not in names:
+            continue
+        other = (names - {HELD_BRICK_GEOM}).pop()
+        if other not in obstacles:
+            continue
+        sensor = spec.add_sensor(
+            name=CONTACT_SENSOR_PREFIX + other, type=mujoco.mjtSensor.mjSENS_CONTACT,
+            objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=HELD_BRICK_GEOM,
+            reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=other)
+        sensor.intprm[0] = 1 | 8  # data: found, dist (mjtConDataField bits)
+        sensor.intprm[1] = 1  # reduce: mindist
+        sensor.intprm[2] = 1  # one contact: the deepest
 
 
 def rigid_grasp_spec(spec: mujoco.MjSpec) -> None:

@@ -23,15 +23,20 @@ GOLDEN_RUN = GOLDEN_DIR / "run"  # the golden run's policy directory (and config
 TIMING_COLUMNS = ("env_steps_per_s", "wall_s", "updates_per_s")
 REPORT_SKIP = ("wall_clock_s", "device", "checkpoint")
 IMAGE = 16
+# the golden run guards the MJX path bit for bit; the native engine is held to MJX by the
+# agreement tests (tests/sim/test_engine.py) instead
+ENGINE = "mjx"
 
 
-def dagger_config():
-    """The tiny configuration of tests/learn/test_dagger.py (its compiled iteration is shared)."""
+def dagger_config(engine: str = ENGINE):
+    """The tiny configuration of tests/learn/test_dagger.py (its compiled iteration is shared),
+    on `engine`."""
     from bricklax import run
     from bricklax.learn import dagger
 
+    env = dataclasses.replace(run.train_env(IMAGE, max_steps=40), engine=engine)
     return dagger.DaggerConfig(
-        env=run.train_env(IMAGE, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
+        env=env, n_worlds=4, bc_episodes=6, dagger_episodes=4,
         chunk_steps=20, updates_per_chunk=48, batch_size=64, dataset_capacity=1024,
         designs_per_template=2, checkpoint_every_s=1e9,
     )
@@ -42,7 +47,7 @@ def eval_config():
     tests/evaluation/test_evaluate.py)."""
     from bricklax import evaluation as ev
 
-    env = dataclasses.replace(ev.EVAL_ENV, image_height=IMAGE, image_width=IMAGE)
+    env = dataclasses.replace(ev.EVAL_ENV, image_height=IMAGE, image_width=IMAGE, engine=ENGINE)
     return ev.EvalConfig(policy="expert", n_designs=2, episodes_per_design=2, worlds=4,
                          env=env, seed=3, snapshots=0, snapshot_size=32)
 
