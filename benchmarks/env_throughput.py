@@ -1,6 +1,7 @@
-"""Env steps per second of the batched MJX environment, physics only and with the RGB-D image.
+"""Env steps per second of the batched environment, physics only and with the RGB-D image.
 
     python benchmarks/env_throughput.py --worlds 64 256 1024 --steps 20
+    python benchmarks/env_throughput.py --worlds 64 --engine mjx native --threads 1 2  # CPU
     python benchmarks/env_throughput.py --worlds 1024 4096 16384 --steps 50   # on a GPU
     python benchmarks/env_throughput.py --worlds 16384 --variants kinematic+image --profile DIR
 
@@ -30,6 +31,10 @@ DIR/<worlds>-<variant>/, and the trace's top ten operations by time are tabled
 (`benchmarks.trace_summary`: the GPU's kernels, or on the CPU the XLA runtime's thunks on the
 host threads), each with the jax op and source line it came from. The summary goes into the
 row ("profile") and DIR/<worlds>-<variant>/summary.{json,md}.
+
+`--engine mjx native` times both physics engines (bricklax.sim.engine) in one run and prints
+native / mjx for each row; `--threads` gives the native engine's thread counts, and its rows
+split the time into MuJoCo's C step and the host copies around it.
 
 `--tables FILE ...` prints the tables of earlier `--out` files (rows of several runs merged)
 and runs nothing.
@@ -134,12 +139,14 @@ def _variant(name: str) -> str:
 
 
 def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
-            profile: Path | None = None) -> dict:
-    """One row: `n_steps` env steps of `n_worlds` worlds of `variant`, timed (see the module);
-    with `profile` a directory, one more step traced there and summarized ("profile")."""
+            profile: Path | None = None, engine: str = "auto", threads: int = 0) -> dict:
+    """One row: `n_steps` env steps of `n_worlds` worlds of `variant` on `engine` (native:
+    on `threads` threads, 0 all), timed (see the module); with `profile` a directory, one more
+    step traced there and summarized ("profile")."""
     spec = parse_variant(variant)
     policy, render = spec["policy"], spec["env"]["render"]
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, **spec["env"]))
+    env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, engine=engine,
+                                       native_threads=threads, **spec["env"]))
     module = networks.PolicyNetwork(dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32)
     params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4), module=module)
 
@@ -181,12 +188,16 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
     mem = compiled.memory_analysis()  # this program's own footprint (the peak is per process)
     xla_bytes = (mem.temp_size_in_bytes + mem.argument_size_in_bytes + mem.output_size_in_bytes
                  if mem is not None else 0)
+    timing = getattr(env.engine, "timing", None)
+    if timing is not None:
+        timing.clear()
     t0 = time.perf_counter()
     _, resets = jax.block_until_ready(compiled(jax.random.PRNGKey(1)))
     run_s = time.perf_counter() - t0
     row = {
         "worlds": n_worlds,
         "variant": variant,
+        "engine": engine_label(env),
         "image": f"{image}x{image}" if render else "none",
         "steps": n_steps,
         "compile_s": round(compile_s, 1),
@@ -198,6 +209,9 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
         "program_gib": round(xla_bytes / 2**30, 2),
         "resets_per_step": round(float(resets) / n_steps, 1),
     }
+    if timing:  # the native engine's host side: MuJoCo's C step, and the copies around it
+        row["native_step_s"] = round(timing["step_s"], 3)
+        row["native_copy_s"] = round(timing["call_s"] - timing["step_s"], 3)
     if profile is not None:
         try:
             row["profile"] = profile_step(jax.jit(start), jax.jit(step), profile,
@@ -205,6 +219,13 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
         except Exception as exc:  # noqa: BLE001 - the timed row stands without its profile
             row["profile"] = {"error": str(exc).splitlines()[0][:160]}
     return row
+
+
+def engine_label(env) -> str:
+    """"mjx", or "native/Nt" with the native engine's thread count."""
+    if env.engine_name == "mjx":
+        return "mjx"
+    return f"native/{env.engine.nthread}t"
 
 
 def peak_gib(stats: dict | None) -> float | None:
@@ -249,7 +270,12 @@ def _gib(value) -> str:
     return "n/a" if value is None else str(value)
 
 
+def _share(r, key) -> str:
+    return f"{100 * r[key] / r['run_s']:.0f}%" if key in r else ""
+
+
 COLUMNS = [
+    ("engine", lambda r: r.get("engine", "mjx")),
     ("render", lambda r: r["render"]),
     ("env steps/s", lambda r: f"{r['env_steps_per_s']:,.0f}"),
     ("physics steps/s", lambda r: f"{r['physics_steps_per_s']:,.0f}"),
@@ -258,7 +284,22 @@ COLUMNS = [
     ("peak GiB", lambda r: _gib(r.get("peak_gib"))),
     ("compile s", lambda r: str(r["compile_s"])),
     ("resets/step", lambda r: str(r["resets_per_step"])),
+    ("native C step", lambda r: _share(r, "native_step_s")),
+    ("native copies", lambda r: _share(r, "native_copy_s")),
 ]
+
+
+def print_ratios(rows: list[dict]) -> None:
+    """native / mjx env steps per second for each (worlds, variant) measured on both."""
+    mjx = {(r["worlds"], r["variant"]): r["env_steps_per_s"] for r in rows
+           if r.get("engine", "mjx") == "mjx" and "error" not in r}
+    lines = [f"| {r['worlds']} | {r['variant']} | {r['engine']} | "
+             f"{r['env_steps_per_s'] / mjx[r['worlds'], r['variant']]:.1f}x |"
+             for r in rows if r.get("engine", "mjx") != "mjx" and "error" not in r
+             and (r["worlds"], r["variant"]) in mjx]
+    if lines:
+        print("\n| worlds | variant | engine | native / mjx |\n|---:|---|---|---:|")
+        print("\n".join(lines))
 
 
 def print_profiles(rows: list[dict]) -> None:
@@ -294,6 +335,10 @@ def main(argv=None) -> int:
     parser.add_argument("--image", type=int, default=64)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), type=_variant,
                         help="names as in VARIANTS: contacts+option+.../render_method")
+    parser.add_argument("--engine", nargs="+", default=["auto"], choices=E.engine_lib.ENGINES,
+                        help="the physics engines to time (several: the ratio is printed)")
+    parser.add_argument("--threads", type=int, nargs="+", default=[0],
+                        help="the native engine's thread counts (0: every core)")
     parser.add_argument("--reference", action="store_true", help="also time the PyBullet env")
     parser.add_argument("--profile", type=Path, metavar="DIR",
                         help="trace one env step of each variant at the largest world count here")
@@ -305,6 +350,7 @@ def main(argv=None) -> int:
     if args.tables:
         header, rows = merge_reports([json.loads(p.read_text()) for p in args.tables])
         print_table(header, rows, COLUMNS)
+        print_ratios(rows)
         print_profiles(rows)
         if args.out:
             args.out.write_text(json.dumps({"header": header, "rows": rows}, indent=1))
@@ -315,11 +361,16 @@ def main(argv=None) -> int:
     print(header, flush=True)
     largest = max(args.worlds)
 
-    def row(n, v):
-        prof = profile_dir(args.profile, n, v) if args.profile and n == largest else None
-        return measure(pool, n, args.steps, args.image, v, prof)
+    engines = [(e, t) for e in dict.fromkeys(E.engine_lib.resolve(e) for e in args.engine)
+               for t in (args.threads if e == "native" else [0])]
+    rows = []
+    for eng, threads in engines:
+        def row(n, v, eng=eng, threads=threads):
+            prof = (profile_dir(args.profile, n, v) if args.profile and n == largest
+                    and eng == engines[0][0] else None)
+            return measure(pool, n, args.steps, args.image, v, prof, eng, threads)
 
-    rows = run_variants(args.worlds, args.variants, row)
+        rows += run_variants(args.worlds, args.variants, row)
     ref = None
     if args.reference:
         try:
@@ -330,6 +381,7 @@ def main(argv=None) -> int:
             ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
 
     print_table(header, rows, COLUMNS)
+    print_ratios(rows)
     print_profiles(rows)
     done = [r for r in rows if "error" not in r]
     if ref is not None:

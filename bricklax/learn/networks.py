@@ -65,6 +65,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bricklax import contract
+from bricklax.learn import conv
 from bricklax.sim import kinematics
 
 Params = Mapping[str, Any]
@@ -126,6 +127,7 @@ class ImageEncoder(nn.Module):
                 padding="SAME",
                 dtype=self.dtype,
                 param_dtype=jnp.float32,
+                conv_general_dilated=conv.for_backend(),
             )(x)
             x = nn.relu(x)
         x = x.reshape(x.shape[:-3] + (-1,))

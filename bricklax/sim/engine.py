@@ -34,6 +34,7 @@ import dataclasses
 import functools
 import os
 import threading
+import time
 
 import jax
 import jax.numpy as jnp
@@ -139,6 +140,9 @@ class NativeEngine:
         self.mj_model, self.substeps, self.contacts = mj_model, substeps, contacts
         self.nthread = nthread or cpu_threads()
         self._free: dict[int, list[mujoco.batch.Batch]] = {}
+        # seconds spent in the host calls and in MuJoCo's step within them (benchmarks read
+        # and clear it; nothing reads it inside the programs)
+        self.timing: dict[str, float] = {}
         self._lock = threading.Lock()
         self._slot_geom1 = np.full(contact_shape, -1, np.int32)
         self._slot_geom2 = np.full(contact_shape, -1, np.int32)
@@ -167,6 +171,7 @@ class NativeEngine:
 
     # --- the host side ------------------------------------------------------------------------
     def _host_step(self, inputs: dict[str, np.ndarray], shapes) -> dict[str, np.ndarray]:
+        start = time.perf_counter()
         lead = np.shape(inputs["qpos"])[:-1]  # () for one world, (n,) or more under vmap
         n = int(np.prod(lead, dtype=np.int64))
         batch = self._acquire(n)
@@ -174,6 +179,7 @@ class NativeEngine:
             return self._run(batch, n, lead, inputs, shapes)
         finally:
             self._release(batch)
+            self._count("call_s", time.perf_counter() - start)
 
     def _run(self, batch, n, lead, inputs, shapes):
         batch.state[:] = 0.0
@@ -182,6 +188,7 @@ class NativeEngine:
             if value.size:
                 batch.bind(field)[:] = value.reshape((n, *batch.bind(field).shape[1:]))
         batch.warning[:] = 0
+        start = time.perf_counter()
         try:
             batch.step(nstep=self.substeps)
         except mujoco.batch.SimulationError as err:
@@ -190,6 +197,7 @@ class NativeEngine:
                 f"native MuJoCo failed in {len(err.ids)} of {n} worlds (first: world {world}): "
                 f"{batch.error(world)}"
             ) from err
+        self._count("step_s", time.perf_counter() - start)
         diverged = np.any(batch.warning[:, DIVERGED, 1] > 0, axis=1)
         out = {}
         for field in STEPPED_FIELDS + DERIVED_FIELDS:
@@ -204,6 +212,10 @@ class NativeEngine:
             dist[:, : self.contacts.size] = np.where(found, sensors[:, self.contacts.dist_adr], FAR)
         out["contact_dist"] = dist.reshape(lead + (self._slot_geom1.size,))
         return out
+
+    def _count(self, key: str, seconds: float) -> None:
+        with self._lock:
+            self.timing[key] = self.timing.get(key, 0.0) + seconds
 
     def _acquire(self, n: int) -> mujoco.batch.Batch:
         with self._lock:
