@@ -277,4 +277,5 @@ def test_env_throughput_profiles_one_step_on_the_cpu(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "| n/a |" in text and "Top 10 of" in text and "no device events" in text
     assert main(["--tables", str(out)]) == 0
-    assert "| 2 | kinematic+image | scan |" in capsys.readouterr().out
+    assert f"| 2 | kinematic+image | {row['engine']} | scan |" in capsys.readouterr().out
+    assert row["engine"].startswith("native/")  # "auto" on the CPU

@@ -68,9 +68,10 @@ def test_the_pre_refactor_policy_directory_loads_and_acts_the_same(want):
 
     policy = ev.load_policy(golden.GOLDEN_RUN)
     assert policy.image_size == golden.IMAGE and policy.trained_by == "dagger"
-    assert_close(golden.param_summary(policy.params), want["dagger"]["params"], "params")
+    kept = want.get("pre_refactor", want["dagger"])  # the run's numbers, if re-recorded since
+    assert_close(golden.param_summary(policy.params), kept["params"], "params")
     np.testing.assert_allclose(golden.policy_actions(policy.params),
-                               want["dagger"]["actions"], rtol=RTOL, atol=ATOL)
+                               kept["actions"], rtol=RTOL, atol=ATOL)
 
 
 def test_the_pre_refactor_run_config_reads_as_the_golden_config():

@@ -43,6 +43,8 @@ import mujoco.batch
 import numpy as np
 from mujoco import mjx
 
+from bricklax.sim import model
+
 ENGINES = ("auto", "mjx", "native")
 # state fields sent to the host each call (the rest of MuJoCo's integration state, history,
 # userdata, plugin state, is zero in this cell and stays zero)
@@ -222,8 +224,29 @@ class NativeEngine:
             free = self._free.setdefault(n, [])
             if free:
                 return free.pop()
-        return mujoco.batch.Batch(self.mj_model, max(n, 1), nthread=self.nthread)
+        batch = mujoco.batch.Batch(self.mj_model, max(n, 1), nthread=self.nthread)
+        # derived fields are copied out only where bound before the call
+        for field in DERIVED_FIELDS + (("sensordata",) if self.contacts.size else ()):
+            batch.bind(field)
+        return batch
 
     def _release(self, batch: mujoco.batch.Batch) -> None:
         with self._lock:
             self._free.setdefault(batch.nsim, []).append(batch)
+
+
+def make(name: str, mj_model: mujoco.MjModel, mjx_model: mjx.Model, ids, substeps: int,
+         native_threads: int, contact_slots: int):
+    """The engine `name` ("mjx" or "native", as `resolve` gives it) for the env's model; `ids`
+    are its `model.SceneIds`, `contact_slots` the length of MJX's contact arrays."""
+    if name == "mjx":
+        return MjxEngine(mjx_model, substeps)
+    contacts = ContactReport.from_model(mj_model, model.CONTACT_SENSOR_PREFIX)
+    g1, g2, held = mj_model.pair_geom1, mj_model.pair_geom2, ids.brick_held_geom
+    obstacle = np.isin(np.where(g1 == held, g2, g1), ids.obstacle_geoms)
+    if contacts.size < int(np.sum(((g1 == held) | (g2 == held)) & obstacle)):
+        raise ValueError(
+            "engine='native' needs the held brick's contact sensors: build the model with "
+            "bricklax.sim.model.load_model(..., contact_sensors=True)"
+        )
+    return NativeEngine(mj_model, substeps, contacts, contact_slots, native_threads)

@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -62,11 +61,15 @@ from bricklax import contract
 from bricklax.sim import cell, designs, model, render, render_kernel, reward
 from bricklax.sim import contact as contact_lib
 from bricklax.sim import engine as engine_lib
+from bricklax.sim.env_config import (  # noqa: F401  (re-exported)
+    INTEGRATORS,
+    RENDER_METHODS,
+    SUCCESS_RULES,
+    WALL_CONTACT_MODES,
+    EnvConfig,
+)
 from bricklax.sim.rotations import quat_mul, quat_normalize, quat_to_matrix, quat_to_rpy
 
-from bricklax.sim.env_config import (  # noqa: F401  (re-exported)
-    INTEGRATORS, RENDER_METHODS, SUCCESS_RULES, WALL_CONTACT_MODES, EnvConfig,
-)
 STATE_SIZE = contract.STATE_DIM  # 6 joints, target position + rpy, 5 design parameters
 ACTION_SIZE = contract.ACTION_DIM
 BRAX_NAME = "bricklax"  # brax.envs.get_environment(BRAX_NAME, ...) builds `make_env(...)`
@@ -81,13 +84,14 @@ class BrickEnv(Env):
     """brax `Env` over MJX: `reset(rng)` draws a design from the pool, `step` places brick k."""
 
     def __init__(
-        self, pool, config: EnvConfig = EnvConfig(), mj_model: mujoco.MjModel | None = None
+        self, pool, config: EnvConfig | None = None, mj_model: mujoco.MjModel | None = None
     ):
         pool = np.asarray([d.params if isinstance(d, designs.Design) else d for d in pool], float)
         if pool.ndim != 2 or pool.shape[1] != 5 or len(pool) == 0:
             raise ValueError(f"the design pool must be a non-empty (P, 5) array, got {pool.shape}")
         for row in pool:  # validates every design once, at the edge
             designs.Design.from_params(row)
+        config = EnvConfig() if config is None else config
         self.config = config
         self.engine_name = engine_lib.resolve(config.engine)
         if mj_model is None:
@@ -134,7 +138,9 @@ class BrickEnv(Env):
         mujoco.mj_forward(self.mj_model, data0)
         self._data0 = mjx.put_data(self.mj_model, data0, impl="jax")
         self._start_time = float(data0.time)  # every episode's physics clock starts here
-        self.engine = self._make_engine()
+        self.engine = engine_lib.make(self.engine_name, self.mj_model, self.mjx_model, self.ids,
+                                      config.substeps, config.native_threads,
+                                      int(self._data0._impl.contact.dist.shape[0]))
         # gripper commands: as the post-pick keyframe holds the brick, and open (settling);
         # a rigid grasp has no gripper actuator and never uses them
         self._hold_grip = (0.0 if self.ids.rigid_grasp
@@ -305,29 +311,16 @@ class BrickEnv(Env):
             # the env's own keys only: the static layer (redrawn by the caller) and whatever a
             # wrapper keeps in info are carried through as they are
             info = {**info, **_select(done, info_new, {k: info[k] for k in info_new})}
+            # these two describe the step that ended, as reward and done do (brax's learners
+            # bootstrap through truncation and drop invalid transitions): not the new world's
+            info["truncation"] = timeout.astype(jnp.float32)
+            info["invalid"] = (~finite).astype(jnp.float32)
             restarted = done
         state = State(data, state.obs, r.astype(jnp.float32), done.astype(jnp.float32), metrics,
                       info)
         return state, restarted
 
     # --- pieces ---------------------------------------------------------------------------
-    def _make_engine(self):
-        """The physics stepper of `config.engine` (bricklax.sim.engine)."""
-        if self.engine_name == "mjx":
-            return engine_lib.MjxEngine(self.mjx_model, self.config.substeps)
-        contacts = engine_lib.ContactReport.from_model(self.mj_model, model.CONTACT_SENSOR_PREFIX)
-        g1, g2, held = self.mj_model.pair_geom1, self.mj_model.pair_geom2, self.ids.brick_held_geom
-        obstacle = np.isin(np.where(g1 == held, g2, g1), self.ids.obstacle_geoms)
-        n_pairs = int(np.sum(((g1 == held) | (g2 == held)) & obstacle))
-        if contacts.size < n_pairs:
-            raise ValueError(
-                "engine='native' needs the held brick's contact sensors: build the model with "
-                "bricklax.sim.model.load_model(..., contact_sensors=True)"
-            )
-        return engine_lib.NativeEngine(self.mj_model, self.config.substeps, contacts,
-                                       int(self._data0._impl.contact.dist.shape[0]),
-                                       self.config.native_threads)
-
     def _reset_world(self, rng):
         k_design, k_brick, k_world = jax.random.split(rng, 3)
         params = self.pool[jax.random.randint(k_design, (), 0, self.pool.shape[0])]
@@ -587,73 +580,12 @@ def make_env(pool=None, config: EnvConfig | None = None, mj_model: mujoco.MjMode
     return BrickEnv(pool, config, mj_model)
 
 
-def reset_batch(env: BrickEnv, rng: jax.Array, n_worlds: int) -> State:
-    """`n_worlds` independent worlds (vmapped reset)."""
-    return jax.vmap(env.reset)(jax.random.split(rng, n_worlds))
-
-
-def step_batch(env: BrickEnv, state: State, action: jax.Array) -> State:
-    """One control step of every world; `action` is (n_worlds, 6)."""
-    if action.ndim != 2 or action.shape[1] != ACTION_SIZE:
-        raise ValueError(f"actions must have shape (n_worlds, {ACTION_SIZE}), got {action.shape}")
-    state, restarted = jax.vmap(env.advance)(state, action)
-    info = state.info
-    if env.config.render and env.config.auto_reset:  # else no world ever restarts
-        info = {**info, "static_layer": refresh_static_layers(
-            env, state.pipeline_state, info["static_layer"], restarted
-        )}
-    return state.replace(obs=jax.vmap(env._observe)(state.pipeline_state, info), info=info)
-
-
-def refresh_static_layers(env: BrickEnv, data, layers, restarted):
-    """Draw the static layer again for the worlds reset in this step, and only for them.
-
-    Up to `reset_capacity(n)` reset worlds are gathered, drawn and scattered back (a few
-    percent of the worlds end in any one step); when more end together (a batch that started
-    together and times out together) every world is drawn, by a `lax.cond` at the batch level.
-    The result equals drawing every reset world's layer."""
-    n = restarted.shape[0]
-    cap = reset_capacity(n)
-
-    cam = env.ids.camera
-    # only what the layer is drawn from, so that the gather moves a few KB per world
-    poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[:, cam], data.cam_xmat[:, cam])
-
-    def draw(poses):
-        return jax.vmap(env.static_layer_from)(*poses)
-
-    def gathered(layers):
-        idx = jnp.nonzero(restarted, size=cap, fill_value=n)[0]
-        fresh = draw(jax.tree.map(lambda a: a[jnp.minimum(idx, n - 1)], poses))
-        return jax.tree.map(lambda old, new: old.at[idx].set(new, mode="drop"), layers, fresh)
-
-    def every(layers):
-        fresh = draw(poses)
-        return jax.tree.map(
-            lambda old, new: jnp.where(restarted.reshape((-1,) + (1,) * (old.ndim - 1)), new, old),
-            layers, fresh,
-        )
-
-    if cap >= n:
-        return every(layers)
-    return jax.lax.cond(jnp.sum(restarted) > cap, every, gathered, layers)
-
-
-def reset_capacity(n_worlds: int) -> int:
-    """How many worlds' static layers `step_batch` draws per step without falling back to all:
-    1/16 of the worlds (an episode lasts 20-64 steps, so about 1/30 end per step), at least 8."""
-    return min(n_worlds, max(8, n_worlds // 16))
-
-
-def episode_summary(metrics: dict[str, Any], done) -> dict[str, float]:
-    """Mean of each episode metric over the episodes that ended (done == 1)."""
-    done = np.asarray(done, bool)
-    n = int(done.sum())
-    out = {"episodes": float(n)}
-    for k, v in metrics.items():
-        v = np.asarray(v)
-        out[k] = float(v[done].mean()) if n else float("nan")
-    return out
-
+from bricklax.sim.batch import (  # noqa: E402, F401  (re-exported: E.step_batch and the rest)
+    episode_summary,
+    refresh_static_layers,
+    reset_batch,
+    reset_capacity,
+    step_batch,
+)
 
 brax_envs.register_environment(BRAX_NAME, make_env)

@@ -1,8 +1,11 @@
-"""Record tests/golden/golden.json and the golden run's policy directory (tests/golden/run/).
+"""Record tests/golden/golden.json (and with --run, the golden run's policy directory).
 
-    python tests/golden/make_golden.py
+    python tests/golden/make_golden.py          # the numbers; tests/golden/run/ stays
+    python tests/golden/make_golden.py --run    # also replace tests/golden/run/
 
 Run it only when a change of the numbers is intended; tests/test_golden.py compares against it.
+tests/golden/run/ is the policy directory written before config.json existed (its loader test
+reads it); its own numbers are kept in golden.json under "pre_refactor" when the run stays.
 """
 
 from __future__ import annotations
@@ -25,20 +28,25 @@ def main() -> int:
     from bricklax import runtime
 
     runtime.enable_compilation_cache()
+    replace_run = "--run" in sys.argv[1:]
+    old = json.loads(golden.GOLDEN_JSON.read_text()) if golden.GOLDEN_JSON.exists() else {}
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
         numbers = golden.record(run_dir)
-        if golden.GOLDEN_RUN.exists():
-            shutil.rmtree(golden.GOLDEN_RUN)
-        golden.GOLDEN_RUN.mkdir(parents=True)
-        for name in ("policy_dagger", "dagger_config.json", "config.json"):
-            src = run_dir / name
-            if src.is_dir():
-                shutil.copytree(src, golden.GOLDEN_RUN / name)
-            elif src.exists():
-                shutil.copy(src, golden.GOLDEN_RUN / name)
+        if not replace_run:  # the kept run's own numbers, for its loader test
+            numbers["pre_refactor"] = old.get("pre_refactor") or {
+                k: old["dagger"][k] for k in ("params", "actions")}
+        else:
+            shutil.rmtree(golden.GOLDEN_RUN, ignore_errors=True)
+            golden.GOLDEN_RUN.mkdir(parents=True)
+            for name in ("policy_dagger", "config.json"):
+                src = run_dir / name
+                if src.is_dir():
+                    shutil.copytree(src, golden.GOLDEN_RUN / name)
+                elif src.exists():
+                    shutil.copy(src, golden.GOLDEN_RUN / name)
     golden.GOLDEN_JSON.write_text(json.dumps(numbers, indent=1, sort_keys=True) + "\n")
-    print(f"wrote {golden.GOLDEN_JSON} and {golden.GOLDEN_RUN}")
+    print(f"wrote {golden.GOLDEN_JSON}" + (f" and {golden.GOLDEN_RUN}" if replace_run else ""))
     return 0
 
 

@@ -145,7 +145,9 @@ def test_native_contacts_come_back_in_mjx_slots(pool):
     assert n == 1 + cell.N_WALL_BRICKS
     np.testing.assert_array_equal(contact.geom1[:n], env.ids.brick_held_geom)
     wall0 = list(np.asarray(contact.geom2[:n])).index(env.ids.wall_geoms[0])
-    assert -0.035 < float(contact.dist[wall0]) < -0.025  # 3 cm deep
+    # deep (MuJoCo's box-box contact puts its points on the faces, a shallower distance than
+    # the 3 cm overlap), and past the env's collision depth
+    assert -0.035 < float(contact.dist[wall0]) < -env.config.collision_depth
     others = np.delete(np.asarray(contact.dist), wall0)
     assert np.all(others == engine_lib.FAR)
     assert np.all(np.asarray(contact.geom1[n:]) == -1)
@@ -160,8 +162,9 @@ def test_divergence_comes_back_nonfinite_and_is_counted_and_reset(pool):
     data = state.pipeline_state
     state = state.replace(pipeline_state=data.replace(qvel=data.qvel.at[2].set(1e12)))
     raw = jax.jit(jax.vmap(env.engine.step))(state.pipeline_state)
-    assert not np.isfinite(np.asarray(raw.qpos[2])).any()
-    assert np.isfinite(np.asarray(raw.qpos[[0, 1, 3]])).all()
+    qpos = np.asarray(raw.qpos)
+    assert not np.isfinite(qpos[2]).any()
+    assert np.isfinite(qpos[[0, 1, 3]]).all()
     state = jax.jit(lambda s, a: E.step_batch(env, s, a))(state, _hold(state))
     np.testing.assert_array_equal(state.metrics["nonfinite"], [0, 0, 1, 0])
     np.testing.assert_array_equal(state.info["invalid"], [0, 0, 1, 0])
@@ -202,3 +205,15 @@ def test_config_json_and_train_env_carry_the_engine():
     cfg = dataclasses.replace(E.EnvConfig(), engine="native", native_threads=1)
     back = config.from_dict(E.EnvConfig, config.to_dict(cfg))
     assert back.engine == "native" and back.native_threads == 1
+
+
+def test_the_first_call_of_a_fresh_engine_returns_the_derived_fields(pool):
+    """A new host batch returns real poses from its very first call (MuJoCo's batch copies out
+    only the fields bound before a call): the same geom and camera poses as MJX's first step,
+    to the millimetres by which the fingers' contacts differ."""
+    envs = [_env(pool, e) for e in ("mjx", "native")]
+    state = E.reset_batch(envs[0], jax.random.PRNGKey(4), N_WORLDS)
+    out = [jax.jit(jax.vmap(e.engine.step))(state.pipeline_state) for e in envs]
+    for field in ("geom_xpos", "geom_xmat", "cam_xpos", "cam_xmat", "xpos", "cdof"):
+        np.testing.assert_allclose(getattr(out[1], field), getattr(out[0], field), atol=5e-3,
+                                   err_msg=field)

@@ -92,7 +92,10 @@ def test_timeout_metrics(setup):
     assert np.asarray(state.done).all()
     assert np.asarray(state.metrics["timeout"]).all()
     assert not np.asarray(state.metrics["success"]).any()
-    assert np.asarray(state.info["truncation"]).all() == 0  # reset world: flags start clear
+    # truncation describes the step that ended (what a learner bootstraps through), also
+    # where the world was reset in it; the episode bookkeeping starts afresh
+    assert np.asarray(state.info["truncation"]).all()
+    assert np.asarray(state.info["env_steps"]).tolist() == [0] * N_WORLDS
     summary = E.episode_summary(state.metrics, state.done)
     assert summary["episodes"] == N_WORLDS and summary["timeout"] == 1.0
 
