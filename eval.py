@@ -63,6 +63,9 @@ def parse_args(argv=None):
     )
     p.add_argument("--policy", choices=("trained", "expert", "random"))
     p.add_argument("--backend", choices=("mjx", "pybullet"))
+    p.add_argument("--engine", choices=("auto", "mjx", "native"),
+                   help="with --backend mjx, what steps the physics: mjx, native (MuJoCo's C "
+                   "step) or auto (default: native on a CPU, mjx on a GPU)")
     p.add_argument(
         "--pybullet-image",
         choices=("pybullet", "proxy"),
@@ -166,6 +169,7 @@ SETTING_FLAGS = {
     "snapshots": ("snapshots",),
     "snapshot_size": ("snapshot_size",),
     "pybullet_image": ("pybullet_image",),
+    "engine": ("env.engine",),
 }
 
 
@@ -193,7 +197,8 @@ def build(args):
     overrides = overrides_of(args)
     cfg = config.override(ev.EvalConfig(), overrides, "eval")
     if "worlds" not in overrides:
-        worlds = ev.default_worlds(jax.devices()[0].platform, cfg.episode_steps)
+        worlds = ev.default_worlds(jax.devices()[0].platform, cfg.episode_steps,
+                                   ev.engine_of(cfg))
         cfg = dataclasses.replace(cfg, worlds=worlds)
     if cfg.policy == "trained":
         policy = ev.load_policy(args.checkpoint or ev.DEFAULT_RUN_DIR)
@@ -255,14 +260,14 @@ def run(args) -> int:
     n_ep = len(design_list) * (18 if cfg.full_wall else cfg.episodes_per_design)
     _log(
         f"[eval] {policy.source} policy {policy.checkpoint or ''} on {source}, "
-        f"{cfg.backend} on {jax.devices()[0].device_kind}"
+        f"{ev.engine_label(cfg)} on {jax.devices()[0].device_kind}"
         + (", full walls" if cfg.full_wall else
            f", {cfg.episodes_per_design} brick{'s' * (cfg.episodes_per_design != 1)} each")
         + f": {n_ep} episodes"
         + (f" in chunks of {cfg.worlds} worlds" if cfg.backend == "mjx" else "")
     )
     if cfg.backend == "mjx" and jax.devices()[0].platform == "cpu":
-        hint = ev.cpu_time_hint(n_ep, cfg.episode_steps, cfg.full_wall)
+        hint = ev.cpu_time_hint(n_ep, cfg.episode_steps, cfg.full_wall, ev.engine_of(cfg))
         if hint:
             _log(f"[eval] {hint}")
     progress = ev.Progress(n_ep)

@@ -1,6 +1,7 @@
 """Train a bricklaying policy: `python train.py --phase dagger`, then `--phase sac`.
 
-python train.py --phase dagger                       # CPU preset: a smoke run, see below
+python train.py --phase dagger                       # CPU preset: a trained policy, see below
+python train.py --phase dagger --preset smoke        # every piece in a few minutes
 python train.py --phase dagger --preset gpu          # placement to the millimetre (one GPU)
 python train.py --phase dagger --preset paper        # the paper's 1000 + 700 episodes and rule
 python train.py --phase dagger --resume              # continue a killed run
@@ -14,14 +15,15 @@ python train.py --phase dagger --preset gpu --wall-contacts rigid --integrator i
 python train.py --phase dagger --set env.wall_contacts=rigid --set batch_size=256
                                                      # any leaf of the config tree, dotted
 
-The cpu preset (the default) is a smoke run that checks the whole pipeline on a laptop; it
-does not train a useful policy (its SAC phase ends near 0% success). On 2 CPU cores
-`--phase dagger` takes 6-10 minutes (13 iterations, 40 episodes: 384 s to 577 s measured)
-and `--phase sac` 20 minutes or more (40-95 s an iteration, 1-2 min of it compiling). The
-compiled programs are cached (~/.cache/bricklax/jax, or $BRICKLAX_JAX_CACHE;
-BRICKLAX_JAX_CACHE=off: no cache), so a second run or a resume skips most of the compile
-(the DAgger iteration: 85 s cold, 8 s cached). A trained policy takes the gpu preset (minutes
-on one GPU).
+The cpu preset (the default) trains a real policy on a laptop: on 2 CPU cores `--phase dagger`
+takes under 30 minutes (64 worlds, 1,000 + 1,500 episodes, about 13,000 gradient steps) and
+`--phase sac` fine-tunes it in about as long; the physics run in native MuJoCo there
+(`--engine auto`), whose programs compile in 20-40 s each time (a host callback keeps them out
+of jax's persistent cache). `--preset smoke` runs every piece in a few minutes without a
+useful policy (tests, CI). Programs with the MJX step (`--engine mjx`, and every GPU run) are
+cached (~/.cache/bricklax/jax, or $BRICKLAX_JAX_CACHE; BRICKLAX_JAX_CACHE=off: no cache), so a
+second run or a resume skips most of their compile. The gpu preset trains for placement to the
+millimetre in minutes on one GPU.
 
 A phase started on a run directory that already holds that phase's run exits 2 unless
 --resume (continue it) or --overwrite (move its files into <run-dir>.<phase>-<timestamp>/) is
@@ -53,6 +55,7 @@ SETTING_FLAGS = {
     "substeps": ("env.substeps",),
     "success": ("env.success",),
     "reward": ("env.reward",),
+    "engine": ("env.engine",),
 }
 PHASE_ONLY = {"bc_episodes": "dagger", "dagger_episodes": "dagger", "episodes": "sac",
               "reward": "sac"}
@@ -73,11 +76,12 @@ def parse_args(argv=None):
     p.add_argument("--phase", choices=sorted(PHASES), required=True)
     p.add_argument(
         "--preset",
-        choices=("cpu", "gpu", "paper"),
+        choices=("cpu", "smoke", "gpu", "paper"),
         default="cpu",
-        help="cpu (default): a smoke run of the pipeline, not a trained policy (about "
-        "6-10 minutes for --phase dagger on 2 cores); gpu: placement to the millimetre on "
-        "one GPU; paper: the paper's episode budget, end rule and reward",
+        help="cpu (default): a trained policy on a CPU in under 30 minutes a phase on 2 cores; "
+        "smoke: every piece of the pipeline in a few minutes, not a trained policy; gpu: "
+        "placement to the millimetre on one GPU; paper: the paper's episode budget, end rule "
+        "and reward",
     )
     p.add_argument(
         "--run-dir",
@@ -107,6 +111,10 @@ def parse_args(argv=None):
     physics.add_argument("--integrator", help="euler or implicitfast (default: the MJCF's Euler)")
     physics.add_argument("--substeps", type=int,
                          help="physics steps per 40 ms control step (default 8: 5 ms each)")
+    physics.add_argument("--engine", choices=("auto", "mjx", "native"),
+                         help="what steps the physics: mjx, native (MuJoCo's C step, a "
+                         "hundred times MJX on a CPU) or auto (default: native on a CPU, mjx on "
+                         "a GPU)")
     physics.add_argument("--success", help="the training episode's end rule: strict (a brick "
                          "is placed at rest within 10 mm / 2 deg) or paper (0.15 m / 7 deg); "
                          "default: the preset's")
@@ -171,12 +179,13 @@ def _scalar_writer(args, phase: str):
 
 
 def _preset_flag(args) -> str:
-    return " --preset gpu" if args.preset == "gpu" else ""
+    return "" if args.preset == "cpu" else f" --preset {args.preset}"
 
 
 def eval_command(run_dir: Path, preset: str) -> str:
-    """The evaluation to run after training: the full 200 x 18 on a GPU, a sample on a CPU."""
-    size = "" if preset == "gpu" else " --unseen 20 --episodes-per-design 1"
+    """The evaluation to run after training: the full 200 x 18 (minutes on a GPU, or on a CPU
+    with the native engine), a sample after a smoke run."""
+    size = " --unseen 20 --episodes-per-design 1" if preset == "smoke" else ""
     return f"python eval.py --checkpoint {run_dir}{size}"
 
 

@@ -18,6 +18,7 @@ fields lag one substep behind qpos in both.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -39,29 +40,36 @@ MODES = ("kinematic", "rigid", "analytic", "physics")
 SINK = 0.08  # m: how far below its target the "collide" drive aims each brick
 
 
-def drive(mode: str, n_worlds: int, steps: int, sink: float, seed: int = 0) -> dict:
-    """One mode's comparison (see the module); `sink` 0 is the expert drive."""
+def compare_mode(mode: str, n_worlds: int, steps: int, seed: int = 0) -> list[dict]:
+    """Both drives of one wall-contact mode (see the module), the envs compiled once."""
     pool = designs.training_pool(16, seed=seed).designs
     params, bricks = episode_cases(pool, n_worlds, seed=seed + 1)
     cfg = E.EnvConfig(image_height=16, image_width=16, render=False, auto_reset=False,
                       wall_contacts=mode)
-    envs = [E.BrickEnv(pool, E.dataclasses.replace(cfg, engine=e)) for e in ("mjx", "native")]
+    envs = [E.BrickEnv(pool, dataclasses.replace(cfg, engine=e)) for e in ("mjx", "native")]
     expert = BatchedExpert(envs[0])
     keys = jax.random.split(jax.random.PRNGKey(seed), n_worlds)
     p, k = jnp.asarray(params, jnp.float32), jnp.asarray(bricks, jnp.int32)
-    states = [jax.jit(jax.vmap(e.reset_to))(keys, p, k) for e in envs]
+    resets = [jax.jit(jax.vmap(e.reset_to)) for e in envs]
     steps_fn = [jax.jit(lambda s, a, e=e: E.step_batch(e, s, a)) for e in envs]
     pose = [jax.jit(jax.vmap(e.held_brick_pose)) for e in envs]
-    lower = jnp.array([0.0, 0.0, sink], jnp.float32)
 
     @jax.jit
-    def act(state):
+    def act(state, sink):
+        lower = jnp.stack([0.0, 0.0, sink]).astype(jnp.float32)
         aimed = state.replace(info={**state.info, "target_pos": state.info["target_pos"] - lower})
         return jnp.clip(expert(aimed), -1.0, 1.0)
 
+    return [drive(mode, [r(keys, p, k) for r in resets], steps_fn, pose, act, sink, steps)
+            for sink in (0.0, SINK)]
+
+
+def drive(mode, states, steps_fn, pose, act, sink: float, steps: int) -> dict:
+    """One drive: the expert aiming `sink` m below each target (0: the expert drive)."""
+    n_worlds = int(states[0].done.shape[0])
     hit = np.full((2, n_worlds), -1)
     for t in range(steps):
-        action = act(states[0])
+        action = act(states[0], jnp.float32(sink))
         states = [f(s, action) for f, s in zip(steps_fn, states, strict=True)]
         for j, s in enumerate(states):
             new = (np.asarray(s.metrics["collision"]) > 0) & (hit[j] < 0)
@@ -97,17 +105,17 @@ def main(argv=None) -> int:
     print(header, flush=True)
     rows = []
     for mode in args.modes:
-        for sink in (0.0, SINK):
-            rows.append(drive(mode, args.worlds, args.steps, sink, args.seed))
-            print(json.dumps(rows[-1]), flush=True)
+        for row in compare_mode(mode, args.worlds, args.steps, args.seed):
+            rows.append(row)
+            print(json.dumps(row), flush=True)
     print(f"\n{header}\n| mode | drive | worlds x steps | brick gap median / p95 / max mm | "
           "angle gap median / max deg | collisions mjx / native | same first-collision step |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for r in rows:
         b, a = r["brick_mm"], r["brick_deg"]
         print(f"| {r['mode']} | {r['drive']} | {r['worlds']} x {r['steps']} | "
-              f"{b['median']:.3f} / {b['p95']:.3f} / {b['max']:.3f} | "
-              f"{a['median']:.3f} / {a['max']:.3f} | {r['collisions_mjx']} / "
+              f"{b['median']:.3g} / {b['p95']:.3g} / {b['max']:.3g} | "
+              f"{a['median']:.3g} / {a['max']:.3g} | {r['collisions_mjx']} / "
               f"{r['collisions_native']} | {r['collision_decisions_equal']} of {r['worlds']} |")
     if args.out:
         args.out.write_text(json.dumps({"header": header, "rows": rows}, indent=1))

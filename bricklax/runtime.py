@@ -91,8 +91,12 @@ def training_eta(done: float, total: float, elapsed: float, steps: int, n_worlds
     return "ETA ?" if rate is None else f"ETA {format_duration(rate)}"
 
 
-def compile_message(what: str, cpu_minutes: str, platform: str) -> str:
-    """The line printed before a long compile: what, and how long it takes where."""
+def compile_message(what: str, cpu_minutes: str, platform: str, engine: str = "mjx") -> str:
+    """The line printed before a long compile: what, and how long it takes where. A program
+    that steps the native engine holds a host callback, which keeps it out of jax's persistent
+    cache: it compiles each time, in well under a minute (no MJX step to compile)."""
+    if engine == "native":
+        return f"compiling {what} (about 20-40 s on a CPU with the native engine, not cached)"
     where = f"about {cpu_minutes} min on a CPU" if platform == "cpu" else "under a minute on a GPU"
     cache = cache_dir()
     again = f", seconds when {cache} already holds it" if cache is not None else ""
@@ -100,12 +104,12 @@ def compile_message(what: str, cpu_minutes: str, platform: str) -> str:
 
 
 def compile_timed(jitted, args: tuple, what: str, cpu_minutes: str, log: Callable[[str], None],
-                  prefix: str):
+                  prefix: str, engine: str = "mjx"):
     """`jitted` compiled for `args` ahead of time, announced before and timed after; returns
     the compiled callable (the same program, called with arguments of the same shapes)."""
     import jax
 
-    log(f"{prefix} {compile_message(what, cpu_minutes, jax.devices()[0].platform)}")
+    log(f"{prefix} {compile_message(what, cpu_minutes, jax.devices()[0].platform, engine)}")
     t0 = time.perf_counter()
     compiled = jitted.lower(*args).compile()
     log(f"{prefix} compiled {what} in {time.perf_counter() - t0:.1f} s")

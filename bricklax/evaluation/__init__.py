@@ -24,7 +24,16 @@ Modules, each importing only from the ones above it:
 from __future__ import annotations
 
 from bricklax.evaluation.cases import episode_cases, eval_designs
-from bricklax.evaluation.config import BACKENDS, DEFAULT_RUN_DIR, EVAL_ENV, POLICIES, EvalConfig
+from bricklax.evaluation.config import (
+    BACKENDS,
+    DEFAULT_RUN_DIR,
+    ENGINE_NAMES,
+    EVAL_ENV,
+    POLICIES,
+    EvalConfig,
+    engine_label,
+    engine_of,
+)
 from bricklax.evaluation.core import default_out, evaluate, partial_report
 from bricklax.evaluation.episodes import (
     CPU_WORLD_STEPS_PER_S,
@@ -58,6 +67,7 @@ __all__ = [
     "BACKENDS",
     "CPU_WORLD_STEPS_PER_S",
     "DEFAULT_RUN_DIR",
+    "ENGINE_NAMES",
     "EPISODE_FIELDS",
     "EVAL_ENV",
     "Episodes",
@@ -73,6 +83,8 @@ __all__ = [
     "cpu_time_hint",
     "default_out",
     "default_worlds",
+    "engine_label",
+    "engine_of",
     "episode_cases",
     "eval_designs",
     "evaluate",

@@ -6,6 +6,7 @@ import dataclasses
 from pathlib import Path
 
 from bricklax.sim import cell
+from bricklax.sim import engine as engine_lib
 from bricklax.sim import env as E
 
 POLICIES = ("trained", "expert", "random")
@@ -91,3 +92,18 @@ class EvalConfig:
     def image_size(self) -> int:
         """The camera side for expert and random policies (a trained one sets its own)."""
         return self.env.image_height
+
+
+ENGINE_NAMES = {"mjx": "MJX", "native": "MuJoCo (native)", "pybullet": "PyBullet"}
+
+
+def engine_of(cfg: EvalConfig) -> str:
+    """What steps the evaluation's physics: "pybullet" on that backend, else the env's engine
+    as `bricklax.sim.engine.resolve` gives it on this machine ("mjx" or "native")."""
+    if cfg.backend == "pybullet":
+        return "pybullet"
+    return engine_lib.resolve(cfg.env.engine)
+
+
+def engine_label(cfg: EvalConfig) -> str:
+    return ENGINE_NAMES[engine_of(cfg)]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bricklax.evaluation.config import EvalConfig
+from bricklax.evaluation.config import EvalConfig, engine_of
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Episodes, Evaluation, Progress
 from bricklax.evaluation.mjx_runner import run_mjx, run_mjx_full_wall
 from bricklax.evaluation.policy import Policy
@@ -45,7 +45,7 @@ def evaluate(
 
 
 def _device(cfg: EvalConfig, policy: Policy) -> str:
-    device = device_name(cfg.backend)
+    device = device_name(cfg.backend, engine_of(cfg))
     if cfg.backend == "pybullet" and policy.source == "trained":
         device += f", camera image: {cfg.pybullet_image}"
     return device

@@ -26,6 +26,7 @@ EPISODE_FIELDS = (
     "settled_position_error",
     "settled_angle_error_deg",
     "episode_steps",
+    "release_height",
 )
 
 
@@ -45,9 +46,10 @@ class Episodes(NamedTuple):
     traj: dict[int, np.ndarray]  # episode id -> (T_e + 1, nq), for the recorded episodes
 
 
-# measured on 2 shared CPU cores (MJX, the expert, 16-32 worlds at 24-64 px): about 40 world
-# steps a second, the batch helping little past 16 worlds
-CPU_WORLD_STEPS_PER_S = 40.0
+# world steps a second of an evaluation on 2 CPU cores, by engine (the expert, 64 x 64 images,
+# physics contacts): MJX about 40 at 16-32 worlds, the batch helping little past 16; native
+# MuJoCo about 1,100 at 64 worlds (benchmarks/RESULTS.md)
+CPU_WORLD_STEPS_PER_S = {"mjx": 40.0, "native": 1000.0}
 
 
 CPU_CHUNK_S = 30.0  # the longest a CPU chunk should take: a progress line at least every minute
@@ -56,21 +58,23 @@ CPU_CHUNK_S = 30.0  # the longest a CPU chunk should take: a progress line at le
 GPU_WORLDS = 1024
 
 
-def default_worlds(platform: str, episode_steps: int) -> int:
+def default_worlds(platform: str, episode_steps: int, engine: str = "mjx") -> int:
     """Worlds per chunk when --worlds is not given: 1,024 on an accelerator; on a CPU the
-    largest power of two whose chunk of `episode_steps` control steps takes at most
-    CPU_CHUNK_S (16 at the default 74 steps), so progress is reported often and Ctrl-C loses
-    little."""
+    largest power of two whose chunk of `episode_steps` control steps on `engine` takes at
+    most CPU_CHUNK_S (MJX: 16 at the default 74 steps; native: 256), so progress is reported
+    often and Ctrl-C loses little."""
     if platform != "cpu":
         return GPU_WORLDS
-    fit = CPU_WORLD_STEPS_PER_S * CPU_CHUNK_S / max(episode_steps, 1)
+    fit = CPU_WORLD_STEPS_PER_S[engine] * CPU_CHUNK_S / max(episode_steps, 1)
     return 2 ** max(0, int(math.floor(math.log2(max(fit, 1.0)))))
 
 
-def cpu_time_hint(n_episodes: int, episode_steps: int, full_wall: bool) -> str | None:
+def cpu_time_hint(n_episodes: int, episode_steps: int, full_wall: bool,
+                  engine: str = "mjx") -> str | None:
     """A line for a long CPU evaluation: its expected length (every episode to the limit, at
-    CPU_WORLD_STEPS_PER_S) and a smaller command; None when it takes under ten minutes."""
-    seconds = n_episodes * episode_steps / CPU_WORLD_STEPS_PER_S
+    CPU_WORLD_STEPS_PER_S of `engine`) and a smaller command; None when it takes under ten
+    minutes."""
+    seconds = n_episodes * episode_steps / CPU_WORLD_STEPS_PER_S[engine]
     if seconds < 600:
         return None
     smaller = "" if full_wall else "; --episodes-per-design 1 runs one brick per design"

@@ -117,10 +117,10 @@ def _trajectory(out, j: int) -> np.ndarray:
     return np.asarray(out.traj[: steps + 1, j])
 
 
-def _compile_chunk(run, args, log):
+def _compile_chunk(run, args, log, engine: str):
     """The episode loop compiled for the chunk shape of `args`, announced and timed."""
     return runtime.compile_timed(
-        run, args, "the evaluation's episode loop", "1-2", log, "[eval]"
+        run, args, "the evaluation's episode loop", "1-2", log, "[eval]", engine
     )
 
 
@@ -155,7 +155,7 @@ def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print,
         k_reset, k_run = jax.random.split(jax.random.fold_in(key, c))
         states = reset(jax.random.split(k_reset, chunk), params5[d], b, wall_pos[d], wall_quat[d])
         if c == 0:
-            run = _compile_chunk(run, (branch, params, k_run, states), log)
+            run = _compile_chunk(run, (branch, params, k_run, states), log, env.engine_name)
             progress.mark_compiled()
             t0 = time.perf_counter()
         out = jax.device_get(run(branch, params, k_run, states))
@@ -207,7 +207,7 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print,
                 jax.random.split(k_reset, chunk), params5[d], bricks, wall_pos[d], wall_quat[d]
             )
             if c == 0 and k == 0:
-                run = _compile_chunk(run, (branch, params, k_run, states), log)
+                run = _compile_chunk(run, (branch, params, k_run, states), log, env.engine_name)
                 progress.mark_compiled()
                 t0 = time.perf_counter()
             out = jax.device_get(run(branch, params, k_run, states))

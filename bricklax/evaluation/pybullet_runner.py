@@ -158,6 +158,7 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
                 "settled_position_error": math.nan,
                 "settled_angle_error_deg": math.nan,
                 "episode_steps": info["steps"],
+                "release_height": math.nan,  # the reference has no release
             }
             for f in EPISODE_FIELDS:
                 rows[f].append(float(values[f]))

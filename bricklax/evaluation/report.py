@@ -19,7 +19,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from bricklax.evaluation.config import EvalConfig
+from bricklax.evaluation.config import ENGINE_NAMES, EvalConfig, engine_of
 from bricklax.evaluation.episodes import Episodes, pct
 from bricklax.evaluation.policy import Policy
 from bricklax.sim import cell, designs
@@ -34,9 +34,15 @@ METRIC_KEYS = (
     "standard_error",
     "position_error_m",
     "orientation_error_deg",
+    "release_height_m",
+    "dropped_rate",
+    "settled_placed_rate",
     "collision_rate",
     "timeout_rate",
 )
+
+# a brick let go more than this above its resting height falls onto the wall: dropped, not placed
+DROP_HEIGHT_M = 0.005
 
 
 RATE_KEYS = ("collision_rate", "timeout_rate")  # after per_template in a report
@@ -50,6 +56,7 @@ REPORT_KEYS = (
     "checkpoint",
     "seed",
     "success_rule",
+    "engine",
     "device",
     "wall_clock_s",
 )
@@ -64,6 +71,7 @@ def _rate(x: np.ndarray):
 
 
 def _spread(x: np.ndarray):
+    x = x[~np.isnan(x)] if len(x) else x
     if not len(x):
         return {"median": None, "p90": None}
     return {"median": float(np.median(x)), "p90": float(np.percentile(x, 90))}
@@ -80,6 +88,7 @@ def _standard_error(x: np.ndarray):
 def metrics_block(ep: Episodes, mask: np.ndarray, settled: bool) -> dict:
     """The metrics of the episodes in `mask` (METRIC_KEYS)."""
     m = {k: v[mask] for k, v in ep.metrics.items()}
+    placed = m["success"] > 0
     rates = {"success_rate": m["success"], "success_rate_strict": m["strict_success"]}
     if settled:
         rates["settled_success_rate"] = m["settled_success"]
@@ -96,6 +105,15 @@ def metrics_block(ep: Episodes, mask: np.ndarray, settled: bool) -> dict:
         "standard_error": {k: _standard_error(v) for k, v in rates.items()},
         "position_error_m": _spread(m["position_error"]),
         "orientation_error_deg": _spread(m["angle_error_deg"]),
+        # of the bricks placed: how high they were let go, how many fell from above the drop
+        # height, and (with settling) how many were let go low enough and settled within tolerance
+        "release_height_m": _spread(m["release_height"][placed]) if settled else _spread(
+            np.zeros(0)),
+        "dropped_rate": _rate((placed & (m["release_height"] > DROP_HEIGHT_M)).astype(float))
+        if settled else None,
+        "settled_placed_rate": _rate(
+            ((m["settled_success"] > 0) & (m["release_height"] <= DROP_HEIGHT_M)).astype(float))
+        if settled else None,
         "collision_rate": _rate(m["collision"]),
         "timeout_rate": _rate(m["timeout"]),
     }
@@ -158,6 +176,7 @@ def build_report(
             "checkpoint": policy.checkpoint,
             "seed": cfg.seed,
             "success_rule": cfg.env.success if cfg.backend == "mjx" else "paper",
+            "engine": engine_of(cfg),
             "device": device,
             "wall_clock_s": float(wall_clock_s),
         }
@@ -167,14 +186,14 @@ def build_report(
     return report
 
 
-def device_name(backend: str) -> str:
+def device_name(backend: str, engine: str = "mjx") -> str:
     dev = jax.devices()[0]
     where = f"{dev.device_kind} ({dev.platform})"
     if backend == "pybullet":
         from importlib.metadata import version
 
         return f"PyBullet {version('pybullet')} on the CPU, policy on {where}"
-    return f"MJX on {where}"
+    return f"{ENGINE_NAMES[engine]} on {where}"
 
 
 def _num(x, scale=1.0, fmt="{:.2f}"):
@@ -188,6 +207,10 @@ _ROWS = (
     ("strict (10 mm, 2 deg)", lambda b: pct(b["success_rate_strict"])),
     ("settled success", lambda b: pct(b["settled_success_rate"])),
     ("settled strict", lambda b: pct(b.get("settled_success_rate_strict"))),
+    ("placed: let go <= 5 mm up", lambda b: pct(b.get("settled_placed_rate"))),
+    ("dropped: let go > 5 mm up", lambda b: pct(b.get("dropped_rate"))),
+    ("release height median [mm]",
+     lambda b: _num((b.get("release_height_m") or {}).get("median"), 1e3)),
     ("collision", lambda b: pct(b["collision_rate"])),
     ("timeout", lambda b: pct(b.get("timeout_rate"))),
     ("position error median [mm]", lambda b: _num(b["position_error_m"]["median"], 1e3)),

@@ -106,10 +106,17 @@ class DaggerConfig:
 
 
 PRESETS = {
-    # a smoke run on a 2-core CPU: every piece once, not a trained policy
-    "cpu": DaggerConfig(env=run.train_env(24), n_worlds=8, bc_episodes=24, dagger_episodes=16,
-                        chunk_steps=20, updates_per_chunk=64, batch_size=64,
-                        dataset_capacity=4096, demo_noise=0.5),
+    # a smoke run: every piece once in a few minutes, not a trained policy (tests, CI)
+    "smoke": DaggerConfig(env=run.train_env(24), n_worlds=8, bc_episodes=24,
+                          dagger_episodes=16, chunk_steps=20, updates_per_chunk=64,
+                          batch_size=64, dataset_capacity=4096, demo_noise=0.5),
+    # a trained policy on a 2-core CPU in under 30 minutes (the native engine; the gradient
+    # steps take most of the time): the paper's 1000 behaviour-cloning episodes, 1500 DAgger
+    # episodes over 64 worlds, about 13,000 updates, the strict end rule and the cosine decay
+    "cpu": DaggerConfig(env=run.train_env(24, wall_contacts="kinematic"), n_worlds=64,
+                        bc_episodes=1000, dagger_episodes=1500, chunk_steps=10,
+                        updates_per_chunk=96, batch_size=256, dataset_capacity=65_536,
+                        demo_noise=0.5, lr_final_fraction=0.1),
     # the paper's 1000 + 700 episodes and its end rule, over 1,024 worlds on one GPU (10-step
     # chunks with 2,000 updates each: with this many worlds the episode budget is few env
     # steps, and the gradient steps between them decide; benchmarks/RESULTS.md)
@@ -392,7 +399,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     iteration_fn = runtime.compile_timed(
         iteration_fn, (ts, jnp.float32(beta_schedule(cfg, episodes)[1]),
                        jnp.float32(learning_rate_scale(cfg, episodes))),
-        "the DAgger iteration", "1-2", log, "[dagger]",
+        "the DAgger iteration", "1-2", log, "[dagger]", env.engine_name,
     )
     t_loop, episodes_at_loop, it_at_loop = time.perf_counter(), episodes, it
     last_ckpt = time.perf_counter()

@@ -246,6 +246,7 @@ class BrickEnv(Env):
 
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         err = self._placement_error(data, info)
+        height = self.held_brick_pose(data)[0][2] - info["target_pos"][2]  # above its mark
         success = (reward.is_success(err, *SUCCESS_RULES[cfg.success]) & self._at_rest(data)
                    & ~settling & finite)
         collision = self._collision(data) & ~settling & ~success & finite
@@ -283,6 +284,8 @@ class BrickEnv(Env):
             "settled_angle_error_deg": jnp.rad2deg(jnp.max(err.angles)),
             "episode_steps": steps.astype(jnp.float32),
             "brick_index": info["brick_index"].astype(jnp.float32),
+            # where the brick was let go: its height above its resting height at the success
+            "release_height": jnp.where(settling, info["release_height"], height),
         }
         assert tuple(metrics) == METRIC_NAMES  # trace-time check: reset and step agree
         metrics = {**state.metrics, **metrics}  # a wrapper's own metrics ride along
@@ -297,6 +300,7 @@ class BrickEnv(Env):
             "final_ang_err": jnp.where(
                 success, jnp.rad2deg(jnp.max(err.angles)), info["final_ang_err"]
             ),
+            "release_height": jnp.where(success, height, info["release_height"]),
             "truncation": timeout.astype(jnp.float32),
             "invalid": (~finite).astype(jnp.float32),
         }
@@ -539,6 +543,7 @@ def _episode_start(q0) -> dict[str, jax.Array]:
         "strict": jnp.zeros((), bool),
         "final_pos_err": jnp.zeros((), jnp.float32),
         "final_ang_err": jnp.zeros((), jnp.float32),
+        "release_height": jnp.zeros((), jnp.float32),
         "truncation": jnp.zeros((), jnp.float32),
         "invalid": jnp.zeros((), jnp.float32),
     }
@@ -559,7 +564,7 @@ def _parked_positions() -> np.ndarray:
 METRIC_NAMES = (
     "success", "strict_success", "settled_success", "settled_strict_success", "collision",
     "timeout", "nonfinite", "position_error", "angle_error_deg", "settled_position_error",
-    "settled_angle_error_deg", "episode_steps", "brick_index",
+    "settled_angle_error_deg", "episode_steps", "brick_index", "release_height",
 )  # the keys of State.metrics, the same at reset and after every step
 
 

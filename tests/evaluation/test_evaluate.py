@@ -333,12 +333,24 @@ def test_cpu_chunks_report_at_least_once_a_minute():
     assert ev.default_worlds("gpu", 74) == 1024
     worlds = ev.default_worlds("cpu", 74)
     assert worlds == 16
-    assert worlds * 74 / ev.CPU_WORLD_STEPS_PER_S <= 60  # the slowest chunk: every world 74 steps
+    rate = ev.CPU_WORLD_STEPS_PER_S["mjx"]
+    assert worlds * 74 / rate <= 60  # the slowest chunk: every world 74 steps
     assert ev.default_worlds("cpu", 210) == 4
     assert ev.default_worlds("cpu", 10_000) == 1
     hint = ev.cpu_time_hint(3600, 74, False)  # eval.py --unseen 200 says what it costs
     assert "up to 1.9 h" in hint and "--episodes-per-design 1" in hint
     assert ev.cpu_time_hint(200, 74, False) is None
+    # the native engine: bigger chunks, and the whole --unseen 200 needs no warning
+    native = ev.default_worlds("cpu", 74, "native")
+    assert native == 256 and native * 74 / ev.CPU_WORLD_STEPS_PER_S["native"] <= 60
+    assert ev.cpu_time_hint(3600, 74, False, "native") is None
+
+
+def test_the_report_names_the_engine():
+    cfg = dataclasses.replace(BASE, env=dataclasses.replace(BASE.env, engine="auto"))
+    assert ev.engine_of(cfg) == "native" and ev.engine_label(cfg) == "MuJoCo (native)"
+    assert ev.engine_of(dataclasses.replace(cfg, backend="pybullet")) == "pybullet"
+    assert "engine" in ev.REPORT_KEYS
 
 
 def _rows_of(n, success):

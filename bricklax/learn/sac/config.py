@@ -110,8 +110,8 @@ _GPU_ENV = run.train_env(64, reward="precision", wall_contacts="kinematic")
 
 
 PRESETS = {
-    # minutes on a 2-core CPU (MJX there: ~8 env steps/s); the warm-up scaled to the budget
-    "cpu": SacConfig(
+    # a smoke run: every piece once in a few minutes (tests, CI)
+    "smoke": SacConfig(
         env=run.train_env(24, reward="precision"),
         n_worlds=8,
         episodes=24,
@@ -120,6 +120,18 @@ PRESETS = {
         updates_per_chunk=25,
         batch_size=64,
         replay_capacity=4096,
+    ),
+    # fine-tuning on a 2-core CPU in under 30 minutes: the paper's 1300 episodes over 64
+    # worlds, the critic warmed up for its first 800 updates, the DAgger preset's physics
+    "cpu": SacConfig(
+        env=run.train_env(24, wall_contacts="kinematic", reward="precision"),
+        n_worlds=64,
+        episodes=1300,
+        critic_warmup_steps=800,
+        chunk_steps=5,
+        updates_per_chunk=32,
+        batch_size=128,
+        replay_capacity=65_536,
     ),
     # the paper's 1300 episodes over 1024 worlds (about 65 control steps of all worlds), with
     # the paper's 5000-step critic warm-up scaled to the gradient steps that budget affords

@@ -199,7 +199,8 @@ def train(
     t_session = time.perf_counter()
     t_start = t_session - wall_before
     iteration_fn = runtime.compile_timed(
-        iteration_fn, (ts, warmup, bc_weight), "the SAC iteration", "1", log, "[sac]"
+        iteration_fn, (ts, warmup, bc_weight), "the SAC iteration", "1", log, "[sac]",
+        env.engine_name,
     )
     t_loop, episodes_at_loop, it_at_loop = time.perf_counter(), episodes, it
     last_ckpt = time.perf_counter()
