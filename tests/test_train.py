@@ -137,11 +137,12 @@ def test_done_line_counts_the_time_before_a_resume(tmp_path, capsys, monkeypatch
     assert "in 300 s (100 s in this session" in out
 
 
-def test_help_says_the_cpu_preset_is_a_smoke_run(capsys):
+def test_help_says_what_the_cpu_and_smoke_presets_give(capsys):
     with pytest.raises(SystemExit):
         train.parse_args(["--help"])
     text = " ".join(capsys.readouterr().out.split())  # argparse wraps the help
-    assert "smoke run" in text and "not a trained policy" in text
+    assert "cpu (default): a trained policy on a CPU in under 30 minutes" in text
+    assert "smoke: every piece of the pipeline in a few minutes, not a trained policy" in text
     assert "--overwrite" in text and "BRICKLAX_JAX_CACHE" in text
 
 

@@ -151,7 +151,10 @@ def test_config_validation_and_presets():
     cfg = sac.config_from_args("gpu", {"n_worlds": 512, "seed": None})
     assert cfg.n_worlds == 512 and cfg.image_size == 64 and cfg.target_entropy == -6.0
     assert sac.SacConfig().critic_warmup_steps == 5000 and sac.SacConfig().episodes == 1300
-    assert sac.PRESETS["cpu"].image_size == 24 and sac.PRESETS["cpu"].n_worlds == 8
+    assert sac.PRESETS["smoke"].image_size == 24 and sac.PRESETS["smoke"].n_worlds == 8
+    cpu = sac.PRESETS["cpu"]  # a real fine-tuning run on a CPU: the paper's 1300 episodes
+    assert (cpu.image_size, cpu.n_worlds, cpu.episodes) == (24, 64, 1300)
+    assert cpu.env.wall_contacts == dagger.PRESETS["cpu"].env.wall_contacts
 
 
 # ----- end to end on the CPU: a tiny DAgger run, SAC fine-tuning from it, the baseline ---------
