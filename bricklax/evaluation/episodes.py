@@ -65,7 +65,8 @@ def default_worlds(platform: str, episode_steps: int, engine: str = "mjx") -> in
     often and Ctrl-C loses little."""
     if platform != "cpu":
         return GPU_WORLDS
-    fit = CPU_WORLD_STEPS_PER_S[engine] * CPU_CHUNK_S / max(episode_steps, 1)
+    rate = CPU_WORLD_STEPS_PER_S.get(engine, CPU_WORLD_STEPS_PER_S["mjx"])  # pybullet: unused
+    fit = rate * CPU_CHUNK_S / max(episode_steps, 1)
     return 2 ** max(0, int(math.floor(math.log2(max(fit, 1.0)))))
 
 

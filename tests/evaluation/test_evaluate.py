@@ -344,6 +344,7 @@ def test_cpu_chunks_report_at_least_once_a_minute():
     native = ev.default_worlds("cpu", 74, "native")
     assert native == 256 and native * 74 / ev.CPU_WORLD_STEPS_PER_S["native"] <= 60
     assert ev.cpu_time_hint(3600, 74, False, "native") is None
+    assert ev.default_worlds("cpu", 74, "pybullet") == 16  # eval.py --backend pybullet
 
 
 def test_the_report_names_the_engine():
