@@ -107,8 +107,7 @@ def metrics_block(ep: Episodes, mask: np.ndarray, settled: bool) -> dict:
         "orientation_error_deg": _spread(m["angle_error_deg"]),
         # of the bricks placed: how high they were let go, how many fell from above the drop
         # height, and (with settling) how many were let go low enough and settled within tolerance
-        "release_height_m": _spread(m["release_height"][placed]) if settled else _spread(
-            np.zeros(0)),
+        "release_height_m": _spread(m["release_height"][placed]),  # NaN off MJX: None
         "dropped_rate": _rate((placed & (m["release_height"] > DROP_HEIGHT_M)).astype(float))
         if settled else None,
         "settled_placed_rate": _rate(

@@ -188,7 +188,8 @@ class NativeEngine:
         for field in STATE_FIELDS:
             value = np.asarray(inputs[field])
             if value.size:
-                batch.bind(field)[:] = value.reshape((n, *batch.bind(field).shape[1:]))
+                view = batch.bind(field)
+                view[:] = value.reshape(view.shape)
         batch.warning[:] = 0
         start = time.perf_counter()
         try:

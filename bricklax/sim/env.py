@@ -75,6 +75,8 @@ ACTION_SIZE = contract.ACTION_DIM
 BRAX_NAME = "bricklax"  # brax.envs.get_environment(BRAX_NAME, ...) builds `make_env(...)`
 # what brax's AutoResetWrapper keeps in State.info and puts back where an episode is done
 FIRST_STATE_KEYS = ("first_pipeline_state", "first_obs")
+# State.info keys that describe the step just taken, not the episode: a reset keeps them
+STEP_INFO_KEYS = ("truncation", "invalid")
 
 normalize_joints = contract.normalize_joints
 denormalize_joints = contract.denormalize_joints
@@ -245,8 +247,9 @@ class BrickEnv(Env):
         data = self.engine.step(data)
 
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-        err = self._placement_error(data, info)
-        height = self.held_brick_pose(data)[0][2] - info["target_pos"][2]  # above its mark
+        pos, quat = self.held_brick_pose(data)
+        err = reward.placement_error(pos, quat, info["target_pos"], info["target_quat"])
+        height = pos[2] - info["target_pos"][2]  # above its mark
         success = (reward.is_success(err, *SUCCESS_RULES[cfg.success]) & self._at_rest(data)
                    & ~settling & finite)
         collision = self._collision(data) & ~settling & ~success & finite
@@ -314,11 +317,10 @@ class BrickEnv(Env):
             data = _select(done, data_new, data)
             # the env's own keys only: the static layer (redrawn by the caller) and whatever a
             # wrapper keeps in info are carried through as they are
-            info = {**info, **_select(done, info_new, {k: info[k] for k in info_new})}
-            # these two describe the step that ended, as reward and done do (brax's learners
-            # bootstrap through truncation and drop invalid transitions): not the new world's
-            info["truncation"] = timeout.astype(jnp.float32)
-            info["invalid"] = (~finite).astype(jnp.float32)
+            # truncation and invalid describe the step that ended, as reward and done do
+            # (brax's learners bootstrap through truncation, drop invalid transitions): kept
+            fresh = {k: v for k, v in info_new.items() if k not in STEP_INFO_KEYS}
+            info = {**info, **_select(done, fresh, {k: info[k] for k in fresh})}
             restarted = done
         state = State(data, state.obs, r.astype(jnp.float32), done.astype(jnp.float32), metrics,
                       info)
@@ -419,10 +421,6 @@ class BrickEnv(Env):
             return lin + jnp.cross(ang, data.xpos[body] - data.subtree_com[root]), ang
         dof = self.ids.brick_held_dof
         return data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6]
-
-    def _placement_error(self, data, info):
-        pos, quat = self.held_brick_pose(data)
-        return reward.placement_error(pos, quat, info["target_pos"], info["target_quat"])
 
     def _at_rest(self, data):
         lin, ang = self.held_brick_velocity(data)
