@@ -263,6 +263,11 @@ def run_sac(args) -> int:
     if not args.baseline:
         source = args.from_dir or args.run_dir
         policy, meta = run.dagger_policy(source)
+        if not meta.get("tool_features", True):
+            raise ValueError(
+                f"the DAgger policy in {source} was trained without the tool features "
+                "(dagger.tool_features=false, an ablation); SAC's actor takes them"
+            )
         if args.image_size not in (None, meta["image_size"]):
             raise ValueError(
                 f"--image-size {args.image_size} does not match the DAgger policy's "

@@ -38,9 +38,11 @@ NEAR_HORIZONTAL_M = 0.05
 NEAR_HEIGHT_M = 0.005
 
 
-def make_runner(env: E.BrickEnv, expert: BatchedExpert, n_steps: int, driver: str):
-    """Jitted (params, states) -> per-step and per-episode records over `n_steps` steps."""
-    module = networks.PolicyNetwork()
+def make_runner(env: E.BrickEnv, expert: BatchedExpert, n_steps: int, driver: str,
+                module: networks.PolicyNetwork | None = None):
+    """Jitted (params, states) -> per-step and per-episode records over `n_steps` steps of
+    the network `module` (default PolicyNetwork())."""
+    module = module or networks.PolicyNetwork()
 
     def brick_terms(states):
         pos, _ = jax.vmap(env.held_brick_pose)(states.pipeline_state)
@@ -219,7 +221,7 @@ def main(argv=None) -> int:
         success=args.success))
     expert = BatchedExpert(env)
     reset = mjx_runner.make_reset(env)
-    run = make_runner(env, expert, args.max_steps, args.driver)
+    run = make_runner(env, expert, args.max_steps, args.driver, policy.module())
     wall_pos, wall_quat, params5 = mjx_runner.wall_targets(design_list)
 
     t0 = time.perf_counter()

@@ -217,11 +217,12 @@ def save_state(ckpt: checkpoint.Checkpointer, state, it: int, episodes: float, c
                                        "config": config.to_dict(cfg)})
 
 
-def restore_state(ckpt: checkpoint.Checkpointer, like):
-    """Restore a state saved by `save_state` into the structure of `like`."""
+def restore_state(ckpt: checkpoint.Checkpointer, like, step: int | None = None):
+    """Restore a state saved by `save_state` (at `step`, default the latest) into the
+    structure of `like`."""
     leaves, treedef = jax.tree.flatten(like)
     stored = [x for x in leaves if x.size > 0]
-    restored, meta = ckpt.restore(like={"leaves": stored})
+    restored, meta = ckpt.restore(step, like={"leaves": stored})
     it = iter(restored["leaves"])
     full = [next(it) if x.size > 0 else x for x in leaves]
     return jax.tree.unflatten(treedef, full), meta

@@ -279,3 +279,34 @@ def test_env_throughput_profiles_one_step_on_the_cpu(tmp_path, capsys):
     assert main(["--tables", str(out)]) == 0
     assert f"| 2 | kinematic+image | {row['engine']} | scan |" in capsys.readouterr().out
     assert row["engine"].startswith("native/")  # "auto" on the CPU
+
+
+def test_policy_at_step_writes_that_checkpoints_params(tmp_path, capsys):
+    """benchmarks/policy_at_step.py reads the params that lead a DAgger checkpoint's leaves and
+    writes them as a policy that eval.py loads, with the step's episodes in config.json."""
+    import jax
+    import numpy as np
+
+    from benchmarks import policy_at_step
+    from bricklax import checkpoint, run
+    from bricklax import evaluation as ev
+    from bricklax.learn import dagger, networks
+
+    cfg = dagger.DaggerConfig(env=run.train_env(16))
+    src = tmp_path / "src"
+    run.write_config(src, "dagger", cfg)
+    params = {s: networks.init_policy(jax.random.PRNGKey(s), (16, 16, 4)) for s in (1, 2)}
+    with checkpoint.Checkpointer(src / "checkpoints" / "dagger") as c:
+        for step, p in params.items():  # the params first, then the rest of a state
+            state = dagger.DaggerState(p, (), np.zeros(4), np.ones(2), np.zeros((3, 5)),
+                                       np.zeros(2, np.uint32))
+            run.save_state(c, state, step, 100.0 * step, cfg, wall_s=60.0 * step)
+    out = tmp_path / "out"
+    assert policy_at_step.main([str(src), "1", str(out)]) == 0
+    assert "iteration 1 (100 episodes, 1.0 min" in capsys.readouterr().out
+    policy = ev.load_policy(out)
+    for a, b in zip(jax.tree.leaves(policy.params), jax.tree.leaves(params[1]), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert run.read_config(out)["dagger"]["checkpoint_of"]["episodes"] == 100.0
+    assert policy_at_step.main([str(src), "7", str(tmp_path / "none")]) == 2
+    assert "kept: [1, 2]" in capsys.readouterr().err

@@ -237,6 +237,18 @@ def test_worker_errors_reach_the_one_line_handler(tmp_path, capsys):
     assert "python train.py --phase dagger --run-dir" in err
 
 
+def test_sac_refuses_a_policy_without_tool_features(tmp_path, capsys):
+    import numpy as np
+
+    source = tmp_path / "d"
+    run.write_config(source, "dagger", dagger.DaggerConfig(env=run.train_env(16),
+                                                           tool_features=False))
+    run.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, 16, tool_features=False)
+    code = train.main(["--phase", "sac", "--from", str(source), "--run-dir", str(tmp_path / "s")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "without the tool features" in err and len(err.splitlines()) == 1
+
+
 def test_sac_from_another_directory_inherits_the_dagger_run(tmp_path, monkeypatch, capsys):
     """--phase sac --from D --run-dir S: the SAC config takes D's image size, time limit, pool
     and seed, and S's config.json carries D's DAgger config (evaluating S then excludes D's

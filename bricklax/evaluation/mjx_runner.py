@@ -43,11 +43,11 @@ class Outcome(NamedTuple):
     steps: jax.Array  # control steps the loop ran
 
 
-def make_policy_fn(env: E.BrickEnv):
-    """fn(branch, params, key, states) -> actions (n, 6): expert, random or network, chosen by
-    `branch` (`_BRANCH`) inside one program."""
+def make_policy_fn(env: E.BrickEnv, module: networks.PolicyNetwork | None = None):
+    """fn(branch, params, key, states) -> actions (n, 6): expert, random or network `module`
+    (default PolicyNetwork()), chosen by `branch` (`_BRANCH`) inside one program."""
     expert = BatchedExpert(env)
-    module = networks.PolicyNetwork()
+    module = module or networks.PolicyNetwork()
     branches = (
         lambda params, key, states: expert(states),
         lambda params, key, states: rollout.random_policy(key, states),
@@ -60,10 +60,11 @@ def make_policy_fn(env: E.BrickEnv):
     return act
 
 
-def make_episode_runner(env: E.BrickEnv, n_steps: int):
+def make_episode_runner(env: E.BrickEnv, n_steps: int,
+                        module: networks.PolicyNetwork | None = None):
     """The jitted episode loop: (branch, params, key, states) -> Outcome. Steps every world
     until all are done (at most `n_steps`), freezing each world at its first done."""
-    act = make_policy_fn(env)
+    act = make_policy_fn(env, module)
 
     def freeze(done, new, old):
         return jax.tree.map(
@@ -255,4 +256,5 @@ def _mjx_setup(cfg: EvalConfig, policy: Policy, design_list):
     env = E.BrickEnv(design_list, env_cfg)
     params = policy.params if policy.source == "trained" else placeholder_params(size)
     branch = jnp.int32(_BRANCH[policy.source])
-    return env, make_reset(env), make_episode_runner(env, cfg.episode_steps), branch, params
+    runner = make_episode_runner(env, cfg.episode_steps, policy.module())
+    return env, make_reset(env), runner, branch, params

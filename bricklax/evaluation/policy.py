@@ -25,6 +25,11 @@ class Policy(NamedTuple):
     checkpoint: str | None = None  # the policy directory it was read from
     run_dir: Path | None = None  # where its run's outputs (and eval reports) live
     trained_by: str | None = None  # the checkpoint's "source" metadata: dagger | sac
+    tool_features: bool = True  # whether the network takes the tool features (its metadata)
+
+    def module(self) -> networks.PolicyNetwork:
+        """The network these params belong to."""
+        return networks.PolicyNetwork(tool_features=self.tool_features)
 
 
 def find_policy_dir(path: str | Path) -> Path:
@@ -72,6 +77,7 @@ def load_policy(path: str | Path) -> Policy:
         str(policy_dir),
         run_dir,
         str(meta.get("source", policy_dir.name.removeprefix("policy_"))),
+        bool(meta.get("tool_features", True)),  # policies saved before the flag have them
     )
 
 

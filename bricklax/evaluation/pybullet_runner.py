@@ -74,7 +74,8 @@ def _host_policy(policy: Policy, design_list, seed: int):
         rng = np.random.default_rng(seed)
         return lambda obs, qpos, info: rng.uniform(-1.0, 1.0, E.ACTION_SIZE)
     if policy.source == "trained":
-        apply = jax.jit(lambda p, o: networks.apply_policy(p, o)[0])
+        module = policy.module()
+        apply = jax.jit(lambda p, o: networks.apply_policy(p, o, module)[0])
         return lambda obs, qpos, info: np.asarray(
             apply(policy.params, {"image": obs["image"][None], "state": obs["state"][None]})
         )

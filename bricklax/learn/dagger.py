@@ -67,6 +67,9 @@ class DaggerConfig:
     demo_noise: float = 0.0
     # pixels of random shift applied to each training image (augment.random_shift); 0 = none
     augment_shift: int = 0
+    # the tool features (the tcp's pose and error from forward kinematics) in the policy's
+    # input; False leaves them out (the ablation); saved with the policy, which eval reads
+    tool_features: bool = True
 
     def __post_init__(self):
         positive = ("n_worlds", "chunk_steps", "updates_per_chunk", "batch_size",
@@ -362,7 +365,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     if pool is None:
         pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
     env = E.BrickEnv(pool, cfg.env)
-    module = networks.PolicyNetwork()
+    module = networks.PolicyNetwork(tool_features=cfg.tool_features)
     tx = optax.adam(cfg.learning_rate)
     teacher = teacher_factory(env)
 
@@ -457,7 +460,8 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
         log(f"[dagger] {run.target_note('DAgger', episodes, total, cfg.n_worlds, cfg.chunk_steps)}")
         run.save_state(ckpt, to_disk(ts), it, episodes, cfg, time.perf_counter() - t_start)
         params = ts.params if mesh is None else parallel.to_host(ts.params)
-        run.save_policy(run_dir, "dagger", params, cfg.image_size)
+        run.save_policy(run_dir, "dagger", params, cfg.image_size,
+                        tool_features=cfg.tool_features)
         plot_learning_curve(metrics.rows, run_dir / "learning_curve.png", "DAgger")
     ckpt.close()
     now = time.perf_counter()

@@ -92,16 +92,19 @@ _CONV_STRIDES = (2, 1, 2, 1, 2)
 _MIN_IMAGE_SIZE = 16
 
 
-def state_features(state: jax.Array) -> jax.Array:
+def state_features(state: jax.Array, tool_features: bool = True) -> jax.Array:
     """(..., 17) state -> (..., STATE_FEATURES): the state, then sin and cos of the joint angles
     in radians (un-normalized from [-1, 1] over the joint ranges) and of the target's rpy, then
-    the tool features (`kinematics.tool_features`)."""
+    the tool features (`kinematics.tool_features`); without them (`tool_features=False`, the
+    ablation) the last TOOL_FEATURES columns are left out."""
     state = state.astype(jnp.float32)
     q = contract.denormalize_joints(state[..., contract.JOINTS], clip=False)
     rpy = state[..., contract.TARGET_RPY]
     angles = jnp.concatenate([q, rpy], axis=-1)
-    tool = kinematics.tool_features(q, state[..., contract.TARGET_POS], rpy[..., 2])
-    return jnp.concatenate([state, jnp.sin(angles), jnp.cos(angles), tool], axis=-1)
+    parts = [state, jnp.sin(angles), jnp.cos(angles)]
+    if tool_features:
+        parts.append(kinematics.tool_features(q, state[..., contract.TARGET_POS], rpy[..., 2]))
+    return jnp.concatenate(parts, axis=-1)
 
 
 class ImageEncoder(nn.Module):
@@ -143,6 +146,7 @@ class PolicyNetwork(nn.Module):
     hidden: Sequence[int] = (256, 256)
     action_dim: int = ACTION_DIM
     dtype: Any = jnp.float32
+    tool_features: bool = True  # the tool features in the input (`state_features`)
 
     def setup(self):
         self.encoder = ImageEncoder(dtype=self.dtype)
@@ -151,7 +155,10 @@ class PolicyNetwork(nn.Module):
 
     def trunk(self, obs: Observation) -> jax.Array:
         """Penultimate features (..., hidden[-1]) from image and state."""
-        x = jnp.concatenate([self.encoder(obs["image"]), state_features(obs["state"])], axis=-1)
+        x = jnp.concatenate(
+            [self.encoder(obs["image"]), state_features(obs["state"], self.tool_features)],
+            axis=-1,
+        )
         for layer in self.fc:
             x = nn.relu(layer(x))
         return x

@@ -183,6 +183,25 @@ def test_cli_tiny_trained_checkpoint_every_key(tmp_path, capsys):
     assert "policy trained (dagger)" in capsys.readouterr().out
 
 
+def test_a_policy_without_tool_features_is_evaluated_as_one(tmp_path):
+    """The policy's metadata says whether its network takes the tool features, and eval builds
+    that network: a policy trained with dagger.tool_features=false evaluates."""
+    module = networks.PolicyNetwork(tool_features=False)
+    params = networks.init_policy(jax.random.PRNGKey(0), (IMAGE, IMAGE, 4), module=module)
+    run_dir = tmp_path / "run"
+    run.save_policy(run_dir, "dagger", params, IMAGE, tool_features=False)
+    run.write_config(run_dir, "dagger", dagger.DaggerConfig(env=run.train_env(IMAGE),
+                                                            tool_features=False))
+    policy = ev.load_policy(run_dir)
+    assert policy.tool_features is False and policy.module().tool_features is False
+    assert eval_cli.main([*FLAGS, "--checkpoint", str(run_dir), "--snapshots", "0"]) == 0
+    report = json.loads((run_dir / "eval" / "report.json").read_text())
+    assert report["n_episodes"] == WORLDS
+    # a policy saved before the flag existed takes them
+    run.save_policy(tmp_path / "old", "dagger", {"w": np.zeros(1)}, IMAGE)
+    assert ev.load_policy(tmp_path / "old").tool_features is True
+
+
 def test_policy_directory_prefers_sac(tmp_path):
     for name in ("policy_dagger", "policy_sac"):
         (tmp_path / name / "0").mkdir(parents=True)

@@ -306,3 +306,23 @@ def test_state_features_by_hand():
     g = np.asarray(N.state_features(jnp.asarray(turned)))
     assert abs(turned[5] - state[5]) < 0.051
     assert np.hypot(g[22] - sin[5], g[31] - cos[5]) > 0.34
+
+
+def test_without_tool_features_the_input_is_the_rest():
+    """`tool_features=False` (the ablation) drops exactly the last TOOL_FEATURES columns, and the
+    network's first layer is that much narrower; the full input is the default."""
+    state = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (3, N.STATE_DIM)), jnp.float32)
+    full = np.asarray(N.state_features(state))
+    rest = np.asarray(N.state_features(state, tool_features=False))
+    tool = N.kinematics.TOOL_FEATURES
+    assert full.shape == (3, N.STATE_FEATURES) and rest.shape == (3, N.STATE_FEATURES - tool)
+    np.testing.assert_array_equal(rest, full[:, :-tool])
+    with_tool = init_policy(init_key(0), (16, 16, 4))
+    without = init_policy(init_key(0), (16, 16, 4), module=N.PolicyNetwork(tool_features=False))
+    assert with_tool["fc_0"]["kernel"].shape == (N.FEATURE_DIM + N.STATE_FEATURES, 256)
+    assert without["fc_0"]["kernel"].shape == (N.FEATURE_DIM + N.STATE_FEATURES - tool, 256)
+    obs = N.dummy_observation((16, 16, 4))
+    out = N.apply_policy(without, obs, N.PolicyNetwork(tool_features=False))
+    assert out.shape == (1, N.ACTION_DIM) and np.isfinite(np.asarray(out)).all()
+    with pytest.raises(Exception):  # the params of one do not fit the other
+        N.apply_policy(without, obs)
