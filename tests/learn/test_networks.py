@@ -1,5 +1,6 @@
 """Networks: shapes, bounds, gradients, the DAgger -> SAC hand-over, tanh-Gaussian density."""
 
+import flax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -324,5 +325,5 @@ def test_without_tool_features_the_input_is_the_rest():
     obs = N.dummy_observation((16, 16, 4))
     out = N.apply_policy(without, obs, N.PolicyNetwork(tool_features=False))
     assert out.shape == (1, N.ACTION_DIM) and np.isfinite(np.asarray(out)).all()
-    with pytest.raises(Exception):  # the params of one do not fit the other
+    with pytest.raises(flax.errors.ScopeParamShapeError):  # one's params do not fit the other
         N.apply_policy(without, obs)
