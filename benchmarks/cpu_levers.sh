@@ -4,7 +4,8 @@
 # episodes, physics contacts, settling). Logs land in runs/levers/<name>.log.
 #   bash benchmarks/cpu_levers.sh LEVER [LEVER ...]
 # LEVERs: no_decay, no_tool, px32, budget30 (1.6x the preset's episodes and updates, ~30 min),
-# budget60 (3.2x), sac_paper and sac_precision (SAC on the cpu preset from runs/cpu's DAgger
+# budget60 (3.2x), worlds1024 (the paper preset's shape: 1,024 worlds, so 1,000 + 1,500
+# episodes are ~10 DAgger iterations instead of ~150, with about the same number of updates), sac_paper and sac_precision (SAC on the cpu preset from runs/cpu's DAgger
 # policy with that reward), baseline (SAC from scratch at the cpu SAC budget), it<N> (runs/cpu's
 # DAgger policy at its kept checkpoint N, benchmarks/policy_at_step.py), diagnosis
 # (benchmarks/precision_diagnosis.py on runs/cpu: where the error is left).
@@ -31,6 +32,8 @@ for lever in "$@"; do
     px32) dagger px32 --image-size 32 ;;
     budget30) dagger budget30 --bc-episodes 1600 --dagger-episodes 2400 ;;
     budget60) dagger budget60 --bc-episodes 3200 --dagger-episodes 4800 ;;
+    worlds1024) dagger worlds1024 --worlds 1024 --set updates_per_chunk=1600 \
+      --set dataset_capacity=131072 ;;
     sac_paper) sac_from_cpu sac_paper paper ;;
     sac_precision) sac_from_cpu sac_precision precision ;;
     baseline)
