@@ -310,3 +310,29 @@ def test_policy_at_step_writes_that_checkpoints_params(tmp_path, capsys):
     assert run.read_config(out)["dagger"]["checkpoint_of"]["episodes"] == 100.0
     assert policy_at_step.main([str(src), "7", str(tmp_path / "none")]) == 2
     assert "kept: [1, 2]" in capsys.readouterr().err
+
+
+def test_lever_table_sets_each_row_against_the_first(tmp_path, capsys):
+    import json
+
+    from benchmarks import lever_table
+
+    def report(strict, se):
+        return {"success_rate": 0.99, "success_rate_strict": strict,
+                "settled_success_rate_strict": 0.9, "settled_placed_rate": 0.8,
+                "dropped_rate": 0.01, "n_episodes": 3600,
+                "standard_error": {"success_rate": 0.001, "success_rate_strict": se,
+                                   "settled_success_rate_strict": 0.003},
+                "position_error_m": {"median": 0.0021}, "orientation_error_deg": {"median": 0.2}}
+
+    for name, strict in (("a", 0.90), ("b", 0.95)):
+        (tmp_path / name / "eval").mkdir(parents=True)
+        (tmp_path / name / "eval" / "report.json").write_text(json.dumps(report(strict, 0.003)))
+        (tmp_path / name / "metrics.csv").write_text("episodes,wall_s\n1,60\n2,600\n")
+    assert lever_table.main([f"base={tmp_path / 'a'}", f"lever={tmp_path / 'b'}"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 4 and "| base | 10.0 | 99.0% (0.10) | 90.0% (0.30) |" in lines[2]
+    # (0.95 - 0.90) / hypot(0.003, 0.003) = 11.8 standard errors; settled strict unchanged
+    assert "| +11.8 SE | +0.0 SE | 80.0% | 1.0% | 2.10 mm / 0.20 deg | 3,600 |" in lines[3]
+    assert lever_table.main([f"x={tmp_path / 'none'}"]) == 2
+    assert "run `python eval.py" in capsys.readouterr().err
