@@ -15,10 +15,10 @@ apply; beside it <name>_errors.png (error distributions, success per template),
 <name>_snapshots.png (final placements), <name>_config.json and any videos (GIF and a PNG strip).
 Same seed, same report (except wall_clock_s).
 
-Time: 200 designs x 18 bricks (3,600 episodes) take about a minute on one GPU and over an hour
-on 2 CPU cores, where --episodes-per-design 1 (200 episodes) takes about 6 minutes. On a CPU the
-episodes run in chunks of 16 worlds (--worlds), each reported as it ends: episodes done,
-success and strict success so far, ETA. Ctrl-C stops within a second or two and writes the
+Time: 200 designs x 18 bricks (3,600 episodes) take about a minute on one GPU and about two
+on 2 CPU cores with the native engine (--engine auto; --engine mjx there: over an hour). On a
+CPU the episodes run in chunks of 256 worlds (16 with MJX; --worlds), each reported as it
+ends: episodes done, success and strict success so far, ETA. Ctrl-C stops within a second or two and writes the
 report of the episodes done so far, marked "partial": true. Compiled programs are cached in
 ~/.cache/bricklax/jax (or $BRICKLAX_JAX_CACHE). Exit codes: 0 done, 2 bad input or a missing
 checkpoint (one line on stderr), 130 interrupted (partial report written).
@@ -83,7 +83,7 @@ def parse_args(argv=None):
         "--worlds",
         type=int,
         help="mjx worlds per chunk (default: 1,024 on a GPU; on a CPU as many as keep a chunk "
-        "to about 30 s, 16 at the default time limit)",
+        "to about 30 s: 256 with the native engine, 16 with MJX)",
     )
     p.add_argument(
         "--image-size",
