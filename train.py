@@ -16,7 +16,7 @@ python train.py --phase dagger --set env.wall_contacts=rigid --set batch_size=25
                                                      # any leaf of the config tree, dotted
 
 The cpu preset (the default) trains a real policy on a laptop: on 2 CPU cores `--phase dagger`
-takes under 30 minutes (64 worlds, 1,000 + 1,500 episodes, about 13,000 gradient steps) and
+takes under 30 minutes (64 worlds, 1,000 + 1,500 episodes, about 14,500 gradient steps) and
 `--phase sac` fine-tunes it in about as long; the physics run in native MuJoCo there
 (`--engine auto`), whose programs compile in 20-40 s each time (a host callback keeps them out
 of jax's persistent cache). `--preset smoke` runs every piece in a few minutes without a

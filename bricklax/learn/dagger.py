@@ -115,11 +115,13 @@ PRESETS = {
                           batch_size=64, dataset_capacity=4096, demo_noise=0.5),
     # a trained policy on a 2-core CPU in under 30 minutes (the native engine; the gradient
     # steps take most of the time): the paper's 1000 behaviour-cloning episodes, 1500 DAgger
-    # episodes over 64 worlds, about 13,000 updates, the strict end rule and the cosine decay
+    # episodes over 64 worlds, about 14,500 updates, the strict end rule and a constant
+    # learning rate (at this budget the cosine decay to a tenth placed fewer bricks within
+    # 10 mm / 2 deg: benchmarks/RESULTS.md, the CPU lever table)
     "cpu": DaggerConfig(env=run.train_env(24, wall_contacts="kinematic"), n_worlds=64,
                         bc_episodes=1000, dagger_episodes=1500, chunk_steps=10,
                         updates_per_chunk=96, batch_size=256, dataset_capacity=65_536,
-                        demo_noise=0.5, lr_final_fraction=0.1),
+                        demo_noise=0.5),
     # the paper's 1000 + 700 episodes and its end rule, over 1,024 worlds on one GPU (10-step
     # chunks with 2,000 updates each: with this many worlds the episode budget is few env
     # steps, and the gradient steps between them decide; benchmarks/RESULTS.md)

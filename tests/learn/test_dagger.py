@@ -244,7 +244,7 @@ def test_demo_action_adds_noise_only_to_full_speed_steps():
 def test_the_cpu_preset_trains_and_the_smoke_preset_is_small():
     cpu, smoke = dagger.PRESETS["cpu"], dagger.PRESETS["smoke"]
     assert (cpu.bc_episodes, cpu.n_worlds, cpu.image_size) == (1000, 64, 24)
-    assert cpu.env.success == "strict" and cpu.lr_final_fraction < 1.0
+    assert cpu.env.success == "strict" and cpu.lr_final_fraction == 1.0  # the lever table's
     assert cpu.env.engine == "auto"  # native MuJoCo on the CPU
     assert smoke.n_worlds == 8 and smoke.bc_episodes + smoke.dagger_episodes == 40
 
