@@ -8,7 +8,8 @@
 # episodes are ~10 DAgger iterations instead of ~150, with about the same number of updates), sac_paper and sac_precision (SAC on the cpu preset from runs/cpu's DAgger
 # policy with that reward), baseline (SAC from scratch at the cpu SAC budget), it<N> (runs/cpu's
 # DAgger policy at its kept checkpoint N, benchmarks/policy_at_step.py), diagnosis
-# (benchmarks/precision_diagnosis.py on runs/cpu: where the error is left).
+# (benchmarks/precision_diagnosis.py on the DAgger policies of runs/cpu and no_decay: where the
+# error is left).
 set -u
 ROOT=runs/levers
 mkdir -p "$ROOT"
@@ -42,9 +43,11 @@ for lever in "$@"; do
     it[0-9]*)
       python benchmarks/policy_at_step.py runs/cpu "${lever#it}" "$ROOT/cpu_$lever" &&
         python eval.py --checkpoint "$ROOT/cpu_$lever" --unseen 200 --snapshots 0 ;;
-    diagnosis)
-      python benchmarks/precision_diagnosis.py --checkpoint runs/cpu --unseen 50 \
-        --episodes-per-design 6 --out runs/cpu/diagnosis ;;
+    diagnosis)  # the DAgger policies of runs/cpu (decay) and of no_decay
+      python benchmarks/precision_diagnosis.py --checkpoint runs/cpu/policy_dagger --unseen 50 \
+        --episodes-per-design 6 --out runs/cpu/diagnosis_dagger &&
+        python benchmarks/precision_diagnosis.py --checkpoint "$ROOT/no_decay" --unseen 50 \
+          --episodes-per-design 6 --out "$ROOT/no_decay/diagnosis" ;;
     *) echo "unknown lever $lever" >&2; exit 2 ;;
   esac > "$ROOT/$lever.log" 2>&1
   echo "[$lever] exit $? after $((SECONDS - start)) s" | tee -a "$ROOT/summary.txt"

@@ -35,6 +35,11 @@ def training_minutes(run_dir: Path | None, sac: bool) -> float:
     """The last wall_s of the run's metrics csv, in minutes (NaN when there is none)."""
     if run_dir is None:
         return math.nan
+    config = run_dir / "config.json"
+    if not sac and config.exists():  # a policy taken from a checkpoint (policy_at_step.py)
+        at = json.loads(config.read_text()).get("dagger", {}).get("checkpoint_of")
+        if at:
+            return float(at["wall_s"]) / 60
     path = run_dir / ("metrics_sac.csv" if sac else "metrics.csv")
     if not path.exists():
         return math.nan

@@ -336,3 +336,24 @@ def test_lever_table_sets_each_row_against_the_first(tmp_path, capsys):
     assert "| +11.8 SE | +0.0 SE | 80.0% | 1.0% | 2.10 mm / 0.20 deg | 3,600 |" in lines[3]
     assert lever_table.main([f"x={tmp_path / 'none'}"]) == 2
     assert "run `python eval.py" in capsys.readouterr().err
+
+
+def test_settle_failures_reads_the_pose_in_the_bricks_frame():
+    from scipy.spatial.transform import Rotation
+
+    from benchmarks.settle_failures import course_place, kind_of, relative_pose
+
+    yaw = Rotation.from_euler("z", 30, degrees=True)
+    target_q = np.roll(yaw.as_quat(), 1)  # wxyz
+    # 5 mm along the brick's length, 3 deg more yaw, and the brick upside down (its symmetry)
+    pos = yaw.apply([0.005, 0.0, 0.0]) + np.array([1.0, 0.0, 0.1])
+    turned = yaw * Rotation.from_euler("z", 3, degrees=True) * Rotation.from_euler("x", 180,
+                                                                                   degrees=True)
+    offset, rpy = relative_pose([1.0, 0.0, 0.1], target_q, pos, np.roll(turned.as_quat(), 1))
+    np.testing.assert_allclose(offset, [0.005, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(rpy, [0.0, 0.0, 3.0], atol=1e-6)
+    assert kind_of(offset, rpy) == "twisted in place"
+    assert kind_of(np.array([0.0, 0.0, -0.05]), np.zeros(3)) == "fell"
+    assert kind_of(np.zeros(3), np.array([5.0, 0.0, 0.0])) == "tipped"
+    assert [course_place(k) for k in (0, 3, 5, 6, 11, 17)] == [
+        "course end", "inside", "course end", "course end", "course end", "course end"]
