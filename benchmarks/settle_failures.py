@@ -1,6 +1,6 @@
 """The bricks released within 10 mm / 2 deg that end outside it after the gripper opens and
-the brick settles: which bricks of the wall they are, and how they moved (twist in place,
-slide, or fall), for the expert (default) or a trained policy.
+the brick settles: which bricks of the wall they are, and how they moved (twisted or slid in
+place, tipped, fell, or thrown up), for the expert (default) or a trained policy.
 
     python benchmarks/settle_failures.py [--checkpoint runs/x] [--unseen 200] [--out DIR]
 
@@ -26,7 +26,7 @@ from bricklax import evaluation as ev
 from bricklax.evaluation import mjx_runner
 from bricklax.sim import cell
 
-FELL_M = 0.01  # a settled brick this far below or above its target fell or tipped
+FELL_M = 0.01  # a settled brick this far below its target fell; this far above, it was thrown up
 
 
 def relative_pose(target_pos, target_quat, pos, quat):
@@ -41,10 +41,13 @@ def relative_pose(target_pos, target_quat, pos, quat):
 
 
 def kind_of(offset, rpy) -> str:
-    """fell (the centre left its course height), tipped (roll or pitch over 2 deg), or
+    """fell (the centre more than FELL_M below its course height), thrown up (that much
+    above it: the arm holds still while the brick settles, so a contact pushed it up), tipped (roll or pitch over 2 deg), or
     twisted / slid in place (yaw over 2 deg, or only moved in the plane)."""
-    if abs(offset[2]) > FELL_M:
+    if offset[2] < -FELL_M:
         return "fell"
+    if offset[2] > FELL_M:
+        return "thrown up"
     if max(abs(rpy[0]), abs(rpy[1])) > 2.0:
         return "tipped"
     return "twisted in place" if abs(rpy[2]) > 2.0 else "slid in place"

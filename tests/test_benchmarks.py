@@ -354,6 +354,7 @@ def test_settle_failures_reads_the_pose_in_the_bricks_frame():
     np.testing.assert_allclose(rpy, [0.0, 0.0, 3.0], atol=1e-6)
     assert kind_of(offset, rpy) == "twisted in place"
     assert kind_of(np.array([0.0, 0.0, -0.05]), np.zeros(3)) == "fell"
+    assert kind_of(np.array([0.0, 0.0, 0.05]), np.zeros(3)) == "thrown up"
     assert kind_of(np.zeros(3), np.array([5.0, 0.0, 0.0])) == "tipped"
     assert [course_place(k) for k in (0, 3, 5, 6, 11, 17)] == [
         "course end", "inside", "course end", "course end", "course end", "course end"]
