@@ -18,10 +18,11 @@ Same seed, same report (except wall_clock_s).
 Time: 200 designs x 18 bricks (3,600 episodes) take about a minute on one GPU and about two
 on 2 CPU cores with the native engine (--engine auto; --engine mjx there: over an hour). On a
 CPU the episodes run in chunks of 256 worlds (16 with MJX; --worlds), each reported as it
-ends: episodes done, success and strict success so far, ETA. Ctrl-C stops within a second or two and writes the
-report of the episodes done so far, marked "partial": true. Compiled programs are cached in
-~/.cache/bricklax/jax (or $BRICKLAX_JAX_CACHE). Exit codes: 0 done, 2 bad input or a missing
-checkpoint (one line on stderr), 130 interrupted (partial report written).
+ends: episodes done, success and strict success so far, ETA. Ctrl-C stops within a second or
+two and writes the report of the episodes done so far, marked "partial": true. Compiled
+programs are cached in ~/.cache/bricklax/jax (or $BRICKLAX_JAX_CACHE). Exit codes: 0 done, 2
+bad input or a missing checkpoint (one line on stderr), 130 interrupted (partial report
+written).
 """
 
 from __future__ import annotations

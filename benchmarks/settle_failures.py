@@ -41,9 +41,9 @@ def relative_pose(target_pos, target_quat, pos, quat):
 
 
 def kind_of(offset, rpy) -> str:
-    """fell (the centre more than FELL_M below its course height), thrown up (that much
-    above it: the arm holds still while the brick settles, so a contact pushed it up), tipped (roll or pitch over 2 deg), or
-    twisted / slid in place (yaw over 2 deg, or only moved in the plane)."""
+    """fell (the centre more than FELL_M below its course height), thrown up (that much above
+    it: the arm holds still while the brick settles, so a contact pushed it up), tipped (roll
+    or pitch over 2 deg), or twisted / slid in place (yaw over 2 deg, or only in the plane)."""
     if offset[2] < -FELL_M:
         return "fell"
     if offset[2] > FELL_M:
