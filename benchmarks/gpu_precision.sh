@@ -6,20 +6,25 @@
 #   sac:             SAC fine-tuning of gpu's policy (gpu preset: strict rule, precision reward),
 #                    eval.py --unseen 200 and whole walls
 #   baseline:        SAC from scratch at the same budget, eval.py --unseen 200
+#   gpu_decay:       the gpu preset as it is (cosine decay to a tenth): DAgger, eval.py
+#                    --unseen 200, whole walls on 50 unseen designs; no SAC
+#   gpu_const:       the same with a constant learning rate (lr_final_fraction=1)
+# A gpu_decay / gpu_const run that a previous call left unfinished on the same warm machine is
+# resumed from its checkpoint; one that is trained is evaluated only.
 # The runs share the GPU (memory allocated on demand), so their wall-clocks are not a single
 # run's. Logs and one tar per run (policy, metrics, configs, curves, reports, GIFs; no
 # checkpoints) land in $OUT.
 #   bash benchmarks/gpu_precision.sh [SECONDS [RUN ...]]
 # stops waiting after SECONDS (default 560); RUNs among gpu_run (which starts sac after its
-# DAgger), ablation, baseline and quick (default: gpu_run ablation)
+# DAgger), ablation, baseline, quick, gpu_decay and gpu_const (default: gpu_decay gpu_const)
 set -u
 OUT=${OUT:-runs/gpu_out}
 LIMIT=${1:-560}
 shift || true
-RUNS=${*:-gpu_run ablation}
+RUNS=${*:-gpu_decay gpu_const}
 mkdir -p "$OUT" runs
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
-export JAX_COMPILATION_CACHE_DIR=/tmp/bricklax_jax_cache
+export BRICKLAX_JAX_CACHE=${BRICKLAX_JAX_CACHE:-$PWD/runs/jax_cache}
 S="$OUT/summary.txt"
 
 pack() { tar czf "$OUT/$1.tgz" -C runs --exclude checkpoints "$1" 2>/dev/null; }
@@ -68,6 +73,22 @@ quick() {  # the paper's budget (1,024 worlds, 1000 + 700 episodes, ~2 min on an
   } > "$OUT/paper_strict.log" 2>&1
   say paper_strict "exit $?"
 }
+precision() {  # NAME TRAIN_FLAGS...: DAgger on the gpu preset (resumed or skipped when a
+  # previous call got that far), eval.py --unseen 200, whole walls on 50 unseen designs
+  local name=$1; shift
+  local train=(python train.py --phase dagger --preset gpu --run-dir "runs/$name" "$@")
+  if [ -d "runs/$name/policy_dagger" ]; then train=(true)
+  elif [ -d "runs/$name/checkpoints/dagger" ]; then train+=(--resume); fi
+  { "${train[@]}" && pack "$name" && say "$name" trained &&
+    python eval.py --checkpoint "runs/$name" --unseen 200 && pack "$name" &&
+    say "$name" evaluated &&
+    python eval.py --checkpoint "runs/$name" --unseen 50 --full-wall --snapshots 0 &&
+      pack "$name"
+  } >> "$OUT/$name.log" 2>&1
+  say "$name" "exit $?"
+}
+gpu_decay() { precision gpu_decay; }
+gpu_const() { precision gpu_const --set lr_final_fraction=1.0; }
 baseline() {
   { python train.py --phase sac --preset gpu --baseline --run-dir runs/baseline &&
     python eval.py --checkpoint runs/baseline --unseen 200 --snapshots 0 && pack baseline
@@ -85,7 +106,7 @@ for r in $RUNS; do "$r" & done
 sleep 30
 while [ "$(busy)" -gt 0 ] && [ "$SECONDS" -lt "$LIMIT" ]; do sleep 5; done
 say all "stopped waiting, $(busy) still running"
-for r in gpu gpu_paper_rule sac baseline paper_strict paper_rule; do pack "$r"; done
-grep -h "done:\|^success (0.15\|^strict (10\|^settled strict\|^position error median\|walls completed" \
+for r in gpu gpu_paper_rule sac baseline paper_strict paper_rule gpu_decay gpu_const; do pack "$r"; done
+grep -H "done:\|^success (0.15\|^strict (10\|^settled strict\|^position error median\|walls completed" \
   "$OUT"/*.log >> "$S"
 cat "$S"
