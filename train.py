@@ -214,7 +214,8 @@ def _train_phase(train_fn, args, phase: str, *train_args, **train_kwargs) -> dic
 def overrides_of(args, phase: str) -> dict:
     """The dotted overrides of the command line for `phase`: the setting flags given, then
     every --set (a one-line ValueError for a malformed one)."""
-    from bricklax import config, contract
+    from bricklax import config
+    from bricklax.sim import contract
 
     out = {}
     for flag, keys in SETTING_FLAGS.items():

@@ -27,11 +27,11 @@ from typing import Any
 
 import jax
 
-from bricklax import checkpoint, config, contract
+from bricklax import checkpoint, config
 from bricklax.checkpoint import CheckpointError
 from bricklax.learn import parallel
+from bricklax.sim import contract, rollout
 from bricklax.sim import env as E
-from bricklax.sim import rollout
 
 CONFIG_FILE = "config.json"
 LEGACY_CONFIG_FILES = {"dagger": "dagger_config.json", "sac": "sac_config.json"}

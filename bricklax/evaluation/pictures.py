@@ -14,11 +14,11 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bricklax import checkpoint, contract
+from bricklax import checkpoint
 from bricklax.evaluation.cases import showcase
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Evaluation, pad, pct
-from bricklax.sim import designs, model, render, reward, video
+from bricklax.sim import contract, designs, model, render, reward, video
 
 _HIGHLIGHT = (0.95, 0.8, 0.15)  # the episode's brick
 

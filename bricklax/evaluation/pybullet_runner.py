@@ -16,13 +16,12 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bricklax import contract
 from bricklax.evaluation.cases import episode_cases, showcase
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Episodes, Progress
 from bricklax.evaluation.policy import Policy
 from bricklax.learn import networks
-from bricklax.sim import designs, model
+from bricklax.sim import contract, designs, model
 from bricklax.sim import env as E
 
 

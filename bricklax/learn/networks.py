@@ -64,9 +64,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import contract
 from bricklax.learn import conv
-from bricklax.sim import kinematics
+from bricklax.sim import contract, kinematics
 
 Params = Mapping[str, Any]
 Observation = Mapping[str, jax.Array]

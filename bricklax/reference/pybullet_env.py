@@ -42,8 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 import pybullet as pb
 
-from bricklax import contract
-from bricklax.sim import cell, designs, model, render, reward
+from bricklax.sim import cell, contract, designs, model, render, reward
 from bricklax.sim.env import EnvConfig
 from bricklax.sim.rotations import quat_to_rpy
 

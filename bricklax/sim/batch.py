@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import State
 
-from bricklax import contract
+from bricklax.sim import contract
 
 ACTION_SIZE = contract.ACTION_DIM
 

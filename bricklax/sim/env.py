@@ -57,8 +57,7 @@ from brax import envs as brax_envs
 from brax.envs.base import Env, State
 from mujoco import mjx
 
-from bricklax import contract
-from bricklax.sim import cell, designs, model, render, render_kernel, reward
+from bricklax.sim import cell, contract, designs, model, render, render_kernel, reward
 from bricklax.sim import contact as contact_lib
 from bricklax.sim import engine as engine_lib
 from bricklax.sim.env_config import (  # noqa: F401  (re-exported)

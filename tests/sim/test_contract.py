@@ -3,10 +3,9 @@
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import contract
 from bricklax.learn import networks
 from bricklax.reference import pybullet_env as P
-from bricklax.sim import cell
+from bricklax.sim import cell, contract
 from bricklax.sim import env as E
 
 
