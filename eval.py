@@ -1,6 +1,7 @@
 """Evaluate a bricklaying policy on walls never seen in training.
 
     python eval.py --unseen 200                       # runs/default's policy: SAC, else DAgger
+    python eval.py --split val --unseen 200           # the validation split: for choosing
     python eval.py --checkpoint runs/x --full-wall    # build whole walls brick by brick
     python eval.py --policy expert --unseen 20        # the IK expert (or --policy random)
     python eval.py --designs my_walls.json --policy expert --video 2
@@ -10,8 +11,9 @@
 
 Reports go to <run_dir>/eval/report.json by default (run_dir: the checkpoint's run directory,
 runs/<name> for a policy directory outside a run such as pretrained/<name>, or runs/<policy> for
-expert and random), with _<designs file>, _full_wall and _pybullet added to the name when those
-apply; beside it <name>_errors.png (error distributions, success per template),
+expert and random), with _<designs file> (or _val, _fresh), _full_wall and _pybullet added to
+the name when those apply; beside it <name>_errors.png (error distributions, success per
+template),
 <name>_snapshots.png (final placements), <name>_config.json and any videos (GIF and a PNG strip).
 Same seed, same report (except wall_clock_s).
 
@@ -27,27 +29,30 @@ written).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import os
 import signal
 import sys
 from pathlib import Path
 
-
-class _OneLineParser(argparse.ArgumentParser):
-    def error(self, message):
-        print(f"eval.py: {message} (see --help)", file=sys.stderr)
-        raise SystemExit(2)
+from bricklax import cli
 
 
 def parse_args(argv=None):
-    p = _OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from bricklax.sim import engine
+
+    p = cli.parser("eval.py", __doc__)
     p.add_argument(
         "--unseen",
         type=int,
         metavar="N",
-        help="designs of the unseen split, linear and curvilinear alternating (default 200)",
+        help="designs of the split, linear and curvilinear alternating (default 200)",
+    )
+    p.add_argument(
+        "--split",
+        choices=("test", "val", "fresh"),
+        help="which unseen designs: test (default; the figure reported once per policy), val "
+        "(the validation split, where levers and presets are chosen) or fresh (a second test "
+        "split); docs/evaluation.md",
     )
     p.add_argument(
         "--designs",
@@ -64,7 +69,7 @@ def parse_args(argv=None):
     )
     p.add_argument("--policy", choices=("trained", "expert", "random"))
     p.add_argument("--backend", choices=("mjx", "pybullet"))
-    p.add_argument("--engine", choices=("auto", "mjx", "native"),
+    p.add_argument("--engine", choices=engine.ENGINES,
                    help="with --backend mjx, what steps the physics: mjx, native (MuJoCo's C "
                    "step) or auto (default: native on a CPU, mjx on a GPU)")
     p.add_argument(
@@ -145,10 +150,6 @@ def parse_args(argv=None):
     return args
 
 
-INTERRUPTED = 130  # the exit code of Ctrl-C (128 + SIGINT)
-HEARTBEAT_S = 60.0  # the longest eval.py stays silent while a chunk (or the compile) runs
-
-
 def _log(line: str) -> None:
     print(line, flush=True)
 
@@ -158,6 +159,7 @@ SETTING_FLAGS = {
     "policy": ("policy",),
     "backend": ("backend",),
     "unseen": ("n_designs",),
+    "split": ("split",),
     "episodes_per_design": ("episodes_per_design",),
     "seed": ("seed",),
     "worlds": ("worlds",),
@@ -174,20 +176,6 @@ SETTING_FLAGS = {
 }
 
 
-def overrides_of(args) -> dict:
-    """The dotted EvalConfig overrides of the command line: the setting flags given (a
-    store_true flag when set), then every --set."""
-    from bricklax import config
-
-    out = {}
-    for flag, keys in SETTING_FLAGS.items():
-        value = getattr(args, flag)
-        if value is not None and value is not False:
-            out.update(dict.fromkeys(keys, value))
-    out.update(config.parse_assignments(args.set))
-    return out
-
-
 def build(args):
     """(EvalConfig, Policy, designs, report path) of the command line."""
     import jax
@@ -195,8 +183,8 @@ def build(args):
     from bricklax import config
     from bricklax import evaluation as ev
 
-    overrides = overrides_of(args)
-    cfg = config.override(ev.EvalConfig(), overrides, "eval")
+    overrides = cli.overrides_of(args, SETTING_FLAGS)
+    cfg = ev.resolve_engine(config.override(ev.EvalConfig(), overrides, "eval"))
     if "worlds" not in overrides:
         worlds = ev.default_worlds(jax.devices()[0].platform, cfg.episode_steps,
                                    ev.engine_of(cfg))
@@ -208,30 +196,24 @@ def build(args):
         if args.checkpoint is not None:
             raise ValueError(f"--checkpoint needs --policy trained (got --policy {cfg.policy})")
         policy = ev.Policy(cfg.policy)
+    if args.designs is not None:
+        if args.split is not None:
+            raise ValueError("--designs and --split both choose the walls: give one")
+        cfg = dataclasses.replace(cfg, split="file")
     design_list = ev.eval_designs(cfg, args.designs)
     out = args.out or ev.default_out(cfg, policy, args.designs)
     return cfg, policy, design_list, out
 
 
-def run_watched(work, progress, heartbeat_s: float = HEARTBEAT_S):
-    """Run `work()` in a worker thread while this (the main) thread waits, so that Ctrl-C
-    is seen at once even while JAX computes in C++ (a chunk, a compile); prints a line when
-    nothing was reported for `heartbeat_s`. Returns work()'s result or raises its exception;
-    a KeyboardInterrupt here leaves the worker running (the caller exits the process)."""
+def heartbeat(progress) -> cli.Heartbeat:
+    """A line whenever no episode ended for a minute (a long chunk, or the compile)."""
     import time
 
-    from bricklax import runtime
-
-    worker = runtime.Worker(work, "eval")
-    last, seen = time.perf_counter(), progress.done
-    while not worker.wait(0.25):
-        if progress.done != seen:
-            last, seen = time.perf_counter(), progress.done
-        elif time.perf_counter() - last > heartbeat_s:
-            _log(f"[eval] still working ({time.perf_counter() - progress.started:.0f} s in): "
-                 f"{progress.line()}")
-            last = time.perf_counter()
-    return worker.result()
+    return cli.Heartbeat(
+        lambda: progress.done,
+        lambda: f"[eval] still working ({time.perf_counter() - progress.started:.0f} s in): "
+        f"{progress.line()}",
+    )
 
 
 def write_partial(cfg, policy, design_list, progress, out) -> tuple:
@@ -257,7 +239,8 @@ def run(args) -> int:
         print(ev.format_compare(a, b, [str(p) for p in args.compare]))
         return 0
     cfg, policy, design_list, out = build(args)
-    source = args.designs or f"{len(design_list)} unseen designs (split seed {cfg.split_seed})"
+    source = args.designs or (f"{len(design_list)} designs of the {cfg.split} split (training "
+                              f"seed {cfg.split_seed})")
     n_ep = len(design_list) * (18 if cfg.full_wall else cfg.episodes_per_design)
     _log(
         f"[eval] {policy.source} policy {policy.checkpoint or ''} on {source}, "
@@ -273,15 +256,16 @@ def run(args) -> int:
             _log(f"[eval] {hint}")
     progress = ev.Progress(n_ep)
     try:
-        result = run_watched(lambda: ev.evaluate(cfg, policy, design_list, _log, progress),
-                             progress)
+        result = cli.run_interruptible(
+            lambda: ev.evaluate(cfg, policy, design_list, _log, progress), "eval", _log,
+            heartbeat=heartbeat(progress))
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C: the report still lands
         report, written = write_partial(cfg, policy, design_list, progress, out)
         print(ev.format_report(report))
         print(f"[eval] interrupted: wrote the partial report {', '.join(map(str, written))}",
               flush=True)
-        return INTERRUPTED
+        return cli.INTERRUPTED
     print(ev.format_report(result.report))
     written = ev.write_outputs(result, cfg, out, log=_log)
     print(f"[eval] wrote {', '.join(str(p) for p in written)}")
@@ -307,8 +291,6 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     code = main()
-    if code == INTERRUPTED:  # the worker thread may be inside a JAX call that cannot be
-        sys.stdout.flush()  # cancelled, and interpreter shutdown would wait for it
-        sys.stderr.flush()
-        os._exit(code)
+    if code == cli.INTERRUPTED:  # the worker thread may still be inside a JAX call
+        cli.quit_now()
     sys.exit(code)

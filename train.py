@@ -34,13 +34,13 @@ once), and --resume continues it (checkpoints are also saved every 3 minutes).
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import threading
 from pathlib import Path
 
-INTERRUPTED = 130  # the exit code of Ctrl-C (128 + SIGINT)
+from bricklax import cli
+
 # the flags that set a leaf of the phase's config tree (sugar for --set KEY=VALUE): the dotted
 # keys each one sets; --image-size sets both image sides, --substeps keeps the 40 ms control step
 SETTING_FLAGS = {
@@ -65,14 +65,10 @@ PHASES = {
 }
 
 
-class _OneLineParser(argparse.ArgumentParser):
-    def error(self, message):
-        print(f"train.py: {message} (see --help)", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def parse_args(argv=None):
-    p = _OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from bricklax.sim import engine
+
+    p = cli.parser("train.py", __doc__)
     p.add_argument("--phase", choices=sorted(PHASES), required=True)
     p.add_argument(
         "--preset",
@@ -111,7 +107,7 @@ def parse_args(argv=None):
     physics.add_argument("--integrator", help="euler or implicitfast (default: the MJCF's Euler)")
     physics.add_argument("--substeps", type=int,
                          help="physics steps per 40 ms control step (default 8: 5 ms each)")
-    physics.add_argument("--engine", choices=("auto", "mjx", "native"),
+    physics.add_argument("--engine", choices=engine.ENGINES,
                          help="what steps the physics: mjx, native (MuJoCo's C step, a "
                          "hundred times MJX on a CPU) or auto (default: native on a CPU, mjx on "
                          "a GPU)")
@@ -212,29 +208,23 @@ def _train_phase(train_fn, args, phase: str, *train_args, **train_kwargs) -> dic
 
 
 def overrides_of(args, phase: str) -> dict:
-    """The dotted overrides of the command line for `phase`: the setting flags given, then
-    every --set (a one-line ValueError for a malformed one)."""
-    from bricklax import config
+    """The dotted overrides of the command line for `phase`: the setting flags of that phase
+    given, then every --set (a one-line ValueError for a malformed one)."""
     from bricklax.sim import contract
 
-    out = {}
-    for flag, keys in SETTING_FLAGS.items():
-        value = getattr(args, flag, None)
-        if value is None or PHASE_ONLY.get(flag, phase) != phase:
-            continue
-        out.update(dict.fromkeys(keys, value))
-        if flag == "substeps":
-            out["env.physics_dt"] = contract.CONTROL_DT / value
-    out.update(config.parse_assignments(args.set))
-    return out
+    flags = {flag: keys for flag, keys in SETTING_FLAGS.items()
+             if PHASE_ONLY.get(flag, phase) == phase}
+    substeps = getattr(args, "substeps", None)
+    derived = {} if substeps is None else {"env.physics_dt": contract.CONTROL_DT / substeps}
+    return cli.overrides_of(args, flags, derived)
 
 
 def run_dagger(args) -> int:
     import jax
 
-    from bricklax import config, run
+    from bricklax import config
     from bricklax.expert import make_expert_policy
-    from bricklax.learn import dagger
+    from bricklax.learn import dagger, rundir
 
     cfg = dagger.config_from_args(args.preset, overrides_of(args, "dagger"))
     _log(f"[dagger] device {jax.devices()[0].device_kind}, config {config.describe(cfg)}")
@@ -243,7 +233,7 @@ def run_dagger(args) -> int:
         return _stopped(args)
     _log(
         f"[dagger] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes in "
-        f"{_spent(out)}; policy in {args.run_dir / run.POLICY_DIRS['dagger']}, metrics in "
+        f"{_spent(out)}; policy in {args.run_dir / rundir.POLICY_DIRS['dagger']}, metrics in "
         f"{args.run_dir / 'metrics.csv'}"
     )
     _log(
@@ -256,14 +246,14 @@ def run_dagger(args) -> int:
 def run_sac(args) -> int:
     import jax
 
-    from bricklax import config, run
-    from bricklax.learn import sac
+    from bricklax import config
+    from bricklax.learn import rundir, sac
 
     overrides = overrides_of(args, "sac")
     policy = None
     if not args.baseline:
         source = args.from_dir or args.run_dir
-        policy, meta = run.dagger_policy(source)
+        policy, meta = rundir.dagger_policy(source)
         if not meta.get("tool_features", True):
             raise ValueError(
                 f"the DAgger policy in {source} was trained without the tool features "
@@ -276,12 +266,12 @@ def run_sac(args) -> int:
             )
         # fine-tune on the DAgger run's image size, training pool, time limit and seed (the
         # seed draws the pool), unless the command line says otherwise
-        inherited = run.inherited_settings(source, meta)
+        inherited = rundir.inherited_settings(source, meta)
         overrides = {**inherited, **overrides,
                      "env.image_height": meta["image_size"], "env.image_width": meta["image_size"]}
     cfg = sac.config_from_args(args.preset, overrides)
     if policy is not None:
-        run.carry_config(source, args.run_dir)
+        rundir.carry_config(source, args.run_dir)
     _log(f"[sac] device {jax.devices()[0].device_kind}, config {config.describe(cfg)}")
     out = _train_phase(sac.train, args, "sac", cfg, args.run_dir, policy_params=policy)
     if out.get("stopped"):
@@ -289,13 +279,20 @@ def run_sac(args) -> int:
     _log(
         f"[sac] done: {out['iterations']} iterations, {out['episodes']:.0f} episodes, "
         f"{out['grad_steps']} gradient steps in {_spent(out)}; policy in "
-        f"{args.run_dir / run.POLICY_DIRS['sac']}, metrics in {args.run_dir / 'metrics_sac.csv'}"
+        f"{args.run_dir / rundir.POLICY_DIRS['sac']}, metrics in {args.run_dir / 'metrics_sac.csv'}"
     )
     _log(f"[sac] next: {eval_command(args.run_dir, args.preset)}")
     return 0
 
 
 STOP = threading.Event()  # set by the first Ctrl-C: save a checkpoint after this iteration
+# what Ctrl-C says: the first stops the phase after its iteration, a second quits at once
+CTRL_C = cli.GracefulStop(
+    STOP,
+    stopping="train.py: Ctrl-C: stopping after the current iteration to save a checkpoint "
+    "(Ctrl-C again to quit at once)",
+    quitting="train.py: stopped at once; the work since the last checkpoint is lost",
+)
 
 
 def resume_command(args) -> str:
@@ -308,47 +305,24 @@ def resume_command(args) -> str:
 
 def _stopped(args) -> int:
     _log(f"[{args.phase}] next: {resume_command(args)}   (continues from that checkpoint)")
-    return INTERRUPTED
-
-
-def run_interruptible(work, stop: threading.Event, say=_log):
-    """work() in a worker thread while the main thread waits, so that Ctrl-C is seen at once
-    even while JAX computes in C++: the first sets `stop` (the phase saves a checkpoint after
-    the current iteration and returns), a second ends the process at once (exit 130, the work
-    since the last checkpoint lost). Returns work()'s result or raises its exception."""
-    from bricklax import runtime
-
-    worker = runtime.Worker(work, "train")
-    while not worker.finished.is_set():
-        try:
-            worker.wait(0.25)
-        except KeyboardInterrupt:
-            if stop.is_set():
-                say("train.py: stopped at once; the work since the last checkpoint is lost")
-                sys.stdout.flush()
-                sys.stderr.flush()
-                os._exit(INTERRUPTED)
-            stop.set()
-            say("train.py: Ctrl-C: stopping after the current iteration to save a checkpoint "
-                "(Ctrl-C again to quit at once)")
-    return worker.result()
+    return cli.INTERRUPTED
 
 
 def check_run_dir(args) -> str | None:
     """None when the phase may start on --run-dir; else the one-line refusal. With --overwrite
     the phase's old files are moved aside first (printed)."""
-    from bricklax import run
+    from bricklax.learn import rundir
 
     if args.resume and args.overwrite:
         return "--resume continues the run in --run-dir, --overwrite starts afresh: pick one"
     if args.resume:
         return None
-    found = run.existing(args.run_dir, args.phase)
+    found = rundir.existing(args.run_dir, args.phase)
     if not found:
         return None
     if not args.overwrite:
-        return run.refusal(args.run_dir, args.phase, found)
-    moved = run.move_aside(args.run_dir, args.phase)
+        return rundir.refusal(args.run_dir, args.phase, found)
+    moved = rundir.move_aside(args.run_dir, args.phase)
     _log(f"[{args.phase}] moved the earlier {args.phase} run of {args.run_dir} into {moved}")
     return None
 
@@ -359,7 +333,8 @@ DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
 def set_deterministic() -> None:
     """Ask XLA for deterministic GPU kernels (no atomics in reductions and scatters, no
     autotuned convolution algorithm that differs between machines); must run before jax starts
-    its backend, so train.py imports jax only after it."""
+    its backend (XLA reads the flags then; importing jax, as parse_args does, is early
+    enough)."""
     flags = os.environ.get("XLA_FLAGS", "")
     if DETERMINISTIC_FLAG not in flags.split():
         os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_FLAG}".strip()
@@ -392,7 +367,7 @@ def main(argv=None) -> int:
     STOP.clear()
     phase = run_dagger if args.phase == "dagger" else run_sac
     try:
-        return run_interruptible(lambda: phase(args), STOP)
+        return cli.run_interruptible(lambda: phase(args), "train", _log, CTRL_C)
     except (ValueError, CheckpointError, runtime.MissingExtraError) as exc:
         print(f"train.py: {exc}", file=sys.stderr)
         return 2

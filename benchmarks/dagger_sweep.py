@@ -27,13 +27,10 @@ from pathlib import Path
 
 import jax
 
-if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks import dagger_pipeline as pipeline  # noqa: E402
-from bricklax import config, run  # noqa: E402
-from bricklax.learn import dagger  # noqa: E402
-from bricklax.sim import designs  # noqa: E402
+from benchmarks import common
+from bricklax import config
+from bricklax.learn import dagger, rundir
+from bricklax.sim import designs
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
@@ -41,7 +38,7 @@ def parse_variant(text: str) -> tuple[str, dict]:
     name, _, rest = text.partition(":")
     if not name:
         raise ValueError(f"variant {text!r} has no name: write NAME or NAME:KEY=VALUE,...")
-    return name, pipeline.parse_overrides([p for p in rest.split(",") if p])
+    return name, common.parse_overrides([p for p in rest.split(",") if p])
 
 
 def split_expert(overrides: dict):
@@ -49,7 +46,7 @@ def split_expert(overrides: dict):
     expert = {k.removeprefix("expert."): v for k, v in overrides.items()
               if k.startswith("expert.")}
     rest = {k: v for k, v in overrides.items() if not k.startswith("expert.")}
-    return rest, pipeline.expert_config(expert)
+    return rest, common.expert_config(expert)
 
 
 def main(argv=None) -> int:
@@ -81,12 +78,12 @@ def main(argv=None) -> int:
         run_dir = args.work_dir / name
         shutil.rmtree(run_dir, ignore_errors=True)
         t0 = time.perf_counter()
-        teacher = lambda env, e=experts[name]: pipeline.teacher_factory(env, e)  # noqa: E731
+        teacher = lambda env, e=experts[name]: common.teacher_factory(env, e)  # noqa: E731
         out = dagger.train(cfg, teacher, run_dir, log=log)
         train_s = time.perf_counter() - t0
         shutil.copy(run_dir / "metrics.csv", args.out_dir / f"metrics_{name}.csv")
         # the trained policy alone (a few MB; eval.py --checkpoint takes the directory)
-        policy_dir = run.POLICY_DIRS["dagger"]
+        policy_dir = rundir.POLICY_DIRS["dagger"]
         shutil.copytree(run_dir / policy_dir, args.out_dir / name / policy_dir, dirs_exist_ok=True)
         env_key = (cfg.env, cfg.designs_per_template, cfg.seed)
         if env_key not in evaluators:
@@ -94,8 +91,8 @@ def main(argv=None) -> int:
             unseen = designs.unseen_split(args.unseen, seed=cfg.seed,
                                           n_train_per_template=cfg.designs_per_template).designs
             evaluators[env_key] = {
-                "train": pipeline.make_evaluator(cfg, train_pool, args.eval_worlds, 1),
-                "unseen": pipeline.make_evaluator(cfg, unseen, args.eval_worlds, 2),
+                "train": common.make_evaluator(cfg, train_pool, args.eval_worlds, 1),
+                "unseen": common.make_evaluator(cfg, unseen, args.eval_worlds, 2),
             }
         t0 = time.perf_counter()
         res = {"config": dataclasses.asdict(cfg), "expert": dataclasses.asdict(experts[name]),

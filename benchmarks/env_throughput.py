@@ -28,7 +28,7 @@ program's arguments, outputs and temporaries).
 With `--profile DIR`, each variant at the largest world count is also profiled: one env step,
 jitted alone, compiled and run once, is traced with `jax.profiler.trace` into
 DIR/<worlds>-<variant>/, and the trace's top ten operations by time are tabled
-(`benchmarks.trace_summary`: the GPU's kernels, or on the CPU the XLA runtime's thunks on the
+(`benchmarks/trace_summary.py`: the GPU's kernels, or on the CPU the XLA runtime's thunks on the
 host threads), each with the jax op and source line it came from. The summary goes into the
 row ("profile") and DIR/<worlds>-<variant>/summary.{json,md}.
 
@@ -51,22 +51,22 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks import poses  # noqa: E402
-from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
-from benchmarks.trace_summary import (  # noqa: E402
+from benchmarks.common import (
     annotate,
+    device_header,
     find_trace,
     hlo_sources,
     load_trace,
     markdown,
+    measure_reference,
+    print_table,
+    reach_actions,
+    run_variants,
     summarize_trace,
 )
-from bricklax.learn import networks  # noqa: E402
-from bricklax.sim import designs  # noqa: E402
-from bricklax.sim import env as E  # noqa: E402
+from bricklax.learn import networks
+from bricklax.sim import designs
+from bricklax.sim import env as E
 
 # A variant is its wall-contact mode, then "+"-joined options, then an optional
 # "/render_method" (EnvConfig.render_method; none: "auto", the fused kernel on a GPU):
@@ -77,7 +77,7 @@ from bricklax.sim import env as E  # noqa: E402
 #   solverN      EnvConfig(solver_iterations=N): the constraint solver capped at N iterations
 #   implicit     EnvConfig(integrator="implicitfast") (else the MJCF's Euler)
 #   subN         N physics steps per control step, each 40 ms / N long (the MJCF: 8 x 5 ms)
-#   reach        the arm swings to each world's placement pose (benchmarks.poses) instead of
+#   reach        the arm swings to each world's placement pose (common.reach_actions) instead of
 #                holding the post-pick pose, over the pile and mostly out of the camera's view
 CONTACTS = ("physics", "analytic", "kinematic", "rigid")
 OPTIONS = ("image", "policy", "policy-bf16", "fused", "unfused", "reach", "implicit")
@@ -160,7 +160,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
 
     def start(key):
         state = E.reset_batch(env, key, n_worlds)
-        reach = poses.reach_actions(env, state) if spec["reach"] else None
+        reach = reach_actions(env, state) if spec["reach"] else None
         # episodes at staggered ages, so that about 1 / max_steps of the worlds time out and
         # are reset in every step (as in training) instead of none or all at once
         age = jax.random.randint(jax.random.fold_in(key, 1), (n_worlds,), 0,
@@ -374,11 +374,9 @@ def main(argv=None) -> int:
     ref = None
     if args.reference:
         try:
-            from benchmarks.reference_throughput import measure_reference
+            ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
         except ImportError as exc:
             print(f"reference env not available ({exc})", file=sys.stderr)
-        else:
-            ref = {cam: measure_reference(200, render_camera=cam) for cam in (False, True)}
 
     print_table(header, rows, COLUMNS)
     print_ratios(rows)

@@ -36,7 +36,7 @@ def training_minutes(run_dir: Path | None, sac: bool) -> float:
     if run_dir is None:
         return math.nan
     config = run_dir / "config.json"
-    if not sac and config.exists():  # a policy taken from a checkpoint (policy_at_step.py)
+    if not sac and config.exists():  # a policy taken from a checkpoint (diagnose/policy_at_step.py)
         at = json.loads(config.read_text()).get("dagger", {}).get("checkpoint_of")
         if at:
             return float(at["wall_s"]) / 60

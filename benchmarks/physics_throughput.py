@@ -41,11 +41,8 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
-from bricklax.sim import model  # noqa: E402
+from benchmarks.common import device_header, print_table, run_variants
+from bricklax.sim import model
 
 CONTROL_DT = 0.04  # s of simulated time per env control step
 VARIANTS = ("default", "fusestatic", "solver-4", "solver-2", "solver-1", "no-constraints",

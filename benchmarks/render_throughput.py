@@ -5,8 +5,9 @@
 
 For each world count the worlds are reset (random designs and bricks of the training pool) and,
 with `--pose reach` (the default), stepped 15 control steps into a swing of the arm from the
-pile to its placement pose (`benchmarks.poses`), where the moving geoms cover the most of the
-image; `--pose post-pick` keeps them just reset, the arm over the pile and mostly out of view.
+pile to its placement pose (`benchmarks.common.reach_states`), where the moving geoms cover the
+most of the image; `--pose post-pick` keeps them just reset, the arm over the pile and mostly
+out of view.
 Each render variant is jitted over the whole batch, run once to compile, then timed over
 `repeats` calls:
 
@@ -34,13 +35,9 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks import poses  # noqa: E402
-from benchmarks.sweep import device_header, print_table, run_variants  # noqa: E402
-from bricklax.sim import designs, render, render_kernel  # noqa: E402
-from bricklax.sim import env as E  # noqa: E402
+from benchmarks.common import device_header, print_table, reach_states, run_variants
+from bricklax.sim import designs, render, render_kernel
+from bricklax.sim import env as E
 
 VARIANTS = ("full", "full-stacked", "static-layer", "static-layer-pallas", "composite",
             "composite-stacked", "composite-pallas", "composite-pallas-nocull",
@@ -94,12 +91,12 @@ _STATES = {}  # (n_worlds, pose) -> states, drawn once per sweep
 
 
 def states_for(env: E.BrickEnv, n_worlds: int, pose: str):
-    """The worlds to draw: 15 steps into the swing to the wall (`benchmarks.poses`), or just
-    reset (the arm at the post-pick pose, over the pile, mostly out of view)."""
+    """The worlds to draw: 15 steps into the swing to the wall (`reach_states`), or just reset
+    (the arm at the post-pick pose, over the pile, mostly out of view)."""
     if (n_worlds, pose) not in _STATES:
         key = jax.random.PRNGKey(0)
         _STATES[n_worlds, pose] = (
-            poses.reach_states(env, key, n_worlds) if pose == "reach"
+            reach_states(env, key, n_worlds) if pose == "reach"
             else jax.jit(lambda k: E.reset_batch(env, k, n_worlds))(key))
     return _STATES[n_worlds, pose]
 

@@ -25,18 +25,10 @@ from pathlib import Path
 
 import jax
 
-if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks.dagger_pipeline import (  # noqa: E402
-    expert_config,
-    make_evaluator,
-    parse_overrides,
-    teacher_factory,
-)
-from bricklax import config, run  # noqa: E402
-from bricklax.learn import dagger, sac  # noqa: E402
-from bricklax.sim import designs  # noqa: E402
+from benchmarks.common import expert_config, make_evaluator, parse_overrides, teacher_factory
+from bricklax import config
+from bricklax.learn import dagger, rundir, sac
+from bricklax.sim import designs
 
 
 def _rows(path: Path) -> list[dict]:
@@ -152,7 +144,7 @@ def main(argv=None) -> int:
     if args.dagger_policy is None:
         d_out = timed("dagger", lambda: dagger.train(dcfg, teacher, main_dir, log=log))
     else:  # a policy trained earlier (benchmarks/dagger_sweep.py keeps them)
-        params, meta = run.dagger_policy(args.dagger_policy)
+        params, meta = rundir.dagger_policy(args.dagger_policy)
         d_out = {"params": params, "episodes": dcfg.bc_episodes + dcfg.dagger_episodes}
         log(f"== dagger: loaded {args.dagger_policy} ({meta})")
     evaluate("dagger", d_out["params"])

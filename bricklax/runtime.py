@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -114,35 +113,6 @@ def compile_timed(jitted, args: tuple, what: str, cpu_minutes: str, log: Callabl
     compiled = jitted.lower(*args).compile()
     log(f"{prefix} compiled {what} in {time.perf_counter() - t0:.1f} s")
     return compiled
-
-
-class Worker:
-    """`work()` in a daemon thread, so that the main thread stays free to see Ctrl-C while JAX
-    computes in C++ (a chunk, a compile); `wait(s)` is True once it finished, `result()` its
-    return value or its exception, re-raised here."""
-
-    def __init__(self, work: Callable[[], object], name: str):
-        self._box: dict = {}
-        self.finished = threading.Event()  # not Thread.join: an interrupted join can leave
-        # is_alive() false while the thread still runs
-
-        def target():
-            try:
-                self._box["result"] = work()
-            except BaseException as exc:  # re-raised in the main thread
-                self._box["error"] = exc
-            finally:
-                self.finished.set()
-
-        threading.Thread(target=target, name=name, daemon=True).start()
-
-    def wait(self, seconds: float) -> bool:
-        return self.finished.wait(seconds)
-
-    def result(self):
-        if "error" in self._box:
-            raise self._box["error"]
-        return self._box["result"]
 
 
 class MissingExtraError(RuntimeError):

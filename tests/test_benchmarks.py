@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmarks.dagger_pipeline import expert_config, failure_summary, parse_overrides
+from benchmarks.common import expert_config, failure_summary, parse_overrides
 from benchmarks.dagger_sweep import parse_variant, split_expert, table
 
 
@@ -52,6 +52,20 @@ def test_sweep_table_has_a_row_per_variant():
     assert "nan" in lines[2]  # a column the run did not produce is shown as nan, not dropped
 
 
+def test_agreement_reads_fast_physics_and_spreads_gaps(capsys):
+    from benchmarks import agreement
+
+    fast = agreement.fast_physics("rigid", "implicitfast", "4")
+    assert (fast.wall_contacts, fast.integrator, fast.substeps) == ("rigid", "implicitfast", 4)
+    assert fast.physics_dt == pytest.approx(0.01)  # 4 physics steps per 40 ms control step
+    gaps = agreement.spread([np.array([1.0, 3.0]), np.array([2.0])])
+    assert gaps["median"] == 2.0 and gaps["max"] == 3.0 and gaps["p95"] == pytest.approx(2.9)
+    with pytest.raises(SystemExit):
+        agreement.main(["physics", "--fast", "rigid", "bogus", "4"])
+    assert "--fast: EnvConfig.integrator" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        agreement.main(["engine", "--modes", "bogus"])
+
 def test_physics_variants_change_what_they_name():
     import mujoco
 
@@ -73,7 +87,7 @@ def test_physics_variants_change_what_they_name():
 
 
 def test_sweep_keeps_going_past_a_failure_and_tables_it(capsys):
-    from benchmarks.sweep import print_table, run_variants
+    from benchmarks.common import print_table, run_variants
 
     def measure(n, variant):
         if n > 2:
@@ -118,12 +132,13 @@ def test_env_variants_parse_into_env_configs():
 
 
 def test_reach_actions_put_the_tcp_at_each_worlds_target():
-    """benchmarks.poses: each world's action is its own placement pose, inside the range."""
+    """benchmarks.common.reach_actions: each world's action is its own placement pose, inside
+    the range."""
     import jax
     import jax.numpy as jnp
     import numpy as np
 
-    from benchmarks.poses import reach_actions
+    from benchmarks.common import reach_actions
     from bricklax.expert.core import ArmChain
     from bricklax.sim import designs
     from bricklax.sim import env as E
@@ -155,7 +170,7 @@ def _meta(pid, process, threads):
 def test_trace_summary_counts_the_gpu_streams_once():
     """Kernels on the device's stream threads only: not the derived "XLA Ops" line that
     repeats them, nor the host's events; shares of the streams' busy time."""
-    from benchmarks.trace_summary import markdown, summarize_trace
+    from benchmarks.common import markdown, summarize_trace
 
     events = (_meta(1, "/device:GPU:0", {7: "Stream #7(Kernel)", 9: "Stream #9(MemcpyD2D)",
                                          0xDEADBEEF + 5: "XLA Ops"})
@@ -183,7 +198,7 @@ def test_trace_summary_counts_the_gpu_streams_once():
 def test_trace_summary_falls_back_to_the_xla_thunks_on_the_host():
     """No device process (the CPU backend): the host events that carry an hlo_op, each by its
     self time, so a while loop does not count its body twice; the title says so."""
-    from benchmarks.trace_summary import markdown, summarize_trace
+    from benchmarks.common import markdown, summarize_trace
 
     events = (_meta(701, "/host:CPU", {1: "python", 2: "tf_XLAEigen/1", 3: "tf_XLAEigen/2"})
               + [_x("PjitFunction(step)", 0.0, 200.0, 701, 1),
@@ -204,7 +219,7 @@ def test_trace_summary_falls_back_to_the_xla_thunks_on_the_host():
 
 
 def test_hlo_sources_name_each_instruction_s_jax_op_and_line():
-    from benchmarks.trace_summary import annotate, hlo_sources
+    from benchmarks.common import annotate, hlo_sources
 
     text = "\n".join([
         "HloModule jit_step, is_scheduled=true", "",
@@ -282,32 +297,34 @@ def test_env_throughput_profiles_one_step_on_the_cpu(tmp_path, capsys):
 
 
 def test_policy_at_step_writes_that_checkpoints_params(tmp_path, capsys):
-    """benchmarks/policy_at_step.py reads the params that lead a DAgger checkpoint's leaves and
-    writes them as a policy that eval.py loads, with the step's episodes in config.json."""
+    """benchmarks/diagnose/policy_at_step.py reads the params that lead a DAgger checkpoint's
+    leaves and writes them as a policy that eval.py loads, with the step's episodes in
+    config.json."""
     import jax
     import numpy as np
 
-    from benchmarks import policy_at_step
-    from bricklax import checkpoint, run
+    from benchmarks.diagnose import policy_at_step
+    from bricklax import checkpoint
     from bricklax import evaluation as ev
-    from bricklax.learn import dagger, networks
+    from bricklax.learn import dagger, networks, rundir
+    from bricklax.learn.train_config import train_env
 
-    cfg = dagger.DaggerConfig(env=run.train_env(16))
+    cfg = dagger.DaggerConfig(env=train_env(16))
     src = tmp_path / "src"
-    run.write_config(src, "dagger", cfg)
+    rundir.write_config(src, "dagger", cfg)
     params = {s: networks.init_policy(jax.random.PRNGKey(s), (16, 16, 4)) for s in (1, 2)}
     with checkpoint.Checkpointer(src / "checkpoints" / "dagger") as c:
         for step, p in params.items():  # the params first, then the rest of a state
             state = dagger.DaggerState(p, (), np.zeros(4), np.ones(2), np.zeros((3, 5)),
                                        np.zeros(2, np.uint32))
-            run.save_state(c, state, step, 100.0 * step, cfg, wall_s=60.0 * step)
+            rundir.save_state(c, state, step, 100.0 * step, cfg, wall_s=60.0 * step)
     out = tmp_path / "out"
     assert policy_at_step.main([str(src), "1", str(out)]) == 0
     assert "iteration 1 (100 episodes, 1.0 min" in capsys.readouterr().out
     policy = ev.load_policy(out)
     for a, b in zip(jax.tree.leaves(policy.params), jax.tree.leaves(params[1]), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert run.read_config(out)["dagger"]["checkpoint_of"]["episodes"] == 100.0
+    assert rundir.read_config(out)["dagger"]["checkpoint_of"]["episodes"] == 100.0
     assert policy_at_step.main([str(src), "7", str(tmp_path / "none")]) == 2
     assert "kept: [1, 2]" in capsys.readouterr().err
 
@@ -341,7 +358,7 @@ def test_lever_table_sets_each_row_against_the_first(tmp_path, capsys):
 def test_settle_failures_reads_the_pose_in_the_bricks_frame():
     from scipy.spatial.transform import Rotation
 
-    from benchmarks.settle_failures import course_place, kind_of, relative_pose
+    from benchmarks.diagnose.settle_failures import course_place, kind_of, relative_pose
 
     yaw = Rotation.from_euler("z", 30, degrees=True)
     target_q = np.roll(yaw.as_quat(), 1)  # wxyz

@@ -104,17 +104,16 @@ def test_dotted_override_errors_are_one_line():
 def test_config_json_round_trip_rebuilds_the_env(tmp_path):
     """A run directory's config.json holds each phase's whole tree: written, read back, the
     same config and the same EnvConfig; other phases' entries are kept."""
-    from bricklax import run
-    from bricklax.learn import dagger, sac
+    from bricklax.learn import dagger, rundir, sac
 
     dcfg = config.override(dagger.PRESETS["gpu"], {"env.wall_contacts": "rigid", "seed": 4})
     scfg = sac.PRESETS["paper"]
-    run.write_config(tmp_path, "dagger", dcfg)
-    run.write_config(tmp_path, "sac", scfg, baseline=True)
-    trees = run.read_config(tmp_path)
+    rundir.write_config(tmp_path, "dagger", dcfg)
+    rundir.write_config(tmp_path, "sac", scfg, baseline=True)
+    trees = rundir.read_config(tmp_path)
     assert set(trees) == {"dagger", "sac"} and trees["sac"]["baseline"] is True
-    back = run.phase_config(tmp_path, "dagger", dagger.DaggerConfig)
+    back = rundir.phase_config(tmp_path, "dagger", dagger.DaggerConfig)
     assert back == dcfg and back.env == dcfg.env and back.env.wall_contacts == "rigid"
-    assert run.phase_config(tmp_path, "sac", sac.SacConfig) == scfg
-    assert run.training_split(tmp_path) == {"seed": 4, "designs_per_template": 100}
-    assert run.read_config(tmp_path / "none") == {}
+    assert rundir.phase_config(tmp_path, "sac", sac.SacConfig) == scfg
+    assert rundir.training_split(tmp_path) == {"seed": 4, "designs_per_template": 100}
+    assert rundir.read_config(tmp_path / "none") == {}

@@ -79,10 +79,9 @@ def test_the_pre_refactor_run_config_reads_as_the_golden_config():
     reads back as the nested config tree, its training split included (an engine it
     predates reads as the default, "auto")."""
     from bricklax import evaluation as ev
-    from bricklax import run
-    from bricklax.learn import dagger
+    from bricklax.learn import dagger, rundir
 
-    assert run.phase_config(golden.GOLDEN_RUN, "dagger", dagger.DaggerConfig) == (
+    assert rundir.phase_config(golden.GOLDEN_RUN, "dagger", dagger.DaggerConfig) == (
         golden.dagger_config(engine="auto"))
     assert ev.split_of_run(golden.GOLDEN_RUN) == {"split_seed": 0,
                                                   "train_designs_per_template": 2}

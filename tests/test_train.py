@@ -2,13 +2,15 @@
 "next:" lines, the optional TensorBoard extra and the compilation cache. Training itself is
 replaced by stubs here (tests/learn/test_dagger.py and tests/learn/test_sac.py run it)."""
 
+import dataclasses
 import sys
 
 import pytest
 
 import train
-from bricklax import config, run, runtime
-from bricklax.learn import dagger, sac
+from bricklax import cli, config, runtime
+from bricklax.learn import dagger, rundir, sac
+from bricklax.learn.train_config import train_env
 
 
 def _touch(run_dir, *names):
@@ -100,11 +102,11 @@ def test_sac_overwrite_moves_only_the_sac_run(tmp_path, stub_training):
     # a second overwrite in the same second gets its own folder
     _touch(run_dir, "metrics_sac.csv")
     now = 1_700_000_000.0
-    first = run.move_aside(run_dir, "sac", now)
+    first = rundir.move_aside(run_dir, "sac", now)
     _touch(run_dir, "metrics_sac.csv")
-    second = run.move_aside(run_dir, "sac", now)
+    second = rundir.move_aside(run_dir, "sac", now)
     assert first != second and first.exists() and second.exists()
-    assert run.move_aside(run_dir, "sac", now) is None  # nothing left to move
+    assert rundir.move_aside(run_dir, "sac", now) is None  # nothing left to move
 
 
 def test_resume_starts_on_an_existing_run(tmp_path, stub_training):
@@ -214,7 +216,8 @@ def test_first_ctrl_c_asks_the_phase_to_stop_and_save(capsys):
         time.sleep(0.2)  # the iteration finishing, the checkpoint being saved
         return "saved"
 
-    assert train.run_interruptible(work, stop, said.append) == "saved"
+    ctrl_c = dataclasses.replace(train.CTRL_C, event=stop)
+    assert cli.run_interruptible(work, "train", said.append, ctrl_c) == "saved"
     assert len(said) == 1 and "stopping after the current iteration" in said[0]
 
 
@@ -241,9 +244,9 @@ def test_sac_refuses_a_policy_without_tool_features(tmp_path, capsys):
     import numpy as np
 
     source = tmp_path / "d"
-    run.write_config(source, "dagger", dagger.DaggerConfig(env=run.train_env(16),
-                                                           tool_features=False))
-    run.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, 16, tool_features=False)
+    rundir.write_config(source, "dagger", dagger.DaggerConfig(env=train_env(16),
+                                                              tool_features=False))
+    rundir.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, 16, tool_features=False)
     code = train.main(["--phase", "sac", "--from", str(source), "--run-dir", str(tmp_path / "s")])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "without the tool features" in err and len(err.splitlines()) == 1
@@ -258,15 +261,15 @@ def test_sac_from_another_directory_inherits_the_dagger_run(tmp_path, monkeypatc
     from bricklax import evaluation as ev
 
     source, target = tmp_path / "d", tmp_path / "s"
-    dcfg = dagger.DaggerConfig(env=run.train_env(16, max_steps=40), seed=3,
+    dcfg = dagger.DaggerConfig(env=train_env(16, max_steps=40), seed=3,
                                designs_per_template=5)
-    run.write_config(source, "dagger", dcfg)
-    run.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, 16)
+    rundir.write_config(source, "dagger", dcfg)
+    rundir.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, 16)
     seen = []
 
     def sac_stub(cfg, run_dir, policy_params=None, **kwargs):
         seen.append(cfg)
-        run.write_config(run_dir, "sac", cfg, baseline=policy_params is None)
+        rundir.write_config(run_dir, "sac", cfg, baseline=policy_params is None)
         return {"iterations": 1, "episodes": 4.0, "wall_s": 1.0, "session_s": 1.0,
                 "grad_steps": 1}
 
@@ -278,7 +281,7 @@ def test_sac_from_another_directory_inherits_the_dagger_run(tmp_path, monkeypatc
     assert (cfg.image_size, cfg.env.max_steps, cfg.seed, cfg.designs_per_template) == (
         16, 40, 3, 5)
     assert cfg.batch_size == 32 and cfg.env.reward == "precision"  # the sac preset's own
-    carried = run.phase_config(target, "dagger", dagger.DaggerConfig)
+    carried = rundir.phase_config(target, "dagger", dagger.DaggerConfig)
     assert carried == dcfg
     assert ev.split_of_run(target) == {"split_seed": 3, "train_designs_per_template": 5}
     # an explicit --seed wins over the inherited one

@@ -33,6 +33,7 @@ from bricklax.evaluation.config import (
     EvalConfig,
     engine_label,
     engine_of,
+    resolve_engine,
 )
 from bricklax.evaluation.core import default_out, evaluate, partial_report
 from bricklax.evaluation.episodes import (
@@ -94,6 +95,7 @@ __all__ = [
     "load_policy",
     "load_report",
     "partial_report",
+    "resolve_engine",
     "settled_label",
     "snapshot_frames",
     "split_of_policy",

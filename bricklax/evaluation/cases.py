@@ -9,20 +9,18 @@ from pathlib import Path
 import numpy as np
 
 from bricklax.evaluation.config import EvalConfig
-from bricklax.sim import cell, designs
+from bricklax.sim import cell, designs, splits
 
 
 def eval_designs(cfg: EvalConfig, designs_file: str | Path | None = None) -> list[designs.Design]:
     """The designs to evaluate: a user's JSON file (validated, one-line errors), or the first
-    `n_designs` of the unseen split (linear and curvilinear alternating)."""
+    `n_designs` of the config's split (linear and curvilinear alternating)."""
     if designs_file is None:
-        return list(
-            designs.unseen_split(
-                cfg.n_designs,
-                seed=cfg.split_seed,
-                n_train_per_template=cfg.train_designs_per_template,
-            ).designs
-        )
+        if cfg.split == "file":
+            raise ValueError("split = 'file' needs a designs file (eval.py --designs FILE.json)")
+        return list(splits.split_designs(
+            cfg.split, cfg.n_designs, seed=cfg.split_seed,
+            n_train_per_template=cfg.train_designs_per_template).designs)
     path = Path(designs_file)
     if not path.is_file():
         raise ValueError(f"designs file {path} does not exist")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from bricklax.sim import cell
+from bricklax.sim import cell, splits
 from bricklax.sim import engine as engine_lib
 from bricklax.sim import env as E
 
@@ -30,7 +30,11 @@ class EvalConfig:
 
     policy: str = "trained"  # trained | expert | random
     backend: str = "mjx"  # mjx | pybullet
-    n_designs: int = 200  # of the unseen split (ignored when designs come from a file)
+    n_designs: int = 200  # of the split (ignored when designs come from a file)
+    # the designs evaluated (bricklax.sim.splits): "test" the unseen test, reported once per
+    # policy; "val" the validation split, for choosing; "fresh" a second unseen test; "file"
+    # a user's designs file
+    split: str = "test"
     episodes_per_design: int = cell.N_WALL_BRICKS
     seed: int = 0
     worlds: int = 1024  # mjx: worlds per chunk
@@ -56,6 +60,9 @@ class EvalConfig:
             raise ValueError(f"policy = {self.policy!r} is not one of {', '.join(POLICIES)}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend = {self.backend!r} is not one of {', '.join(BACKENDS)}")
+        if self.split not in (*splits.SPLITS, "file"):
+            allowed = ", ".join((*splits.SPLITS, "file"))
+            raise ValueError(f"split = {self.split!r} is not one of {allowed}")
         if self.pybullet_image not in PYBULLET_IMAGES:
             raise ValueError(
                 f"pybullet_image = {self.pybullet_image!r} is not one of "
@@ -97,12 +104,24 @@ class EvalConfig:
 ENGINE_NAMES = {"mjx": "MJX", "native": "MuJoCo (native)", "pybullet": "PyBullet"}
 
 
+def resolve_engine(cfg: EvalConfig) -> EvalConfig:
+    """`cfg` with its env's engine resolved on this machine ("auto": native MuJoCo where jax
+    computes on the CPU, MJX on an accelerator), once, where the evaluation starts."""
+    engine = engine_lib.resolve(cfg.env.engine)
+    if engine == cfg.env.engine:
+        return cfg
+    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, engine=engine))
+
+
 def engine_of(cfg: EvalConfig) -> str:
     """What steps the evaluation's physics: "pybullet" on that backend, else the env's engine
-    as `bricklax.sim.engine.resolve` gives it on this machine ("mjx" or "native")."""
+    ("mjx" or "native"; `resolve_engine` has resolved "auto")."""
     if cfg.backend == "pybullet":
         return "pybullet"
-    return engine_lib.resolve(cfg.env.engine)
+    if cfg.env.engine == "auto":
+        raise ValueError(f"env.engine = {cfg.env.engine!r} is not resolved: pass the config "
+                         "through resolve_engine first")
+    return cfg.env.engine
 
 
 def engine_label(cfg: EvalConfig) -> str:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bricklax.evaluation.config import EvalConfig, engine_of
+from bricklax.evaluation.config import EvalConfig, engine_of, resolve_engine
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Episodes, Evaluation, Progress
 from bricklax.evaluation.mjx_runner import run_mjx, run_mjx_full_wall
 from bricklax.evaluation.policy import Policy
@@ -28,6 +28,7 @@ def evaluate(
 ) -> Evaluation:
     """Run every episode of `design_list` under `policy` and build the report. `progress`
     collects the finished episodes as they come (for `partial_evaluation`)."""
+    cfg = resolve_engine(cfg)
     if policy.source != cfg.policy:
         raise ValueError(
             f"policy {policy.source!r} does not match EvalConfig.policy {cfg.policy!r}"
@@ -54,6 +55,7 @@ def _device(cfg: EvalConfig, policy: Policy) -> str:
 def partial_report(cfg: EvalConfig, policy: Policy, design_list, progress: Progress) -> dict:
     """The report of the episodes finished so far (an interrupted evaluation), marked
     `"partial": true` with `n_episodes_planned`; full walls count the bricks placed so far."""
+    cfg = resolve_engine(cfg)
     design_list = list(design_list)
     ep = progress.episodes()
     if ep is None:
@@ -74,12 +76,14 @@ def partial_report(cfg: EvalConfig, policy: Policy, design_list, progress: Progr
 
 
 def default_out(cfg: EvalConfig, policy: Policy, designs_file: str | Path | None) -> Path:
-    """Where a report goes by default: <run_dir>/eval/report[_<designs>][_full_wall]
+    """Where a report goes by default: <run_dir>/eval/report[_<designs> | _<split>][_full_wall]
     [_pybullet].json, run_dir being the checkpoint's run, or runs/<policy> for expert/random."""
     run_dir = policy.run_dir if policy.run_dir is not None else Path("runs") / policy.source
     name = "report"
     if designs_file is not None:
         name += f"_{Path(designs_file).stem}"
+    elif cfg.split != "test":
+        name += f"_{cfg.split}"
     if cfg.full_wall:
         name += "_full_wall"
     if cfg.backend == "pybullet":

@@ -27,6 +27,8 @@ EPISODE_FIELDS = (
     "settled_angle_error_deg",
     "episode_steps",
     "release_height",
+    "settle_rise",
+    "still_moving",
 )
 
 

@@ -10,10 +10,10 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from bricklax import checkpoint, run
-from bricklax.learn import networks
+from bricklax import checkpoint
+from bricklax.learn import networks, rundir
 
-POLICY_DIRS = run.PREFERRED_POLICY_DIRS  # a run directory's policies, preferred first
+POLICY_DIRS = rundir.PREFERRED_POLICY_DIRS  # a run directory's policies, preferred first
 
 
 class Policy(NamedTuple):
@@ -37,19 +37,20 @@ def find_policy_dir(path: str | Path) -> Path:
     policy_dagger, or `path` itself when it is a policy (checkpoint) directory."""
     path = Path(path)
     for name in POLICY_DIRS:
-        if run.has_steps(path / name):
+        if rundir.has_steps(path / name):
             return path / name
-    if run.has_steps(path):
+    if rundir.has_steps(path):
         return path
     run_dir = path.parent if path.name in POLICY_DIRS else path
     raise checkpoint.CheckpointError(
         f"no policy in {path} (looked for {', '.join(POLICY_DIRS)} and checkpoint steps): run "
-        f"`{run.train_command('dagger', run_dir)}` first"
+        f"`{rundir.train_command('dagger', run_dir)}` first"
     )
 
 
 def _holds_config(path: Path) -> bool:
-    return any((path / n).exists() for n in (run.CONFIG_FILE, *run.LEGACY_CONFIG_FILES.values()))
+    names = (rundir.CONFIG_FILE, *rundir.LEGACY_CONFIG_FILES.values())
+    return any((path / n).exists() for n in names)
 
 
 def outputs_dir(policy_dir: Path) -> Path:
@@ -65,11 +66,11 @@ def outputs_dir(policy_dir: Path) -> Path:
 
 
 def load_policy(path: str | Path) -> Policy:
-    """A trained policy from a run directory or a policy directory (`run.load_policy`)."""
+    """A trained policy from a run directory or a policy directory (`rundir.load_policy`)."""
     policy_dir = find_policy_dir(path)
     run_dir = outputs_dir(policy_dir)
-    hint = f"run `{run.train_command('dagger', run_dir)}` first"
-    params, meta = run.load_policy(policy_dir, hint)
+    hint = f"run `{rundir.train_command('dagger', run_dir)}` first"
+    params, meta = rundir.load_policy(policy_dir, hint)
     return Policy(
         "trained",
         jax.tree.map(jnp.asarray, params),
@@ -85,7 +86,7 @@ def split_of_run(run_dir: Path | None) -> dict[str, int]:
     """The training pool a run used (seed, designs per template), from its config.json (or an
     older dagger_config.json), so that the unseen split excludes exactly those designs; {}
     when unknown."""
-    found = run.training_split(run_dir)
+    found = rundir.training_split(run_dir)
     if not found:
         return {}
     return {"split_seed": found["seed"],

@@ -159,6 +159,8 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
                 "settled_angle_error_deg": math.nan,
                 "episode_steps": info["steps"],
                 "release_height": math.nan,  # the reference has no release
+                "settle_rise": math.nan,
+                "still_moving": math.nan,
             }
             for f in EPISODE_FIELDS:
                 rows[f].append(float(values[f]))

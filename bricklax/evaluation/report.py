@@ -22,7 +22,7 @@ import numpy as np
 from bricklax.evaluation.config import ENGINE_NAMES, EvalConfig, engine_of
 from bricklax.evaluation.episodes import Episodes, pct
 from bricklax.evaluation.policy import Policy
-from bricklax.sim import cell, designs
+from bricklax.sim import cell, designs, splits
 
 METRIC_KEYS = (
     "n_designs",
@@ -35,6 +35,8 @@ METRIC_KEYS = (
     "position_error_m",
     "orientation_error_deg",
     "release_height_m",
+    "settle_rise_m",
+    "still_moving_rate",
     "dropped_rate",
     "settled_placed_rate",
     "collision_rate",
@@ -52,9 +54,11 @@ REPORT_KEYS = (
     *METRIC_KEYS[: -len(RATE_KEYS)],
     "per_template",
     *RATE_KEYS,
+    "by_training_match",
     "policy",
     "checkpoint",
     "seed",
+    "split",
     "success_rule",
     "engine",
     "device",
@@ -75,6 +79,11 @@ def _spread(x: np.ndarray):
     if not len(x):
         return {"median": None, "p90": None}
     return {"median": float(np.median(x)), "p90": float(np.percentile(x, 90))}
+
+
+def _max(x: np.ndarray):
+    x = x[~np.isnan(x)] if len(x) else x
+    return float(np.max(x)) if len(x) else None
 
 
 def _standard_error(x: np.ndarray):
@@ -108,6 +117,12 @@ def metrics_block(ep: Episodes, mask: np.ndarray, settled: bool) -> dict:
         # of the bricks placed: how high they were let go, how many fell from above the drop
         # height, and (with settling) how many were let go low enough and settled within tolerance
         "release_height_m": _spread(m["release_height"][placed]),  # NaN off MJX: None
+        # of the bricks placed, with settling: how far they rose after the release (the
+        # highest too: a brick thrown up by the release shows here), and how many were still
+        # moving when the settling steps ran out
+        "settle_rise_m": ({**_spread(m["settle_rise"][placed]),
+                           "max": _max(m["settle_rise"][placed])} if settled else None),
+        "still_moving_rate": _rate(m["still_moving"][placed]) if settled else None,
         "dropped_rate": _rate((placed & (m["release_height"] > DROP_HEIGHT_M)).astype(float))
         if settled else None,
         "settled_placed_rate": _rate(
@@ -167,6 +182,7 @@ def build_report(
     report = {k: overall[k] for k in METRIC_KEYS if k not in RATE_KEYS}
     report["per_template"] = per_template
     report.update({k: overall[k] for k in RATE_KEYS})
+    report["by_training_match"] = by_training_match(cfg, design_list, ep, settled)
     report.update(
         {
             "policy": policy.source
@@ -174,6 +190,7 @@ def build_report(
             else f"{policy.source} ({policy.trained_by})",
             "checkpoint": policy.checkpoint,
             "seed": cfg.seed,
+            "split": cfg.split,
             "success_rule": cfg.env.success if cfg.backend == "mjx" else "paper",
             "engine": engine_of(cfg),
             "device": device,
@@ -183,6 +200,18 @@ def build_report(
     if placed is not None:
         report.update(placed_block(placed, strict))
     return report
+
+
+def by_training_match(cfg: EvalConfig, design_list, ep: Episodes, settled: bool) -> dict:
+    """The metrics of the episodes whose brick target a training wall's target on the same
+    course matches within 10 mm / 2 deg ("matched": the policy has placed a brick there in
+    training, near enough) and of the others ("unmatched": the stricter test), with the
+    matched share; the training pool is the one the split was drawn apart from."""
+    pool = designs.training_pool(cfg.train_designs_per_template, seed=cfg.split_seed).designs
+    matched = splits.target_matched(design_list, pool)[ep.design, ep.brick]
+    return {"matched_share": _rate(matched.astype(float)),
+            "matched": metrics_block(ep, matched, settled),
+            "unmatched": metrics_block(ep, ~matched, settled)}
 
 
 def device_name(backend: str, engine: str = "mjx") -> str:
@@ -210,6 +239,9 @@ _ROWS = (
     ("dropped: let go > 5 mm up", lambda b: pct(b.get("dropped_rate"))),
     ("release height median [mm]",
      lambda b: _num((b.get("release_height_m") or {}).get("median"), 1e3)),
+    ("max rise after release [mm]",
+     lambda b: _num((b.get("settle_rise_m") or {}).get("max"), 1e3)),
+    ("still moving at the bound", lambda b: pct(b.get("still_moving_rate"))),
     ("collision", lambda b: pct(b["collision_rate"])),
     ("timeout", lambda b: pct(b.get("timeout_rate"))),
     ("position error median [mm]", lambda b: _num(b["position_error_m"]["median"], 1e3)),
@@ -249,6 +281,14 @@ def format_report(report: dict) -> str:
         )
     for name, get in _rows(report):
         lines.append(f"{name:28s}" + "".join(f"{get(c):>12s}" for c in cols))
+    match = report.get("by_training_match")
+    if match and match["matched_share"] is not None:
+        new, old = match["unmatched"], match["matched"]
+        lines.append(
+            f"brick targets no training wall holds within 10 mm / 2 deg: {new['n_episodes']} "
+            f"episodes, strict {pct(new['success_rate_strict'])}, settled strict "
+            f"{pct(new['settled_success_rate_strict'])} (the other {old['n_episodes']}: "
+            f"{pct(old['success_rate_strict'])}, {pct(old['settled_success_rate_strict'])})")
     return "\n".join(lines)
 
 

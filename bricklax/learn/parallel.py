@@ -52,6 +52,17 @@ def check_divisible(name: str, value: int, n_devices: int) -> None:
         )
 
 
+def check_devices(n_worlds: int, batch_size: int, devices: int | None) -> Mesh | None:
+    """A training phase's mesh for `devices` (None: none) after one-line checks that its worlds
+    and minibatch split evenly over them."""
+    n = resolve(devices)
+    if n is None:
+        return None
+    check_divisible("n_worlds", n_worlds, n)
+    check_divisible("batch_size", batch_size, n)
+    return make_mesh(n)
+
+
 def sharded(mesh: Mesh, axis: int = 0) -> NamedSharding:
     """Sharding of an array split along `axis` over the mesh, replicated elsewhere."""
     return NamedSharding(mesh, P(*([None] * axis), AXIS))

@@ -26,14 +26,14 @@ Arm servo, two modes (`ReferenceConfig.servo`):
 
 Fingers: PyBullet ignores the URDF mimic, so both finger joints are driven to the post-pick
 opening by their own position motors.
+
+`scene.build` makes the PyBullet bodies, `servo.matched_substep` is the matched servo; this
+module is the env over them.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import tempfile
-import xml.etree.ElementTree as ET
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -42,20 +42,19 @@ import jax.numpy as jnp
 import numpy as np
 import pybullet as pb
 
-from bricklax.sim import cell, contract, designs, model, render, reward
+from bricklax.reference import scene, servo
+from bricklax.reference.scene import TIMESTEP, parked_positions
+from bricklax.reference.servo import servo_params
+from bricklax.sim import cell, contract, designs, render, reward
 from bricklax.sim.env import EnvConfig
 from bricklax.sim.rotations import quat_to_rpy
 
 STATE_SIZE = 17
 ACTION_SIZE = 6
 ENV_ID = "bricklax/BrickLaying-v0"  # gymnasium.make(ENV_ID, **ReferenceConfig fields)
-TIMESTEP = 0.005  # s, scene.xml option/timestep
-GRAVITY = np.array([0.0, 0.0, -9.81])
 FINGER_OPENING = 0.0135  # m per finger in the post_pick keyframe: pads just touch the brick
 CAMERA_NEAR, CAMERA_FAR = 0.05, 5.0  # OpenGL clip planes; depth is clipped to DEPTH_MIN/MAX
-_VELOCITY_MOTOR_FORCE = 1e7  # N m: the velocity motors always reach their target
 _POSITION_GAIN, _VELOCITY_GAIN = 0.3, 1.0  # "position" servo: Bullet motor gains per substep
-_FLOOR_RGBA = (0.39, 0.39, 0.37, 1.0)
 # the proxy's light (bricklax.sim.render: ambient + Lambert from a fixed direction, no specular, no
 # shadow) given to TinyRenderer, whose default light follows the camera and lit the arm's side
 # faces about 1.7x brighter than the proxy does
@@ -66,7 +65,6 @@ _LIGHT = dict(
     lightSpecularCoeff=0.0,
     shadow=0,
 )
-_CLAY_RGBA = (0.7, 0.33, 0.22, 1.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,40 +107,6 @@ def state_bounds() -> tuple[np.ndarray, np.ndarray]:
     low = np.concatenate([-np.ones(6), [-reach, -reach, 0.0], np.full(3, -np.pi), -np.ones(5)])
     high = np.concatenate([np.ones(6), [reach, reach, top], np.full(3, np.pi), np.ones(5)])
     return low.astype(np.float32), high.astype(np.float32)
-
-
-def parked_positions() -> np.ndarray:
-    """Where unplaced wall bricks wait (the MJX env's `_parked_positions`)."""
-    x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0
-    return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
-
-
-class ServoParams(NamedTuple):
-    """The MJCF arm actuators and joints, per joint_1..joint_6."""
-
-    kp: np.ndarray
-    kv: np.ndarray
-    armature: np.ndarray
-    effort: np.ndarray  # actuatorfrcrange upper bound
-
-
-def servo_params(scene=None) -> ServoParams:
-    """Read kp, kv, armature and the force limit of each arm joint from scene.xml."""
-    root = ET.parse(scene if scene is not None else model.scene_path()).getroot()
-    joints = {j.get("name"): j for j in root.iter("joint")}
-    actuators = {a.get("name"): a for a in root.iter("general")}
-    rows = []
-    for name in cell.JOINT_NAMES:
-        act, joint = actuators[name], joints[name]
-        gain = float(act.get("gainprm").split()[0])
-        bias = [float(v) for v in act.get("biasprm").split()]
-        if act.get("biastype") != "affine" or not np.isclose(bias[1], -gain):
-            raise ValueError(f"scene actuator {name!r} is not a position servo (affine, kp = -b1)")
-        frc = joint.get("actuatorfrcrange")
-        rows.append((gain, -bias[2], float(joint.get("armature", 0.0)),
-                     float(frc.split()[1]) if frc else np.inf))
-    kp, kv, arm, eff = (np.array(c) for c in zip(*rows, strict=True))
-    return ServoParams(kp, kv, arm, eff)
 
 
 @jax.jit
@@ -214,8 +178,7 @@ class PyBulletBrickEnv(gym.Env):
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_SIZE,), np.float32)
         self._client = pb.connect(pb.DIRECT)
-        self._dynamics_client = None
-        self._build_world()
+        self.scene = scene.build(self._client, config.arm_visual)
         self._view = pb.computeViewMatrix(
             cell.CAMERA_POSITION.tolist(),
             (cell.CAMERA_POSITION - [0.0, 0.0, 1.0]).tolist(),
@@ -230,94 +193,6 @@ class PyBulletBrickEnv(gym.Env):
         proj[9] += 1.0 / h
         self._proj = proj
         self._episode: dict[str, Any] = {}
-
-    # --- world ----------------------------------------------------------------------------
-    def _build_world(self):
-        c = self._client
-        pb.setGravity(*GRAVITY, physicsClientId=c)
-        pb.setTimeStep(TIMESTEP, physicsClientId=c)
-        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
-        floor_vis = pb.createVisualShape(
-            pb.GEOM_BOX, halfExtents=[10, 10, 0.01], visualFramePosition=[0, 0, -0.01],
-            rgbaColor=_FLOOR_RGBA, physicsClientId=c,
-        )
-        self.floor = pb.createMultiBody(0, plane, floor_vis, physicsClientId=c)
-        pb.changeDynamics(self.floor, -1, lateralFriction=1.0, physicsClientId=c)
-
-        with tempfile.TemporaryDirectory() as tmp:
-            urdf = model.cell_urdf_path()
-            if self.config.arm_visual == "proxy":
-                urdf = Path(tmp) / "cell_proxy_visuals.urdf"
-                urdf.write_text(_cell_with_proxy_visuals_urdf())
-            self.robot = pb.loadURDF(
-                str(urdf), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE,
-                physicsClientId=c,
-            )
-        index = {}
-        for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):
-            info = pb.getJointInfo(self.robot, j, physicsClientId=c)
-            index[info[1].decode()] = j
-            index[info[12].decode()] = j  # child link name -> link index
-            pb.setCollisionFilterGroupMask(self.robot, j, 0, 0, physicsClientId=c)
-        pb.setCollisionFilterGroupMask(self.robot, -1, 0, 0, physicsClientId=c)
-        self.arm_joints = [index[n] for n in cell.JOINT_NAMES]
-        self.finger_joints = [index[n] for n in model.FINGER_JOINTS]
-        self.tcp_link = index["tcp"]
-        self.tool0_link = index["tool0"]
-        movable = [
-            j for j in range(pb.getNumJoints(self.robot, physicsClientId=c))
-            if pb.getJointInfo(self.robot, j, physicsClientId=c)[2] != pb.JOINT_FIXED
-        ]
-        if movable != self.arm_joints + self.finger_joints:
-            raise ValueError(f"cell.urdf: unexpected movable joints {movable}")
-        self._zeros = [0.0] * len(movable)
-
-        brick_urdf = model.MODELS_DIR / "urdf" / "brick.urdf"
-        self.brick = pb.loadURDF(
-            str(brick_urdf), flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
-        )
-        pb.changeDynamics(self.brick, -1, linearDamping=0.0, angularDamping=0.0,
-                          physicsClientId=c)
-        dyn = pb.getDynamicsInfo(self.brick, -1, physicsClientId=c)
-        self.brick_mass = float(dyn[0])
-        self.brick_inertia = np.diag(dyn[2])
-        # the MJCF weld `grasp`: brick centre at the tcp, brick axes = tcp axes
-        self.grasp = pb.createConstraint(
-            self.robot, self.tcp_link, self.brick, -1, pb.JOINT_FIXED, [0, 0, 0],
-            [0, 0, 0], [0, 0, 0], physicsClientId=c,
-        )
-        pb.changeConstraint(self.grasp, maxForce=1e6, physicsClientId=c)
-
-        half = cell.BRICK_HALF.tolist()
-        box = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=_CLAY_RGBA,
-                                   physicsClientId=c)
-        self.wall = [
-            pb.createMultiBody(0, box, vis, basePosition=p.tolist(), physicsClientId=c)
-            for p in parked_positions()
-        ]
-        for b in self.wall:
-            pb.changeDynamics(b, -1, lateralFriction=1.0, physicsClientId=c)  # x 0.6 = 0.6
-        # the pile: visible only (scene.xml gives it no contacts)
-        top = cell.PILE_POSITION.copy()
-        self.pile = []
-        for i in range(cell.PILE_LAYERS):
-            pos = top + [0.0, 0.0, cell.BRICK_HALF[2] * (2 * i + 1)]
-            self.pile.append(
-                pb.createMultiBody(0, -1, vis, basePosition=pos.tolist(), physicsClientId=c)
-            )
-        self.obstacles = {self.floor, *self.wall}
-
-        # the arm with the brick rigidly on its tcp, for the matched servo's dynamics terms
-        self._dynamics_client = pb.connect(pb.DIRECT)
-        pb.setGravity(*GRAVITY, physicsClientId=self._dynamics_client)
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "cell_with_brick.urdf"
-            path.write_text(_cell_with_brick_urdf(self.brick_mass, np.diag(self.brick_inertia)))
-            self._dynamics_robot = pb.loadURDF(
-                str(path), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE,
-                physicsClientId=self._dynamics_client,
-            )
 
     # --- gym API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -349,20 +224,20 @@ class PyBulletBrickEnv(gym.Env):
         c = self._client
         pos, quat = designs.brick_targets(params)
         parked = parked_positions()
-        for i, b in enumerate(self.wall):
+        for i, b in enumerate(self.scene.wall):
             where = pos[i] if i < k else parked[i]
             pb.resetBasePositionAndOrientation(b, where.tolist(), _wxyz_to_xyzw(quat[i]),
                                                physicsClientId=c)
-        for j, q in zip(self.arm_joints, cell.Q_POST_PICK, strict=True):
-            pb.resetJointState(self.robot, j, q, 0.0, physicsClientId=c)
-        for j in self.finger_joints:
-            pb.resetJointState(self.robot, j, FINGER_OPENING, 0.0, physicsClientId=c)
-        tcp = pb.getLinkState(self.robot, self.tcp_link, computeForwardKinematics=True,
+        for j, q in zip(self.scene.arm_joints, cell.Q_POST_PICK, strict=True):
+            pb.resetJointState(self.scene.robot, j, q, 0.0, physicsClientId=c)
+        for j in self.scene.finger_joints:
+            pb.resetJointState(self.scene.robot, j, FINGER_OPENING, 0.0, physicsClientId=c)
+        tcp = pb.getLinkState(self.scene.robot, self.scene.tcp_link, computeForwardKinematics=True,
                               physicsClientId=c)
-        pb.resetBasePositionAndOrientation(self.brick, tcp[4], tcp[5], physicsClientId=c)
-        pb.resetBaseVelocity(self.brick, [0, 0, 0], [0, 0, 0], physicsClientId=c)
+        pb.resetBasePositionAndOrientation(self.scene.brick, tcp[4], tcp[5], physicsClientId=c)
+        pb.resetBaseVelocity(self.scene.brick, [0, 0, 0], [0, 0, 0], physicsClientId=c)
         pb.setJointMotorControlArray(
-            self.robot, self.finger_joints, pb.POSITION_CONTROL,
+            self.scene.robot, self.scene.finger_joints, pb.POSITION_CONTROL,
             targetPositions=[FINGER_OPENING] * 2, forces=[cell.GRIPPER_FORCE] * 2,
             physicsClientId=c,
         )
@@ -394,13 +269,13 @@ class PyBulletBrickEnv(gym.Env):
         ep["q_cmd"] = q_cmd
         if cfg.servo == "position":
             pb.setJointMotorControlArray(
-                self.robot, self.arm_joints, pb.POSITION_CONTROL, targetPositions=q_cmd,
+                self.scene.robot, self.scene.arm_joints, pb.POSITION_CONTROL, targetPositions=q_cmd,
                 forces=self.servo.effort * 10, positionGains=[_POSITION_GAIN] * ACTION_SIZE,
                 velocityGains=[_VELOCITY_GAIN] * ACTION_SIZE, physicsClientId=self._client,
             )
         for _ in range(cfg.substeps):
             if cfg.servo == "matched":
-                self._matched_servo(q_cmd)
+                servo.matched_substep(self._client, self.scene, self.servo, q_cmd)
             pb.stepSimulation(physicsClientId=self._client)
         ep["steps"] += 1
 
@@ -425,57 +300,34 @@ class PyBulletBrickEnv(gym.Env):
         return np.round(rgb * 255.0).astype(np.uint8)
 
     def close(self):
-        for client in (self._client, self._dynamics_client):
+        dynamics = None if self.scene is None else self.scene.dynamics_client
+        for client in (self._client, dynamics):
             if client is not None and pb.isConnected(client):
                 pb.disconnect(client)
-        self._client = self._dynamics_client = None
+        self._client, self.scene = None, None
 
     # --- pieces ---------------------------------------------------------------------------
     def _arm_state(self):
-        states = pb.getJointStates(self.robot, self.arm_joints, physicsClientId=self._client)
+        states = pb.getJointStates(self.scene.robot, self.scene.arm_joints,
+                                   physicsClientId=self._client)
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
-
-    def _matched_servo(self, q_cmd):
-        """One substep of MuJoCo's position actuators + armature, as its Euler step integrates."""
-        c, s = self._client, self.servo
-        states = pb.getJointStates(self.robot, self.arm_joints + self.finger_joints,
-                                   physicsClientId=c)
-        q8 = [st[0] for st in states]
-        v8 = [st[1] for st in states]
-        q, v = np.array(q8[:6]), np.array(v8[:6])
-        dyn, dc = self._dynamics_robot, self._dynamics_client
-        mass = np.array(pb.calculateMassMatrix(dyn, q8, physicsClientId=dc))[:6, :6]
-        # arm + brick Coriolis and gravity, less the links' gravity (compensated, gravcomp="1")
-        bias = np.subtract(
-            pb.calculateInverseDynamics(dyn, q8, v8, self._zeros, physicsClientId=dc),
-            pb.calculateInverseDynamics(self.robot, q8, self._zeros, self._zeros,
-                                        physicsClientId=c),
-        )[:6]
-        force = np.clip(s.kp * (q_cmd - q) - s.kv * v, -s.effort, s.effort)
-        # scene.xml integrates with Euler: the actuator damping is explicit, as here
-        lhs = mass + np.diag(s.armature)
-        v_new = v + TIMESTEP * np.linalg.solve(lhs, force - bias)
-        pb.setJointMotorControlArray(
-            self.robot, self.arm_joints, pb.VELOCITY_CONTROL, targetVelocities=v_new,
-            forces=[_VELOCITY_MOTOR_FORCE] * ACTION_SIZE, physicsClientId=c,
-        )
 
     def brick_pose(self):
         """Held brick centre (3,) and quaternion (4,), MuJoCo order (w, x, y, z)."""
-        pos, quat = pb.getBasePositionAndOrientation(self.brick, physicsClientId=self._client)
+        pos, quat = pb.getBasePositionAndOrientation(self.scene.brick, physicsClientId=self._client)
         return np.array(pos), _xyzw_to_wxyz(quat)
 
     def link_pose(self, name: str):
         """World pose of the `tool0` or `tcp` link: position (3,), rotation matrix (3, 3)."""
-        link = {"tool0": self.tool0_link, "tcp": self.tcp_link}[name]
-        state = pb.getLinkState(self.robot, link, computeForwardKinematics=True,
+        link = {"tool0": self.scene.tool0_link, "tcp": self.scene.tcp_link}[name]
+        state = pb.getLinkState(self.scene.robot, link, computeForwardKinematics=True,
                                 physicsClientId=self._client)
         return np.array(state[4]), np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
 
     def set_joints(self, q):
         """Put the arm at joint angles q (6,) without simulating (kinematics checks)."""
-        for j, qj in zip(self.arm_joints, q, strict=True):
-            pb.resetJointState(self.robot, j, float(qj), 0.0, physicsClientId=self._client)
+        for j, qj in zip(self.scene.arm_joints, q, strict=True):
+            pb.resetJointState(self.scene.robot, j, float(qj), 0.0, physicsClientId=self._client)
 
     def _score(self, at_rest: bool = False) -> dict[str, float]:
         pos, quat = self.brick_pose()
@@ -490,14 +342,14 @@ class PyBulletBrickEnv(gym.Env):
                 "brick_pos": pos, "brick_quat": quat}
 
     def _at_rest(self) -> bool:
-        lin, ang = pb.getBaseVelocity(self.brick, physicsClientId=self._client)
+        lin, ang = pb.getBaseVelocity(self.scene.brick, physicsClientId=self._client)
         return bool(np.linalg.norm(lin) < self.config.rest_speed
                     and np.linalg.norm(ang) < self.config.rest_rate)
 
     def _collision(self) -> bool:
-        contacts = pb.getContactPoints(bodyA=self.brick, physicsClientId=self._client)
+        contacts = pb.getContactPoints(bodyA=self.scene.brick, physicsClientId=self._client)
         depth = self.config.collision_depth
-        return any(cp[2] in self.obstacles and -cp[8] > depth for cp in contacts)
+        return any(cp[2] in self.scene.obstacles and -cp[8] > depth for cp in contacts)
 
     def _info(self, err, at_rest, collision, success) -> dict[str, Any]:
         """What a step or reset reports; every array a copy, so that no two calls share one
@@ -548,7 +400,7 @@ class PyBulletBrickEnv(gym.Env):
             w, h, self._view, self._proj, renderer=pb.ER_TINY_RENDERER,
             physicsClientId=self._client,
         )[4]
-        return (np.asarray(seg).reshape(h, w) & ((1 << 24) - 1)) == self.robot
+        return (np.asarray(seg).reshape(h, w) & ((1 << 24) - 1)) == self.scene.robot
 
     def render_rgbd(self):
         """RGB (H, W, 3) in [0, 1] and metric z-depth (H, W), clipped as the MJX env does."""
@@ -562,50 +414,6 @@ class PyBulletBrickEnv(gym.Env):
         near, far = CAMERA_NEAR, CAMERA_FAR
         depth = far * near / (far - (far - near) * buf)  # OpenGL depth buffer -> z-depth
         return rgb, np.clip(depth, cell.DEPTH_MIN, cell.DEPTH_MAX).astype(np.float32)
-
-
-def _cell_with_proxy_visuals_urdf() -> str:
-    """cell.urdf drawn as the MJX proxy draws it: every mesh visual replaced by the link's
-    collision shapes (boxes and capsules, the geoms the proxy renders) in the mesh's material.
-    (A link left with no visual would not vanish: PyBullet then draws its collision shape in a
-    default grey.) Mesh paths are made absolute: the text is loaded from a temporary folder."""
-    src = model.cell_urdf_path()
-    root = ET.parse(src).getroot()
-    for mesh in root.iter("mesh"):
-        mesh.set("filename", str((src.parent / mesh.get("filename")).resolve()))
-    for link in root.iter("link"):
-        for visual in link.findall("visual"):
-            if visual.find("geometry/mesh") is None:
-                continue
-            link.remove(visual)
-            for collision in link.findall("collision"):
-                if collision.find("geometry/mesh") is not None:
-                    continue
-                drawn = ET.SubElement(link, "visual", name=f"{link.get('name')}_proxy")
-                drawn.append(collision.find("origin"))
-                drawn.append(collision.find("geometry"))
-                if visual.find("material") is not None:
-                    drawn.append(visual.find("material"))
-    return ET.tostring(root, encoding="unicode")
-
-
-def _cell_with_brick_urdf(mass: float, inertia) -> str:
-    """cell.urdf without visuals or collisions, plus the held brick fixed at the tcp."""
-    root = ET.parse(model.cell_urdf_path()).getroot()
-    for link in root.iter("link"):
-        for child in [*link.findall("visual"), *link.findall("collision")]:
-            link.remove(child)
-    brick = ET.SubElement(root, "link", name="held_brick")
-    inertial = ET.SubElement(brick, "inertial")
-    ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
-    ET.SubElement(inertial, "mass", value=repr(mass))
-    ixx, iyy, izz = (repr(float(i)) for i in inertia)
-    ET.SubElement(inertial, "inertia", ixx=ixx, iyy=iyy, izz=izz, ixy="0", ixz="0", iyz="0")
-    joint = ET.SubElement(root, "joint", name="tcp-held_brick", type="fixed")
-    ET.SubElement(joint, "origin", xyz="0 0 0", rpy="0 0 0")
-    ET.SubElement(joint, "parent", link="tcp")
-    ET.SubElement(joint, "child", link="held_brick")
-    return ET.tostring(root, encoding="unicode")
 
 
 def to_uint8_image(rgb, depth) -> np.ndarray:

@@ -3,7 +3,9 @@
 `cell` (robot, gripper, brick and camera numbers), `model` (the MJCF and every name code refers
 to), `designs` (the five design parameters and the brick targets), `env` (reset/step over a
 State pytree, a brax Env), `render` / `render_kernel` (the RGB-D proxy), `contact`, `pick`,
-`reward` (the paper's reward and the success tests), `kinematics` (forward kinematics of the
-arm), `rotations`, `rollout` (a policy driving every world) and `video` (frames for people).
+`reward` (the paper's reward and the success tests), `held_brick` (its pose, rest and
+collisions after a step), `episode` (the env's per-episode bookkeeping), `kinematics` (forward
+kinematics of the arm), `rotations`, `rollout` (a policy driving every world) and `video`
+(frames for people).
 Nothing here imports from the learners or the evaluation.
 """

@@ -61,6 +61,8 @@ GRIPPER_FORCE = 150.0  # N, squeeze force limit of the `gripper` actuator (assum
 GRIPPER_CTRL_OPEN = 0.0
 GRIPPER_CTRL_CLOSED = 2 * GRIPPER_STROKE  # commands past the brick: squeezes at GRIPPER_FORCE
 GRIPPER_CTRL_ON_BRICK = GRIPPER_MAX_APERTURE - BRICK_SIZE[1]  # fingers just touching the brick
+# the pads have let go of the brick once the aperture clears its width by this much
+PAD_CLEARANCE = 0.002
 POST_PICK_LIFT = 0.35  # tcp height above the pile's top face in the post_pick keyframe
 Q_HOME = np.zeros(6)  # arm straight up and forward: tool0 at TOOL0_AT_ZERO
 # Arm holding the brick POST_PICK_LIFT above the pile top, tool0 z = world -z, brick length along

@@ -57,8 +57,17 @@ from brax import envs as brax_envs
 from brax.envs.base import Env, State
 from mujoco import mjx
 
-from bricklax.sim import cell, contract, designs, model, render, render_kernel, reward
-from bricklax.sim import contact as contact_lib
+from bricklax.sim import (
+    cell,
+    contract,
+    designs,
+    episode,
+    held_brick,
+    model,
+    render,
+    render_kernel,
+    reward,
+)
 from bricklax.sim import engine as engine_lib
 from bricklax.sim.env_config import (  # noqa: F401  (re-exported)
     INTEGRATORS,
@@ -67,15 +76,16 @@ from bricklax.sim.env_config import (  # noqa: F401  (re-exported)
     WALL_CONTACT_MODES,
     EnvConfig,
 )
-from bricklax.sim.rotations import quat_mul, quat_normalize, quat_to_matrix, quat_to_rpy
+from bricklax.sim.episode import (  # noqa: F401  (re-exported)
+    FIRST_STATE_KEYS,
+    METRIC_NAMES,
+    STEP_INFO_KEYS,
+)
+from bricklax.sim.rotations import quat_to_matrix, quat_to_rpy
 
 STATE_SIZE = contract.STATE_DIM  # 6 joints, target position + rpy, 5 design parameters
 ACTION_SIZE = contract.ACTION_DIM
 BRAX_NAME = "bricklax"  # brax.envs.get_environment(BRAX_NAME, ...) builds `make_env(...)`
-# what brax's AutoResetWrapper keeps in State.info and puts back where an episode is done
-FIRST_STATE_KEYS = ("first_pipeline_state", "first_obs")
-# State.info keys that describe the step just taken, not the episode: a reset keeps them
-STEP_INFO_KEYS = ("truncation", "invalid")
 
 normalize_joints = contract.normalize_joints
 denormalize_joints = contract.denormalize_joints
@@ -170,7 +180,7 @@ class BrickEnv(Env):
         data, info = self._reset_world(rng)
         info = self._with_static_layer(data, info)
         zero = jnp.zeros((), jnp.float32)
-        return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
+        return State(data, self._observe(data, info), zero, zero, episode.zero_metrics(), info)
 
     def reset_to(self, rng: jax.Array, params, brick_index, wall=None) -> State:
         """A world for an explicit design 5-vector and brick index (evaluation, demos).
@@ -200,7 +210,7 @@ class BrickEnv(Env):
         )
         info = self._with_static_layer(data, info)
         zero = jnp.zeros((), jnp.float32)
-        return State(data, self._observe(data, info), zero, zero, _zero_metrics(), info)
+        return State(data, self._observe(data, info), zero, zero, episode.zero_metrics(), info)
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control step of one world (brax's interface; `step_batch` is the batched one and
@@ -210,12 +220,12 @@ class BrickEnv(Env):
         info = state.info
         if self.config.render and self.config.auto_reset:  # else no world ever restarts
             layer = self.static_layer(state.pipeline_state)
-            info = {**info, "static_layer": _select(restarted, layer, info["static_layer"])}
+            info = {**info, "static_layer": episode.select(restarted, layer, info["static_layer"])}
         obs = self._observe(state.pipeline_state, info)
-        if self.config.auto_reset and _under_auto_reset_wrapper(info):
+        if self.config.auto_reset and episode.under_auto_reset_wrapper(info):
             # the wrapper puts its first state back where done: make that the new world
             first = dict(zip(FIRST_STATE_KEYS, (state.pipeline_state, obs), strict=True))
-            info = {**info, **_select(restarted, first, {k: info[k] for k in first})}
+            info = {**info, **episode.select(restarted, first, {k: info[k] for k in first})}
         return state.replace(obs=obs, info=info)
 
     def advance(self, state: State, action: jax.Array) -> tuple[State, jax.Array]:
@@ -228,9 +238,10 @@ class BrickEnv(Env):
             raise ValueError(f"action must have shape ({ACTION_SIZE},), got {action.shape}")
         cfg, ids, info = self.config, self.ids, state.info
         data = state.pipeline_state
-        if _under_auto_reset_wrapper(info):  # decided at trace time
+        if episode.under_auto_reset_wrapper(info):  # decided at trace time
             info = self._restart_restored(data, info)
         settling = info["settle_left"] > 0
+        holding = ~settling  # the grasp weld; a rigid grasp has none to let go
 
         q = data.qpos[ids.arm_qpos]
         q_goal = denormalize_joints(action.astype(jnp.float32))
@@ -241,7 +252,11 @@ class BrickEnv(Env):
         else:
             grip = jnp.where(settling, self._open_grip, self._hold_grip)
             ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
-            eq_active = data.eq_active.at[ids.grasp_eq].set(~settling)
+            # the weld stands for the pads' grip: it holds until the opening pads have let go
+            # of the brick, as friction would (dropping it while the pads still squeezed threw
+            # and twisted course-end bricks: docs/environment.md, "Release and settling")
+            holding = holding | held_brick.pads_pressing(ids, data)
+            eq_active = data.eq_active.at[ids.grasp_eq].set(holding)
             data = data.replace(ctrl=ctrl, eq_active=eq_active)
         data = self.engine.step(data)
 
@@ -249,9 +264,10 @@ class BrickEnv(Env):
         pos, quat = self.held_brick_pose(data)
         err = reward.placement_error(pos, quat, info["target_pos"], info["target_quat"])
         height = pos[2] - info["target_pos"][2]  # above its mark
-        success = (reward.is_success(err, *SUCCESS_RULES[cfg.success]) & self._at_rest(data)
-                   & ~settling & finite)
-        collision = self._collision(data) & ~settling & ~success & finite
+        at_rest = held_brick.at_rest(self.mj_model, ids, cfg, data)
+        success = reward.is_success(err, *SUCCESS_RULES[cfg.success]) & at_rest & ~settling & finite
+        collision = (held_brick.collides(self.mj_model, ids, cfg, data) & ~settling & ~success
+                     & finite)
         steps = info["env_steps"] + 1
         timeout = (steps >= cfg.max_steps) & ~settling & ~success & ~collision & finite
         r = jnp.where(settling | ~finite, 0.0, reward.step_reward(err, success, cfg.reward))
@@ -259,37 +275,13 @@ class BrickEnv(Env):
         settle_left = jnp.where(
             success, cfg.settle_steps, jnp.maximum(info["settle_left"] - 1, 0)
         ).astype(jnp.int32)
-        settle_done = settling & (settle_left == 0)
+        # settling ends once the let-go brick is at rest, or at the bound (`settle_steps`)
+        settle_done = settling & ((settle_left == 0) | (~holding & at_rest))
         placed = success & (cfg.settle_steps == 0)
         done = placed | settle_done | collision | timeout | ~finite
 
-        # episode summaries, valid where `done`; the settled error is the error at the end
-        # of settling, or the success-step error when settling is off
-        ep_success = jnp.where(settling, info["succeeded"], success)
-        metrics = {
-            "success": ep_success.astype(jnp.float32),
-            "strict_success": (
-                ep_success & jnp.where(settling, info["strict"], reward.is_strict_success(err))
-            ).astype(jnp.float32),  # strict is a kind of success: never without one
-            "settled_success": (ep_success & reward.is_success(err)).astype(jnp.float32),
-            "settled_strict_success": (ep_success & reward.is_strict_success(err)).astype(
-                jnp.float32
-            ),
-            "collision": collision.astype(jnp.float32),
-            "timeout": timeout.astype(jnp.float32),
-            "nonfinite": (~finite).astype(jnp.float32),
-            "position_error": jnp.where(settling, info["final_pos_err"], err.position),
-            "angle_error_deg": jnp.where(
-                settling, info["final_ang_err"], jnp.rad2deg(jnp.max(err.angles))
-            ),
-            "settled_position_error": err.position,
-            "settled_angle_error_deg": jnp.rad2deg(jnp.max(err.angles)),
-            "episode_steps": steps.astype(jnp.float32),
-            "brick_index": info["brick_index"].astype(jnp.float32),
-            # where the brick was let go: its height above its resting height at the success
-            "release_height": jnp.where(settling, info["release_height"], height),
-        }
-        assert tuple(metrics) == METRIC_NAMES  # trace-time check: reset and step agree
+        metrics = episode.step_metrics(info, err, success, settling, collision, timeout, finite,
+                                       steps, height, at_rest)
         metrics = {**state.metrics, **metrics}  # a wrapper's own metrics ride along
         info = {
             **info,
@@ -313,13 +305,13 @@ class BrickEnv(Env):
             rng, key = jax.random.split(info["rng"])
             info["rng"] = rng
             data_new, info_new = self._reset_world(key)
-            data = _select(done, data_new, data)
+            data = episode.select(done, data_new, data)
             # the env's own keys only: the static layer (redrawn by the caller) and whatever a
             # wrapper keeps in info are carried through as they are
             # truncation and invalid describe the step that ended, as reward and done do
             # (brax's learners bootstrap through truncation, drop invalid transitions): kept
             fresh = {k: v for k, v in info_new.items() if k not in STEP_INFO_KEYS}
-            info = {**info, **_select(done, fresh, {k: info[k] for k in fresh})}
+            info = {**info, **episode.select(done, fresh, {k: info[k] for k in fresh})}
             restarted = done
         state = State(data, state.obs, r.astype(jnp.float32), done.astype(jnp.float32), metrics,
                       info)
@@ -352,7 +344,7 @@ class BrickEnv(Env):
             "brick_index": brick_index.astype(jnp.int32),
             "target_pos": pos[brick_index],
             "target_quat": quat[brick_index],
-            **_episode_start(q0),
+            **episode.start(q0),
         }
         return data, info
 
@@ -365,8 +357,8 @@ class BrickEnv(Env):
         the env's own counters, settling and success flags then restart with it. Only under
         that wrapper: elsewhere the bookkeeping is reset together with the world."""
         fresh = data.time < self._start_time + 0.5 * float(self.mj_model.opt.timestep)
-        start = _episode_start(data.qpos[self.ids.arm_qpos])
-        return {**info, **_select(fresh, start, {k: info[k] for k in start})}
+        start = episode.start(data.qpos[self.ids.arm_qpos])
+        return {**info, **episode.select(fresh, start, {k: info[k] for k in start})}
 
     def _place_wall(self, mocap_pos, mocap_quat):
         """The post-pick data with the wall bricks moved: the wall bodies are mocap roots, so
@@ -392,74 +384,20 @@ class BrickEnv(Env):
         )
 
     def held_brick_pose(self, data):
-        """Position and quaternion of the held brick from its free joint: after `mjx.step`
-        `xpos` is one substep old (kinematics run before the integration), `qpos` is not. A
-        rigid grasp has no free joint: its body's pose carried forward over that last substep
-        by its new velocity (the integration's own first-order step, cheaper than a second
-        kinematics pass; the stale pose lags by up to 4 cm at 10 ms)."""
-        if self.ids.rigid_grasp:
-            body = self.ids.brick_held_body
-            lin, ang = self.held_brick_velocity(data)
-            dt = self.mj_model.opt.timestep
-            turn = quat_normalize(jnp.concatenate([jnp.ones(1, ang.dtype), 0.5 * dt * ang]))
-            return data.xpos[body] + dt * lin, quat_normalize(quat_mul(turn, data.xquat[body]))
-        adr = self.ids.brick_held_qpos
-        return data.qpos[adr : adr + 3], data.qpos[adr + 3 : adr + 7]
+        """Position and quaternion of the held brick after a step (`held_brick.pose`)."""
+        return held_brick.pose(self.mj_model, self.ids, data)
 
     def held_brick_velocity(self, data):
-        """The held brick's linear (m/s, of its centre) and angular (rad/s) velocity, world
-        frame, after the step: its free joint's, or for a rigid grasp its body's at the new
-        joint velocities (every dof of a rigid model moves the brick, so `qvel @ cdof` is its
-        spatial velocity (ang, lin) about the tree root's subtree centre of mass, MuJoCo's
-        com-based frame; `cvel` holds the same at the old qvel)."""
-        if self.ids.rigid_grasp:
-            body = self.ids.brick_held_body
-            twist = data.qvel @ data.cdof
-            ang, lin = twist[:3], twist[3:]
-            root = int(self.mj_model.body_rootid[body])
-            return lin + jnp.cross(ang, data.xpos[body] - data.subtree_com[root]), ang
-        dof = self.ids.brick_held_dof
-        return data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6]
-
-    def _at_rest(self, data):
-        lin, ang = self.held_brick_velocity(data)
-        return (jnp.linalg.norm(lin) < self.config.rest_speed) & (
-            jnp.linalg.norm(ang) < self.config.rest_rate
-        )
-
-    def _collision(self, data):
-        contact = data._impl.contact
-        ids = self.ids
-        held = ids.brick_held_geom
-        involves_brick = (contact.geom1 == held) | (contact.geom2 == held)
-        other = jnp.where(contact.geom1 == held, contact.geom2, contact.geom1)
-        obstacle = jnp.isin(other, jnp.asarray(ids.obstacle_geoms))
-        deep = contact.dist < -self.config.collision_depth
-        hit = jnp.any(involves_brick & obstacle & deep)
-        if self.config.wall_contacts != "physics":
-            hit = hit | (jnp.max(self.wall_penetration(data)) > self.config.collision_depth)
-        if self.config.wall_contacts in ("kinematic", "rigid"):
-            hit = hit | (self.floor_penetration(data) > self.config.collision_depth)
-        return hit
+        """Linear and angular velocity of the held brick after a step (`held_brick.velocity`)."""
+        return held_brick.velocity(self.mj_model, self.ids, data)
 
     def floor_penetration(self, data):
         """How far (m) the held brick's lowest corner is below the floor plane z = 0."""
-        pos, quat = self.held_brick_pose(data)
-        half = 0.5 * jnp.asarray(cell.BRICK_SIZE, jnp.float32)
-        reach = jnp.sum(jnp.abs(quat_to_matrix(quat)[2, :]) * half)
-        return reach - pos[2]
+        return held_brick.floor_penetration(self.mj_model, self.ids, data)
 
     def wall_penetration(self, data):
-        """(18,) overlap depth of the held brick with each wall brick (m; parked bricks are
-        metres away, so negative), by the separating-axis test on the two boxes."""
-        pos, quat = self.held_brick_pose(data)
-        half = 0.5 * jnp.asarray(cell.BRICK_SIZE, jnp.float32)
-        wall_pos = data.mocap_pos[self.ids.wall_mocap]
-        wall_rot = quat_to_matrix(data.mocap_quat[self.ids.wall_mocap])
-        depth = contact_lib.box_penetration(
-            pos[None], quat_to_matrix(quat)[None], half, wall_pos, wall_rot, half
-        )
-        return depth
+        """(18,) overlap depth (m) of the held brick with each wall brick."""
+        return held_brick.wall_penetration(self.mj_model, self.ids, data)
 
     def observe_state(self, data, info):
         """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
@@ -516,36 +454,6 @@ class BrickEnv(Env):
         return render.to_uint8_image(rgb, depth)
 
 
-def _under_auto_reset_wrapper(info) -> bool:
-    """Whether brax's AutoResetWrapper keeps its first state in this `State.info`."""
-    return all(k in info for k in FIRST_STATE_KEYS)
-
-
-def _select(pred, on_true, on_false):
-    """`jnp.where(pred, a, b)` leaf by leaf over two pytrees of one structure."""
-    return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
-
-
-def _episode_start(q0) -> dict[str, jax.Array]:
-    """The env's per-episode bookkeeping in `State.info` at an episode's start (arm at q0).
-
-    `env_steps` is the env's own count of control steps (brax's EpisodeWrapper keeps its own in
-    `info["steps"]`); `truncation` says that the step ended the episode at the time limit, as
-    brax's `info["truncation"]` does (under the EpisodeWrapper, its own limit writes it)."""
-    return {
-        "env_steps": jnp.zeros((), jnp.int32),
-        "q_cmd": jnp.asarray(q0, jnp.float32),
-        "settle_left": jnp.zeros((), jnp.int32),
-        "succeeded": jnp.zeros((), bool),
-        "strict": jnp.zeros((), bool),
-        "final_pos_err": jnp.zeros((), jnp.float32),
-        "final_ang_err": jnp.zeros((), jnp.float32),
-        "release_height": jnp.zeros((), jnp.float32),
-        "truncation": jnp.zeros((), jnp.float32),
-        "invalid": jnp.zeros((), jnp.float32),
-    }
-
-
 def _quat_mat(quat) -> np.ndarray:
     mat = np.zeros(9)
     mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
@@ -556,17 +464,6 @@ def _parked_positions() -> np.ndarray:
     """Where unplaced wall bricks wait: below the floor, spread out, never seen or touched."""
     x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0
     return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
-
-
-METRIC_NAMES = (
-    "success", "strict_success", "settled_success", "settled_strict_success", "collision",
-    "timeout", "nonfinite", "position_error", "angle_error_deg", "settled_position_error",
-    "settled_angle_error_deg", "episode_steps", "brick_index", "release_height",
-)  # the keys of State.metrics, the same at reset and after every step
-
-
-def _zero_metrics() -> dict[str, jax.Array]:
-    return {n: jnp.zeros((), jnp.float32) for n in METRIC_NAMES}
 
 
 def make_env(pool=None, config: EnvConfig | None = None, mj_model: mujoco.MjModel | None = None,

@@ -79,32 +79,40 @@ class EnvConfig:
     native_threads: int = 0  # the native engine's threads; 0: every core this process may use
 
     def __post_init__(self):
+        # each field's test and, for its error, what it allows
         checks = {
-            "image_height": self.image_height >= 8,
-            "image_width": self.image_width >= 8,
-            "substeps": self.substeps >= 1,
-            "physics_dt": 0.0 <= self.physics_dt <= 0.02,
-            "solver_iterations": self.solver_iterations >= 0,
-            "integrator": self.integrator in INTEGRATORS,
-            "max_steps": self.max_steps >= 1,
-            "settle_steps": self.settle_steps >= 0,
-            "collision_depth": self.collision_depth > 0,
-            "rest_speed": self.rest_speed > 0,
-            "rest_rate": self.rest_rate > 0,
-            "success": self.success in SUCCESS_RULES,
-            "reward": self.reward in reward.REWARDS,
-            "curriculum_max_brick": 1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
-            "wall_contacts": self.wall_contacts in WALL_CONTACT_MODES,
-            "render_method": self.render_method in RENDER_METHODS,
-            "engine": self.engine in engine.ENGINES,
-            "native_threads": self.native_threads >= 0,
+            "image_height": (self.image_height >= 8, ">= 8"),
+            "image_width": (self.image_width >= 8, ">= 8"),
+            "substeps": (self.substeps >= 1, ">= 1"),
+            "physics_dt": (0.0 <= self.physics_dt <= 0.02, "0 (the MJCF's) to 0.02 s"),
+            "solver_iterations": (self.solver_iterations >= 0, ">= 0 (0: the MJCF's)"),
+            "integrator": _one_of(self.integrator, INTEGRATORS),
+            "max_steps": (self.max_steps >= 1, ">= 1"),
+            "settle_steps": (self.settle_steps >= 0, ">= 0"),
+            "collision_depth": (self.collision_depth > 0, "> 0"),
+            "rest_speed": (self.rest_speed > 0, "> 0"),
+            "rest_rate": (self.rest_rate > 0, "> 0"),
+            "success": _one_of(self.success, SUCCESS_RULES),
+            "reward": _one_of(self.reward, reward.REWARDS),
+            "curriculum_max_brick": (1 <= self.curriculum_max_brick <= cell.N_WALL_BRICKS,
+                                     f"1 to {cell.N_WALL_BRICKS}"),
+            "wall_contacts": _one_of(self.wall_contacts, WALL_CONTACT_MODES),
+            "render_method": _one_of(self.render_method, RENDER_METHODS),
+            "engine": _one_of(self.engine, engine.ENGINES),
+            "native_threads": (self.native_threads >= 0, ">= 0 (0: every core)"),
         }
-        for name, ok in checks.items():
+        for name, (ok, allowed) in checks.items():
             if not ok:
                 kind = type(self).__name__
-                raise ValueError(f"{kind}.{name} = {getattr(self, name)!r} is invalid")
+                raise ValueError(
+                    f"{kind}.{name} = {getattr(self, name)!r} is invalid (allowed: {allowed})")
         if self.wall_contacts != "physics" and self.settle_steps > 0:
             raise ValueError(
                 "settle_steps > 0 needs wall_contacts='physics': with analytic wall contacts a "
                 "released brick has nothing to rest on"
             )
+
+
+def _one_of(value, choices) -> tuple[bool, str]:
+    """(whether `value` is one of `choices`, the choices as an error lists them)."""
+    return value in choices, ", ".join(repr(c) for c in choices)

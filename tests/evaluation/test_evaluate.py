@@ -19,11 +19,12 @@ import numpy as np
 import pytest
 
 import eval as eval_cli
-from bricklax import checkpoint, run
+from bricklax import checkpoint
 from bricklax import evaluation as ev
 from bricklax.evaluation import pybullet_runner
 from bricklax.evaluation import report as report_lib
-from bricklax.learn import dagger, networks
+from bricklax.learn import dagger, networks, rundir
+from bricklax.learn.train_config import train_env
 from bricklax.sim import designs
 
 IMAGE = 16
@@ -164,9 +165,9 @@ def _tiny_trained_checkpoint(run_dir):
         grads = jax.grad(dagger.bc_loss)(params, module, obs, label)
         updates, opt = tx.update(grads, opt, params)
         params = optax.apply_updates(params, updates)
-    cfg = dagger.DaggerConfig(env=run.train_env(IMAGE))
-    run.save_policy(run_dir, "dagger", params, cfg.image_size)
-    run.write_config(run_dir, "dagger", cfg)
+    cfg = dagger.DaggerConfig(env=train_env(IMAGE))
+    rundir.save_policy(run_dir, "dagger", params, cfg.image_size)
+    rundir.write_config(run_dir, "dagger", cfg)
     return params
 
 
@@ -189,16 +190,16 @@ def test_a_policy_without_tool_features_is_evaluated_as_one(tmp_path):
     module = networks.PolicyNetwork(tool_features=False)
     params = networks.init_policy(jax.random.PRNGKey(0), (IMAGE, IMAGE, 4), module=module)
     run_dir = tmp_path / "run"
-    run.save_policy(run_dir, "dagger", params, IMAGE, tool_features=False)
-    run.write_config(run_dir, "dagger", dagger.DaggerConfig(env=run.train_env(IMAGE),
-                                                            tool_features=False))
+    rundir.save_policy(run_dir, "dagger", params, IMAGE, tool_features=False)
+    rundir.write_config(run_dir, "dagger", dagger.DaggerConfig(env=train_env(IMAGE),
+                                                               tool_features=False))
     policy = ev.load_policy(run_dir)
     assert policy.tool_features is False and policy.module().tool_features is False
     assert eval_cli.main([*FLAGS, "--checkpoint", str(run_dir), "--snapshots", "0"]) == 0
     report = json.loads((run_dir / "eval" / "report.json").read_text())
     assert report["n_episodes"] == WORLDS
     # a policy saved before the flag existed takes them
-    run.save_policy(tmp_path / "old", "dagger", {"w": np.zeros(1)}, IMAGE)
+    rundir.save_policy(tmp_path / "old", "dagger", {"w": np.zeros(1)}, IMAGE)
     assert ev.load_policy(tmp_path / "old").tool_features is True
 
 
@@ -368,7 +369,11 @@ def test_cpu_chunks_report_at_least_once_a_minute():
 
 def test_the_report_names_the_engine():
     cfg = dataclasses.replace(BASE, env=dataclasses.replace(BASE.env, engine="auto"))
-    assert ev.engine_of(cfg) == "native" and ev.engine_label(cfg) == "MuJoCo (native)"
+    with pytest.raises(ValueError, match="resolve_engine"):
+        ev.engine_of(cfg)  # "auto" is resolved once, where the evaluation starts
+    resolved = ev.resolve_engine(cfg)
+    assert resolved.env.engine == "native" and ev.resolve_engine(resolved) is resolved
+    assert ev.engine_of(resolved) == "native" and ev.engine_label(resolved) == "MuJoCo (native)"
     assert ev.engine_of(dataclasses.replace(cfg, backend="pybullet")) == "pybullet"
     assert "engine" in ev.REPORT_KEYS
 
@@ -460,7 +465,7 @@ def test_an_older_run_directory_names_its_split_and_env(tmp_path):
             "substeps": 4, "success": "paper", "seed": 7, "designs_per_template": 9}
     checkpoint.save_json(tmp_path / "dagger_config.json", flat)
     assert ev.split_of_run(tmp_path) == {"split_seed": 7, "train_designs_per_template": 9}
-    cfg = run.phase_config(tmp_path, "dagger", dagger.DaggerConfig)
+    cfg = rundir.phase_config(tmp_path, "dagger", dagger.DaggerConfig)
     assert (cfg.image_size, cfg.env.max_steps, cfg.env.wall_contacts) == (32, 50, "kinematic")
     assert cfg.env.substeps * cfg.env.physics_dt == pytest.approx(networks.CONTROL_DT)
 
@@ -473,6 +478,7 @@ def test_eval_flags_and_set_reach_the_config():
     assert policy.source == "expert" and cfg.worlds == 8 and cfg.snapshots == 0
     assert (cfg.env.image_height, cfg.env.image_width, cfg.env.success) == (32, 32, "strict")
     assert cfg.env.rest_speed == 0.01 and cfg.env.settle_steps == 10 and not cfg.env.auto_reset
+    assert cfg.env.engine == "native"  # "auto" resolved once, on this CPU
 
 
 def test_eval_bad_set_is_one_line_exit_2(capsys):

@@ -21,7 +21,7 @@ GOLDEN_DIR = Path(__file__).resolve().parent
 GOLDEN_JSON = GOLDEN_DIR / "golden.json"
 GOLDEN_RUN = GOLDEN_DIR / "run"  # the golden run's policy directory (and config), pre-refactor
 TIMING_COLUMNS = ("env_steps_per_s", "wall_s", "updates_per_s")
-REPORT_SKIP = ("wall_clock_s", "device", "checkpoint")
+REPORT_SKIP = ("wall_clock_s", "device", "checkpoint", "split", "by_training_match")
 IMAGE = 16
 # the golden run guards the MJX path bit for bit; the native engine is held to MJX by the
 # agreement tests (tests/sim/test_engine.py) instead
@@ -31,10 +31,10 @@ ENGINE = "mjx"
 def dagger_config(engine: str = ENGINE):
     """The tiny configuration of tests/learn/test_dagger.py (its compiled iteration is shared),
     on `engine`."""
-    from bricklax import run
     from bricklax.learn import dagger
+    from bricklax.learn.train_config import train_env
 
-    env = dataclasses.replace(run.train_env(IMAGE, max_steps=40), engine=engine)
+    env = dataclasses.replace(train_env(IMAGE, max_steps=40), engine=engine)
     return dagger.DaggerConfig(
         env=env, n_worlds=4, bc_episodes=6, dagger_episodes=4,
         chunk_steps=20, updates_per_chunk=48, batch_size=64, dataset_capacity=1024,

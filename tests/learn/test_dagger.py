@@ -7,15 +7,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax import checkpoint, config, run
-from bricklax.learn import curves, dagger, networks, replay
+from bricklax import checkpoint, config
+from bricklax.learn import curves, dagger, loop, networks, replay, rundir
+from bricklax.learn.train_config import train_env
 from bricklax.sim import designs, rollout
 from bricklax.sim import env as E
 
 # one tiny configuration for every run in this file, so the jitted iteration compiles once
 # (later runs hit the persistent compilation cache)
 CFG = dagger.DaggerConfig(
-    env=run.train_env(16, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
+    env=train_env(16, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
     chunk_steps=20, updates_per_chunk=48, batch_size=64, dataset_capacity=1024,
     designs_per_template=2, checkpoint_every_s=0.0,
 )
@@ -62,8 +63,8 @@ def test_full_run_writes_its_outputs_and_learns(full_run):
     bc = [r for r in rows if int(r["phase"]) == 1 and curves.value(r, "success_rate") > 0]
     assert bc, "the expert never succeeded in phase 1"
     assert (run_dir / "learning_curve.png").stat().st_size > 10_000
-    assert config.from_dict(dagger.DaggerConfig, run.read_config(run_dir)["dagger"]) == CFG
-    params, meta = run.dagger_policy(run_dir)
+    assert config.from_dict(dagger.DaggerConfig, rundir.read_config(run_dir)["dagger"]) == CFG
+    params, meta = rundir.dagger_policy(run_dir)
     assert meta["image_size"] == CFG.image_size
     chex_equal = jax.tree.map(lambda a, b: np.array_equal(a, b), params, out["params"])
     assert all(jax.tree.leaves(chex_equal))
@@ -163,7 +164,7 @@ def test_resume_without_checkpoint_is_a_one_line_error(tmp_path):
     with pytest.raises(checkpoint.CheckpointError, match="train.py --phase dagger"):
         dagger.train(CFG, _teacher_factory, tmp_path / "empty", resume=True)
     with pytest.raises(checkpoint.CheckpointError, match="--phase dagger"):
-        run.dagger_policy(tmp_path / "nothing")
+        rundir.dagger_policy(tmp_path / "nothing")
 
 
 def test_config_validation_and_presets():
@@ -172,13 +173,13 @@ def test_config_validation_and_presets():
     with pytest.raises(ValueError, match="beta_start"):
         dagger.DaggerConfig(beta_start=1.5)
     with pytest.raises(ValueError, match="EnvConfig.integrator"):
-        dagger.DaggerConfig(env=run.train_env(integrator="rk4"))
+        dagger.DaggerConfig(env=train_env(integrator="rk4"))
     with pytest.raises(ValueError, match="EnvConfig.substeps"):
-        dagger.DaggerConfig(env=run.train_env(substeps=0))
+        dagger.DaggerConfig(env=train_env(substeps=0))
     with pytest.raises(ValueError, match="dagger.env.substeps x env.physics_dt"):
-        dagger.DaggerConfig(env=run.train_env(substeps=4))  # 4 x 5 ms: not the control step
+        dagger.DaggerConfig(env=train_env(substeps=4))  # 4 x 5 ms: not the control step
     with pytest.raises(ValueError, match="square images"):
-        dagger.DaggerConfig(env=run.train_env(image_width=32))
+        dagger.DaggerConfig(env=train_env(image_width=32))
     env_cfg = dagger.config_from_args(
         "cpu", {"env.integrator": "implicitfast", "env.substeps": 4, "env.physics_dt": 0.01}).env
     assert env_cfg.integrator == "implicitfast" and env_cfg.substeps == 4
@@ -256,7 +257,7 @@ def test_paper_preset_keeps_the_papers_budget_and_rule():
     assert (paper.image_size, gpu.env.wall_contacts) == (64, "kinematic")
     assert gpu.bc_episodes + gpu.dagger_episodes > paper.bc_episodes + paper.dagger_episodes
     with pytest.raises(ValueError, match="EnvConfig.success"):
-        dagger.DaggerConfig(env=run.train_env(success="loose"))
+        dagger.DaggerConfig(env=train_env(success="loose"))
     with pytest.raises(ValueError, match="lr_final_fraction"):
         dagger.DaggerConfig(lr_final_fraction=0.0)
 
@@ -272,13 +273,13 @@ def test_learning_rate_decays_on_a_cosine_over_the_episodes():
 def test_an_iteration_without_ended_episodes_is_blank_not_zero(tmp_path):
     """No episode ended: the console shows "-", the csv cell is empty and the curve's reward
     and success panels leave the iteration out (a 0 would read as a measured failure)."""
-    rates = run.episode_rates(rollout.EpisodeStats.zeros())
+    rates = loop.episode_rates(rollout.EpisodeStats.zeros())
     assert rates["episodes"] == 0.0
-    for key in run.EPISODE_RATES:
+    for key in loop.EPISODE_RATES:
         assert math.isnan(rates[key])
-    assert run.fmt(rates["success_rate"], ".2f", 4) == "   -"
-    assert run.fmt(0.5, ".2f", 4) == "0.50"
-    log = run.MetricsLog(tmp_path / "metrics.csv", None, dagger.METRIC_FIELDS)
+    assert loop.fmt(rates["success_rate"], ".2f", 4) == "   -"
+    assert loop.fmt(0.5, ".2f", 4) == "0.50"
+    log = rundir.MetricsLog(tmp_path / "metrics.csv", None, dagger.METRIC_FIELDS)
     base = dict.fromkeys(dagger.METRIC_FIELDS, 0)
     ended = {**base, "episodes": 8.0, "phase": 1, "iteration": 1, "mean_return": -3.0,
              "success_rate": 0.5}
@@ -295,6 +296,6 @@ def test_an_iteration_without_ended_episodes_is_blank_not_zero(tmp_path):
 
 
 def test_target_note_says_when_a_phase_passed_its_target():
-    assert run.target_note("DAgger", 40, 40, 8, 20) == "DAgger reached its 40 episodes"
-    note = run.target_note("DAgger", 43, 40, 8, 20)
+    assert loop.target_note("DAgger", 40, 40, 8, 20) == "DAgger reached its 40 episodes"
+    note = loop.target_note("DAgger", 43, 40, 8, 20)
     assert "43 episodes, 3 past its target of 40" in note and "20 steps of 8 worlds" in note

@@ -40,22 +40,22 @@ def _dagger_cfg():
     # short chunks: contact physics amplifies the last-bit differences between the 1- and the
     # 4-device programs (1 world per device changes XLA's loop and dot blocking), so compared
     # runs stay a few control steps long
-    from bricklax import run
     from bricklax.learn import dagger
+    from bricklax.learn.train_config import train_env
 
     return dagger.DaggerConfig(
-        env=run.train_env(16, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
+        env=train_env(16, max_steps=40), n_worlds=4, bc_episodes=6, dagger_episodes=4,
         chunk_steps=2, updates_per_chunk=8, batch_size=64, dataset_capacity=1024,
         designs_per_template=2, checkpoint_every_s=0.0,
     )
 
 
 def _sac_cfg():
-    from bricklax import run
     from bricklax.learn import sac
+    from bricklax.learn.train_config import train_env
 
     return sac.SacConfig(
-        env=run.train_env(16, max_steps=40, reward="precision"), n_worlds=4, episodes=4,
+        env=train_env(16, max_steps=40, reward="precision"), n_worlds=4, episodes=4,
         critic_warmup_steps=2, chunk_steps=4, updates_per_chunk=4, batch_size=16,
         replay_capacity=128, designs_per_template=2, checkpoint_every_s=0.0,
     )
@@ -265,11 +265,10 @@ def test_indivisible_worlds_and_too_many_devices_are_one_line_errors(runs):
 
 def test_default_path_places_nothing():
     """devices=None resolves to no mesh: the existing single-device code path."""
-    from bricklax import run
     from bricklax.learn import parallel
 
     assert parallel.resolve(None) is None
-    assert run.check_devices(_dagger_cfg().n_worlds, 64, None) is None
+    assert parallel.check_devices(_dagger_cfg().n_worlds, 64, None) is None
     assert parallel.resolve(0) == parallel.resolve(1) == 1  # this process has one CPU device
     with pytest.raises(ValueError, match="--devices 2: this process sees 1"):
         parallel.resolve(2)

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 import train
-from benchmarks.dagger_pipeline import teacher_factory
-from bricklax import checkpoint, config, run
-from bricklax.learn import dagger, networks, replay, sac
+from benchmarks.common import teacher_factory
+from bricklax import checkpoint, config
+from bricklax.learn import dagger, networks, replay, rundir, sac
+from bricklax.learn.train_config import train_env
 from bricklax.sim import designs, rollout
 from bricklax.sim import env as E
 
@@ -139,7 +140,7 @@ def test_config_validation_and_presets():
     with pytest.raises(ValueError, match="tau"):
         sac.SacConfig(tau=0.0)
     with pytest.raises(ValueError, match="EnvConfig.integrator"):
-        sac.SacConfig(env=run.train_env(integrator="rk4"))
+        sac.SacConfig(env=train_env(integrator="rk4"))
     env_cfg = sac.config_from_args(
         "cpu", {"env.integrator": "implicitfast", "env.substeps": "4", "env.physics_dt": "0.01"}
     ).env
@@ -162,7 +163,7 @@ def test_config_validation_and_presets():
 # the shapes of tests/learn/test_dagger.py's config (its compiled iteration is then in the
 # cache), one round of episodes per phase
 DCFG = dagger.DaggerConfig(
-    env=run.train_env(16, max_steps=40),
+    env=train_env(16, max_steps=40),
     n_worlds=4,
     bc_episodes=4,
     dagger_episodes=4,
@@ -174,7 +175,7 @@ DCFG = dagger.DaggerConfig(
     checkpoint_every_s=0.0,
 )
 SCFG = sac.SacConfig(
-    env=run.train_env(16, max_steps=40, reward="precision"),
+    env=train_env(16, max_steps=40, reward="precision"),
     n_worlds=4,
     episodes=4,
     critic_warmup_steps=20,
@@ -219,7 +220,7 @@ def dagger_run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def finetuned(dagger_run):
-    params, _ = run.dagger_policy(dagger_run)
+    params, _ = rundir.dagger_policy(dagger_run)
     out = sac.train(SCFG, dagger_run, policy_params=params)
     return dagger_run, params, out
 
@@ -234,10 +235,10 @@ def test_finetuning_runs_end_to_end_and_keeps_the_dagger_policy(finetuned):
     assert all(float(r["nonfinite_updates"]) == 0 for r in rows)
     for name in ("metrics.csv", "learning_curve_sac.png", "config.json"):
         assert (run_dir / name).exists()
-    trees = run.read_config(run_dir)
+    trees = rundir.read_config(run_dir)
     assert config.from_dict(sac.SacConfig, trees["sac"]) == SCFG and not trees["sac"]["baseline"]
     assert config.from_dict(dagger.DaggerConfig, trees["dagger"]) == DCFG  # kept beside it
-    params, meta = run.load_policy(run_dir / "policy_sac", "")
+    params, meta = rundir.load_policy(run_dir / "policy_sac", "")
     assert meta["source"] == "sac" and meta["image_size"] == SCFG.image_size
     same = jax.tree.map(np.array_equal, params, out["params"])
     assert all(jax.tree.leaves(same))
@@ -272,7 +273,7 @@ def test_baseline_runs_end_to_end_through_the_cli(tmp_path, capsys, monkeypatch)
     rows = _rows(run_dir)
     assert {r["phase"] for r in rows} == {"sac"}  # no warm-up from scratch
     assert float(rows[-1]["episodes"]) >= 4
-    _, meta = run.load_policy(run_dir / "policy_sac", "")
+    _, meta = rundir.load_policy(run_dir / "policy_sac", "")
     assert meta["baseline"] is True
     assert "[sac] done" in capsys.readouterr().out
 

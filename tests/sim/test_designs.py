@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from bricklax.sim import cell
+from bricklax.sim import cell, design_plots
 from bricklax.sim import designs as D
 
 REPO = Path(__file__).resolve().parents[2]
@@ -73,7 +73,7 @@ def overlapping_pairs(pos: np.ndarray, quat: np.ndarray, tol: float = 1e-6) -> l
 
 def plan_clearance(pos: np.ndarray, yaw: np.ndarray, a: int, b: int) -> float:
     """Floor-plan distance between two disjoint bricks (vertex-to-rectangle, both ways)."""
-    corners = D._brick_corners(pos, yaw)
+    corners = design_plots.brick_corners(pos, yaw)
     best = np.inf
     for p, q in ((a, b), (b, a)):
         c, s = np.cos(yaw[q]), np.sin(yaw[q])
@@ -355,7 +355,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 
 def test_cli_sample_then_plot_writes_a_png(tmp_path):
     out = tmp_path / "unseen.json"
-    done = run_cli("sample", "--n", "12", "--split", "unseen", "--seed", "0", "--out", str(out))
+    done = run_cli("sample", "--n", "12", "--split", "test", "--seed", "0", "--out", str(out))
     assert done.returncode == 0, done.stderr
     designs = D.load_designs(out)
     assert designs == list(D.unseen_split(12, seed=0).designs)

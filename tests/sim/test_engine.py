@@ -82,12 +82,12 @@ def test_native_follows_mjx_along_the_same_actions(pool, mode):
     millimetre of MJX's (float64 against float32 physics), and both read the same derived
     fields one substep behind qpos. Under physics contacts a brick pressed onto the floor or
     the wall below it may slide apart: there the median holds and the largest gap is bounded."""
-    from benchmarks import poses
+    from benchmarks.common import reach_actions
 
     envs = [_env(pool, e, wall_contacts=mode) for e in ("mjx", "native")]
     key = jax.random.PRNGKey(7)
     states = [E.reset_batch(e, key, N_WORLDS) for e in envs]
-    reach = poses.reach_actions(envs[0], states[0])
+    reach = reach_actions(envs[0], states[0])
     steps = [jax.jit(lambda s, a, e=e: E.step_batch(e, s, a)) for e in envs]
     pose = [jax.jit(jax.vmap(e.held_brick_pose)) for e in envs]
     for _ in range(STEPS):

@@ -148,6 +148,21 @@ def test_bad_input_is_an_error_before_compiling(setup):
         E.EnvConfig(integrator="rk5")
 
 
+@pytest.mark.parametrize("field,bad,allowed", [
+    ("wall_contacts", "glue", "'physics', 'analytic', 'kinematic', 'rigid'"),
+    ("integrator", "rk4", "'', 'euler', 'implicitfast'"),
+    ("engine", "warp", "'auto', 'mjx', 'native'"),
+    ("success", "close", "'paper', 'strict'"),
+    ("reward", "dense", "'paper', 'precision'"),
+    ("render_method", "gl", "'scan', 'stacked', 'pallas', 'auto'"),
+    ("max_steps", 0, ">= 1"),
+])
+def test_a_bad_setting_says_what_it_got_and_what_is_allowed(field, bad, allowed):
+    with pytest.raises(ValueError) as err:
+        E.EnvConfig(**{field: bad})
+    assert str(err.value) == f"EnvConfig.{field} = {bad!r} is invalid (allowed: {allowed})"
+
+
 def test_physics_overrides_change_a_copy_of_the_model(setup):
     """physics_dt / solver_iterations set the env's own model; the caller's is left alone."""
     pool, env, _, _ = setup

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
-from bricklax import config, run
+from bricklax import config
 from bricklax.learn import replay
-from bricklax.sim import env as E
+from bricklax.learn.train_config import TrainConfig, train_env
+from bricklax.sim.env_config import EnvConfig
 
 METRIC_FIELDS = (
     "episodes",
@@ -36,19 +38,22 @@ METRIC_FIELDS = (
 
 
 @dataclasses.dataclass(frozen=True)
-class SacConfig:
-    """Everything a SAC run depends on, its env included; validated on construction."""
+class SacConfig(TrainConfig):
+    """Everything a SAC run depends on, its env included (the fields both phases hold:
+    `TrainConfig`); validated on construction."""
 
-    # the training env (run.train_env; the gpu preset: the cheapest wall contacts), with the
-    # strict end rule and the precision reward: "paper" / "paper" is the paper's setup exactly
-    env: E.EnvConfig = dataclasses.field(
-        default_factory=lambda: run.train_env(reward="precision"))
-    n_worlds: int = 8
-    episodes: int = 1300
-    critic_warmup_steps: int = 5000
+    PHASE: ClassVar[str] = "sac"
+    MINIMUMS: ClassVar[dict[str, int]] = {**TrainConfig.MINIMUMS, "chunk_steps": 2,
+                                          "episodes": 1, "replay_capacity": 1}
+
+    # SAC's own defaults of shared fields: the training env (train_env; the gpu preset: the
+    # cheapest wall contacts) with the strict end rule and the precision reward ("paper" /
+    # "paper" is the paper's setup exactly), and a shorter iteration
+    env: EnvConfig = dataclasses.field(default_factory=lambda: train_env(reward="precision"))
     chunk_steps: int = 10
     updates_per_chunk: int = 40
-    batch_size: int = 128
+    episodes: int = 1300
+    critic_warmup_steps: int = 5000
     replay_capacity: int = 65_536  # transitions (rounded down to whole steps of all worlds)
     actor_learning_rate: float = 3e-5
     critic_learning_rate: float = 3e-4
@@ -60,25 +65,9 @@ class SacConfig:
     init_log_std: float = -4.0
     bc_weight: float = 2.0  # fine-tuning only; the baseline uses 0
     absorbing_collisions: bool = True
-    designs_per_template: int = 100
-    seed: int = 0
-    checkpoint_every_s: float = 180.0
 
     def __post_init__(self):
-        positive = (
-            "n_worlds",
-            "episodes",
-            "updates_per_chunk",
-            "batch_size",
-            "replay_capacity",
-            "designs_per_template",
-        )
-        for name in positive:
-            if getattr(self, name) < 1:
-                raise ValueError(f"sac.{name} = {getattr(self, name)} must be at least 1")
-        if self.chunk_steps < 2:
-            raise ValueError(f"sac.chunk_steps = {self.chunk_steps} must be at least 2")
-        run.check_train_env(self.env, "sac")
+        super().__post_init__()
         if self.critic_warmup_steps < 0:
             raise ValueError("sac.critic_warmup_steps must be >= 0")
         if not 0.0 < self.tau <= 1.0 or not 0.0 <= self.gamma < 1.0:
@@ -97,22 +86,17 @@ class SacConfig:
             raise ValueError("sac.replay_capacity must hold at least two steps of all worlds")
 
     @property
-    def image_size(self) -> int:
-        """The side of the env's square images (the actor's and critics' input)."""
-        return self.env.image_height
-
-    @property
     def replay_rows(self) -> int:
         return replay.rows_for(self.replay_capacity, self.n_worlds)
 
 
-_GPU_ENV = run.train_env(64, reward="precision", wall_contacts="kinematic")
+_GPU_ENV = train_env(64, reward="precision", wall_contacts="kinematic")
 
 
 PRESETS = {
     # a smoke run: every piece once in a few minutes (tests, CI)
     "smoke": SacConfig(
-        env=run.train_env(24, reward="precision"),
+        env=train_env(24, reward="precision"),
         n_worlds=8,
         episodes=24,
         critic_warmup_steps=100,
@@ -124,7 +108,7 @@ PRESETS = {
     # fine-tuning on a 2-core CPU in under 30 minutes: the paper's 1300 episodes over 64
     # worlds, the critic warmed up for its first 800 updates, the DAgger preset's physics
     "cpu": SacConfig(
-        env=run.train_env(24, wall_contacts="kinematic", reward="precision"),
+        env=train_env(24, wall_contacts="kinematic", reward="precision"),
         n_worlds=64,
         episodes=1300,
         critic_warmup_steps=800,

@@ -1,11 +1,10 @@
 """The SAC run: the jitted iteration (collect `chunk_steps` control steps of all worlds into the
-replay ring, then `updates_per_chunk` gradient steps), its state, and `train()` with
-checkpoints, metrics and the learning curve.
+replay ring, then `updates_per_chunk` gradient steps), its state, `train()` on the outer loop
+(learn/loop.py) and the learning curve.
 """
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
@@ -14,8 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import checkpoint, run, runtime
-from bricklax.learn import curves, networks, parallel, replay
+from bricklax.learn import curves, loop, networks, parallel, replay, rundir
 from bricklax.learn.sac.config import METRIC_FIELDS, SacConfig
 from bricklax.learn.sac.update import Learner, init_learner, make_optimizers, make_update
 from bricklax.sim import designs, rollout
@@ -127,6 +125,56 @@ def init_state(env: E.BrickEnv, cfg: SacConfig, policy_params=None) -> SacState:
     return SacState(learner, env_state, jnp.zeros((cfg.n_worlds,), jnp.float32), buf, key)
 
 
+def phase_of(cfg: SacConfig, engine: str, mesh, baseline: bool) -> loop.Phase:
+    """What the outer loop needs of a SAC run: the iteration's fixed inputs (the critic
+    warm-up and the BC weight), the row (losses, alpha, gradient steps, replay size), the log
+    line, the policy saved (the actor's mean head) and the curve."""
+    # the baseline is plain SAC: no DAgger anchor, no critic warm-up in front of a random actor
+    bc_weight = jnp.float32(0.0 if baseline else cfg.bc_weight)
+    warmup = jnp.int32(0 if baseline else cfg.critic_warmup_steps)
+
+    def row(ts, outputs, rates, before, dt):
+        metrics, bad = outputs
+        grad_steps = int(ts.learner.grad_steps)
+        phase = "warmup" if grad_steps - cfg.updates_per_chunk < int(warmup) else "sac"
+        return {
+            **{k: float(v) for k, v in metrics.items()},
+            "new_episodes": rates["episodes"],
+            "phase": phase,
+            "grad_steps": grad_steps,
+            "replay_size": int(ts.buffer.size) * cfg.n_worlds,
+            "nonfinite": rates["nonfinite"] + int(bad),
+            "updates_per_s": cfg.updates_per_chunk / dt,
+        }
+
+    def line(row):
+        return (
+            f"{row['phase']:6s} | episodes {row['episodes']:6.0f}/{cfg.episodes} | "
+            f"{loop.rates_text(row)} | critic {row['critic_loss']:.4f} "
+            f"actor {row['actor_loss']:.4f} alpha {row['alpha']:.4f}"
+        )
+
+    def diverged(row):
+        if np.isfinite(row["critic_loss"]):
+            return None
+        return f"SAC critic loss is {row['critic_loss']} at iteration {row['iteration']}"
+
+    def policy(ts):
+        # replicated arrays to host numpy: policy_sac then loads on any number of devices
+        params = ts.learner.actor["policy"]
+        return params if mesh is None else parallel.to_host(params)
+
+    title = "SAC from scratch" if baseline else "DAgger + SAC"
+    return loop.Phase(
+        name="sac", title="SAC", cfg=cfg, target=cfg.episodes, fields=METRIC_FIELDS,
+        engine=engine, compile_minutes="1", inputs=lambda episodes: (warmup, bc_weight),
+        row=row, line=line, diverged=diverged, policy=policy,
+        policy_meta={"baseline": baseline},
+        plot=lambda rows, out: plot_learning_curve(rows, out, title, cfg),
+        config_extra={"baseline": baseline},
+    )
+
+
 def train(
     cfg: SacConfig,
     run_dir: Path,
@@ -149,25 +197,14 @@ def train(
     train.py) the run saves a checkpoint after the current iteration and returns with `stopped`
     set. The summary's `wall_s` counts every session of a resumed run (the elapsed time is kept
     in each checkpoint's metadata), `session_s` this one."""
-    mesh = run.check_devices(cfg.n_worlds, cfg.batch_size, devices)
+    mesh = parallel.check_devices(cfg.n_worlds, cfg.batch_size, devices)
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     baseline = policy_params is None
-    flag = " --baseline" if baseline else ""
-    hint = f"run `python train.py --phase sac{flag} --run-dir {run_dir}`"
-    ckpt = checkpoint.Checkpointer(
-        run_dir / "checkpoints" / "sac", hint=f"nothing to resume: {hint}"
-    )
-    if resume and ckpt.latest_step() is None:
-        raise checkpoint.CheckpointError(
-            f"no SAC checkpoint in {ckpt.directory} to resume: {hint} first"
-        )
+    command = rundir.train_command("sac", run_dir, *(["--baseline"] if baseline else []))
+    ckpt = loop.open_checkpoints(run_dir, "sac", "SAC", command, resume)
     if pool is None:
         pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
     env = E.BrickEnv(pool, cfg.env)
-    # the baseline is plain SAC: no DAgger anchor, no critic warm-up in front of a random actor
-    bc_weight = jnp.float32(0.0 if baseline else cfg.bc_weight)
-    warmup = jnp.int32(0 if baseline else cfg.critic_warmup_steps)
 
     ts = init_state(env, cfg, policy_params)
     if mesh is None:
@@ -184,110 +221,18 @@ def train(
         f"{cfg.replay_rows * cfg.n_worlds:,} transitions, {mib:,.1f} MiB on "
         f"{jax.devices()[0].platform}"
     )
-    it, episodes, wall_before = 0, 0.0, 0.0
-    if resume:
-        ts, meta = run.restore_state(ckpt, ts)
-        it, episodes = int(meta["iteration"]), float(meta["episodes"])
-        wall_before = float(meta.get("wall_s", 0.0))
-        log(f"[sac] resumed from iteration {it} ({episodes:.0f} episodes, "
-            f"{runtime.format_duration(wall_before)} of training before)")
-    run.write_config(run_dir, "sac", cfg, baseline=baseline)
-    metrics = run.MetricsLog(
-        run_dir / "metrics_sac.csv", it if resume else None, fields=METRIC_FIELDS
-    )
-
-    t_session = time.perf_counter()
-    t_start = t_session - wall_before
-    iteration_fn = runtime.compile_timed(
-        iteration_fn, (ts, warmup, bc_weight), "the SAC iteration", "1", log, "[sac]",
-        env.engine_name,
-    )
-    t_loop, episodes_at_loop, it_at_loop = time.perf_counter(), episodes, it
-    last_ckpt = time.perf_counter()
-    while episodes < cfg.episodes or it == 0:
-        t0 = time.perf_counter()
-        ts, stats, m, bad = iteration_fn(ts, warmup, bc_weight)
-        m = {k: float(v) for k, v in m.items()}
-        dt = time.perf_counter() - t0
-        it += 1
-        rates = run.episode_rates(stats)
-        new_episodes = rates["episodes"]
-        episodes += new_episodes
-        grad_steps = int(ts.learner.grad_steps)
-        phase = "warmup" if grad_steps - cfg.updates_per_chunk < int(warmup) else "sac"
-        row = {
-            **rates,
-            **m,
-            "episodes": episodes,
-            "new_episodes": new_episodes,
-            "phase": phase,
-            "grad_steps": grad_steps,
-            "replay_size": int(ts.buffer.size) * cfg.n_worlds,
-            "nonfinite": rates["nonfinite"] + int(bad),
-            "iteration": it,
-            "env_steps_per_s": cfg.n_worlds * cfg.chunk_steps / dt,
-            "updates_per_s": cfg.updates_per_chunk / dt,
-            "wall_s": time.perf_counter() - t_start,
-        }
-        metrics.append(row)
-        if on_row is not None:
-            on_row(row)
-        eta = runtime.training_eta(
-            episodes - episodes_at_loop, cfg.episodes - episodes_at_loop,
-            time.perf_counter() - t_loop, (it - it_at_loop) * cfg.chunk_steps, cfg.n_worlds,
-            cfg.env.max_steps,
-        )
-        fmt = run.fmt
-        log(
-            f"[sac] it {it:4d} {phase:6s} | episodes {episodes:6.0f}/{cfg.episodes} | return "
-            f"{fmt(rates['mean_return'], '7.3f', 7)} | success "
-            f"{fmt(rates['success_rate'], '.2f', 4)} strict "
-            f"{fmt(rates['strict_success_rate'], '.2f', 4)} | critic {m['critic_loss']:.4f} "
-            f"actor {m['actor_loss']:.4f} alpha {m['alpha']:.4f} | "
-            f"{row['env_steps_per_s']:,.0f} env steps/s | {eta}"
-        )
-        if not np.isfinite(m["critic_loss"]):
-            raise FloatingPointError(f"SAC critic loss is {m['critic_loss']} at iteration {it}")
-        if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
-            run.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
-            last_ckpt = time.perf_counter()
-        if stop_after is not None and it >= stop_after:
-            ckpt.close()
-            return _summary(ts, it, episodes, t_start, t_session)
-        if stop is not None and stop():
-            run.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
-            ckpt.close()
-            log(f"[sac] stopped after iteration {it} ({episodes:.0f} episodes) as asked; the "
-                "checkpoint is saved")
-            return {**_summary(ts, it, episodes, t_start, t_session), "stopped": True}
-    note = run.target_note("SAC", episodes, cfg.episodes, cfg.n_worlds, cfg.chunk_steps)
-    log(f"[sac] {note}")
-    run.save_state(ckpt, ts, it, episodes, cfg, time.perf_counter() - t_start)
-    policy = ts.learner.actor["policy"]
-    # replicated arrays to host numpy: policy_sac then loads on any number of devices
-    run.save_policy(run_dir, "sac", policy if mesh is None else parallel.to_host(policy),
-                    cfg.image_size, baseline=baseline)
-    plot_learning_curve(
-        metrics.rows,
-        run_dir / "learning_curve_sac.png",
-        "SAC from scratch" if baseline else "DAgger + SAC",
-        cfg,
-    )
-    ckpt.close()
-    return _summary(ts, it, episodes, t_start, t_session)
-
-
-def _summary(ts: SacState, it, episodes, t_start, t_session) -> dict:
-    now = time.perf_counter()
+    out = loop.run(phase_of(cfg, env.engine_name, mesh, baseline), ckpt, ts, iteration_fn,
+                   run_dir, resume, log, stop_after, on_row, stop)
+    learner = out["state"].learner
     return {
-        "iterations": it,
-        "episodes": episodes,
-        "actor": ts.learner.actor,
-        "params": ts.learner.actor["policy"],
-        "grad_steps": int(ts.learner.grad_steps),
-        "wall_s": now - t_start,
-        "session_s": now - t_session,
-        "stopped": False,
+        "iterations": out["iterations"],
+        "episodes": out["episodes"],
+        "actor": learner.actor,
+        "params": learner.actor["policy"],
+        "grad_steps": int(learner.grad_steps),
+        "wall_s": out["wall_s"],
+        "session_s": out["session_s"],
+        "stopped": out["stopped"],
     }
 
 

@@ -2,7 +2,7 @@
 directory that `eval.py --checkpoint` reads: a point of the budget curve without a second run
 (its learning rate had not finished its decay, unlike a run planned that short).
 
-    python benchmarks/policy_at_step.py runs/cpu 95 runs/levers/cpu_it95
+    python benchmarks/diagnose/policy_at_step.py runs/cpu 95 runs/levers/cpu_it95
     python eval.py --checkpoint runs/levers/cpu_it95 --unseen 200
 """
 
@@ -15,8 +15,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from bricklax import checkpoint, run
-from bricklax.learn import dagger, networks
+from bricklax import checkpoint
+from bricklax.learn import dagger, networks, rundir
 
 
 def main(argv=None) -> int:
@@ -25,7 +25,7 @@ def main(argv=None) -> int:
     p.add_argument("step", type=int, help="the checkpoint's iteration (see checkpoints/dagger)")
     p.add_argument("out", type=Path, help="the run directory to write")
     args = p.parse_args(argv)
-    cfg = run.phase_config(args.run_dir, "dagger", dagger.DaggerConfig)
+    cfg = rundir.phase_config(args.run_dir, "dagger", dagger.DaggerConfig)
     if cfg is None:
         print(f"error: no DAgger config in {args.run_dir}", file=sys.stderr)
         return 2
@@ -50,8 +50,8 @@ def main(argv=None) -> int:
         return 2
     params = jax.tree.unflatten(treedef, leaves)
     at = {k: meta[k] for k in ("iteration", "episodes", "wall_s")}
-    run.write_config(args.out, "dagger", cfg, checkpoint_of={"run_dir": str(args.run_dir), **at})
-    run.save_policy(args.out, "dagger", params, cfg.image_size,
+    rundir.write_config(args.out, "dagger", cfg, checkpoint_of={"run_dir": str(args.run_dir), **at})
+    rundir.save_policy(args.out, "dagger", params, cfg.image_size,
                     tool_features=cfg.tool_features)
     print(f"{args.out}: the policy of {args.run_dir} at iteration {at['iteration']} "
           f"({at['episodes']:.0f} episodes, {at['wall_s'] / 60:.1f} min of training)")

@@ -2,7 +2,7 @@
 the brick settles: which bricks of the wall they are, and how they moved (twisted or slid in
 place, tipped, fell, or thrown up), for the expert (default) or a trained policy.
 
-    python benchmarks/settle_failures.py [--checkpoint runs/x] [--unseen 200] [--out DIR]
+    python benchmarks/diagnose/settle_failures.py [--checkpoint runs/x] [--unseen 200] [--out DIR]
 
 Runs `eval.py`'s per-brick episodes (the evaluation env: physics wall contacts, settling), then
 runs the failing (design, brick) cases again to read where each brick came to rest, and

@@ -1,5 +1,6 @@
-"""What both training phases share: a run directory's files, its one config.json, device
-checks, checkpoints of the training state, metrics.csv, and the policy directories.
+"""A training run's directory: its one config.json (each phase's config tree), checkpoints of
+the training state, the policy directories, the metrics csv, what a SAC run inherits from the
+DAgger run before it, and moving an earlier run aside instead of replacing it.
 
 A run directory holds, per phase, metrics, checkpoints, a policy and a learning curve, and one
 `config.json` with each phase's whole config tree (the nested EnvConfig included) under the
@@ -21,7 +22,6 @@ import csv
 import math
 import shutil
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -29,58 +29,36 @@ import jax
 
 from bricklax import checkpoint, config
 from bricklax.checkpoint import CheckpointError
-from bricklax.learn import parallel
-from bricklax.sim import contract, rollout
-from bricklax.sim import env as E
+from bricklax.sim import contract
 
 CONFIG_FILE = "config.json"
 LEGACY_CONFIG_FILES = {"dagger": "dagger_config.json", "sac": "sac_config.json"}
 POLICY_DIRS = {"dagger": "policy_dagger", "sac": "policy_sac"}
 PREFERRED_POLICY_DIRS = ("policy_sac", "policy_dagger")  # eval.py's choice in a run directory
+METRICS_FILES = {"dagger": "metrics.csv", "sac": "metrics_sac.csv"}
+CURVE_FILES = {"dagger": "learning_curve.png", "sac": "learning_curve_sac.png"}
 
-PHASE_FILES = {
-    "dagger": ("metrics.csv", "checkpoints/dagger", "policy_dagger", "learning_curve.png",
-               CONFIG_FILE, "dagger_config.json", "tensorboard/dagger"),
-    "sac": ("metrics_sac.csv", "checkpoints/sac", "policy_sac", "learning_curve_sac.png",
-            "sac_config.json", "tensorboard/sac"),
-}
+
+def checkpoint_dir(phase: str) -> str:
+    """The folder of a phase's training-state checkpoints, relative to the run directory."""
+    return f"checkpoints/{phase}"
+
+
 # what makes a directory hold a phase's run (the rest is moved along with it)
-PHASE_MARKERS = {
-    "dagger": ("metrics.csv", "checkpoints/dagger", "policy_dagger"),
-    "sac": ("metrics_sac.csv", "checkpoints/sac", "policy_sac"),
+PHASE_MARKERS = {phase: (METRICS_FILES[phase], checkpoint_dir(phase), POLICY_DIRS[phase])
+                 for phase in POLICY_DIRS}
+PHASE_FILES = {
+    "dagger": (*PHASE_MARKERS["dagger"], CURVE_FILES["dagger"], CONFIG_FILE,
+               LEGACY_CONFIG_FILES["dagger"], "tensorboard/dagger"),
+    "sac": (*PHASE_MARKERS["sac"], CURVE_FILES["sac"], LEGACY_CONFIG_FILES["sac"],
+            "tensorboard/sac"),
 }
 DOWNSTREAM = {"dagger": ("sac", "eval"), "sac": ()}
 
 
-def train_command(phase: str, run_dir) -> str:
-    return f"python train.py --phase {phase} --run-dir {run_dir}"
-
-
-# ----- the training env ------------------------------------------------------------------------
-
-
-def train_env(image_size: int = 24, **fields) -> E.EnvConfig:
-    """The training env's defaults (both phases): square `image_size` images, 8 physics steps
-    of 5 ms per 40 ms control step, and the strict end rule ("strict" places a brick only at
-    rest within 10 mm / 2 deg, so a student that stops above its mark keeps being labelled
-    there; "paper", the paper's 0.15 m / 7 deg, ends such an episode as a success)."""
-    return E.EnvConfig(**{"image_height": image_size, "image_width": image_size,
-                          "physics_dt": contract.CONTROL_DT / 8, "success": "strict", **fields})
-
-
-def check_train_env(env: E.EnvConfig, phase: str) -> None:
-    """What a phase needs of its env beyond the env's own checks: square images the network
-    takes (at least 16 px) and physics steps that add up to the 40 ms control step."""
-    if env.image_height != env.image_width or env.image_height < 16:
-        raise ValueError(
-            f"{phase}.env.image_height x image_width = {env.image_height} x {env.image_width}: "
-            "the policy needs square images of at least 16 pixels (--image-size N sets both)"
-        )
-    if abs(env.substeps * env.physics_dt - contract.CONTROL_DT) > 1e-9:
-        raise ValueError(
-            f"{phase}.env.substeps x env.physics_dt = {env.substeps} x {env.physics_dt} s is not "
-            f"the {contract.CONTROL_DT} s control step (--substeps N sets both)"
-        )
+def train_command(phase: str, run_dir, *flags: str) -> str:
+    """The train.py command that runs `phase` in `run_dir` (with `flags`, e.g. "--baseline")."""
+    return " ".join(("python train.py --phase", phase, *flags, "--run-dir", str(run_dir)))
 
 
 # ----- the run directory's config.json ---------------------------------------------------------
@@ -191,19 +169,6 @@ def carry_config(source: str | Path, run_dir: str | Path, phase: str = "dagger")
     _put_entry(run_dir, phase, {**tree, "run_dir": str(source)})
 
 
-# ----- devices ---------------------------------------------------------------------------------
-
-
-def check_devices(n_worlds: int, batch_size: int, devices: int | None):
-    """The mesh for `devices` (None: none) after one-line checks of the divisibility."""
-    n = parallel.resolve(devices)
-    if n is None:
-        return None
-    parallel.check_divisible("n_worlds", n_worlds, n)
-    parallel.check_divisible("batch_size", batch_size, n)
-    return parallel.make_mesh(n)
-
-
 # ----- checkpoints of the training state -------------------------------------------------------
 
 
@@ -261,27 +226,7 @@ def load_policy(policy_dir: str | Path, hint: str):
     return tree["params"], meta
 
 
-# ----- metrics.csv and the console -------------------------------------------------------------
-
-EPISODE_RATES = ("mean_return", "success_rate", "strict_success_rate", "collision_rate",
-                 "timeout_rate")
-
-
-def episode_rates(stats: rollout.EpisodeStats) -> dict[str, float]:
-    """`stats.rates()`, with the per-episode rates NaN when no episode ended in the iteration:
-    nothing was measured, which a 0 would hide (the csv leaves those cells empty and the
-    learning curves skip them)."""
-    rates = stats.rates()
-    if rates["episodes"] == 0:
-        rates.update(dict.fromkeys(EPISODE_RATES, math.nan))
-    return rates
-
-
-def fmt(value, spec: str, width: int = 0) -> str:
-    """`value` formatted with `spec`, or "-" (right-aligned to `width`) where it is NaN."""
-    if isinstance(value, float) and math.isnan(value):
-        return "-".rjust(width)
-    return format(value, spec)
+# ----- the metrics csv -------------------------------------------------------------------------
 
 
 def _cell(value):
@@ -290,7 +235,7 @@ def _cell(value):
 
 class MetricsLog:
     """A phase's metrics csv in the run directory: one row per iteration, rewritten on resume.
-    A NaN (no episode ended: `episode_rates`) is written as an empty cell."""
+    A NaN (no episode ended: `loop.episode_rates`) is written as an empty cell."""
 
     def __init__(self, path: Path, resume_iteration: int | None, fields):
         self.path = Path(path)
@@ -310,22 +255,6 @@ class MetricsLog:
         with self.path.open("a", newline="") as f:
             csv.DictWriter(f, fieldnames=self.fields).writerow(row)
         self.rows.append(row)
-
-
-def target_note(what: str, reached: float, target: int, n_worlds: int, chunk_steps: int) -> str:
-    """What the log says when a phase passes its episode target: iterations are whole
-    (`chunk_steps` steps of all `n_worlds` worlds), so the last one may end a few more."""
-    extra = reached - target
-    if extra <= 0:
-        return f"{what} reached its {target} episodes"
-    return (
-        f"{what} reached {reached:.0f} episodes, {extra:.0f} past its target of {target}: a phase "
-        f"stops at the end of the iteration that reaches it ({chunk_steps} steps of {n_worlds} "
-        "worlds, whose episodes end together)"
-    )
-
-
-Log = Callable[[str], None]
 
 
 # ----- refusing to replace a run, and moving one aside -----------------------------------------

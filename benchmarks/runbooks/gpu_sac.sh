@@ -3,7 +3,7 @@
 # (gpu preset: strict end rule, precision reward) and SAC from scratch at the same budget side
 # by side on one GPU, then eval.py --unseen 200 for both, and whole walls
 # (eval.py --unseen 50 --full-wall --video 2) for the DAgger and the fine-tuned policy.
-#   bash benchmarks/gpu_sac.sh DAGGER [SECONDS]    # e.g. gpu 560
+#   bash benchmarks/runbooks/gpu_sac.sh DAGGER [SECONDS]    # e.g. gpu 560
 # Logs and one tar per run (no checkpoints) land in $OUT.
 set -u
 OUT=${OUT:-runs/gpu_out}

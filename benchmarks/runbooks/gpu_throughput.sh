@@ -3,7 +3,7 @@
 # world count for three variants, and where one env step's time goes at 16,384 worlds.
 #
 # The GPU command (from the repository root; everything ends within SECONDS, default 540):
-#   OUT=$OUT bash benchmarks/gpu_throughput.sh 540
+#   OUT=$OUT bash benchmarks/runbooks/gpu_throughput.sh 540
 #
 # It runs benchmarks/env_throughput.py --worlds 256 1024 4096 16384 32768 --steps 20
 # --variants V1 V2 V3 as one process per (worlds, variant) row, so that each row's peak GPU
@@ -27,7 +27,7 @@
 # Settings by environment variable (defaults for the GPU): WORLDS (in the order run), STEPS,
 # IMAGE, PROFILE_WORLDS (the world count profiled), RESERVE, OUT. A CPU dry run:
 #   OUT=/tmp/gpu_dry WORLDS="4 2" PROFILE_WORLDS=4 STEPS=1 IMAGE=16 \
-#     bash benchmarks/gpu_throughput.sh 400
+#     bash benchmarks/runbooks/gpu_throughput.sh 400
 set -u
 LIMIT=${1:-540}
 OUT=${OUT:-runs/gpu_out}

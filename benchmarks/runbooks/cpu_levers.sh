@@ -2,14 +2,15 @@
 # The precision levers of the cpu preset, one after another on this machine's CPU: each lever
 # trains DAgger into runs/levers/<name> and is judged by `eval.py --unseen 200` (3,600 unseen
 # episodes, physics contacts, settling). Logs land in runs/levers/<name>.log.
-#   bash benchmarks/cpu_levers.sh LEVER [LEVER ...]
+#   bash benchmarks/runbooks/cpu_levers.sh LEVER [LEVER ...]
 # LEVERs: no_decay, no_tool, px32, budget30 (1.6x the preset's episodes and updates, ~30 min),
 # budget60 (3.2x), worlds1024 (the paper preset's shape: 1,024 worlds, so 1,000 + 1,500
-# episodes are ~10 DAgger iterations instead of ~150, with about the same number of updates), sac_paper and sac_precision (SAC on the cpu preset from runs/cpu's DAgger
-# policy with that reward), baseline (SAC from scratch at the cpu SAC budget), it<N> (runs/cpu's
-# DAgger policy at its kept checkpoint N, benchmarks/policy_at_step.py), diagnosis
-# (benchmarks/precision_diagnosis.py on the DAgger policies of runs/cpu and no_decay: where the
-# error is left).
+# episodes are ~10 DAgger iterations instead of ~150, with about the same number of updates),
+# sac_paper and sac_precision (SAC on the cpu preset from runs/cpu's DAgger policy with that
+# reward), baseline (SAC from scratch at the cpu SAC budget), it<N> (runs/cpu's DAgger policy at
+# its kept checkpoint N, benchmarks/diagnose/policy_at_step.py), diagnosis
+# (benchmarks/diagnose/precision_diagnosis.py on the DAgger policies of runs/cpu and no_decay:
+# where the error is left).
 set -u
 ROOT=runs/levers
 mkdir -p "$ROOT"
@@ -41,13 +42,13 @@ for lever in "$@"; do
       python train.py --phase sac --baseline --run-dir "$ROOT/baseline" &&
         python eval.py --checkpoint "$ROOT/baseline" --unseen 200 --snapshots 0 ;;
     it[0-9]*)
-      python benchmarks/policy_at_step.py runs/cpu "${lever#it}" "$ROOT/cpu_$lever" &&
+      python benchmarks/diagnose/policy_at_step.py runs/cpu "${lever#it}" "$ROOT/cpu_$lever" &&
         python eval.py --checkpoint "$ROOT/cpu_$lever" --unseen 200 --snapshots 0 ;;
     diagnosis)  # the DAgger policies of runs/cpu (decay) and of no_decay
-      python benchmarks/precision_diagnosis.py --checkpoint runs/cpu/policy_dagger --unseen 50 \
-        --episodes-per-design 6 --out runs/cpu/diagnosis_dagger &&
-        python benchmarks/precision_diagnosis.py --checkpoint "$ROOT/no_decay" --unseen 50 \
-          --episodes-per-design 6 --out "$ROOT/no_decay/diagnosis" ;;
+      python benchmarks/diagnose/precision_diagnosis.py --checkpoint runs/cpu/policy_dagger \
+        --unseen 50 --episodes-per-design 6 --out runs/cpu/diagnosis_dagger &&
+        python benchmarks/diagnose/precision_diagnosis.py --checkpoint "$ROOT/no_decay" \
+          --unseen 50 --episodes-per-design 6 --out "$ROOT/no_decay/diagnosis" ;;
     *) echo "unknown lever $lever" >&2; exit 2 ;;
   esac > "$ROOT/$lever.log" 2>&1
   echo "[$lever] exit $? after $((SECONDS - start)) s" | tee -a "$ROOT/summary.txt"

@@ -1,7 +1,7 @@
 """Where a learned policy's placement error comes from: the error's vertical and horizontal
 parts, when and how high the student comes to rest, and its fit to the expert's labels by phase.
 
-    python benchmarks/precision_diagnosis.py --checkpoint runs/default --unseen 50 \
+    python benchmarks/diagnose/precision_diagnosis.py --checkpoint runs/default --unseen 50 \
         --episodes-per-design 6 [--success paper|strict] [--driver student|expert] [--out DIR]
 
 One episode per (design, brick) of the unseen split in the evaluation env (full physics, no

@@ -14,7 +14,7 @@
 # The runs share the GPU (memory allocated on demand), so their wall-clocks are not a single
 # run's. Logs and one tar per run (policy, metrics, configs, curves, reports, GIFs; no
 # checkpoints) land in $OUT.
-#   bash benchmarks/gpu_precision.sh [SECONDS [RUN ...]]
+#   bash benchmarks/runbooks/gpu_precision.sh [SECONDS [RUN ...]]
 # stops waiting after SECONDS (default 560); RUNs among gpu_run (which starts sac after its
 # DAgger), ablation, baseline, quick, gpu_decay and gpu_const (default: gpu_decay gpu_const)
 set -u
@@ -30,7 +30,7 @@ S="$OUT/summary.txt"
 pack() { tar czf "$OUT/$1.tgz" -C runs --exclude checkpoints "$1" 2>/dev/null; }
 say() { echo "[$1] $2 at $SECONDS s" >> "$S"; }
 diagnose() {
-  python benchmarks/precision_diagnosis.py --checkpoint "runs/$1" --unseen 50 \
+  python benchmarks/diagnose/precision_diagnosis.py --checkpoint "runs/$1" --unseen 50 \
     --episodes-per-design 6 --out "runs/$1/diagnosis"
 }
 
