@@ -61,6 +61,12 @@ def parse_args(argv=None):
         help="evaluate these designs instead (python -m bricklax.sim.designs schema)",
     )
     p.add_argument(
+        "--image",
+        choices=("rendered", "blank", "shuffled"),
+        help="what a trained policy sees, an ablation: the rendered image (default), a blank "
+        "one (zeros), or another world's of the same chunk (shuffled; mjx only)",
+    )
+    p.add_argument(
         "--checkpoint",
         type=Path,
         metavar="PATH",
@@ -160,6 +166,7 @@ SETTING_FLAGS = {
     "backend": ("backend",),
     "unseen": ("n_designs",),
     "split": ("split",),
+    "image": ("image",),
     "episodes_per_design": ("episodes_per_design",),
     "seed": ("seed",),
     "worlds": ("worlds",),

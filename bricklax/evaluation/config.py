@@ -16,6 +16,7 @@ BACKENDS = ("mjx", "pybullet")
 
 
 PYBULLET_IMAGES = ("pybullet", "proxy")
+IMAGES = ("rendered", "blank", "shuffled")
 
 
 DEFAULT_RUN_DIR = Path("runs/default")
@@ -35,6 +36,9 @@ class EvalConfig:
     # policy; "val" the validation split, for choosing; "fresh" a second unseen test; "file"
     # a user's designs file
     split: str = "test"
+    # the image a trained policy sees (an ablation): "rendered", "blank" (all zeros) or
+    # "shuffled" (another world's image of the same chunk: mjx only)
+    image: str = "rendered"
     episodes_per_design: int = cell.N_WALL_BRICKS
     seed: int = 0
     worlds: int = 1024  # mjx: worlds per chunk
@@ -63,6 +67,11 @@ class EvalConfig:
         if self.split not in (*splits.SPLITS, "file"):
             allowed = ", ".join((*splits.SPLITS, "file"))
             raise ValueError(f"split = {self.split!r} is not one of {allowed}")
+        if self.image not in IMAGES:
+            raise ValueError(f"image = {self.image!r} is not one of {', '.join(IMAGES)}")
+        if self.image == "shuffled" and self.backend != "mjx":
+            raise ValueError("image = 'shuffled' needs the mjx backend (PyBullet runs one "
+                             "world at a time: there is no other world's image)")
         if self.pybullet_image not in PYBULLET_IMAGES:
             raise ValueError(
                 f"pybullet_image = {self.pybullet_image!r} is not one of "

@@ -84,6 +84,8 @@ def default_out(cfg: EvalConfig, policy: Policy, designs_file: str | Path | None
         name += f"_{Path(designs_file).stem}"
     elif cfg.split != "test":
         name += f"_{cfg.split}"
+    if cfg.image != "rendered":
+        name += f"_image_{cfg.image}"
     if cfg.full_wall:
         name += "_full_wall"
     if cfg.backend == "pybullet":

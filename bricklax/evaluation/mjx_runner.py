@@ -43,15 +43,27 @@ class Outcome(NamedTuple):
     steps: jax.Array  # control steps the loop ran
 
 
-def make_policy_fn(env: E.BrickEnv, module: networks.PolicyNetwork | None = None):
+def ablate_image(obs: dict, image: str) -> dict:
+    """The batched observation with its images as `EvalConfig.image` says: rendered (as they
+    are), blank (zeros) or shuffled (each world gets the next world's image of the batch)."""
+    if image == "rendered":
+        return obs
+    seen = jnp.zeros_like(obs["image"]) if image == "blank" else jnp.roll(obs["image"], 1, axis=0)
+    return {**obs, "image": seen}
+
+
+def make_policy_fn(env: E.BrickEnv, module: networks.PolicyNetwork | None = None,
+                   image: str = "rendered"):
     """fn(branch, params, key, states) -> actions (n, 6): expert, random or network `module`
-    (default PolicyNetwork()), chosen by `branch` (`_BRANCH`) inside one program."""
+    (default PolicyNetwork()), chosen by `branch` (`_BRANCH`) inside one program; the network
+    sees the images as `image` says (`ablate_image`), the expert reads the state."""
     expert = BatchedExpert(env)
     module = module or networks.PolicyNetwork()
     branches = (
         lambda params, key, states: expert(states),
         lambda params, key, states: rollout.random_policy(key, states),
-        lambda params, key, states: networks.apply_policy(params, states.obs, module),
+        lambda params, key, states: networks.apply_policy(
+            params, ablate_image(states.obs, image), module),
     )
 
     def act(branch, params, key, states):
@@ -61,10 +73,10 @@ def make_policy_fn(env: E.BrickEnv, module: networks.PolicyNetwork | None = None
 
 
 def make_episode_runner(env: E.BrickEnv, n_steps: int,
-                        module: networks.PolicyNetwork | None = None):
+                        module: networks.PolicyNetwork | None = None, image: str = "rendered"):
     """The jitted episode loop: (branch, params, key, states) -> Outcome. Steps every world
     until all are done (at most `n_steps`), freezing each world at its first done."""
-    act = make_policy_fn(env, module)
+    act = make_policy_fn(env, module, image)
 
     def freeze(done, new, old):
         return jax.tree.map(
@@ -256,5 +268,5 @@ def _mjx_setup(cfg: EvalConfig, policy: Policy, design_list):
     env = E.BrickEnv(design_list, env_cfg)
     params = policy.params if policy.source == "trained" else placeholder_params(size)
     branch = jnp.int32(_BRANCH[policy.source])
-    runner = make_episode_runner(env, cfg.episode_steps, policy.module())
+    runner = make_episode_runner(env, cfg.episode_steps, policy.module(), cfg.image)
     return env, make_reset(env), runner, branch, params

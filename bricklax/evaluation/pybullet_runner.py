@@ -67,16 +67,20 @@ def proxy_camera(design_list, size: int):
     return episode
 
 
-def _host_policy(policy: Policy, design_list, seed: int):
-    """fn(obs, qpos, info) -> action (6,) for one PyBullet state."""
+def _host_policy(policy: Policy, design_list, seed: int, image: str = "rendered"):
+    """fn(obs, qpos, info) -> action (6,) for one PyBullet state (a trained policy's image
+    blanked with image = "blank")."""
     if policy.source == "random":
         rng = np.random.default_rng(seed)
         return lambda obs, qpos, info: rng.uniform(-1.0, 1.0, E.ACTION_SIZE)
     if policy.source == "trained":
         module = policy.module()
         apply = jax.jit(lambda p, o: networks.apply_policy(p, o, module)[0])
+        def seen(obs):
+            return np.zeros_like(obs["image"]) if image == "blank" else obs["image"]
+
         return lambda obs, qpos, info: np.asarray(
-            apply(policy.params, {"image": obs["image"][None], "state": obs["state"][None]})
+            apply(policy.params, {"image": seen(obs)[None], "state": obs["state"][None]})
         )
     from mujoco import mjx
 
@@ -116,7 +120,7 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
     mj_model = model.load_model()
     ids = model.scene_ids(mj_model)
     base_qpos = np.array(mj_model.key(model.POST_PICK_KEY).qpos)
-    act = _host_policy(policy, design_list, cfg.seed)
+    act = _host_policy(policy, design_list, cfg.seed, cfg.image)
     episode_camera = proxy_camera(design_list, size) if proxy_image(cfg, policy) else None
     design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
     progress = progress or Progress(len(design_idx))
