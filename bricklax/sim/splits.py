@@ -25,13 +25,13 @@ from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
-from bricklax.sim import cell, designs
+from bricklax.sim import cell, designs, reward
 from bricklax.sim.designs import Design, Sample
 
 SPLITS = ("test", "val", "fresh")  # what eval.py can evaluate (train is the training pool)
 SEED_OFFSETS = {"train": 0, "test": designs.SEED_UNSEEN, "val": 20_000, "fresh": 30_000}
-# Euclidean, in the normalised 5-D space: about a third of the median nearest-training-design
-# distance of the test split, so a design this near reads as a small variation of a known wall
+# Euclidean, in the normalised 5-D space: about 40% of the test split's median distance to its
+# nearest training design (0.36); 5.5% of the test split's designs lie nearer than this
 MIN_DISTANCE = 0.15
 TEST_REFERENCE_SIZE = 200  # the test split the validation split stays away from (--unseen 200)
 
@@ -106,7 +106,8 @@ def _course_targets(ds: Sequence[Design]) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def target_matched(ds: Sequence[Design], train: Sequence[Design],
-                   position_m: float = 0.010, angle_deg: float = 2.0) -> np.ndarray:
+                   position_m: float = reward.STRICT_POSITION_M,
+                   angle_deg: float = reward.STRICT_ANGLE_DEG) -> np.ndarray:
     """(len(ds), N_WALL_BRICKS) bool: whether a brick target of `train` on the same course
     matches each brick target of `ds` within `position_m` and `angle_deg` of yaw (a brick is
     the same under a half turn)."""
@@ -122,7 +123,8 @@ def target_matched(ds: Sequence[Design], train: Sequence[Design],
 
 
 def target_overlap(ds: Sequence[Design], train: Sequence[Design],
-                   position_m: float = 0.010, angle_deg: float = 2.0) -> float:
+                   position_m: float = reward.STRICT_POSITION_M,
+                   angle_deg: float = reward.STRICT_ANGLE_DEG) -> float:
     """The share of the brick targets of `ds` that a training target matches
     (`target_matched`): how much of a split the training walls already hold, brick for
     brick."""
