@@ -15,11 +15,91 @@ SUCCESS_RULES = {
     "strict": (reward.STRICT_POSITION_M, reward.STRICT_ANGLE_DEG),
 }
 RENDER_METHODS = (*render.NEAREST_METHODS, "pallas", "auto")
+# which cameras the observation's image holds: the static D456 above the wall, the D405 on the
+# gripper, or both (their RGB-D channels stacked: (H, W, 8))
+CAMERAS = ("static", "wrist", "both")
 INTEGRATORS = {
     "": None,
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
     "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
 }
+
+
+def _raise_invalid(cfg, checks) -> None:
+    """A ValueError naming the first field whose check failed and what it allows."""
+    for name, (ok, allowed) in checks.items():
+        if not ok:
+            kind = type(cfg).__name__
+            raise ValueError(
+                f"{kind}.{name} = {getattr(cfg, name)!r} is invalid (allowed: {allowed})")
+
+
+def _one_of(value, choices) -> tuple[bool, str]:
+    """(whether `value` is one of `choices`, the choices as an error lists them)."""
+    return value in choices, ", ".join(repr(c) for c in choices)
+
+
+@dataclasses.dataclass(frozen=True)
+class Uncertainty:
+    """What a real cell does not know exactly and the 17-d state does not show: where the brick
+    sits in the gripper's jaws, and how noisy and how well placed the cameras are. Drawn per
+    episode at reset (the grasp offset, the camera-pose jitter) or per image (the noise); all
+    zero (the default, and the paper's setup) leaves the cell exact. docs/environment.md gives
+    the model and its sources."""
+
+    # the held brick's offset from the tool centre, uniform in +-these: along the brick's length
+    # (tcp x), across it (tcp y, the jaws' closing direction) and in yaw about the tool axis
+    grasp_along: float = 0.0  # m
+    grasp_across: float = 0.0  # m
+    grasp_yaw_deg: float = 0.0  # deg
+    # depth noise, std as a fraction of the depth (stereo RGB-D: about 2% at the range limit,
+    # the D405's and D455's datasheets), and the fraction of depth pixels that read nothing
+    depth_noise: float = 0.0
+    depth_dropout: float = 0.0
+    rgb_noise: float = 0.0  # std of the RGB channels, in [0, 1] units
+    # each camera's pose off its mount, uniform in +-these per episode (position m, angle deg
+    # about each axis)
+    camera_jitter: float = 0.0
+    camera_jitter_deg: float = 0.0
+
+    def __post_init__(self):
+        checks = {
+            "grasp_along": (0.0 <= self.grasp_along <= 0.06, "0 to 0.06 m"),
+            "grasp_across": (0.0 <= self.grasp_across <= 0.01, "0 to 0.01 m"),
+            "grasp_yaw_deg": (0.0 <= self.grasp_yaw_deg <= 10.0, "0 to 10 deg"),
+            "depth_noise": (0.0 <= self.depth_noise <= 0.2, "0 to 0.2"),
+            "depth_dropout": (0.0 <= self.depth_dropout < 1.0, "0 to < 1"),
+            "rgb_noise": (0.0 <= self.rgb_noise <= 0.5, "0 to 0.5"),
+            "camera_jitter": (0.0 <= self.camera_jitter <= 0.05, "0 to 0.05 m"),
+            "camera_jitter_deg": (0.0 <= self.camera_jitter_deg <= 5.0, "0 to 5 deg"),
+        }
+        _raise_invalid(self, checks)
+
+    @property
+    def grasp(self) -> bool:
+        """Whether the grasp offset is drawn (else the brick sits exactly at the tool centre)."""
+        return (self.grasp_along, self.grasp_across, self.grasp_yaw_deg) != (0.0, 0.0, 0.0)
+
+    @property
+    def camera(self) -> bool:
+        """Whether the camera images are noisy or their poses jittered."""
+        return any((self.depth_noise, self.depth_dropout, self.rgb_noise, self.camera_jitter,
+                    self.camera_jitter_deg))
+
+    def scaled(self, factor: float) -> Uncertainty:
+        """The grasp offset's ranges times `factor` (the camera's imperfections as they are):
+        the offset-size sweep of eval.py --offset-scale."""
+        return dataclasses.replace(self, grasp_along=self.grasp_along * factor,
+                                   grasp_across=self.grasp_across * factor,
+                                   grasp_yaw_deg=self.grasp_yaw_deg * factor)
+
+
+# the uncertainty of the vision preset: a brick taken from a pile sits up to 2 cm off along its
+# length, 3 mm across and 3 deg in yaw; the cameras' noise after their datasheets, a few mm of
+# mount jitter
+DEFAULT_UNCERTAINTY = Uncertainty(grasp_along=0.02, grasp_across=0.003, grasp_yaw_deg=3.0,
+                                  depth_noise=0.01, depth_dropout=0.02, rgb_noise=0.02,
+                                  camera_jitter=0.003, camera_jitter_deg=0.3)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,6 +157,8 @@ class EnvConfig:
     # is the CPU, mjx on an accelerator
     engine: str = "auto"
     native_threads: int = 0  # the native engine's threads; 0: every core this process may use
+    cameras: str = "static"  # CAMERAS: what the observation's image holds
+    uncertainty: Uncertainty = Uncertainty()  # all zero: the exact cell (the paper's)
 
     def __post_init__(self):
         # each field's test and, for its error, what it allows
@@ -100,19 +182,20 @@ class EnvConfig:
             "render_method": _one_of(self.render_method, RENDER_METHODS),
             "engine": _one_of(self.engine, engine.ENGINES),
             "native_threads": (self.native_threads >= 0, ">= 0 (0: every core)"),
+            "cameras": _one_of(self.cameras, CAMERAS),
         }
-        for name, (ok, allowed) in checks.items():
-            if not ok:
-                kind = type(self).__name__
-                raise ValueError(
-                    f"{kind}.{name} = {getattr(self, name)!r} is invalid (allowed: {allowed})")
+        _raise_invalid(self, checks)
         if self.wall_contacts != "physics" and self.settle_steps > 0:
             raise ValueError(
                 "settle_steps > 0 needs wall_contacts='physics': with analytic wall contacts a "
                 "released brick has nothing to rest on"
             )
+        if self.uncertainty.grasp and self.wall_contacts == "rigid":
+            raise ValueError(
+                "a grasp offset (uncertainty.grasp_*) needs the grasp weld: wall_contacts='rigid' "
+                "makes the brick a fixed part of the gripper"
+            )
 
-
-def _one_of(value, choices) -> tuple[bool, str]:
-    """(whether `value` is one of `choices`, the choices as an error lists them)."""
-    return value in choices, ", ".join(repr(c) for c in choices)
+    @property
+    def n_cameras(self) -> int:
+        return 2 if self.cameras == "both" else 1
