@@ -92,6 +92,19 @@ def parse_args(argv=None):
     )
     p.add_argument("--seed", type=int)
     p.add_argument(
+        "--uncertainty",
+        choices=("policy", "none", "default", "env"),
+        help="what the cell does not know exactly (the grasp offset, the cameras' noise): "
+        "policy (default) what the trained policy learnt under, none for expert/random; none "
+        "the exact cell; default the vision preset's; env as --set env.uncertainty.* sets it",
+    )
+    p.add_argument(
+        "--offset-scale",
+        type=float,
+        metavar="F",
+        help="the grasp offset's ranges times F (0: none, 2: twice the uncertainty's)",
+    )
+    p.add_argument(
         "--worlds",
         type=int,
         help="mjx worlds per chunk (default: 1,024 on a GPU; on a CPU as many as keep a chunk "
@@ -169,6 +182,8 @@ SETTING_FLAGS = {
     "image": ("image",),
     "episodes_per_design": ("episodes_per_design",),
     "seed": ("seed",),
+    "uncertainty": ("uncertainty",),
+    "offset_scale": ("offset_scale",),
     "worlds": ("worlds",),
     "image_size": ("env.image_height", "env.image_width"),
     "max_steps": ("env.max_steps",),
@@ -209,6 +224,7 @@ def build(args):
         cfg = dataclasses.replace(cfg, split="file")
     design_list = ev.eval_designs(cfg, args.designs)
     out = args.out or ev.default_out(cfg, policy, args.designs)
+    cfg = ev.resolve_uncertainty(cfg, ev.uncertainty_of_policy(policy))
     return cfg, policy, design_list, out
 
 

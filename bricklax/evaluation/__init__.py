@@ -34,6 +34,7 @@ from bricklax.evaluation.config import (
     engine_label,
     engine_of,
     resolve_engine,
+    resolve_uncertainty,
 )
 from bricklax.evaluation.core import default_out, evaluate, partial_report
 from bricklax.evaluation.episodes import (
@@ -51,6 +52,7 @@ from bricklax.evaluation.policy import (
     find_policy_dir,
     load_policy,
     split_of_policy,
+    uncertainty_of_policy,
     split_of_run,
 )
 from bricklax.evaluation.report import (
@@ -96,9 +98,11 @@ __all__ = [
     "load_report",
     "partial_report",
     "resolve_engine",
+    "resolve_uncertainty",
     "settled_label",
     "snapshot_frames",
     "split_of_policy",
+    "uncertainty_of_policy",
     "split_of_run",
     "strict_bricks_per_wall",
     "write_outputs",

@@ -8,6 +8,7 @@ from pathlib import Path
 from bricklax.sim import cell, splits
 from bricklax.sim import engine as engine_lib
 from bricklax.sim import env as E
+from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, Uncertainty
 
 POLICIES = ("trained", "expert", "random")
 
@@ -17,6 +18,11 @@ BACKENDS = ("mjx", "pybullet")
 
 PYBULLET_IMAGES = ("pybullet", "proxy")
 IMAGES = ("rendered", "blank", "shuffled")
+# the uncertainty the episodes run under: "policy" what the trained policy learnt under (none
+# for the expert and the random policy), "none" the exact cell, "default" the vision preset's
+# (env_config.DEFAULT_UNCERTAINTY), "env" env.uncertainty as set; then the grasp offset's
+# ranges times offset_scale
+UNCERTAINTIES = ("policy", "none", "default", "env")
 
 
 DEFAULT_RUN_DIR = Path("runs/default")
@@ -39,6 +45,8 @@ class EvalConfig:
     # the image a trained policy sees (an ablation): "rendered", "blank" (all zeros) or
     # "shuffled" (another world's image of the same chunk: mjx only)
     image: str = "rendered"
+    uncertainty: str = "policy"  # UNCERTAINTIES
+    offset_scale: float = 1.0  # the grasp offset's ranges times this (0: none)
     episodes_per_design: int = cell.N_WALL_BRICKS
     seed: int = 0
     worlds: int = 1024  # mjx: worlds per chunk
@@ -69,6 +77,11 @@ class EvalConfig:
             raise ValueError(f"split = {self.split!r} is not one of {allowed}")
         if self.image not in IMAGES:
             raise ValueError(f"image = {self.image!r} is not one of {', '.join(IMAGES)}")
+        if self.uncertainty not in UNCERTAINTIES:
+            raise ValueError(f"uncertainty = {self.uncertainty!r} is not one of "
+                             f"{', '.join(UNCERTAINTIES)}")
+        if not 0.0 <= self.offset_scale <= 3.0:
+            raise ValueError(f"offset_scale = {self.offset_scale} is outside [0, 3]")
         if self.image == "shuffled" and self.backend != "mjx":
             raise ValueError("image = 'shuffled' needs the mjx backend (PyBullet runs one "
                              "world at a time: there is no other world's image)")
@@ -108,6 +121,17 @@ class EvalConfig:
     def image_size(self) -> int:
         """The camera side for expert and random policies (a trained one sets its own)."""
         return self.env.image_height
+
+
+def resolve_uncertainty(cfg: EvalConfig, trained: Uncertainty) -> EvalConfig:
+    """`cfg` with its env's uncertainty as `cfg.uncertainty` says (`trained`: what the policy
+    learnt under), its grasp ranges scaled by `cfg.offset_scale`; then marked "env", so that a
+    second call changes nothing."""
+    base = {"policy": trained, "none": Uncertainty(), "default": DEFAULT_UNCERTAINTY,
+            "env": cfg.env.uncertainty}[cfg.uncertainty]
+    # the scaled ranges are validated where they are made (Uncertainty's own checks)
+    env = dataclasses.replace(cfg.env, uncertainty=base.scaled(cfg.offset_scale))
+    return dataclasses.replace(cfg, env=env, uncertainty="env", offset_scale=1.0)
 
 
 ENGINE_NAMES = {"mjx": "MJX", "native": "MuJoCo (native)", "pybullet": "PyBullet"}

@@ -76,8 +76,9 @@ def partial_report(cfg: EvalConfig, policy: Policy, design_list, progress: Progr
 
 
 def default_out(cfg: EvalConfig, policy: Policy, designs_file: str | Path | None) -> Path:
-    """Where a report goes by default: <run_dir>/eval/report[_<designs> | _<split>][_full_wall]
-    [_pybullet].json, run_dir being the checkpoint's run, or runs/<policy> for expert/random."""
+    """Where a report goes by default: <run_dir>/eval/report[_<designs> | _<split>][_image_<x>]
+    [_uncertainty_<x>][_offset_<f>][_full_wall][_pybullet].json, run_dir being the checkpoint's
+    run, or runs/<policy> for expert/random (`cfg` before `resolve_uncertainty`)."""
     run_dir = policy.run_dir if policy.run_dir is not None else Path("runs") / policy.source
     name = "report"
     if designs_file is not None:
@@ -86,6 +87,10 @@ def default_out(cfg: EvalConfig, policy: Policy, designs_file: str | Path | None
         name += f"_{cfg.split}"
     if cfg.image != "rendered":
         name += f"_image_{cfg.image}"
+    if cfg.uncertainty not in ("policy", "env"):
+        name += f"_uncertainty_{cfg.uncertainty}"
+    if cfg.offset_scale != 1.0:
+        name += f"_offset_{cfg.offset_scale:g}"
     if cfg.full_wall:
         name += "_full_wall"
     if cfg.backend == "pybullet":

@@ -10,8 +10,9 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from bricklax import checkpoint
+from bricklax import checkpoint, config
 from bricklax.learn import networks, rundir
+from bricklax.sim.env_config import Uncertainty
 
 POLICY_DIRS = rundir.PREFERRED_POLICY_DIRS  # a run directory's policies, preferred first
 
@@ -100,6 +101,19 @@ def split_of_policy(policy: Policy) -> dict[str, int]:
     if not found and policy.checkpoint is not None:
         found = split_of_run(Path(policy.checkpoint))
     return found
+
+
+def uncertainty_of_policy(policy: Policy) -> Uncertainty:
+    """The uncertainty a trained policy learnt under, from its run's config.json (or one
+    shipped in its policy directory); none (the exact cell) when neither says, or for the
+    expert and the random policy."""
+    if policy.source != "trained":
+        return Uncertainty()
+    for place in (policy.run_dir, None if policy.checkpoint is None else Path(policy.checkpoint)):
+        env = rundir.training_env(place)
+        if env:
+            return config.from_dict(Uncertainty, env.get("uncertainty", {}))
+    return Uncertainty()
 
 
 def placeholder_params(image_size: int):

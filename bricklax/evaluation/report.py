@@ -11,6 +11,8 @@ wall, and optional GIF videos with PNG strips (`bricklax.sim.video`).
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 from collections.abc import Sequence
@@ -60,6 +62,7 @@ REPORT_KEYS = (
     "seed",
     "split",
     "image",
+    "uncertainty",
     "success_rule",
     "engine",
     "device",
@@ -193,6 +196,7 @@ def build_report(
             "seed": cfg.seed,
             "split": cfg.split,
             "image": cfg.image,
+            "uncertainty": dataclasses.asdict(cfg.env.uncertainty),
             "success_rule": cfg.env.success if cfg.backend == "mjx" else "paper",
             "engine": engine_of(cfg),
             "device": device,

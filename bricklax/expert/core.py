@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from bricklax.sim import cell, designs, model, reward
+from bricklax.sim import cell, designs, grasp, model, reward
 from bricklax.sim.env import BrickEnv, normalize_joints
 from bricklax.sim.rotations import (
     matrix_to_quat,
@@ -324,6 +324,12 @@ def expert_plan(env: BrickEnv, data: mjx.Data, info, config: ExpertConfig = Expe
     # three IK problems at once: pre-place for both yaws, and the descent waypoint
     goal_pos = jnp.concatenate([pre_pos, down_pos[None]], axis=0)
     goal_quat = jnp.concatenate([pre_quat, down_quat[None]], axis=0)
+    if env.config.uncertainty.grasp:
+        # privileged: the brick sits off the tcp, so the tcp goes where it puts the brick at
+        # the waypoint; the offset is read from the true poses (the tcp's forward kinematics
+        # and the brick's free joint), not from the draw, so the pads' push is included
+        goal_pos, goal_quat = jax.vmap(grasp.tcp_for_brick, in_axes=(0, 0, None))(
+            goal_pos, goal_quat, held_offset(ik, data, q, brick_pos, brick_quat))
     qs, pos_errs, ang_errs = jax.vmap(ik.solve, in_axes=(None, None, 0, 0))(
         data, q, goal_pos, goal_quat
     )
@@ -348,6 +354,13 @@ def expert_plan(env: BrickEnv, data: mjx.Data, info, config: ExpertConfig = Expe
         ik_ang_err=jnp.where(descend, ang_errs[2], ang_errs[pick]),
         reachable=ok[pick] & jnp.where(descend, ok[2], True),
     )
+
+
+def held_offset(ik: TcpIK, data: mjx.Data, q, brick_pos, brick_quat):
+    """The held brick's pose in the tcp frame at joints q, (7,) as `grasp.draw` gives it."""
+    tcp_pos, tcp_quat, _ = ik.tcp_pose_jac(data, q)
+    pos = quat_to_matrix(tcp_quat).T @ (brick_pos - tcp_pos)
+    return jnp.concatenate([pos, quat_mul(quat_conjugate(tcp_quat), brick_quat)])
 
 
 def expert_action(env: BrickEnv, data: mjx.Data, info, config: ExpertConfig = ExpertConfig()):

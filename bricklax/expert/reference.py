@@ -16,8 +16,15 @@ import mink
 import mujoco
 import numpy as np
 
-from bricklax.expert.core import DESCEND, ExpertConfig, ExpertPlan, waypoints
-from bricklax.sim import cell
+from bricklax.expert.core import (
+    DESCEND,
+    ExpertConfig,
+    ExpertPlan,
+    TcpIK,
+    held_offset,
+    waypoints,
+)
+from bricklax.sim import cell, grasp
 from bricklax.sim.env import BrickEnv
 
 # the waypoint rule is shared with the JAX expert (float32, as there); jitted once per config
@@ -113,6 +120,7 @@ class MinkExpert:
     def __init__(self, env: BrickEnv, config: ExpertConfig | None = None, **ik_kwargs):
         self.env, self.config = env, config if config is not None else ExpertConfig()
         self.ik = MinkIK(env.mj_model, env.ids, **ik_kwargs)
+        self._chain = TcpIK(env, self.config)  # the tcp's forward kinematics (grasp offset)
 
     def plan(self, data, info) -> ExpertPlan:
         cfg, ids = self.config, self.env.ids
@@ -129,6 +137,14 @@ class MinkExpert:
         )
         goals_pos = [pre_pos[0], pre_pos[1], down_pos]
         goals_quat = [pre_quat[0], pre_quat[1], down_quat]
+        if self.env.config.uncertainty.grasp:  # privileged, as the JAX expert: tcp goals that
+            # put the offset brick at the waypoints
+            offset = held_offset(self._chain, None, np.asarray(q, np.float32), brick_pos,
+                                 brick_quat)
+            moved = [grasp.tcp_for_brick(p, r, offset) for p, r in zip(goals_pos, goals_quat,
+                                                                        strict=True)]
+            goals_pos = [np.asarray(p, np.float64) for p, _ in moved]
+            goals_quat = [np.asarray(r, np.float64) for _, r in moved]
         descend = int(phase) == DESCEND
         solved, ok = [], []
         # the descent waypoint is only needed while descending; pre-place always (yaw choice)

@@ -128,6 +128,17 @@ def training_split(run_dir) -> dict[str, int]:
     return {}
 
 
+def training_env(run_dir) -> dict[str, Any]:
+    """The env tree a run trained in (its DAgger config's, else its SAC config's); {} when the
+    directory holds neither."""
+    trees = read_config(run_dir)
+    for phase in ("dagger", "sac"):
+        tree = trees.get(phase)
+        if tree is not None and isinstance(tree.get("env"), dict):
+            return tree["env"]
+    return {}
+
+
 # ----- what a run inherits from the run before it ----------------------------------------------
 
 
@@ -145,13 +156,17 @@ def dagger_policy(source: str | Path):
 
 def inherited_settings(source: str | Path, policy_meta: dict) -> dict[str, Any]:
     """The dotted overrides a SAC run takes from the DAgger run in `source`: the policy's image
-    size, and the run's time limit, training pool and seed (the seed draws the pool)."""
+    size, and the run's time limit, uncertainty (the grasp offset and the cameras' noise the
+    policy learnt under), training pool and seed (the seed draws the pool)."""
     size = int(policy_meta["image_size"])
     out: dict[str, Any] = {"env.image_height": size, "env.image_width": size}
     tree = read_config(source).get("dagger")
     if tree is not None:
-        if "max_steps" in tree.get("env", {}):
-            out["env.max_steps"] = tree["env"]["max_steps"]
+        env = tree.get("env", {})
+        if "max_steps" in env:
+            out["env.max_steps"] = env["max_steps"]
+        for key, value in env.get("uncertainty", {}).items():
+            out[f"env.uncertainty.{key}"] = value
         out.update({k: tree[k] for k in ("designs_per_template", "seed") if k in tree})
     return out
 

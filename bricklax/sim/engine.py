@@ -89,8 +89,11 @@ class MjxEngine:
     def __init__(self, mjx_model: mjx.Model, substeps: int):
         self.mjx_model, self.substeps = mjx_model, substeps
 
-    def step(self, data: mjx.Data) -> mjx.Data:
-        return jax.lax.fori_loop(0, self.substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+    def step(self, data: mjx.Data, eq_data: jax.Array | None = None) -> mjx.Data:
+        """`eq_data`: this world's equality data in place of the model's (the grasp offset's
+        weld); under vmap a batched field makes a batched model, as domain randomization does."""
+        m = self.mjx_model if eq_data is None else self.mjx_model.replace(eq_data=eq_data)
+        return jax.lax.fori_loop(0, self.substeps, lambda _, d: mjx.step(m, d), data)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,12 +155,16 @@ class NativeEngine:
         self._slot_geom2[: contacts.size] = contacts.geom2
 
     # --- the jax side -------------------------------------------------------------------------
-    def step(self, data: mjx.Data) -> mjx.Data:
-        """`data` (one world, or a batch under vmap) `substeps` physics steps later."""
+    def step(self, data: mjx.Data, eq_data: jax.Array | None = None) -> mjx.Data:
+        """`data` (one world, or a batch under vmap) `substeps` physics steps later; `eq_data`
+        (each world's, as `MjxEngine.step`) is written into the batch's per-simulation copy of
+        the model field. An engine's caller passes it always or never."""
         result_shape = {f: jax.ShapeDtypeStruct(getattr(data, f).shape, getattr(data, f).dtype)
                         for f in STEPPED_FIELDS + DERIVED_FIELDS}  # MJX's (3, 3) for MuJoCo's 9
         result_shape["contact_dist"] = jax.ShapeDtypeStruct((self._slot_geom1.size,), jnp.float32)
         inputs = {f: getattr(data, f) for f in STATE_FIELDS}
+        if eq_data is not None:
+            inputs["eq_data"] = eq_data
         shapes = {f: s.shape for f, s in result_shape.items()}
         out = jax.pure_callback(functools.partial(self._host_step, shapes=shapes), result_shape,
                                 inputs, vmap_method="broadcast_all")
@@ -190,6 +197,9 @@ class NativeEngine:
             if value.size:
                 view = batch.bind(field)
                 view[:] = value.reshape(view.shape)
+        if "eq_data" in inputs:
+            per_sim = batch.expand("eq_data")
+            per_sim[:] = np.asarray(inputs["eq_data"]).reshape(per_sim.shape)
         batch.warning[:] = 0
         start = time.perf_counter()
         try:

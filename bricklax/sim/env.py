@@ -62,6 +62,7 @@ from bricklax.sim import (
     contract,
     designs,
     episode,
+    grasp,
     held_brick,
     model,
     render,
@@ -158,6 +159,12 @@ class BrickEnv(Env):
                            else float(key.ctrl[self.ids.gripper_actuator]))
         self._open_grip = float(cell.GRIPPER_CTRL_OPEN)
         self._parked = jnp.asarray(_parked_positions(), jnp.float32)
+        # the held brick at reset: the tcp's pose in the post-pick data, where a grasp offset
+        # puts the brick relative to it, and the weld's equality data the offset moves
+        self._tcp_pos0 = jnp.asarray(data0.site_xpos[self.ids.tcp_site], jnp.float32)
+        self._tcp_quat0 = jnp.asarray(
+            _mat_quat(data0.site_xmat[self.ids.tcp_site].reshape(3, 3)), jnp.float32)
+        self._eq_data = jnp.asarray(self.mj_model.eq_data, jnp.float32)
         self._wall_geom_rot = np.stack(
             [_quat_mat(self.mj_model.geom_quat[g]) for g in self.ids.wall_geoms]
         ).astype(np.float32)
@@ -258,7 +265,11 @@ class BrickEnv(Env):
             holding = holding | held_brick.pads_pressing(ids, data)
             eq_active = data.eq_active.at[ids.grasp_eq].set(holding)
             data = data.replace(ctrl=ctrl, eq_active=eq_active)
-        data = self.engine.step(data)
+        if cfg.uncertainty.grasp:  # the weld holds the brick at this episode's offset
+            data = self.engine.step(
+                data, grasp.weld_eq_data(self._eq_data, ids.grasp_eq, info["grasp"]))
+        else:
+            data = self.engine.step(data)
 
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         pos, quat = self.held_brick_pose(data)
@@ -346,7 +357,29 @@ class BrickEnv(Env):
             "target_quat": quat[brick_index],
             **episode.start(q0),
         }
+        if self.config.uncertainty.grasp:
+            info["grasp"] = grasp.draw(jax.random.fold_in(rng, 1), self.config.uncertainty)
+            data = self._hold_at(data, info["grasp"])
         return data, info
+
+    def _hold_at(self, data, offset):
+        """The reset data with the held brick moved to `offset` from the tcp: its free joint,
+        and its body and geom frames (what the first image draws; the next step's kinematics
+        recompute them all)."""
+        ids = self.ids
+        pos, quat = grasp.brick_at(self._tcp_pos0, self._tcp_quat0, offset)
+        adr, body, geom = ids.brick_held_qpos, ids.brick_held_body, ids.brick_held_geom
+        rot = quat_to_matrix(quat)
+        geom_pos = jnp.asarray(self.mj_model.geom_pos[geom], jnp.float32)
+        geom_rot = jnp.asarray(_quat_mat(self.mj_model.geom_quat[geom]), jnp.float32)
+        return data.replace(
+            qpos=data.qpos.at[adr:adr + 3].set(pos).at[adr + 3:adr + 7].set(quat),
+            xpos=data.xpos.at[body].set(pos),
+            xquat=data.xquat.at[body].set(quat),
+            xmat=data.xmat.at[body].set(rot),
+            geom_xpos=data.geom_xpos.at[geom].set(pos + rot @ geom_pos),
+            geom_xmat=data.geom_xmat.at[geom].set(rot @ geom_rot),
+        )
 
     def _restart_restored(self, data, info):
         """The episode bookkeeping started afresh where the physics is back at its start time.
@@ -458,6 +491,12 @@ def _quat_mat(quat) -> np.ndarray:
     mat = np.zeros(9)
     mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
     return mat.reshape(3, 3)
+
+
+def _mat_quat(mat) -> np.ndarray:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(mat, float).reshape(9))
+    return quat
 
 
 def _parked_positions() -> np.ndarray:
