@@ -156,15 +156,16 @@ def dagger_policy(source: str | Path):
 
 def inherited_settings(source: str | Path, policy_meta: dict) -> dict[str, Any]:
     """The dotted overrides a SAC run takes from the DAgger run in `source`: the policy's image
-    size, and the run's time limit, uncertainty (the grasp offset and the cameras' noise the
+    size, and the run's time limit, cameras, uncertainty (the grasp offset and the cameras' noise the
     policy learnt under), training pool and seed (the seed draws the pool)."""
     size = int(policy_meta["image_size"])
     out: dict[str, Any] = {"env.image_height": size, "env.image_width": size}
     tree = read_config(source).get("dagger")
     if tree is not None:
         env = tree.get("env", {})
-        if "max_steps" in env:
-            out["env.max_steps"] = env["max_steps"]
+        for key in ("max_steps", "cameras"):
+            if key in env:
+                out[f"env.{key}"] = env[key]
         for key, value in env.get("uncertainty", {}).items():
             out[f"env.uncertainty.{key}"] = value
         out.update({k: tree[k] for k in ("designs_per_template", "seed") if k in tree})

@@ -7,6 +7,7 @@ from typing import ClassVar
 
 from bricklax import config
 from bricklax.learn.train_config import TrainConfig, train_env
+from bricklax.sim.env_config import DEFAULT_UNCERTAINTY
 
 METRIC_FIELDS = (
     "episodes", "phase", "beta", "mean_return", "success_rate", "strict_success_rate",
@@ -96,6 +97,17 @@ PRESETS = {
                         chunk_steps=10, updates_per_chunk=1500, batch_size=512,
                         dataset_capacity=262_144, demo_noise=0.5),
 }
+# vision that matters: the cpu and gpu presets under the grasp offset and the cameras' noise
+# (env_config.DEFAULT_UNCERTAINTY), which the state does not show, with the wrist camera that
+# sees where the brick sits in the jaws; the expert is privileged (it reads the offset)
+VISION_IMAGE = 32
+PRESETS["vision"] = dataclasses.replace(
+    PRESETS["cpu"], env=dataclasses.replace(
+        PRESETS["cpu"].env, image_height=VISION_IMAGE, image_width=VISION_IMAGE,
+        cameras="wrist", uncertainty=DEFAULT_UNCERTAINTY))
+PRESETS["vision_gpu"] = dataclasses.replace(
+    PRESETS["gpu"], env=dataclasses.replace(
+        PRESETS["gpu"].env, cameras="wrist", uncertainty=DEFAULT_UNCERTAINTY))
 
 
 def config_from_args(preset: str, overrides: dict) -> DaggerConfig:

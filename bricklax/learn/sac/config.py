@@ -8,7 +8,7 @@ from typing import ClassVar
 from bricklax import config
 from bricklax.learn import replay
 from bricklax.learn.train_config import TrainConfig, train_env
-from bricklax.sim.env_config import EnvConfig
+from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, EnvConfig
 
 METRIC_FIELDS = (
     "episodes",
@@ -130,6 +130,12 @@ PRESETS = {
         replay_capacity=131_072,
     ),
 }
+# under the vision presets' uncertainty and camera (a fine-tuning run inherits them, and the
+# image size, from its DAgger run: rundir.inherited_settings)
+PRESETS["vision"] = dataclasses.replace(PRESETS["cpu"], env=dataclasses.replace(
+    PRESETS["cpu"].env, cameras="wrist", uncertainty=DEFAULT_UNCERTAINTY))
+PRESETS["vision_gpu"] = dataclasses.replace(PRESETS["gpu"], env=dataclasses.replace(
+    _GPU_ENV, cameras="wrist", uncertainty=DEFAULT_UNCERTAINTY))
 # the paper's end rule and reward exactly, with the gpu preset's budget
 PRESETS["paper"] = dataclasses.replace(
     PRESETS["gpu"], env=dataclasses.replace(_GPU_ENV, success="paper", reward="paper"))
