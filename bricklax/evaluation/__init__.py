@@ -23,7 +23,7 @@ Modules, each importing only from the ones above it:
 
 from __future__ import annotations
 
-from bricklax.evaluation.cases import episode_cases, eval_designs
+from bricklax.evaluation.cases import episode_cases, episode_keys, eval_designs
 from bricklax.evaluation.config import (
     BACKENDS,
     DEFAULT_RUN_DIR,
@@ -89,6 +89,7 @@ __all__ = [
     "engine_label",
     "engine_of",
     "episode_cases",
+    "episode_keys",
     "eval_designs",
     "evaluate",
     "find_policy_dir",

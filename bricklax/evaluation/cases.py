@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from bricklax.evaluation.config import EvalConfig
@@ -41,6 +42,14 @@ def episode_cases(n_designs: int, per_design: int, seed: int) -> tuple[np.ndarra
         bricks = [np.sort(rng.choice(n, per_design, replace=False)) for _ in range(n_designs)]
     design = np.repeat(np.arange(n_designs), per_design)
     return design, np.concatenate(bricks).astype(np.int32)
+
+
+def episode_keys(seed: int, n_episodes: int) -> np.ndarray:
+    """(n, 2) uint32: each episode's reset key, `fold_in(PRNGKey(seed), e)` for episode e, so
+    that an episode is drawn the same (its grasp offset: `grasp.episode_draw`) whatever the
+    chunk it runs in, by the MJX runner and the PyBullet one alike."""
+    base = jax.random.PRNGKey(seed)
+    return np.asarray(jax.vmap(lambda e: jax.random.fold_in(base, e))(np.arange(n_episodes)))
 
 
 def showcase(design_idx: np.ndarray, brick_idx: np.ndarray, n: int) -> list[int]:

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bricklax import runtime
-from bricklax.evaluation.cases import episode_cases, showcase
+from bricklax.evaluation.cases import episode_cases, episode_keys, showcase
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Episodes, Progress, pad
 from bricklax.evaluation.policy import Policy, placeholder_params
@@ -161,12 +161,13 @@ def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print,
     n_chunks = math.ceil(n_ep / chunk)
     rows, final_qpos, traj = [], [], {}
     key = jax.random.PRNGKey(cfg.seed)
+    keys = episode_keys(cfg.seed, n_ep)  # per episode, whatever its chunk (the PyBullet runner's)
     for c in range(n_chunks):
         t0 = time.perf_counter()
         ids = np.arange(c * chunk, min((c + 1) * chunk, n_ep))
         d, b = pad(design_idx[ids], chunk), pad(brick_idx[ids], chunk)
-        k_reset, k_run = jax.random.split(jax.random.fold_in(key, c))
-        states = reset(jax.random.split(k_reset, chunk), params5[d], b, wall_pos[d], wall_quat[d])
+        k_run = jax.random.split(jax.random.fold_in(key, c))[1]
+        states = reset(pad(keys[ids], chunk), params5[d], b, wall_pos[d], wall_quat[d])
         if c == 0:
             run = _compile_chunk(run, (branch, params, k_run, states), log, env.engine_name)
             progress.mark_compiled()

@@ -4,6 +4,12 @@ there. The expert there is the batched JAX expert on one mirrored state: it read
 joints and the held brick's pose (its IK runs on the arm chain), which are copied from PyBullet
 into an MJX Data of the scene; mink (`expert.reference.MinkExpert`) agrees with it on 498 of 500
 cases and costs 12 ms a state instead of about 1.
+
+Under a grasp offset (`cfg.env.uncertainty.grasp_*`) each episode's brick hangs at the offset
+the MJX runner's env draws for the same episode (`episode_offsets`: the same reset key,
+`cases.episode_keys`), and the expert is privileged as in the MJX env: it reads the brick's
+true pose off the tcp (PyBullet's brick pose, the mirrored arm's tcp). The reference models
+no camera noise or jitter: those parts of the uncertainty are left out here.
 """
 
 from __future__ import annotations
@@ -16,13 +22,14 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bricklax.evaluation.cases import episode_cases, showcase
+from bricklax.evaluation.cases import episode_cases, episode_keys, showcase
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Episodes, Progress
 from bricklax.evaluation.policy import Policy
 from bricklax.learn import networks
-from bricklax.sim import contract, designs, model
+from bricklax.sim import contract, designs, grasp, model
 from bricklax.sim import env as E
+from bricklax.sim.env_config import Uncertainty
 
 
 def _mirror_qpos(base_qpos: np.ndarray, ids, q, brick_pos, brick_quat) -> np.ndarray:
@@ -67,9 +74,27 @@ def proxy_camera(design_list, size: int):
     return episode
 
 
-def _host_policy(policy: Policy, design_list, seed: int, image: str = "rendered"):
+def grasp_part(uncertainty: Uncertainty) -> Uncertainty:
+    """The part of an uncertainty the reference models: the grasp offset's ranges."""
+    return Uncertainty(grasp_along=uncertainty.grasp_along,
+                       grasp_across=uncertainty.grasp_across,
+                       grasp_yaw_deg=uncertainty.grasp_yaw_deg)
+
+
+def episode_offsets(cfg: EvalConfig, n_episodes: int) -> np.ndarray | None:
+    """(n, 7) float64: each episode's grasp offset, the MJX env's draw for its reset key; None
+    without a grasp offset."""
+    u = cfg.env.uncertainty
+    if not u.grasp:
+        return None
+    keys = episode_keys(cfg.seed, n_episodes)
+    return np.asarray(jax.vmap(lambda k: grasp.episode_draw(k, u))(keys), np.float64)
+
+
+def _host_policy(policy: Policy, design_list, seed: int, image: str = "rendered",
+                 uncertainty: Uncertainty = Uncertainty()):
     """fn(obs, qpos, info) -> action (6,) for one PyBullet state (a trained policy's image
-    blanked with image = "blank")."""
+    blanked with image = "blank"; the expert privileged under `uncertainty`'s grasp offset)."""
     if policy.source == "random":
         rng = np.random.default_rng(seed)
         return lambda obs, qpos, info: rng.uniform(-1.0, 1.0, E.ACTION_SIZE)
@@ -86,7 +111,8 @@ def _host_policy(policy: Policy, design_list, seed: int, image: str = "rendered"
 
     from bricklax.expert import expert_plan
 
-    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=16, image_width=16, render=False))
+    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=16, image_width=16, render=False,
+                                                uncertainty=grasp_part(uncertainty)))
     data0 = mjx.put_data(benv.mj_model, mujoco.MjData(benv.mj_model), impl="jax")
     plan = jax.jit(
         lambda data, qpos, tp, tq: (
@@ -115,14 +141,19 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
         image_width=size,
         max_steps=cfg.env.max_steps,
         render_camera=policy.source == "trained" and not proxy_image(cfg, policy),
+        uncertainty=grasp_part(cfg.env.uncertainty),
     )
+    if cfg.env.uncertainty.camera:
+        log("[eval] pybullet: the reference models the grasp offset only; the cameras' noise "
+            "and jitter of env.uncertainty are left out")
     env = ref.PyBulletBrickEnv([d.params for d in design_list], ref_cfg)
     mj_model = model.load_model()
     ids = model.scene_ids(mj_model)
     base_qpos = np.array(mj_model.key(model.POST_PICK_KEY).qpos)
-    act = _host_policy(policy, design_list, cfg.seed, cfg.image)
+    act = _host_policy(policy, design_list, cfg.seed, cfg.image, ref_cfg.uncertainty)
     episode_camera = proxy_camera(design_list, size) if proxy_image(cfg, policy) else None
     design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
+    offsets = episode_offsets(cfg, len(design_idx))
     progress = progress or Progress(len(design_idx))
     progress.mark_compiled()
     recorded = set(showcase(design_idx, brick_idx, cfg.video))
@@ -131,7 +162,8 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
     t0 = last_log = time.perf_counter()
     try:
         for e, (d, k) in enumerate(zip(design_idx, brick_idx, strict=True)):
-            obs, info = env.reset_to(design_list[d].params, int(k))
+            obs, info = env.reset_to(design_list[d].params, int(k),
+                                     None if offsets is None else offsets[e])
             camera = episode_camera(int(d), int(k)) if episode_camera is not None else None
             qs = [
                 _mirror_qpos(

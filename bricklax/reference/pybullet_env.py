@@ -7,7 +7,10 @@ limit. It exists to check the MJX env against (tests/reference/test_reference.py
 the paper's kind of setup (benchmarks/reference_throughput.py).
 
 The held brick hangs on the tcp link by a JOINT_FIXED constraint with the MJCF `grasp` weld's
-relative pose (brick centre at the tcp, brick axes = tcp axes). Placed bricks are static bodies
+relative pose (brick centre at the tcp, brick axes = tcp axes), or, under a grasp offset
+(`config.uncertainty.grasp_*`, `bricklax.sim.grasp`), at the episode's offset from it: the
+offset `reset_to` is given (the MuJoCo env's draw for the same reset key,
+`grasp.episode_draw`), else one drawn from the env's generator. Placed bricks are static bodies
 at their targets; unplaced ones wait where the MJX env parks them. Only the held brick collides
 (with the floor and the wall bricks), as in scene.xml's contact pairs.
 
@@ -45,7 +48,7 @@ import pybullet as pb
 from bricklax.reference import scene, servo
 from bricklax.reference.scene import TIMESTEP, parked_positions
 from bricklax.reference.servo import servo_params
-from bricklax.sim import cell, contract, designs, render, reward
+from bricklax.sim import cell, contract, designs, grasp, render, reward
 from bricklax.sim.env import EnvConfig
 from bricklax.sim.rotations import quat_to_rpy
 
@@ -86,6 +89,9 @@ class ReferenceConfig(EnvConfig):
             raise ValueError(f"ReferenceConfig.arm_visual = {self.arm_visual!r} is not proxy/mesh")
         if self.settle_steps:
             raise ValueError("ReferenceConfig.settle_steps: the reference does not settle yet")
+        if self.uncertainty.camera:
+            raise ValueError("ReferenceConfig.uncertainty: the reference models the grasp "
+                             "offset only, not the cameras' noise and jitter")
 
 
 def normalize_joints(q) -> np.ndarray:
@@ -135,7 +141,8 @@ class PyBulletBrickEnv(gym.Env):
     """One brick placement per episode in PyBullet (p.DIRECT), the twin of `BrickEnv`.
 
     `reset(seed, options)` draws a design from `pool` and a brick index k (or takes
-    `options["design"]` (a Design or 5-vector) and `options["brick_index"]`); `step(action)`
+    `options["design"]` (a Design or 5-vector), `options["brick_index"]` and
+    `options["grasp_offset"]` (see `reset_to`)); `step(action)`
     sends 6 joint targets in [-1, 1]. The episode truncates itself at `config.max_steps`.
     Registered with gymnasium as `ENV_ID` on `import bricklax.reference`: keywords other than
     `pool`, `config` and `render_mode` replace fields of `config` (default `ReferenceConfig()`),
@@ -193,6 +200,7 @@ class PyBulletBrickEnv(gym.Env):
         proj[9] += 1.0 / h
         self._proj = proj
         self._episode: dict[str, Any] = {}
+        self._held = None  # the grasp offset the constraint holds the brick at (None: none)
 
     # --- gym API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -212,10 +220,14 @@ class PyBulletBrickEnv(gym.Env):
                 )
         else:
             k = int(self.np_random.integers(self.config.curriculum_max_brick))
-        return self.reset_to(params, k)
+        return self.reset_to(params, k, options.get("grasp_offset"))
 
-    def reset_to(self, params, brick_index: int):
-        """An episode for an explicit design 5-vector and brick index (validated)."""
+    def reset_to(self, params, brick_index: int, grasp_offset=None):
+        """An episode for an explicit design 5-vector and brick index (validated), the held
+        brick at `grasp_offset` from the tcp ((7,): position, quaternion w first, as
+        `grasp.draw` gives it); None: drawn from the env's generator under a grasp offset
+        (`config.uncertainty.grasp`), else none (the brick at the tcp)."""
+        offset = self._offset_of(grasp_offset)
         params = np.asarray(params, np.float64)
         designs.Design.from_params(params)
         k = int(brick_index)
@@ -232,9 +244,13 @@ class PyBulletBrickEnv(gym.Env):
             pb.resetJointState(self.scene.robot, j, q, 0.0, physicsClientId=c)
         for j in self.scene.finger_joints:
             pb.resetJointState(self.scene.robot, j, FINGER_OPENING, 0.0, physicsClientId=c)
+        if not scene.same_offset(offset, self._held):
+            self.scene, self._held = scene.hold_at(c, self.scene, offset), offset
         tcp = pb.getLinkState(self.scene.robot, self.scene.tcp_link, computeForwardKinematics=True,
                               physicsClientId=c)
-        pb.resetBasePositionAndOrientation(self.scene.brick, tcp[4], tcp[5], physicsClientId=c)
+        held = (tcp[4], tcp[5]) if offset is None else pb.multiplyTransforms(
+            tcp[4], tcp[5], *scene.offset_pose(offset))
+        pb.resetBasePositionAndOrientation(self.scene.brick, *held, physicsClientId=c)
         pb.resetBaseVelocity(self.scene.brick, [0, 0, 0], [0, 0, 0], physicsClientId=c)
         pb.setJointMotorControlArray(
             self.scene.robot, self.scene.finger_joints, pb.POSITION_CONTROL,
@@ -250,6 +266,7 @@ class PyBulletBrickEnv(gym.Env):
             "target_rpy": np.asarray(quat_to_rpy(target_quat), np.float64),
             "steps": 0,
             "q_cmd": cell.Q_POST_PICK.copy(),
+            "grasp_offset": np.asarray(grasp.IDENTITY if offset is None else offset, np.float64),
         }
         q, _ = self._arm_state()
         err = self._score()
@@ -307,6 +324,24 @@ class PyBulletBrickEnv(gym.Env):
         self._client, self.scene = None, None
 
     # --- pieces ---------------------------------------------------------------------------
+    def _offset_of(self, grasp_offset):
+        """The episode's grasp offset (float64 (7,), unit quaternion) or None (none)."""
+        if grasp_offset is None:
+            if not self.config.uncertainty.grasp:
+                return None
+            key = jax.random.PRNGKey(int(self.np_random.integers(2**31)))
+            grasp_offset = grasp.draw(key, self.config.uncertainty)
+        return scene.checked_offset(grasp_offset)
+
+    def held_offset(self) -> np.ndarray:
+        """The held brick's pose in the tcp link's frame now, (7,) as `grasp.draw` gives it:
+        position, quaternion w first (read off the simulation, not the draw)."""
+        tcp = pb.getLinkState(self.scene.robot, self.scene.tcp_link,
+                              computeForwardKinematics=True, physicsClientId=self._client)
+        brick = pb.getBasePositionAndOrientation(self.scene.brick, physicsClientId=self._client)
+        pos, orn = pb.multiplyTransforms(*pb.invertTransform(tcp[4], tcp[5]), *brick)
+        return np.concatenate([pos, _xyzw_to_wxyz(orn)])
+
     def _arm_state(self):
         states = pb.getJointStates(self.scene.robot, self.scene.arm_joints,
                                    physicsClientId=self._client)
@@ -370,6 +405,7 @@ class PyBulletBrickEnv(gym.Env):
             "target_pos": ep["target_pos"].copy(),
             "target_quat": ep["target_quat"].copy(),
             "q_cmd": ep["q_cmd"].copy(),
+            "grasp_offset": ep["grasp_offset"].copy(),  # the episode's (identity: none)
         }
 
     def observe_state(self, q) -> np.ndarray:
@@ -436,13 +472,15 @@ class Replay(NamedTuple):
     truncated: bool
 
 
-def replay_actions(env: PyBulletBrickEnv, actions, design, brick_index: int) -> Replay:
-    """Reset to (design, brick_index) and step `actions` (T, 6) until the episode ends."""
+def replay_actions(env: PyBulletBrickEnv, actions, design, brick_index: int,
+                   grasp_offset=None) -> Replay:
+    """Reset to (design, brick_index, grasp_offset) and step `actions` (T, 6) until the
+    episode ends."""
     actions = np.asarray(actions, np.float64)
     if actions.ndim != 2 or actions.shape[1] != ACTION_SIZE:
         raise ValueError(f"actions must have shape (T, {ACTION_SIZE}), got {actions.shape}")
     params = design.params if isinstance(design, designs.Design) else design
-    env.reset_to(params, brick_index)
+    env.reset_to(params, brick_index, grasp_offset)
     rows = []
     terminated = truncated = False
     for a in actions:

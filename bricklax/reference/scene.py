@@ -135,6 +135,51 @@ def build(c: int, arm_visual: str) -> Scene:
                  dynamics_robot)
 
 
+def hold_at(c: int, scene: Scene, offset) -> Scene:
+    """The held brick hung on the tcp at `offset` (the brick's pose in the tcp frame, (7,):
+    position, quaternion w first; None: at the tcp, the MJCF weld's pose), the grasp offset of
+    `bricklax.sim.grasp`: the fixed constraint's child frame is the offset's inverse, and the
+    dynamics client's arm is reloaded with the brick's inertia there. Returns the scene with
+    the new dynamics arm. Where the brick's body is put is the caller's move."""
+    pos, orn = offset_pose(offset)
+    inv_pos, inv_orn = pb.invertTransform(pos, orn)
+    pb.changeConstraint(scene.grasp, jointChildPivot=inv_pos, jointChildFrameOrientation=inv_orn,
+                        maxForce=1e6, physicsClientId=c)
+    dc = scene.dynamics_client
+    pb.removeBody(scene.dynamics_robot, physicsClientId=dc)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "cell_with_brick.urdf"
+        path.write_text(_cell_with_brick_urdf(scene.brick_mass, np.diag(scene.brick_inertia),
+                                              pos, orn))
+        robot = pb.loadURDF(str(path), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                            physicsClientId=dc)
+    return scene._replace(dynamics_robot=robot)
+
+
+def offset_pose(offset) -> tuple[list[float], list[float]]:
+    """A grasp offset (7,) w-first (None: none) as PyBullet's position and x, y, z, w
+    quaternion."""
+    if offset is None:
+        return [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]
+    o = np.asarray(offset, np.float64)
+    return o[:3].tolist(), [float(o[4]), float(o[5]), float(o[6]), float(o[3])]
+
+
+def checked_offset(offset) -> np.ndarray:
+    """A grasp offset as float64 (7,), its quaternion normalised; a ValueError if it is not
+    a position and a unit quaternion."""
+    o = np.asarray(offset, np.float64)
+    if o.shape != (7,) or not np.isclose(np.linalg.norm(o[3:]), 1.0, atol=1e-4):
+        raise ValueError(f"grasp_offset must be (7,): position, unit quaternion (w first); got "
+                         f"{o.tolist() if o.size <= 7 else o.shape}")
+    return np.concatenate([o[:3], o[3:] / np.linalg.norm(o[3:])])
+
+
+def same_offset(a, b) -> bool:
+    """Whether two grasp offsets (or None) are the same: the constraint need not change."""
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+
+
 def _cell_with_proxy_visuals_urdf() -> str:
     """cell.urdf drawn as the MJX proxy draws it: every mesh visual replaced by the link's
     collision shapes (boxes and capsules, the geoms the proxy renders) in the mesh's material.
@@ -160,8 +205,10 @@ def _cell_with_proxy_visuals_urdf() -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def _cell_with_brick_urdf(mass: float, inertia) -> str:
-    """cell.urdf without visuals or collisions, plus the held brick fixed at the tcp."""
+def _cell_with_brick_urdf(mass: float, inertia, pos=(0.0, 0.0, 0.0),
+                          orn=(0.0, 0.0, 0.0, 1.0)) -> str:
+    """cell.urdf without visuals or collisions, plus the held brick fixed at the tcp (at the
+    pose `pos`, `orn` (x, y, z, w) in the tcp frame: a grasp offset)."""
     root = ET.parse(model.cell_urdf_path()).getroot()
     for link in root.iter("link"):
         for child in [*link.findall("visual"), *link.findall("collision")]:
@@ -173,7 +220,12 @@ def _cell_with_brick_urdf(mass: float, inertia) -> str:
     ixx, iyy, izz = (repr(float(i)) for i in inertia)
     ET.SubElement(inertial, "inertia", ixx=ixx, iyy=iyy, izz=izz, ixy="0", ixz="0", iyz="0")
     joint = ET.SubElement(root, "joint", name="tcp-held_brick", type="fixed")
-    ET.SubElement(joint, "origin", xyz="0 0 0", rpy="0 0 0")
+    if tuple(pos) == (0.0, 0.0, 0.0) and tuple(orn) == (0.0, 0.0, 0.0, 1.0):
+        ET.SubElement(joint, "origin", xyz="0 0 0", rpy="0 0 0")  # the exact cell's text
+    else:
+        rpy = pb.getEulerFromQuaternion(orn)  # URDF's fixed-axis roll, pitch, yaw, as Bullet's
+        ET.SubElement(joint, "origin", xyz=" ".join(repr(float(v)) for v in pos),
+                      rpy=" ".join(repr(float(v)) for v in rpy))
     ET.SubElement(joint, "parent", link="tcp")
     ET.SubElement(joint, "child", link="held_brick")
     return ET.tostring(root, encoding="unicode")

@@ -358,7 +358,7 @@ class BrickEnv(Env):
             **episode.start(q0),
         }
         if self.config.uncertainty.grasp:
-            info["grasp"] = grasp.draw(jax.random.fold_in(rng, 1), self.config.uncertainty)
+            info["grasp"] = grasp.episode_draw(rng, self.config.uncertainty)
             data = self._hold_at(data, info["grasp"])
         return data, info
 

@@ -37,6 +37,13 @@ def draw(key: jax.Array, uncertainty: Uncertainty) -> jax.Array:
                             quat_from_yaw(yaw).astype(jnp.float32)])
 
 
+def episode_draw(rng: jax.Array, uncertainty: Uncertainty) -> jax.Array:
+    """The offset of the episode whose reset key is `rng` (`BrickEnv.reset_to`'s): the one
+    draw every backend makes of it, so that the PyBullet reference holds the brick where the
+    MuJoCo env does for the same key."""
+    return draw(jax.random.fold_in(rng, 1), uncertainty)
+
+
 def weld_eq_data(eq_data: jax.Array, grasp_eq: int, offset: jax.Array) -> jax.Array:
     """The model's `eq_data` (neq, NEQDATA) with the grasp weld's relative pose moved by
     `offset`: the tcp sits `cell.TCP_OFFSET` along gripper_base z, its axes those of
