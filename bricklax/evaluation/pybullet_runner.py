@@ -92,7 +92,7 @@ def episode_offsets(cfg: EvalConfig, n_episodes: int) -> np.ndarray | None:
 
 
 def _host_policy(policy: Policy, design_list, seed: int, image: str = "rendered",
-                 uncertainty: Uncertainty = Uncertainty()):
+                 uncertainty: Uncertainty | None = None):
     """fn(obs, qpos, info) -> action (6,) for one PyBullet state (a trained policy's image
     blanked with image = "blank"; the expert privileged under `uncertainty`'s grasp offset)."""
     if policy.source == "random":
@@ -112,7 +112,8 @@ def _host_policy(policy: Policy, design_list, seed: int, image: str = "rendered"
     from bricklax.expert import expert_plan
 
     benv = E.BrickEnv(design_list, E.EnvConfig(image_height=16, image_width=16, render=False,
-                                                uncertainty=grasp_part(uncertainty)))
+                                                uncertainty=grasp_part(uncertainty or
+                                                                       Uncertainty())))
     data0 = mjx.put_data(benv.mj_model, mujoco.MjData(benv.mj_model), impl="jax")
     plan = jax.jit(
         lambda data, qpos, tp, tq: (
