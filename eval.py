@@ -214,6 +214,11 @@ def build(args):
     if cfg.policy == "trained":
         policy = ev.load_policy(args.checkpoint or ev.DEFAULT_RUN_DIR)
         cfg = dataclasses.replace(cfg, **ev.split_of_policy(policy))
+        if ev.trained_blind(policy) and cfg.image == "rendered":
+            # its CNN's first layer never had a gradient: a real image would feed it noise
+            _log("[eval] the policy was trained with no image (env.render=false): it is fed "
+                 "blank images (--image blank)")
+            cfg = dataclasses.replace(cfg, image="blank")
     else:
         if args.checkpoint is not None:
             raise ValueError(f"--checkpoint needs --policy trained (got --policy {cfg.policy})")

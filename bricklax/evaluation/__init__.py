@@ -52,6 +52,7 @@ from bricklax.evaluation.policy import (
     find_policy_dir,
     load_policy,
     split_of_policy,
+    trained_blind,
     uncertainty_of_policy,
     split_of_run,
 )
@@ -103,6 +104,7 @@ __all__ = [
     "settled_label",
     "snapshot_frames",
     "split_of_policy",
+    "trained_blind",
     "uncertainty_of_policy",
     "split_of_run",
     "strict_bricks_per_wall",

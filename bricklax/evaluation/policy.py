@@ -116,6 +116,18 @@ def uncertainty_of_policy(policy: Policy) -> Uncertainty:
     return Uncertainty()
 
 
+def trained_blind(policy: Policy) -> bool:
+    """Whether a trained policy learnt with no image (its training env had render=false: a
+    state-only policy, whose CNN never saw a non-zero pixel and so must be fed blank images)."""
+    if policy.source != "trained":
+        return False
+    for place in (policy.run_dir, None if policy.checkpoint is None else Path(policy.checkpoint)):
+        env = rundir.training_env(place)
+        if env:
+            return env.get("render", True) is False
+    return False
+
+
 def placeholder_params(image_size: int):
     """Zero PolicyNetwork params of the right shapes (the network branch is compiled, unused)."""
     shapes = jax.eval_shape(
