@@ -167,8 +167,24 @@ def build_gripper() -> mujoco.MjSpec:
     actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
     actuator.forcerange = np.array([-cell.GRIPPER_FORCE, cell.GRIPPER_FORCE])
     spec.body("gripper_base").add_site(name="tcp", pos=[0.0, 0.0, cell.TCP_OFFSET], group=5)
+    _add_wrist_camera(spec.body("gripper_base"))
     _set_option(spec)
     return spec
+
+
+def _add_wrist_camera(gripper_base) -> None:
+    """The RealSense D405 on the gripper (cell.py: its mount and optics): it looks along
+    gripper +z (MuJoCo cameras look along their -z), tilted WRIST_CAMERA_TILT_DEG towards -y,
+    image x along gripper x (the brick's length); fovy is its 58 deg across the brick, and the
+    renderer gives the image its 87 deg along it (render.camera_rays' fovx_deg)."""
+    tilt = np.deg2rad(cell.WRIST_CAMERA_TILT_DEG)
+    x_cam = np.array([1.0, 0.0, 0.0])
+    z_cam = -np.array([0.0, -np.sin(tilt), np.cos(tilt)])  # minus the viewing direction
+    y_cam = np.cross(z_cam, x_cam)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.stack([x_cam, y_cam, z_cam], axis=1).ravel())
+    gripper_base.add_camera(name="d405", pos=cell.WRIST_CAMERA_POSITION, quat=quat,
+                            fovy=cell.WRIST_CAMERA_FOVY_DEG)
 
 
 def _brick_classes(spec: mujoco.MjSpec) -> None:
@@ -257,6 +273,7 @@ def _attach_keeping_names(parent: mujoco.MjSpec, child: mujoco.MjSpec, site: str
         parent.actuators,
         parent.sites,
         parent.equalities,
+        parent.cameras,
     ):
         for element in elements:
             element.name = strip(element.name)

@@ -26,15 +26,17 @@ def step_batch(env, state: State, action: jax.Array) -> State:
         raise ValueError(f"actions must have shape (n_worlds, {ACTION_SIZE}), got {action.shape}")
     state, restarted = jax.vmap(env.advance)(state, action)
     info = state.info
-    if env.config.render and env.config.auto_reset:  # else no world ever restarts
+    if env.uses_static_layer and env.config.auto_reset:  # else no world ever restarts
         info = {**info, "static_layer": refresh_static_layers(
-            env, state.pipeline_state, info["static_layer"], restarted
+            env, state.pipeline_state, info["static_layer"], restarted, info
         )}
     return state.replace(obs=jax.vmap(env._observe)(state.pipeline_state, info), info=info)
 
 
-def refresh_static_layers(env, data, layers, restarted):
-    """Draw the static layer again for the worlds reset in this step, and only for them.
+def refresh_static_layers(env, data, layers, restarted, info=None):
+    """Draw the static layer again for the worlds reset in this step, and only for them
+    (`info`: the worlds' info after the step, where the static camera's jitter is read; needed
+    only where the env jitters its cameras).
 
     Up to `reset_capacity(n)` reset worlds are gathered, drawn and scattered back (a few
     percent of the worlds end in any one step); when more end together (a batch that started
@@ -43,9 +45,8 @@ def refresh_static_layers(env, data, layers, restarted):
     n = restarted.shape[0]
     cap = reset_capacity(n)
 
-    cam = env.ids.camera
     # only what the layer is drawn from, so that the gather moves a few KB per world
-    poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[:, cam], data.cam_xmat[:, cam])
+    poses = (data.geom_xpos, data.geom_xmat, *env.camera_pose(data, info, 0))
 
     def draw(poses):
         return jax.vmap(env.static_layer_from)(*poses)

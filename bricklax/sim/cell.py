@@ -54,6 +54,30 @@ CAMERA_FOVY_DEG = 58.0  # depth vertical field of view
 DEPTH_MIN = 0.30  # m, below the D455's minimum depth the sensor reports nothing
 DEPTH_MAX = 3.0  # m, clip: nothing in the cell is farther from the camera
 
+# --- RealSense D405 on the gripper, looking down past the held brick at the course below ---
+# Optics from Intel's RealSense D405 datasheet: depth FOV 87 x 58 deg (H x V), ideal range 7 to
+# 50 cm, min-Z about 7 cm, depth accuracy +-2% at 50 cm, RGB from the same global-shutter
+# imager (so RGB and depth share the FOV), body 42 x 42 x 23 mm. Its image spans the full
+# 87 x 58 deg whatever the image size (the sensor's 848 x 480 resized to H x W: non-square
+# pixels), the 87 deg along the brick's length (tcp x), so that both its ends are in view.
+# Mounted (no geom: a camera changes no dynamics and no other image) on a bracket out from the
+# gripper base's +y face, beyond the +y finger, its lens WRIST_CAMERA_POSITION in gripper_base's
+# frame (tool0's: z the approach axis, the tcp at z = TCP_OFFSET), tilted WRIST_CAMERA_TILT_DEG
+# about gripper x towards the brick. The gripper base sits on the brick's top face (11.5 mm
+# above it, 70 mm wide), so no camera sees that face's middle; from out here it sees the
+# brick's +y side face end to end (the +y finger hides its middle 5 cm), its top face past the
+# base at both ends, and below them the course the brick goes on (its side face in the same
+# plane, one brick thick), the gap between the two being the height above it.
+WRIST_CAMERA_POSITION = np.array([0.0, 0.13, 0.02])
+WRIST_CAMERA_TILT_DEG = 30.0
+WRIST_CAMERA_FOVY_DEG = 58.0  # across the brick (tcp y)
+WRIST_CAMERA_FOVX_DEG = 87.0  # along the brick (tcp x)
+# the wrist image's depth clip: nearer than the D405's min-Z reads nothing (byte 0, as the
+# sensor reports 0); 1 m keeps the course below in range from the start of the approach
+# (3.7 mm per byte, within the noise of 2% at 20 cm), where 3 m would waste 2/3 of the bytes
+WRIST_DEPTH_MIN = 0.07
+WRIST_DEPTH_MAX = 1.0
+
 # --- Additions for the models (models/build_urdf.py, models/build_mjcf.py) ---
 GRIPPER_STROKE = 0.040  # per finger from fully open: aperture 0.140 down to 0.060
 GRIPPER_FORCE = 150.0  # N, squeeze force limit of the `gripper` actuator (assumed, FACTS.md)

@@ -58,6 +58,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from bricklax.sim import (
+    cameras,
     cell,
     contract,
     designs,
@@ -126,7 +127,12 @@ class BrickEnv(Env):
         self.ids = model.scene_ids(self.mj_model)
         self.mjx_model = model.load_mjx_model(self.mj_model)
         self.pool = jnp.asarray(pool, jnp.float32)
-        self.rays = render.camera_rays(config.image_height, config.image_width)
+        # the image's cameras in channel order (bricklax.sim.cameras); the static layer serves
+        # the static D456 only, the wrist D405 moves with the gripper and is drawn whole
+        self.camera_names = cameras.names(config.cameras)
+        self.rays = cameras.camera_rays("static", config.image_height, config.image_width)
+        self.wrist_rays = cameras.camera_rays("wrist", config.image_height, config.image_width)
+        self.uses_static_layer = config.render and "static" in self.camera_names
         self.render_scene = render.build_render_scene(self.mj_model)
         # the floor, the pile, the robot base and the (mocap) wall bricks stand still within an
         # episode: drawn once at reset into info["static_layer"], and the 12 moving geoms over
@@ -165,7 +171,8 @@ class BrickEnv(Env):
     # --- brax Env interface -------------------------------------------------------------
     @property
     def observation_size(self) -> dict[str, tuple[int, ...]]:
-        return {"image": (self.config.image_height, self.config.image_width, 4), "state": (17,)}
+        h, w, n = self.config.image_height, self.config.image_width, len(self.camera_names)
+        return {"image": (h, w, cameras.CHANNELS * n), "state": (17,)}
 
     @property
     def action_size(self) -> int:
@@ -218,8 +225,8 @@ class BrickEnv(Env):
         AutoResetWrapper a world the env resets is also the wrapper's new first state."""
         state, restarted = self.advance(state, action)
         info = state.info
-        if self.config.render and self.config.auto_reset:  # else no world ever restarts
-            layer = self.static_layer(state.pipeline_state)
+        if self.uses_static_layer and self.config.auto_reset:  # else no world ever restarts
+            layer = self.static_layer(state.pipeline_state, info)
             info = {**info, "static_layer": episode.select(restarted, layer, info["static_layer"])}
         obs = self._observe(state.pipeline_state, info)
         if self.config.auto_reset and episode.under_auto_reset_wrapper(info):
@@ -345,8 +352,20 @@ class BrickEnv(Env):
             "target_pos": pos[brick_index],
             "target_quat": quat[brick_index],
             **episode.start(q0),
+            **self._camera_jitter(jax.random.fold_in(rng, 2)),
         }
         return data, info
+
+    def _camera_jitter(self, rng):
+        """{"camera_jitter": (n_cameras, 6)} (`cameras.draw_jitter`) where drawn, else {}."""
+        u = self.config.uncertainty
+        if not cameras.jitters(u):
+            return {}
+        return {"camera_jitter": cameras.draw_jitter(rng, len(self.camera_names), u)}
+
+    def camera_pose(self, data, info, index: int = 0):
+        """(position, camera-to-world matrix) of `camera_names[index]`, jittered."""
+        return cameras.camera_pose(self, data, info, index)
 
     def _restart_restored(self, data, info):
         """The episode bookkeeping started afresh where the physics is back at its start time.
@@ -412,23 +431,17 @@ class BrickEnv(Env):
         if not self.config.render:
             image = jnp.zeros(self.observation_size["image"], jnp.uint8)
         else:
-            cam = self.ids.camera
-            poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam])
-            if self.render_method == "pallas":
-                image = render_kernel.composite(
-                    self.dynamic_scene, info["static_layer"], self.rays, *poses)
-            else:
-                image = render.composite(self.dynamic_scene, info["static_layer"], self.rays,
-                                         *poses, method=self.render_method)
+            images = [cameras.camera_image(self, data, info, i)
+                      for i in range(len(self.camera_names))]
+            image = images[0] if len(images) == 1 else jnp.concatenate(images, axis=-1)
         return {"image": image, "state": state}
 
-    def static_layer(self, data) -> render.StaticLayer:
+    def static_layer(self, data, info=None) -> render.StaticLayer:
         """The image of what stands still in this world's episode (floor, pile, robot base,
-        placed bricks) and each ray's distance to it."""
-        cam = self.ids.camera
-        return self.static_layer_from(
-            data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam]
-        )
+        placed bricks) and each ray's distance to it, seen by the static camera (its jitter
+        read from `info`)."""
+        return self.static_layer_from(data.geom_xpos, data.geom_xmat,
+                                      *self.camera_pose(data, info, 0))
 
     def static_layer_from(self, geom_xpos, geom_xmat, cam_pos, cam_xmat) -> render.StaticLayer:
         """`static_layer` from the poses alone (what `refresh_static_layers` gathers)."""
@@ -439,19 +452,15 @@ class BrickEnv(Env):
                                    method=self.render_method)
 
     def _with_static_layer(self, data, info):
-        if not self.config.render:
+        if not self.uses_static_layer:
             return info
-        return {**info, "static_layer": self.static_layer(data)}
+        return {**info, "static_layer": self.static_layer(data, info)}
 
-    def render_full(self, data):
-        """The uint8 RGB-D image with every geom ray cast in one pass (no static layer): what
-        `_observe` composites, for tests and benchmarks."""
-        cam = self.ids.camera
-        rgb, depth = render.render_rgbd(
-            self.render_scene, self.rays, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
-            data.cam_xmat[cam], method="stacked" if self.render_method == "stacked" else "scan",
-        )
-        return render.to_uint8_image(rgb, depth)
+    def render_full(self, data, camera: str = "static"):
+        """The uint8 RGB-D image of `camera` ("static" or "wrist", at its mount: no jitter, no
+        noise) with every geom ray cast in one pass (no static layer): what `_observe`
+        composites, for tests and benchmarks."""
+        return cameras.render_full(self, data, camera)
 
 
 def _quat_mat(quat) -> np.ndarray:

@@ -21,6 +21,7 @@ HOME_KEY = "home"
 POST_PICK_KEY = "post_pick"
 GRASP_EQUALITY = "grasp"
 CAMERA = "d456"
+WRIST_CAMERA = "d405"
 FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
 FINGER_PADS = ("left_pad_collision", "right_pad_collision")
 HELD_BRICK_GEOM = "brick_held"
@@ -184,6 +185,7 @@ class SceneIds:
     tcp_site: int  # tool centre point: brick centre when held
     attachment_site: int  # tool0, where the gripper mounts
     camera: int  # d456, looking straight down
+    wrist_camera: int  # d405 on gripper_base, looking at the held brick
     brick_held_body: int
     brick_held_geom: int
     brick_held_qpos: int  # first of the free joint's 7 qpos (xyz, quat wxyz); -1 if rigid
@@ -243,6 +245,7 @@ def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
         tcp_site=find(obj.mjOBJ_SITE, "tcp"),
         attachment_site=find(obj.mjOBJ_SITE, "attachment_site"),
         camera=find(obj.mjOBJ_CAMERA, CAMERA),
+        wrist_camera=find(obj.mjOBJ_CAMERA, WRIST_CAMERA),
         brick_held_body=find(obj.mjOBJ_BODY, "brick_held"),
         brick_held_geom=find(obj.mjOBJ_GEOM, "brick_held"),
         brick_held_qpos=int(mj_model.jnt_qposadr[brick_joint]) if brick_joint >= 0 else -1,

@@ -7,8 +7,9 @@ once, with the winning geom's normal recovered from the hit point for Lambertian
 the throughput benchmark.
 
 Camera convention (MuJoCo's): the camera looks along its -z axis, x to the right, y up. Depth is
-z-depth (distance along the optical axis, as a RealSense reports it), clipped to
-[cell.DEPTH_MIN, cell.DEPTH_MAX].
+z-depth (distance along the optical axis, as a RealSense reports it), clipped to the camera's
+depth range: `depth_range`, (cell.DEPTH_MIN, cell.DEPTH_MAX) for the static D456 unless given
+(the wrist D405's is WRIST_DEPTH); the uint8 encoding is linear over the same range.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ _KINDS = {
 LIGHT_DIR = np.array([0.3, 0.2, -1.0]) / np.linalg.norm([0.3, 0.2, -1.0])  # travelling direction
 AMBIENT, DIFFUSE = 0.35, 0.65
 _FAR = 1e6
+STATIC_DEPTH = (cell.DEPTH_MIN, cell.DEPTH_MAX)  # the D456 above the wall
+WRIST_DEPTH = (cell.WRIST_DEPTH_MIN, cell.WRIST_DEPTH_MAX)  # the D405 on the gripper
 
 
 @flax.struct.dataclass
@@ -126,12 +129,16 @@ def _geom_rgba(mj_model: mujoco.MjModel, g: int) -> np.ndarray:
     return rgba
 
 
-def camera_rays(height: int, width: int, fovy_deg: float = cell.CAMERA_FOVY_DEG) -> CameraRays:
-    """Pinhole rays with MuJoCo's intrinsics: focal length from the vertical field of view."""
+def camera_rays(height: int, width: int, fovy_deg: float = cell.CAMERA_FOVY_DEG,
+                fovx_deg: float | None = None) -> CameraRays:
+    """Pinhole rays with MuJoCo's intrinsics: focal length from the vertical field of view, and
+    square pixels; `fovx_deg` gives the horizontal field of view its own focal length instead
+    (a sensor's whole 87 x 58 deg resized into any H x W, as the wrist D405's)."""
     if height < 1 or width < 1:
         raise ValueError(f"image size must be positive, got {height} x {width}")
     focal = 0.5 * height / np.tan(0.5 * np.deg2rad(fovy_deg))
-    cols = (np.arange(width) + 0.5 - 0.5 * width) / focal
+    focal_x = focal if fovx_deg is None else 0.5 * width / np.tan(0.5 * np.deg2rad(fovx_deg))
+    cols = (np.arange(width) + 0.5 - 0.5 * width) / focal_x
     rows = -(np.arange(height) + 0.5 - 0.5 * height) / focal
     x, y = np.meshgrid(cols, rows)
     dirs = np.stack([x, y, -np.ones_like(x)], axis=-1)
@@ -286,8 +293,9 @@ def nearest_hit(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_
 
 
 def shade(scene: RenderScene, rays: CameraRays, t_best, best, geom_xpos, geom_xmat, cam_pos,
-          cam_xmat):
-    """RGB (R, 3) in [0, 1] and clipped z-depth (R,) of each ray's nearest hit (`nearest_hit`)."""
+          cam_xmat, depth_range=STATIC_DEPTH):
+    """RGB (R, 3) in [0, 1] and z-depth (R,) clipped to `depth_range` of each ray's nearest hit
+    (`nearest_hit`); a miss reads the range's far end."""
     centers = geom_xpos[scene.geom_ids][best]  # (R, 3)
     mats = geom_xmat[scene.geom_ids][best]  # (R, 3, 3)
     d_world = rays.flat @ cam_xmat.T
@@ -300,19 +308,21 @@ def shade(scene: RenderScene, rays: CameraRays, t_best, best, geom_xpos, geom_xm
     brightness = AMBIENT + DIFFUSE * jnp.maximum(0.0, light)
     rgb = jnp.where(hit[:, None], scene.rgb[best] * brightness[:, None], 0.0)
     z_depth = t_best * (-rays.flat[:, 2])
-    depth = jnp.clip(jnp.where(hit, z_depth, cell.DEPTH_MAX), cell.DEPTH_MIN, cell.DEPTH_MAX)
+    near, far = depth_range
+    depth = jnp.clip(jnp.where(hit, z_depth, far), near, far)
     return rgb, depth
 
 
 def render_rgbd(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos, cam_xmat,
-                method: str = "scan"):
+                method: str = "scan", depth_range=STATIC_DEPTH):
     """One RGB-D image from geom poses (MJX Data.geom_xpos/xmat) and a camera pose.
 
-    Returns (rgb (H, W, 3) float32 in [0, 1], depth (H, W) float32 metres, clipped).
-    `method`: as in `nearest_hit`.
+    Returns (rgb (H, W, 3) float32 in [0, 1], depth (H, W) float32 metres, clipped to
+    `depth_range`). `method`: as in `nearest_hit`.
     """
     t_best, best = nearest_hit(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, method)
-    rgb, depth = shade(scene, rays, t_best, best, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+    rgb, depth = shade(scene, rays, t_best, best, geom_xpos, geom_xmat, cam_pos, cam_xmat,
+                       depth_range)
     return rgb.reshape(rays.height, rays.width, 3), depth.reshape(rays.height, rays.width)
 
 
@@ -350,24 +360,26 @@ class StaticLayer(NamedTuple):
 
 
 def static_layer(scene: RenderScene, rays: CameraRays, geom_xpos, geom_xmat, cam_pos,
-                 cam_xmat, method: str = "scan") -> StaticLayer:
+                 cam_xmat, method: str = "scan", depth_range=STATIC_DEPTH) -> StaticLayer:
     t, best = nearest_hit(scene, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, method)
-    rgb, depth = shade(scene, rays, t, best, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+    rgb, depth = shade(scene, rays, t, best, geom_xpos, geom_xmat, cam_pos, cam_xmat,
+                       depth_range)
     image = to_uint8_image(rgb.reshape(rays.height, rays.width, 3),
-                           depth.reshape(rays.height, rays.width))
+                           depth.reshape(rays.height, rays.width), depth_range)
     return StaticLayer(t, image)
 
 
 def composite(dynamic: RenderScene, layer: StaticLayer, rays: CameraRays, geom_xpos, geom_xmat,
-              cam_pos, cam_xmat, method: str = "scan"):
+              cam_pos, cam_xmat, method: str = "scan", depth_range=STATIC_DEPTH):
     """The uint8 RGB-D image of the whole scene: the moving geoms ray cast and drawn where they
     are nearer than the static layer. Equal to `to_uint8_image(render_rgbd(whole scene))`
     except where a moving and a static geom are hit at exactly the same distance (there the
     static one is drawn). `method`: as in `nearest_hit`."""
     t, best = nearest_hit(dynamic, rays, geom_xpos, geom_xmat, cam_pos, cam_xmat, method=method)
-    rgb, depth = shade(dynamic, rays, t, best, geom_xpos, geom_xmat, cam_pos, cam_xmat)
+    rgb, depth = shade(dynamic, rays, t, best, geom_xpos, geom_xmat, cam_pos, cam_xmat,
+                       depth_range)
     moving = to_uint8_image(rgb.reshape(rays.height, rays.width, 3),
-                            depth.reshape(rays.height, rays.width))
+                            depth.reshape(rays.height, rays.width), depth_range)
     nearer = (t < layer.t).reshape(rays.height, rays.width, 1)
     return jnp.where(nearer, moving, layer.image)
 
@@ -382,13 +394,15 @@ def render_depth_mjx(mjx_model, mjx_data, rays: CameraRays, cam_pos, cam_xmat, g
     return jnp.clip(z_depth, cell.DEPTH_MIN, cell.DEPTH_MAX).reshape(rays.height, rays.width)
 
 
-def to_uint8_image(rgb, depth):
+def to_uint8_image(rgb, depth, depth_range=STATIC_DEPTH):
     """Pack RGB and depth into one (H, W, 4) uint8 image, depth linear over the clip range."""
-    depth01 = (depth - cell.DEPTH_MIN) / (cell.DEPTH_MAX - cell.DEPTH_MIN)
+    near, far = depth_range
+    depth01 = (depth - near) / (far - near)
     img = jnp.concatenate([rgb, depth01[..., None]], axis=-1)
     return jnp.round(jnp.clip(img, 0.0, 1.0) * 255.0).astype(jnp.uint8)
 
 
-def depth_from_uint8(channel):
+def depth_from_uint8(channel, depth_range=STATIC_DEPTH):
     """Invert `to_uint8_image`'s depth channel to metres (1 / 255 of the clip range resolution)."""
-    return cell.DEPTH_MIN + channel.astype(jnp.float32) / 255.0 * (cell.DEPTH_MAX - cell.DEPTH_MIN)
+    near, far = depth_range
+    return near + channel.astype(jnp.float32) / 255.0 * (far - near)

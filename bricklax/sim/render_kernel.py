@@ -27,7 +27,7 @@ import numpy as np
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pl_triton
 
-from bricklax.sim import cell, render
+from bricklax.sim import render
 
 BLOCK_RAYS = 256  # rays per program (a power of two, as Triton's blocks must be): 4 rows of
 # a 64-wide image, so that a block's culling (below) is fine-grained
@@ -87,8 +87,9 @@ def _to_byte(x):
     return r.astype(jnp.int32)
 
 
-def _make_kernel(geoms):
-    depth_span = cell.DEPTH_MAX - cell.DEPTH_MIN
+def _make_kernel(geoms, depth_range):
+    near, far = depth_range
+    depth_span = far - near
 
     def kernel(p_ref, m_ref, dx_ref, dy_ref, dz_ref, zf_ref, base_t_ref, base_px_ref, t_ref,
                px_ref):
@@ -117,9 +118,9 @@ def _make_kernel(geoms):
             # the block's rays all miss this geom's bounding sphere: skip its test
             carry = jax.lax.cond(m_ref[0, g] != 0, draw, lambda c: c, carry)
         t_best, red, green, blue = carry
-        depth = jnp.clip(t_best * zf_ref[...], cell.DEPTH_MIN, cell.DEPTH_MAX)
+        depth = jnp.clip(t_best * zf_ref[...], near, far)
         px = (_to_byte(red) | (_to_byte(green) << 8) | (_to_byte(blue) << 16)
-              | (_to_byte((depth - cell.DEPTH_MIN) / depth_span) << 24))
+              | (_to_byte((depth - near) / depth_span) << 24))
         t_ref[...] = t_best
         px_ref[...] = jnp.where(t_best < base_t, px, base_px_ref[...])
 
@@ -194,13 +195,14 @@ def cull_mask(scene: render.RenderScene, bounds, geom_xpos, cam_pos, cam_xmat):
 
 def cast(scene: render.RenderScene, rays: render.CameraRays, geom_xpos, geom_xmat, cam_pos,
          cam_xmat, base_t, base_px, interpret: bool | None = None, block_rays: int = BLOCK_RAYS,
-         cull: bool = True):
+         cull: bool = True, depth_range=render.STATIC_DEPTH):
     """One world: the geoms of `scene` drawn over a base layer (`base_t` (R,) ray distances,
     `base_px` (R,) int32 packed pixels) where they are nearer. Returns (t (R,), px (R,) int32):
     each ray's nearest distance and its pixel, R, G, B, depth as the bytes of the int32
     (little-endian, as `render.to_uint8_image`'s channels). vmap over worlds. A program draws
     `block_rays` rays; with `cull` it skips the geoms whose bounding sphere none of its rays
-    can meet (`cull_mask`: the same image, less work when the arm is partly out of view)."""
+    can meet (`cull_mask`: the same image, less work when the arm is partly out of view).
+    `depth_range`: the camera's depth clip and encoding, as `render.to_uint8_image`'s."""
     geoms = _concrete(scene)
     if interpret is None:
         interpret = jax.default_backend() != "gpu"
@@ -219,7 +221,7 @@ def cast(scene: render.RenderScene, rays: render.CameraRays, geom_xpos, geom_xma
         mask = jnp.ones_like(mask)
     ray_spec = pl.BlockSpec((block,), lambda i: (i,))
     t, px = pl.pallas_call(
-        _make_kernel(geoms),
+        _make_kernel(geoms, tuple(map(float, depth_range))),
         out_shape=(jax.ShapeDtypeStruct((padded,), jnp.float32),
                    jax.ShapeDtypeStruct((padded,), jnp.int32)),
         grid=(padded // block,),

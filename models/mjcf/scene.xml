@@ -104,6 +104,7 @@
                         <geom name="gripper_base_visual" class="2fgp20/visual" size="0.0575 0.035 0.0595" pos="0 0 0.0595" type="box" material="2fgp20/2fgp20_0"/>
                         <geom name="gripper_base_collision" class="2fgp20/collision" size="0.0575 0.035 0.0595" pos="0 0 0.0595" type="box" rgba="0.15 0.15 0.17 1"/>
                         <site name="tcp" pos="0 0 0.16" group="5"/>
+                        <camera name="d405" quat="-0.258819 0.965926 0 0" pos="0 0.13 0.02" fovy="58"/>
                         <body name="left_finger" pos="0 0.07 0.119" gravcomp="1">
                           <inertial pos="0 0.0075 0.0325" quat="0.707107 -1.13318e-09 -1.13318e-09 0.707107" mass="0.1" diaginertia="0.000161133 9.76667e-05 7.15333e-05"/>
                           <joint name="left_finger_joint" class="main" type="slide" range="0 0.04" actuatorfrcrange="-150 150" armature="0.3" damping="5" axis="0 -1 0" actuatorfrclimited="false"/>
