@@ -2,6 +2,8 @@
 
     python benchmarks/env_throughput.py --worlds 64 256 1024 --steps 20
     python benchmarks/env_throughput.py --worlds 64 --engine mjx native --threads 1 2  # CPU
+    python benchmarks/env_throughput.py --worlds 64 --engine native --variants physics+image \
+        --image 24 32 48 64 --cameras static wrist both        # the cameras' cost
     python benchmarks/env_throughput.py --worlds 1024 4096 16384 --steps 50   # on a GPU
     python benchmarks/env_throughput.py --worlds 16384 --variants kinematic+image --profile DIR
 
@@ -139,16 +141,19 @@ def _variant(name: str) -> str:
 
 
 def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
-            profile: Path | None = None, engine: str = "auto", threads: int = 0) -> dict:
+            profile: Path | None = None, engine: str = "auto", threads: int = 0,
+            cameras: str = "static") -> dict:
     """One row: `n_steps` env steps of `n_worlds` worlds of `variant` on `engine` (native:
-    on `threads` threads, 0 all), timed (see the module); with `profile` a directory, one more
-    step traced there and summarized ("profile")."""
+    on `threads` threads, 0 all), the image of `cameras` (EnvConfig.cameras), timed (see the
+    module); with `profile` a directory, one more step traced there and summarized
+    ("profile")."""
     spec = parse_variant(variant)
     policy, render = spec["policy"], spec["env"]["render"]
     env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, engine=engine,
-                                       native_threads=threads, **spec["env"]))
+                                       native_threads=threads, cameras=cameras, **spec["env"]))
     module = networks.PolicyNetwork(dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32)
-    params = networks.init_policy(jax.random.PRNGKey(0), (image, image, 4), module=module)
+    params = networks.init_policy(jax.random.PRNGKey(0), env.observation_size["image"],
+                                  module=module)
 
     def act(s, reach):
         hold = reach if spec["reach"] else jax.vmap(E.normalize_joints)(s.info["q_cmd"])
@@ -199,6 +204,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
         "variant": variant,
         "engine": engine_label(env),
         "image": f"{image}x{image}" if render else "none",
+        "cameras": cameras,
         "steps": n_steps,
         "compile_s": round(compile_s, 1),
         "run_s": round(run_s, 3),
@@ -276,6 +282,8 @@ def _share(r, key) -> str:
 
 COLUMNS = [
     ("engine", lambda r: r.get("engine", "mjx")),
+    ("image", lambda r: r.get("image", "")),
+    ("cameras", lambda r: r.get("cameras", "static")),
     ("render", lambda r: r["render"]),
     ("env steps/s", lambda r: f"{r['env_steps_per_s']:,.0f}"),
     ("physics steps/s", lambda r: f"{r['physics_steps_per_s']:,.0f}"),
@@ -332,7 +340,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--worlds", type=int, nargs="+", default=[64, 256])
     parser.add_argument("--steps", type=int, default=10)
-    parser.add_argument("--image", type=int, default=64)
+    parser.add_argument("--image", type=int, nargs="+", default=[64],
+                        help="image sides to time (each a row)")
+    parser.add_argument("--cameras", nargs="+", default=["static"], choices=E.CAMERAS,
+                        help="EnvConfig.cameras to time: static, wrist (the D405 on the "
+                             "gripper, drawn whole each step), both")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), type=_variant,
                         help="names as in VARIANTS: contacts+option+.../render_method")
     parser.add_argument("--engine", nargs="+", default=["auto"], choices=E.engine_lib.ENGINES,
@@ -365,12 +377,16 @@ def main(argv=None) -> int:
                for t in (args.threads if e == "native" else [0])]
     rows = []
     for eng, threads in engines:
-        def row(n, v, eng=eng, threads=threads):
+        def row(n, cell, eng=eng, threads=threads):
+            size, cams, v = cell.split("|")
             prof = (profile_dir(args.profile, n, v) if args.profile and n == largest
                     and eng == engines[0][0] else None)
-            return measure(pool, n, args.steps, args.image, v, prof, eng, threads)
+            return measure(pool, n, args.steps, int(size), v, prof, eng, threads, cams)
 
-        rows += run_variants(args.worlds, args.variants, row)
+        # one row per image side and cameras too, carried in the variant's name for the loop
+        grid = [f"{size}|{cams}|{v}" for size in args.image for cams in args.cameras
+                for v in args.variants]
+        rows += run_variants(args.worlds, grid, row)
     ref = None
     if args.reference:
         try:

@@ -263,10 +263,12 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print,
 
 
 def _mjx_setup(cfg: EvalConfig, policy: Policy, design_list):
-    size = policy.image_size if policy.source == "trained" else cfg.image_size
-    env_cfg = dataclasses.replace(cfg.env, image_height=size, image_width=size)
+    trained = policy.source == "trained"
+    size = policy.image_size if trained else cfg.image_size
+    env_cfg = dataclasses.replace(cfg.env, image_height=size, image_width=size,
+                                  cameras=policy.cameras if trained else cfg.env.cameras)
     env = E.BrickEnv(design_list, env_cfg)
-    params = policy.params if policy.source == "trained" else placeholder_params(size)
+    params = policy.params if trained else placeholder_params(env.observation_size["image"])
     branch = jnp.int32(_BRANCH[policy.source])
     runner = make_episode_runner(env, cfg.episode_steps, policy.module(), cfg.image)
     return env, make_reset(env), runner, branch, params

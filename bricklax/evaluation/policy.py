@@ -26,6 +26,9 @@ class Policy(NamedTuple):
     run_dir: Path | None = None  # where its run's outputs (and eval reports) live
     trained_by: str | None = None  # the checkpoint's "source" metadata: dagger | sac
     tool_features: bool = True  # whether the network takes the tool features (its metadata)
+    # the cameras its image holds (EnvConfig.cameras, its metadata; a policy saved before they
+    # were recorded saw the static camera)
+    cameras: str = "static"
 
     def module(self) -> networks.PolicyNetwork:
         """The network these params belong to."""
@@ -79,6 +82,7 @@ def load_policy(path: str | Path) -> Policy:
         run_dir,
         str(meta.get("source", policy_dir.name.removeprefix("policy_"))),
         bool(meta.get("tool_features", True)),  # policies saved before the flag have them
+        str(meta.get("cameras", "static")),
     )
 
 
@@ -102,9 +106,12 @@ def split_of_policy(policy: Policy) -> dict[str, int]:
     return found
 
 
-def placeholder_params(image_size: int):
-    """Zero PolicyNetwork params of the right shapes (the network branch is compiled, unused)."""
+def placeholder_params(image_shape):
+    """Zero PolicyNetwork params of the right shapes (the network branch is compiled, unused)
+    for an image of `image_shape` (H, W, C), or of one camera's (S, S, 4) for an int S."""
+    if isinstance(image_shape, int):
+        image_shape = (image_shape, image_shape, 4)
     shapes = jax.eval_shape(
-        lambda k: networks.init_policy(k, (image_size, image_size, 4)), jax.random.PRNGKey(0)
+        lambda k: networks.init_policy(k, tuple(image_shape)), jax.random.PRNGKey(0)
     )
     return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)

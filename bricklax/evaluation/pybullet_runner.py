@@ -41,13 +41,15 @@ def proxy_image(cfg: EvalConfig, policy: Policy) -> bool:
     return policy.source == "trained" and cfg.pybullet_image == "proxy"
 
 
-def proxy_camera(design_list, size: int):
-    """fn(design_index, brick_index) -> fn(qpos) -> the MJX proxy's uint8 RGB-D image (H, W, 4)
-    of the scene with that qpos (arm and held brick) and the design's bricks 0..k-1 at their
-    targets. The world is built once per episode; each image is kinematics + render only."""
+def proxy_camera(design_list, size: int, cameras: str = "static"):
+    """fn(design_index, brick_index) -> fn(qpos) -> the MJX proxy's uint8 RGB-D image
+    (H, W, 4 per camera of `cameras`) of the scene with that qpos (arm and held brick) and the
+    design's bricks 0..k-1 at their targets. The world is built once per episode; each image
+    is kinematics + render only."""
     from mujoco import mjx
 
-    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=size, image_width=size))
+    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=size, image_width=size,
+                                               cameras=cameras))
     params5 = jnp.asarray(np.stack([d.params for d in design_list]), jnp.float32)
 
     @jax.jit
@@ -110,6 +112,10 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
     from bricklax.reference import pybullet_env as ref
 
     size = policy.image_size if policy.source == "trained" else cfg.image_size
+    if policy.cameras != "static" and not proxy_image(cfg, policy):
+        raise ValueError(
+            f"the policy sees cameras={policy.cameras!r}; the PyBullet reference renders the "
+            "static camera only: evaluate it with --pybullet-image proxy")
     ref_cfg = ref.ReferenceConfig(
         image_height=size,
         image_width=size,
@@ -121,7 +127,8 @@ def run_pybullet(cfg: EvalConfig, policy: Policy, design_list, log=print,
     ids = model.scene_ids(mj_model)
     base_qpos = np.array(mj_model.key(model.POST_PICK_KEY).qpos)
     act = _host_policy(policy, design_list, cfg.seed, cfg.image)
-    episode_camera = proxy_camera(design_list, size) if proxy_image(cfg, policy) else None
+    episode_camera = (proxy_camera(design_list, size, policy.cameras)
+                      if proxy_image(cfg, policy) else None)
     design_idx, brick_idx = episode_cases(len(design_list), cfg.episodes_per_design, cfg.seed)
     progress = progress or Progress(len(design_idx))
     progress.mark_compiled()

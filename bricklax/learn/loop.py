@@ -166,7 +166,7 @@ def run(phase: Phase, ckpt: checkpoint.Checkpointer, state, iteration, run_dir: 
         log(f"{prefix} {note}")
         save()
         rundir.save_policy(run_dir, phase.name, phase.policy(state), cfg.image_size,
-                           **phase.policy_meta)
+                           cameras=cfg.env.cameras, **phase.policy_meta)
         phase.plot(metrics.rows, run_dir / rundir.CURVE_FILES[phase.name])
     ckpt.close()
     now = time.perf_counter()

@@ -145,9 +145,11 @@ def dagger_policy(source: str | Path):
 
 def inherited_settings(source: str | Path, policy_meta: dict) -> dict[str, Any]:
     """The dotted overrides a SAC run takes from the DAgger run in `source`: the policy's image
-    size, and the run's time limit, training pool and seed (the seed draws the pool)."""
+    size and cameras (a policy saved before the cameras were recorded saw the static one), and
+    the run's time limit, training pool and seed (the seed draws the pool)."""
     size = int(policy_meta["image_size"])
-    out: dict[str, Any] = {"env.image_height": size, "env.image_width": size}
+    out: dict[str, Any] = {"env.image_height": size, "env.image_width": size,
+                           "env.cameras": str(policy_meta.get("cameras", "static"))}
     tree = read_config(source).get("dagger")
     if tree is not None:
         if "max_steps" in tree.get("env", {}):
@@ -203,7 +205,8 @@ def has_steps(path: Path) -> bool:
 
 def save_policy(run_dir: str | Path, phase: str, params, image_size: int, **meta) -> Path:
     """The trained PolicyNetwork alone, for the next phase and evaluation: run_dir/policy_<phase>
-    (tree {"params"}, metadata {"image_size", "source": phase, **meta})."""
+    (tree {"params"}, metadata {"image_size", "source": phase, **meta}: the training loop adds
+    "cameras", the env's EnvConfig.cameras, so that evaluation renders the same ones)."""
     path = Path(run_dir) / POLICY_DIRS[phase]
     with checkpoint.Checkpointer(path, max_to_keep=1) as c:
         c.save(0, {"params": params}, {"image_size": int(image_size), "source": phase, **meta})

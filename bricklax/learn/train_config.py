@@ -74,3 +74,8 @@ class TrainConfig:
     def image_size(self) -> int:
         """The side of the env's square images (the networks' input)."""
         return self.env.image_height
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        """The env's observation image (H, W, 4 per camera): the networks' input."""
+        return self.env.image_shape

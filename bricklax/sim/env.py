@@ -71,6 +71,7 @@ from bricklax.sim import (
 )
 from bricklax.sim import engine as engine_lib
 from bricklax.sim.env_config import (  # noqa: F401  (re-exported)
+    CAMERAS,
     INTEGRATORS,
     RENDER_METHODS,
     SUCCESS_RULES,
@@ -171,8 +172,7 @@ class BrickEnv(Env):
     # --- brax Env interface -------------------------------------------------------------
     @property
     def observation_size(self) -> dict[str, tuple[int, ...]]:
-        h, w, n = self.config.image_height, self.config.image_width, len(self.camera_names)
-        return {"image": (h, w, cameras.CHANNELS * n), "state": (17,)}
+        return {"image": self.config.image_shape, "state": (17,)}
 
     @property
     def action_size(self) -> int:

@@ -199,3 +199,8 @@ class EnvConfig:
     @property
     def n_cameras(self) -> int:
         return 2 if self.cameras == "both" else 1
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        """The observation's image: (H, W, 4 per camera), RGB-D of each camera stacked."""
+        return (self.image_height, self.image_width, 4 * self.n_cameras)

@@ -25,7 +25,7 @@ Teacher = Callable[[object], jax.Array]  # batched State -> expert actions (n_wo
 class Rows(NamedTuple):
     """One world's dataset entry; in the ring (`Dataset`) each field is (T, N, ...)."""
 
-    image: jax.Array  # (H, W, 4) uint8
+    image: jax.Array  # (H, W, 4 per camera) uint8
     state: jax.Array  # (17,) float32
     label: jax.Array  # (6,) float32: the expert's action
 
@@ -43,9 +43,9 @@ class DaggerState(NamedTuple):
 
 
 def empty_dataset(cfg: DaggerConfig) -> Dataset:
-    s, f32 = cfg.image_size, jnp.float32
+    f32 = jnp.float32
     spec = Rows(
-        image=jax.ShapeDtypeStruct((s, s, 4), jnp.uint8),
+        image=jax.ShapeDtypeStruct(cfg.image_shape, jnp.uint8),
         state=jax.ShapeDtypeStruct((E.STATE_SIZE,), f32),
         label=jax.ShapeDtypeStruct((E.ACTION_SIZE,), f32),
     )
@@ -163,8 +163,7 @@ def _init_keys(cfg: DaggerConfig):
 
 def init_params(cfg: DaggerConfig, module):
     """The student's parameters before training (a function of the seed alone)."""
-    image_shape = (cfg.image_size, cfg.image_size, 4)
-    return networks.init_policy(_init_keys(cfg)[0], image_shape, module=module)
+    return networks.init_policy(_init_keys(cfg)[0], cfg.image_shape, module=module)
 
 
 def init_state(env: E.BrickEnv, cfg: DaggerConfig, module, tx) -> DaggerState:

@@ -116,7 +116,7 @@ def init_state(env: E.BrickEnv, cfg: SacConfig, policy_params=None) -> SacState:
     key = jax.random.PRNGKey(cfg.seed)
     k_actor, k_critic, k_env, key = jax.random.split(key, 4)
     actor_m, q_m = modules(cfg)
-    image_shape = (cfg.image_size, cfg.image_size, 4)
+    image_shape = cfg.image_shape
     actor = networks.init_actor(k_actor, image_shape, module=actor_m, policy_params=policy_params)
     critic = networks.init_twin_q(k_critic, image_shape, module=q_m)
     learner = init_learner(actor, critic, cfg, make_optimizers(cfg))
