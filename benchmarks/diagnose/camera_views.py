@@ -90,7 +90,7 @@ def main(argv=None) -> int:
                     ax.set_ylabel(f"brick {brick}\n{label}", fontsize=8)
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=50)
+    fig.savefig(args.out, dpi=80)
     print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.0f} KB)")
     return 0
 
