@@ -2,7 +2,7 @@
 
 Architecture (the paper's, layer sizes stated once here):
 
-    ImageEncoder   image uint8 (..., H, W, 4) RGB + depth -> x / 255
+    ImageEncoder   image uint8 (..., H, W, 4 per camera) RGB + depth -> x / 255
                    Conv 3x3: 32 s2, 32 s1, 64 s2, 64 s1, 64 s2 (SAME padding, ReLU each)
                    flatten -> Dense 128 -> LayerNorm -> tanh                  = 128-d feature
     state_features 17-d state -> 54: the state itself, sin and cos of the 6 joint angles in
@@ -107,7 +107,7 @@ def state_features(state: jax.Array, tool_features: bool = True) -> jax.Array:
 
 
 class ImageEncoder(nn.Module):
-    """Five-layer CNN: RGB-D uint8 image (..., H, W, 4) -> (..., 128) float32 feature."""
+    """Five-layer CNN: RGB-D uint8 image (..., H, W, 4 per camera) -> (..., 128) float32 feature."""
 
     feature_dim: int = FEATURE_DIM
     dtype: Any = jnp.float32
