@@ -282,8 +282,6 @@ def _share(r, key) -> str:
 
 COLUMNS = [
     ("engine", lambda r: r.get("engine", "mjx")),
-    ("image", lambda r: r.get("image", "")),
-    ("cameras", lambda r: r.get("cameras", "static")),
     ("render", lambda r: r["render"]),
     ("env steps/s", lambda r: f"{r['env_steps_per_s']:,.0f}"),
     ("physics steps/s", lambda r: f"{r['physics_steps_per_s']:,.0f}"),
@@ -294,6 +292,8 @@ COLUMNS = [
     ("resets/step", lambda r: str(r["resets_per_step"])),
     ("native C step", lambda r: _share(r, "native_step_s")),
     ("native copies", lambda r: _share(r, "native_copy_s")),
+    ("image", lambda r: r.get("image", "")),
+    ("cameras", lambda r: r.get("cameras", "static")),
 ]
 
 
