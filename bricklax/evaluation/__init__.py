@@ -52,9 +52,9 @@ from bricklax.evaluation.policy import (
     find_policy_dir,
     load_policy,
     split_of_policy,
+    split_of_run,
     trained_blind,
     uncertainty_of_policy,
-    split_of_run,
 )
 from bricklax.evaluation.report import (
     FULL_WALL_KEYS,

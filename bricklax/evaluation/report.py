@@ -12,7 +12,6 @@ wall, and optional GIF videos with PNG strips (`bricklax.sim.video`).
 from __future__ import annotations
 
 import dataclasses
-
 import json
 import math
 from collections.abc import Sequence

@@ -46,7 +46,7 @@ class Scene(NamedTuple):
 
 
 def parked_positions() -> np.ndarray:
-    """Where unplaced wall bricks wait (the MJX env's `_parked_positions`)."""
+    """Where unplaced wall bricks wait (`bricklax.sim.world.parked_positions`)."""
     x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0
     return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
 

@@ -58,6 +58,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from bricklax.sim import (
+    cameras,
     cell,
     contract,
     designs,
@@ -68,9 +69,11 @@ from bricklax.sim import (
     render,
     render_kernel,
     reward,
+    world,
 )
 from bricklax.sim import engine as engine_lib
 from bricklax.sim.env_config import (  # noqa: F401  (re-exported)
+    CAMERAS,
     INTEGRATORS,
     RENDER_METHODS,
     SUCCESS_RULES,
@@ -82,7 +85,7 @@ from bricklax.sim.episode import (  # noqa: F401  (re-exported)
     METRIC_NAMES,
     STEP_INFO_KEYS,
 )
-from bricklax.sim.rotations import quat_to_matrix, quat_to_rpy
+from bricklax.sim.rotations import quat_to_rpy
 
 STATE_SIZE = contract.STATE_DIM  # 6 joints, target position + rpy, 5 design parameters
 ACTION_SIZE = contract.ACTION_DIM
@@ -127,7 +130,12 @@ class BrickEnv(Env):
         self.ids = model.scene_ids(self.mj_model)
         self.mjx_model = model.load_mjx_model(self.mj_model)
         self.pool = jnp.asarray(pool, jnp.float32)
-        self.rays = render.camera_rays(config.image_height, config.image_width)
+        # the image's cameras in channel order (bricklax.sim.cameras); the static layer serves
+        # the static D456 only, the wrist D405 moves with the gripper and is drawn whole
+        self.camera_names = cameras.names(config.cameras)
+        self.rays = cameras.camera_rays("static", config.image_height, config.image_width)
+        self.wrist_rays = cameras.camera_rays("wrist", config.image_height, config.image_width)
+        self.uses_static_layer = config.render and "static" in self.camera_names
         self.render_scene = render.build_render_scene(self.mj_model)
         # the floor, the pile, the robot base and the (mocap) wall bricks stand still within an
         # episode: drawn once at reset into info["static_layer"], and the 12 moving geoms over
@@ -146,7 +154,7 @@ class BrickEnv(Env):
         key = self.mj_model.key(model.POST_PICK_KEY)
         data0 = mujoco.MjData(self.mj_model)
         mujoco.mj_resetDataKeyframe(self.mj_model, data0, key.id)
-        data0.mocap_pos[self.ids.wall_mocap] = _parked_positions()
+        data0.mocap_pos[self.ids.wall_mocap] = world.parked_positions()
         mujoco.mj_forward(self.mj_model, data0)
         self._data0 = mjx.put_data(self.mj_model, data0, impl="jax")
         self._start_time = float(data0.time)  # every episode's physics clock starts here
@@ -158,7 +166,7 @@ class BrickEnv(Env):
         self._hold_grip = (0.0 if self.ids.rigid_grasp
                            else float(key.ctrl[self.ids.gripper_actuator]))
         self._open_grip = float(cell.GRIPPER_CTRL_OPEN)
-        self._parked = jnp.asarray(_parked_positions(), jnp.float32)
+        self._parked = jnp.asarray(world.parked_positions(), jnp.float32)
         # the held brick at reset: the tcp's pose in the post-pick data, where a grasp offset
         # puts the brick relative to it, and the weld's equality data the offset moves
         self._tcp_pos0 = jnp.asarray(data0.site_xpos[self.ids.tcp_site], jnp.float32)
@@ -172,7 +180,7 @@ class BrickEnv(Env):
     # --- brax Env interface -------------------------------------------------------------
     @property
     def observation_size(self) -> dict[str, tuple[int, ...]]:
-        return {"image": (self.config.image_height, self.config.image_width, 4), "state": (17,)}
+        return {"image": self.config.image_shape, "state": (17,)}
 
     @property
     def action_size(self) -> int:
@@ -225,8 +233,8 @@ class BrickEnv(Env):
         AutoResetWrapper a world the env resets is also the wrapper's new first state."""
         state, restarted = self.advance(state, action)
         info = state.info
-        if self.config.render and self.config.auto_reset:  # else no world ever restarts
-            layer = self.static_layer(state.pipeline_state)
+        if self.uses_static_layer and self.config.auto_reset:  # else no world ever restarts
+            layer = self.static_layer(state.pipeline_state, info)
             info = {**info, "static_layer": episode.select(restarted, layer, info["static_layer"])}
         obs = self._observe(state.pipeline_state, info)
         if self.config.auto_reset and episode.under_auto_reset_wrapper(info):
@@ -356,30 +364,24 @@ class BrickEnv(Env):
             "target_pos": pos[brick_index],
             "target_quat": quat[brick_index],
             **episode.start(q0),
+            **self._camera_jitter(jax.random.fold_in(rng, 2)),
         }
         if self.config.uncertainty.grasp:
             info["grasp"] = grasp.episode_draw(rng, self.config.uncertainty)
-            data = self._hold_at(data, info["grasp"])
+            data = grasp.hold_at(self.mj_model, ids, data, self._tcp_pos0, self._tcp_quat0,
+                                 info["grasp"])
         return data, info
 
-    def _hold_at(self, data, offset):
-        """The reset data with the held brick moved to `offset` from the tcp: its free joint,
-        and its body and geom frames (what the first image draws; the next step's kinematics
-        recompute them all)."""
-        ids = self.ids
-        pos, quat = grasp.brick_at(self._tcp_pos0, self._tcp_quat0, offset)
-        adr, body, geom = ids.brick_held_qpos, ids.brick_held_body, ids.brick_held_geom
-        rot = quat_to_matrix(quat)
-        geom_pos = jnp.asarray(self.mj_model.geom_pos[geom], jnp.float32)
-        geom_rot = jnp.asarray(_quat_mat(self.mj_model.geom_quat[geom]), jnp.float32)
-        return data.replace(
-            qpos=data.qpos.at[adr:adr + 3].set(pos).at[adr + 3:adr + 7].set(quat),
-            xpos=data.xpos.at[body].set(pos),
-            xquat=data.xquat.at[body].set(quat),
-            xmat=data.xmat.at[body].set(rot),
-            geom_xpos=data.geom_xpos.at[geom].set(pos + rot @ geom_pos),
-            geom_xmat=data.geom_xmat.at[geom].set(rot @ geom_rot),
-        )
+    def _camera_jitter(self, rng):
+        """{"camera_jitter": (n_cameras, 6)} (`cameras.draw_jitter`) where drawn, else {}."""
+        u = self.config.uncertainty
+        if not cameras.jitters(u):
+            return {}
+        return {"camera_jitter": cameras.draw_jitter(rng, len(self.camera_names), u)}
+
+    def camera_pose(self, data, info, index: int = 0):
+        """(position, camera-to-world matrix) of `camera_names[index]`, jittered."""
+        return cameras.camera_pose(self, data, info, index)
 
     def _restart_restored(self, data, info):
         """The episode bookkeeping started afresh where the physics is back at its start time.
@@ -394,27 +396,9 @@ class BrickEnv(Env):
         return {**info, **episode.select(fresh, start, {k: info[k] for k in start})}
 
     def _place_wall(self, mocap_pos, mocap_quat):
-        """The post-pick data with the wall bricks moved: the wall bodies are mocap roots, so
-        their body and geom frames are the mocap poses (composed with the geoms' fixed offsets)
-        and nothing else in the forward kinematics changes; contacts and constraint rows are
-        recomputed by the next `mjx.step`. This replaces an `mjx.forward` per reset, which the
-        auto-reset would pay in every world at every step (tests check it equals one)."""
-        ids, m = self.ids, self.mj_model
-        rot = quat_to_matrix(mocap_quat[ids.wall_mocap])
-        geom_rot = jnp.asarray(self._wall_geom_rot)
-        d = self._data0
-        return d.replace(
-            mocap_pos=mocap_pos,
-            mocap_quat=mocap_quat,
-            xpos=d.xpos.at[ids.wall_bodies].set(mocap_pos[ids.wall_mocap]),
-            xquat=d.xquat.at[ids.wall_bodies].set(mocap_quat[ids.wall_mocap]),
-            xmat=d.xmat.at[ids.wall_bodies].set(rot),
-            geom_xpos=d.geom_xpos.at[ids.wall_geoms].set(
-                mocap_pos[ids.wall_mocap]
-                + jnp.einsum("bij,bj->bi", rot, jnp.asarray(m.geom_pos[ids.wall_geoms]))
-            ),
-            geom_xmat=d.geom_xmat.at[ids.wall_geoms].set(rot @ geom_rot),
-        )
+        """The post-pick data with the wall bricks at these mocap poses (`world.place_wall`)."""
+        return world.place_wall(self.mj_model, self.ids, self._data0, self._wall_geom_rot,
+                                mocap_pos, mocap_quat)
 
     def held_brick_pose(self, data):
         """Position and quaternion of the held brick after a step (`held_brick.pose`)."""
@@ -445,23 +429,17 @@ class BrickEnv(Env):
         if not self.config.render:
             image = jnp.zeros(self.observation_size["image"], jnp.uint8)
         else:
-            cam = self.ids.camera
-            poses = (data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam])
-            if self.render_method == "pallas":
-                image = render_kernel.composite(
-                    self.dynamic_scene, info["static_layer"], self.rays, *poses)
-            else:
-                image = render.composite(self.dynamic_scene, info["static_layer"], self.rays,
-                                         *poses, method=self.render_method)
+            images = [cameras.camera_image(self, data, info, i)
+                      for i in range(len(self.camera_names))]
+            image = images[0] if len(images) == 1 else jnp.concatenate(images, axis=-1)
         return {"image": image, "state": state}
 
-    def static_layer(self, data) -> render.StaticLayer:
+    def static_layer(self, data, info=None) -> render.StaticLayer:
         """The image of what stands still in this world's episode (floor, pile, robot base,
-        placed bricks) and each ray's distance to it."""
-        cam = self.ids.camera
-        return self.static_layer_from(
-            data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam]
-        )
+        placed bricks) and each ray's distance to it, seen by the static camera (its jitter
+        read from `info`)."""
+        return self.static_layer_from(data.geom_xpos, data.geom_xmat,
+                                      *self.camera_pose(data, info, 0))
 
     def static_layer_from(self, geom_xpos, geom_xmat, cam_pos, cam_xmat) -> render.StaticLayer:
         """`static_layer` from the poses alone (what `refresh_static_layers` gathers)."""
@@ -472,19 +450,15 @@ class BrickEnv(Env):
                                    method=self.render_method)
 
     def _with_static_layer(self, data, info):
-        if not self.config.render:
+        if not self.uses_static_layer:
             return info
-        return {**info, "static_layer": self.static_layer(data)}
+        return {**info, "static_layer": self.static_layer(data, info)}
 
-    def render_full(self, data):
-        """The uint8 RGB-D image with every geom ray cast in one pass (no static layer): what
-        `_observe` composites, for tests and benchmarks."""
-        cam = self.ids.camera
-        rgb, depth = render.render_rgbd(
-            self.render_scene, self.rays, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
-            data.cam_xmat[cam], method="stacked" if self.render_method == "stacked" else "scan",
-        )
-        return render.to_uint8_image(rgb, depth)
+    def render_full(self, data, camera: str = "static"):
+        """The uint8 RGB-D image of `camera` ("static" or "wrist", at its mount: no jitter, no
+        noise) with every geom ray cast in one pass (no static layer): what `_observe`
+        composites, for tests and benchmarks."""
+        return cameras.render_full(self, data, camera)
 
 
 def _quat_mat(quat) -> np.ndarray:
@@ -497,12 +471,6 @@ def _mat_quat(mat) -> np.ndarray:
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, np.asarray(mat, float).reshape(9))
     return quat
-
-
-def _parked_positions() -> np.ndarray:
-    """Where unplaced wall bricks wait: below the floor, spread out, never seen or touched."""
-    x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0
-    return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
 
 
 def make_env(pool=None, config: EnvConfig | None = None, mj_model: mujoco.MjModel | None = None,

@@ -63,3 +63,22 @@ def tcp_for_brick(brick_pos, brick_quat, offset):
     """The tcp pose that puts the held brick at (brick_pos, brick_quat): `brick_at`'s inverse."""
     tcp_quat = quat_mul(brick_quat, quat_conjugate(offset[3:]))
     return brick_pos - quat_to_matrix(tcp_quat) @ offset[:3], tcp_quat
+
+
+def hold_at(mj_model, ids, data, tcp_pos, tcp_quat, offset):
+    """Reset `data` with the held brick moved to `offset` from the tcp (at `tcp_pos`,
+    `tcp_quat` in that data): its free joint, and its body and geom frames (what the first
+    image draws; the next step's kinematics recompute them all)."""
+    pos, quat = brick_at(tcp_pos, tcp_quat, offset)
+    adr, body, geom = ids.brick_held_qpos, ids.brick_held_body, ids.brick_held_geom
+    rot = quat_to_matrix(quat)
+    geom_pos = jnp.asarray(mj_model.geom_pos[geom], jnp.float32)
+    geom_rot = quat_to_matrix(jnp.asarray(mj_model.geom_quat[geom], jnp.float32))
+    return data.replace(
+        qpos=data.qpos.at[adr:adr + 3].set(pos).at[adr + 3:adr + 7].set(quat),
+        xpos=data.xpos.at[body].set(pos),
+        xquat=data.xquat.at[body].set(quat),
+        xmat=data.xmat.at[body].set(rot),
+        geom_xpos=data.geom_xpos.at[geom].set(pos + rot @ geom_pos),
+        geom_xmat=data.geom_xmat.at[geom].set(rot @ geom_rot),
+    )
