@@ -8,27 +8,32 @@
 #   wrist     the vision preset as it is (the wrist camera)
 #   both      the vision preset with both cameras stacked
 #   wrist48   wrist at 48 x 48 pixels
-# Evaluations per finished run (native MuJoCo, EVAL_THREADS threads each, side by side):
-#   val       eval.py --split val                 (the choice is made here)
-#   test      eval.py --unseen 200                (the test split, at the default offsets)
-#   test_x0   --offset-scale 0, test_x2 --offset-scale 2 (the sweep)
-#   blank     --image blank                       (does the policy read the image?)
-# Everything lands in $OUT: one tar of runs/vision without checkpoints, the logs, summary.txt.
-#   bash benchmarks/runbooks/gpu_vision.sh [SECONDS [RUN ...]]    (default 560, all five)
+#   expert    no training: the privileged expert (MJX on the GPU), offsets x0, x1, x2
+# Evaluations per finished run (native MuJoCo, EVAL_THREADS threads each), in two waves:
+#   first     val (eval.py --split val: the choice is made here), test (eval.py --unseen 200,
+#             the test split at the default offsets)
+#   then      blank (--image blank: does the policy read the image?), x0 (--offset-scale 0),
+#             x2 (--offset-scale 2): the sweep
+# Everything lands in $OUT as two files: summary.txt (every evaluation's main lines) and
+# vision.tgz (runs/vision without checkpoints, and every log).
+#   bash benchmarks/runbooks/gpu_vision.sh [SECONDS [RUN ...]]    (default 560, all but wrist48)
 set -u
 OUT=${OUT:-runs/gpu_out}
 LIMIT=${1:-560}
 shift || true
-RUNS=${*:-state static wrist both wrist48}
-EVALS=${EVALS:-val test test_x0 test_x2 blank}
+RUNS=${*:-expert state static wrist both}
+FIRST=${FIRST:-val test}
+THEN=${THEN:-blank x0 x2}
 TRAIN_THREADS=${TRAIN_THREADS:-3}
-EVAL_THREADS=${EVAL_THREADS:-3}
-mkdir -p "$OUT/logs" runs/vision
+EVAL_THREADS=${EVAL_THREADS:-2}
+LOGS=runs/vision/logs
+mkdir -p "$OUT" "$LOGS"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export BRICKLAX_JAX_CACHE=${BRICKLAX_JAX_CACHE:-$PWD/runs/jax_cache}
 S="$OUT/summary.txt"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader >> "$S" 2>&1
-git log -1 --format='commit %h %s' >> "$S" 2>/dev/null
+python -c "import jax, mujoco, flax; print('jax', jax.__version__, 'mujoco', mujoco.__version__,
+'flax', flax.__version__)" >> "$S" 2>&1
 
 flags_of() {  # RUN -> its training flags
   case $1 in
@@ -44,44 +49,66 @@ eval_flags() {  # EVAL -> its eval.py flags
   case $1 in
     val) echo "--split val" ;;
     test) echo "" ;;
-    test_x0) echo "--offset-scale 0" ;;
-    test_x2) echo "--offset-scale 2" ;;
+    x0) echo "--offset-scale 0" ;;
+    x2) echo "--offset-scale 2" ;;
     blank) echo "--image blank" ;;
     *) return 1 ;;
   esac
 }
 
-run() {  # NAME: train, then every evaluation of it side by side
-  local name=$1 dir="runs/vision/$1" start=$SECONDS
-  # shellcheck disable=SC2046
-  python train.py --phase dagger --preset vision --engine native \
-    --set env.native_threads="$TRAIN_THREADS" --run-dir "$dir" $(flags_of "$name") \
-    > "$OUT/logs/train_$name.log" 2>&1
-  echo "[$name] train exit $? after $((SECONDS - start)) s" >> "$S"
-  local e pids=()
-  for e in $EVALS; do
+evals() {  # NAME EVAL...: side by side
+  local name=$1 e pids=()
+  shift
+  for e in "$@"; do
     # shellcheck disable=SC2046
-    python eval.py --checkpoint "$dir" --unseen 200 --engine native --snapshots 0 \
+    python eval.py --checkpoint "runs/vision/$name" --unseen 200 --engine native --snapshots 0 \
       --set env.native_threads="$EVAL_THREADS" $(eval_flags "$e") \
-      > "$OUT/logs/eval_${name}_$e.log" 2>&1 &
+      --out "runs/vision/$name/eval/$e.json" > "$LOGS/eval_${name}_$e.log" 2>&1 &
     pids+=($!)
   done
   wait "${pids[@]}"
-  echo "[$name] evals done after $((SECONDS - start)) s" >> "$S"
+}
+
+run() {  # NAME: train, then its evaluations
+  local name=$1 start=$SECONDS
+  # shellcheck disable=SC2046
+  python train.py --phase dagger --preset vision --engine native \
+    --set env.native_threads="$TRAIN_THREADS" --run-dir "runs/vision/$name" $(flags_of "$name") \
+    > "$LOGS/train_$name.log" 2>&1
+  echo "[$name] train exit $? after $((SECONDS - start)) s" >> "$S"
+  # shellcheck disable=SC2086
+  evals "$name" $FIRST
+  echo "[$name] $FIRST done after $((SECONDS - start)) s" >> "$S"
+  # shellcheck disable=SC2086
+  evals "$name" $THEN
+  echo "[$name] $THEN done after $((SECONDS - start)) s" >> "$S"
+}
+
+expert() {  # the privileged expert on MJX (GPU) at offsets x0, x1, x2, one after another
+  local x
+  for x in 1 0 2; do
+    python eval.py --policy expert --uncertainty default --offset-scale "$x" --unseen 200 \
+      --engine mjx --snapshots 0 --out "runs/vision/expert/x$x.json" \
+      > "$LOGS/eval_expert_x$x.log" 2>&1
+    echo "[expert x$x] exit $? at $SECONDS s" >> "$S"
+  done
 }
 
 for r in $RUNS; do
+  if [ "$r" = expert ]; then expert & continue; fi
   flags_of "$r" > /dev/null || { echo "unknown run $r" >> "$S"; continue; }
   run "$r" &
 done
 while [ "$(jobs -r | wc -l)" -gt 0 ] && [ "$SECONDS" -lt "$LIMIT" ]; do sleep 5; done
 echo "stopped waiting at $SECONDS s; running: $(jobs -r | wc -l)" >> "$S"
-for f in "$OUT"/logs/eval_*.log; do
+for f in "$LOGS"/eval_*.log; do
   [ -f "$f" ] || continue
   echo "== $(basename "$f" .log)" >> "$S"
-  grep -h "^policy\|^strict (10\|^success (0.15\|^settled strict\|position error median" "$f" \
-    >> "$S"
+  grep -h "^policy\|^success (0.15\|^strict (10\|^settled strict\|^collision\|^timeout\|position error median" \
+    "$f" >> "$S"
 done
-tar czf "$OUT/vision_runs.tgz" --exclude checkpoints -C runs vision 2>/dev/null
-tar czf "$OUT/logs.tgz" -C "$OUT" logs 2>/dev/null
+for f in "$LOGS"/train_*.log; do
+  echo "== $(basename "$f" .log): $(grep -h "done:" "$f" | tail -1)" >> "$S"
+done
+tar czf "$OUT/vision.tgz" --exclude checkpoints -C runs vision 2>/dev/null
 cat "$S"
