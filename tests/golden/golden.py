@@ -21,7 +21,8 @@ GOLDEN_DIR = Path(__file__).resolve().parent
 GOLDEN_JSON = GOLDEN_DIR / "golden.json"
 GOLDEN_RUN = GOLDEN_DIR / "run"  # the golden run's policy directory (and config), pre-refactor
 TIMING_COLUMNS = ("env_steps_per_s", "wall_s", "updates_per_s")
-REPORT_SKIP = ("wall_clock_s", "device", "checkpoint", "split", "image", "by_training_match")
+REPORT_SKIP = ("wall_clock_s", "device", "checkpoint", "split", "image", "uncertainty",
+               "by_training_match")
 IMAGE = 16
 # the golden run guards the MJX path bit for bit; the native engine is held to MJX by the
 # agreement tests (tests/sim/test_engine.py) instead
