@@ -8,7 +8,13 @@
 #   wrist     the vision preset as it is (the wrist camera)
 #   both      the vision preset with both cameras stacked
 #   wrist48   wrist at 48 x 48 pixels
+#   both48, both64          both cameras at 48 or 64 pixels
+#   both_long               both cameras, 2,000 + 4,000 episodes (2.4 times the budget)
+#   gpu_both                --preset vision_gpu with both cameras (MJX, 2,048 worlds, 64 px)
 #   expert    no training: the privileged expert (MJX on the GPU), offsets x0, x1, x2
+#   sac_NAME  SAC fine-tuning (--preset vision) of runs/vision/NAME's DAgger policy (carried or
+#             trained before), then its evaluations
+#   walls_NAME                whole walls of runs/vision/NAME on 50 unseen designs
 # Evaluations per finished run (native MuJoCo, EVAL_THREADS threads each), in two waves:
 #   first     val (eval.py --split val: the choice is made here), test (eval.py --unseen 200,
 #             the test split at the default offsets)
@@ -16,7 +22,8 @@
 #             x2 (--offset-scale 2): the sweep
 # Everything lands in $OUT as two files: summary.txt (every evaluation's main lines) and
 # vision.tgz (runs/vision without checkpoints, and every log).
-#   bash benchmarks/runbooks/gpu_vision.sh [SECONDS [RUN ...]]    (default 560, all but wrist48)
+#   bash benchmarks/runbooks/gpu_vision.sh [SECONDS [RUN ...]]
+#       (default 560: expert state static wrist both)
 set -u
 OUT=${OUT:-runs/gpu_out}
 LIMIT=${1:-560}
@@ -42,6 +49,10 @@ flags_of() {  # RUN -> its training flags
     wrist) echo "" ;;
     both) echo "--set env.cameras=both" ;;
     wrist48) echo "--image-size 48" ;;
+    both48) echo "--set env.cameras=both --image-size 48" ;;
+    both64) echo "--set env.cameras=both --image-size 64" ;;
+    both_long) echo "--set env.cameras=both --set bc_episodes=2000 --set dagger_episodes=4000" ;;
+    gpu_both) echo "--preset vision_gpu --engine mjx --set env.cameras=both" ;;
     *) return 1 ;;
   esac
 }
@@ -94,8 +105,29 @@ expert() {  # the privileged expert on MJX (GPU) at offsets x0, x1, x2, one afte
   done
 }
 
+sac() {  # NAME: fine-tune runs/vision/NAME with SAC, then evaluate
+  local name=$1 start=$SECONDS
+  python train.py --phase sac --preset vision --engine native --set env.native_threads="$TRAIN_THREADS" \
+    --from "runs/vision/$name" --run-dir "runs/vision/sac_$name" > "$LOGS/train_sac_$name.log" 2>&1
+  echo "[sac_$name] train exit $? after $((SECONDS - start)) s" >> "$S"
+  # shellcheck disable=SC2086
+  evals "sac_$name" $FIRST
+  echo "[sac_$name] $FIRST done after $((SECONDS - start)) s" >> "$S"
+}
+
+walls() {  # NAME: whole walls on 50 unseen designs
+  python eval.py --checkpoint "runs/vision/$1" --unseen 50 --full-wall --engine native \
+    --snapshots 0 --set env.native_threads="$EVAL_THREADS" \
+    --out "runs/vision/$1/eval/walls.json" > "$LOGS/eval_$1_walls.log" 2>&1
+  echo "[walls_$1] exit $? at $SECONDS s" >> "$S"
+}
+
 for r in $RUNS; do
   if [ "$r" = expert ]; then expert & continue; fi
+  case $r in
+    sac_*) sac "${r#sac_}" & continue ;;
+    walls_*) walls "${r#walls_}" & continue ;;
+  esac
   flags_of "$r" > /dev/null || { echo "unknown run $r" >> "$S"; continue; }
   run "$r" &
 done
@@ -104,7 +136,7 @@ echo "stopped waiting at $SECONDS s; running: $(jobs -r | wc -l)" >> "$S"
 for f in "$LOGS"/eval_*.log; do
   [ -f "$f" ] || continue
   echo "== $(basename "$f" .log)" >> "$S"
-  grep -h "^policy\|^success (0.15\|^strict (10\|^settled strict\|^collision\|^timeout\|position error median" \
+  grep -h "^policy\|^success (0.15\|^strict (10\|^settled strict\|^collision\|^timeout\|position error median\|^walls" \
     "$f" >> "$S"
 done
 for f in "$LOGS"/train_*.log; do
