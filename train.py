@@ -78,7 +78,7 @@ def parse_args(argv=None):
         "smoke: every piece of the pipeline in a few minutes, not a trained policy; gpu: "
         "placement to the millimetre on one GPU; paper: the paper's episode budget, end rule "
         "and reward; vision, vision_gpu: cpu and gpu under the grasp offset and camera noise "
-        "the state does not show, with the wrist camera",
+        "the state does not show, with both cameras",
     )
     p.add_argument(
         "--run-dir",

@@ -5,8 +5,8 @@
 # offset sweep and the image ablation:
 #   state     the vision preset with no image (env.render=false): a state-only policy
 #   static    the vision preset with the static camera only
-#   wrist     the vision preset as it is (the wrist camera)
-#   both      the vision preset with both cameras stacked
+#   wrist     the vision preset with the wrist camera only
+#   both      the vision preset as it is (both cameras stacked)
 #   wrist48   wrist at 48 x 48 pixels
 #   both48, both64          both cameras at 48 or 64 pixels
 #   both_long               both cameras, 2,000 + 4,000 episodes (2.4 times the budget)
@@ -46,13 +46,13 @@ flags_of() {  # RUN -> its training flags
   case $1 in
     state) echo "--set env.render=false --set env.cameras=static" ;;
     static) echo "--set env.cameras=static" ;;
-    wrist) echo "" ;;
-    both) echo "--set env.cameras=both" ;;
-    wrist48) echo "--image-size 48" ;;
-    both48) echo "--set env.cameras=both --image-size 48" ;;
-    both64) echo "--set env.cameras=both --image-size 64" ;;
-    both_long) echo "--set env.cameras=both --set bc_episodes=2000 --set dagger_episodes=4000" ;;
-    gpu_both) echo "--preset vision_gpu --engine mjx --set env.cameras=both" ;;
+    wrist) echo "--set env.cameras=wrist" ;;
+    both) echo "" ;;
+    wrist48) echo "--set env.cameras=wrist --image-size 48" ;;
+    both48) echo "--image-size 48" ;;
+    both64) echo "--image-size 64" ;;
+    both_long) echo "--set bc_episodes=2000 --set dagger_episodes=4000" ;;
+    gpu_both) echo "--preset vision_gpu --engine mjx" ;;
     *) return 1 ;;
   esac
 }

@@ -104,10 +104,10 @@ VISION_IMAGE = 32
 PRESETS["vision"] = dataclasses.replace(
     PRESETS["cpu"], env=dataclasses.replace(
         PRESETS["cpu"].env, image_height=VISION_IMAGE, image_width=VISION_IMAGE,
-        cameras="wrist", uncertainty=DEFAULT_UNCERTAINTY))
+        cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
 PRESETS["vision_gpu"] = dataclasses.replace(
     PRESETS["gpu"], env=dataclasses.replace(
-        PRESETS["gpu"].env, cameras="wrist", uncertainty=DEFAULT_UNCERTAINTY))
+        PRESETS["gpu"].env, cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
 
 
 def config_from_args(preset: str, overrides: dict) -> DaggerConfig:

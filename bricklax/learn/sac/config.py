@@ -133,9 +133,9 @@ PRESETS = {
 # under the vision presets' uncertainty and camera (a fine-tuning run inherits them, and the
 # image size, from its DAgger run: rundir.inherited_settings)
 PRESETS["vision"] = dataclasses.replace(PRESETS["cpu"], env=dataclasses.replace(
-    PRESETS["cpu"].env, cameras="wrist", uncertainty=DEFAULT_UNCERTAINTY))
+    PRESETS["cpu"].env, cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
 PRESETS["vision_gpu"] = dataclasses.replace(PRESETS["gpu"], env=dataclasses.replace(
-    _GPU_ENV, cameras="wrist", uncertainty=DEFAULT_UNCERTAINTY))
+    _GPU_ENV, cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
 # the paper's end rule and reward exactly, with the gpu preset's budget
 PRESETS["paper"] = dataclasses.replace(
     PRESETS["gpu"], env=dataclasses.replace(_GPU_ENV, success="paper", reward="paper"))
