@@ -35,3 +35,40 @@ def test_the_shipped_policy_places_bricks_on_unseen_walls(seed):
     assert report["n_episodes"] == 50
     assert report["success_rate_strict"] >= 0.9, report["success_rate_strict"]
     assert report["position_error_m"]["median"] <= 0.005, report["position_error_m"]
+
+
+VISION = Path(__file__).resolve().parents[1] / "pretrained" / "dagger_vision"
+
+
+def test_the_shipped_vision_policy_has_its_report_and_command():
+    report = json.loads((VISION / "report.json").read_text())
+    assert report["n_episodes"] == 3600 and report["success_rate_strict"] >= 0.95
+    assert report["uncertainty"]["grasp_along"] == pytest.approx(0.02)
+    assert "python train.py --phase dagger --preset vision" in (VISION / "README.md").read_text()
+    size = sum(f.stat().st_size for f in VISION.rglob("*") if f.is_file())
+    assert size < 10 * 2**20
+
+
+def _vision_report(image: str) -> dict:
+    """50 unseen episodes (10 test designs, 5 bricks each) under the uncertainty the policy
+    learnt under (the grasp offset, the cameras' noise), full physics and settling."""
+    policy = ev.load_policy(VISION)
+    assert policy.cameras == "both" and policy.image_size == 32
+    cfg = ev.EvalConfig(policy="trained", n_designs=10, episodes_per_design=5, worlds=50,
+                        seed=11, snapshots=0, image=image, **ev.split_of_policy(policy))
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, image_height=32,
+                                                           image_width=32))
+    cfg = ev.resolve_uncertainty(cfg, ev.uncertainty_of_policy(policy))
+    assert cfg.env.uncertainty.grasp and cfg.env.uncertainty.camera
+    return ev.evaluate(cfg, policy, ev.eval_designs(cfg), log=lambda s: None).report
+
+
+def test_the_vision_policy_reads_its_image_to_place_the_offset_brick():
+    """With the brick up to 20 mm / 3 deg off in the jaws the state cannot say where it is:
+    the policy places it strict from its cameras, and fed blank images it cannot."""
+    seen = _vision_report("rendered")
+    assert seen["n_episodes"] == 50
+    assert seen["success_rate_strict"] >= 0.9, seen["success_rate_strict"]
+    blind = _vision_report("blank")
+    assert blind["success_rate_strict"] <= seen["success_rate_strict"] - 0.5, (
+        blind["success_rate_strict"], seen["success_rate_strict"])

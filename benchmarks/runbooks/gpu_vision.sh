@@ -3,6 +3,8 @@
 # the GPU, its physics in native MuJoCo on the host's cores (--engine native), several runs side
 # by side; then each policy through eval.py under the grasp offset it learnt with, and the
 # offset sweep and the image ablation:
+# (the vision preset's budget is 2,000 + 4,000 episodes; the runs of the offset table used the
+# cpu preset's 1,000 + 1,500: SHORT="--set bc_episodes=1000 --set dagger_episodes=1500")
 #   state     the vision preset with no image (env.render=false): a state-only policy
 #   static    the vision preset with the static camera only
 #   wrist     the vision preset with the wrist camera only
@@ -51,7 +53,7 @@ flags_of() {  # RUN -> its training flags
     wrist48) echo "--set env.cameras=wrist --image-size 48" ;;
     both48) echo "--image-size 48" ;;
     both64) echo "--image-size 64" ;;
-    both_long) echo "--set bc_episodes=2000 --set dagger_episodes=4000" ;;
+    both_long) echo "--set bc_episodes=2000 --set dagger_episodes=4000" ;;  # the preset now
     gpu_both) echo "--preset vision_gpu --engine mjx" ;;
     *) return 1 ;;
   esac
@@ -84,7 +86,8 @@ run() {  # NAME: train, then its evaluations
   local name=$1 start=$SECONDS
   # shellcheck disable=SC2046
   python train.py --phase dagger --preset vision --engine native \
-    --set env.native_threads="$TRAIN_THREADS" --run-dir "runs/vision/$name" $(flags_of "$name") \
+    --set env.native_threads="$TRAIN_THREADS" --run-dir "runs/vision/$name" ${SHORT:-} \
+    $(flags_of "$name") \
     > "$LOGS/train_$name.log" 2>&1
   echo "[$name] train exit $? after $((SECONDS - start)) s" >> "$S"
   # shellcheck disable=SC2086

@@ -100,9 +100,12 @@ PRESETS = {
 # vision that matters: the cpu and gpu presets under the grasp offset and the cameras' noise
 # (env_config.DEFAULT_UNCERTAINTY), which the state does not show, with the wrist camera that
 # sees where the brick sits in the jaws; the expert is privileged (it reads the offset)
+# At the cpu preset's 2,500 episodes the vision policy placed 83.6% strict on the validation
+# split (79.3% at 64 px); at 2,000 + 4,000 episodes 96.7%: the budget, not the image size, was
+# the lever (benchmarks/RESULTS.md, "Vision under uncertainty")
 VISION_IMAGE = 32
 PRESETS["vision"] = dataclasses.replace(
-    PRESETS["cpu"], env=dataclasses.replace(
+    PRESETS["cpu"], bc_episodes=2000, dagger_episodes=4000, env=dataclasses.replace(
         PRESETS["cpu"].env, image_height=VISION_IMAGE, image_width=VISION_IMAGE,
         cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
 PRESETS["vision_gpu"] = dataclasses.replace(
