@@ -87,9 +87,6 @@ GRIPPER_CTRL_CLOSED = 2 * GRIPPER_STROKE  # commands past the brick: squeezes at
 GRIPPER_CTRL_ON_BRICK = GRIPPER_MAX_APERTURE - BRICK_SIZE[1]  # fingers just touching the brick
 # the pads have let go of the brick once the aperture clears its width by this much
 PAD_CLEARANCE = 0.002
-# the finger pads' half-length along the brick (the pad boxes of models/mjcf/onrobot_2fgp20.xml):
-# how far a brick turned in the jaws reaches towards a pad
-PAD_HALF_LENGTH = 0.025
 POST_PICK_LIFT = 0.35  # tcp height above the pile's top face in the post_pick keyframe
 Q_HOME = np.zeros(6)  # arm straight up and forward: tool0 at TOOL0_AT_ZERO
 # Arm holding the brick POST_PICK_LIFT above the pile top, tool0 z = world -z, brick length along

@@ -270,8 +270,7 @@ class BrickEnv(Env):
             # the weld stands for the pads' grip: it holds until the opening pads have let go
             # of the brick, as friction would (dropping it while the pads still squeezed threw
             # and twisted course-end bricks: docs/environment.md, "Release and settling")
-            holding = holding | held_brick.pads_pressing(
-                ids, data, info["grasp"] if cfg.uncertainty.grasp else None)
+            holding = holding | held_brick.pads_pressing(ids, data)
             eq_active = data.eq_active.at[ids.grasp_eq].set(holding)
             data = data.replace(ctrl=ctrl, eq_active=eq_active)
         if cfg.uncertainty.grasp:  # the weld holds the brick at this episode's offset

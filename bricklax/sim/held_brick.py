@@ -55,21 +55,12 @@ def at_rest(mj_model, ids, config, data):
     )
 
 
-def pads_pressing(ids, data, offset=None):
+def pads_pressing(ids, data):
     """Whether the gripper's pads still press on the held brick: the finger aperture (fully
     open less both fingers' closing travel) has not yet cleared the brick's width by
-    `cell.PAD_CLEARANCE`. With a grasp `offset` (`sim.grasp`, the brick's pose in the tcp frame)
-    the brick sits off the jaws' centre and turned, so the pad on its near side is the last
-    to clear: across the jaws it reaches |offset y| + (pad half-length + |offset x|) |tan yaw|
-    beyond its half-width, on each side."""
+    `cell.PAD_CLEARANCE`."""
     aperture = cell.GRIPPER_MAX_APERTURE - jnp.sum(data.qpos[ids.finger_qpos])
-    width = cell.BRICK_SIZE[1]
-    if offset is not None:
-        yaw = 2.0 * jnp.arctan2(offset[6], offset[3])
-        reach = jnp.abs(offset[1]) + (cell.PAD_HALF_LENGTH + jnp.abs(offset[0])) * jnp.abs(
-            jnp.tan(yaw))
-        width = width + 2.0 * reach
-    return aperture < width + cell.PAD_CLEARANCE
+    return aperture < cell.BRICK_SIZE[1] + cell.PAD_CLEARANCE
 
 
 def collides(mj_model, ids, config, data):
