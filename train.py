@@ -10,6 +10,8 @@ python train.py --phase sac                          # fine-tune runs/default's 
 python train.py --phase sac --from runs/d --run-dir runs/s   # DAgger policy from another run
 python train.py --phase sac --baseline               # SAC from scratch into runs/baseline
 python train.py --phase dagger --preset gpu --devices 4     # data-parallel over 4 GPUs
+python train.py --phase dagger --coordinator host0:12355 --num-processes 2 --process-id 0
+                                                     # one of 2 processes (docs/training.md)
 python train.py --phase dagger --preset gpu --wall-contacts rigid --integrator implicitfast \
     --substeps 4                                     # the cheapest physics (RESULTS.md)
 python train.py --phase dagger --set env.wall_contacts=rigid --set batch_size=256
@@ -140,6 +142,7 @@ def parse_args(argv=None):
         help="GPU: only deterministic XLA kernels (same seed, same device: the same numbers, "
         "at some speed); a CPU run is deterministic without it",
     )
+    cli.add_process_flags(p)
     sac = p.add_argument_group("--phase sac")
     sac.add_argument(
         "--from",
@@ -161,13 +164,18 @@ def parse_args(argv=None):
     return args
 
 
+LOG_LINES = threading.Event()  # cleared on the processes other than 0 of a multi-process run
+LOG_LINES.set()
+
+
 def _log(line: str) -> None:
-    print(line, flush=True)
+    if LOG_LINES.is_set():
+        print(line, flush=True)
 
 
 def _scalar_writer(args, phase: str):
     """The TensorBoard writer of --tensorboard (None without the flag)."""
-    if not args.tensorboard:
+    if not args.tensorboard or not LOG_LINES.is_set():  # process 0 writes them
         return None
     from bricklax.runtime import ScalarWriter
 
@@ -270,7 +278,7 @@ def run_sac(args) -> int:
         overrides = {**inherited, **overrides,
                      "env.image_height": meta["image_size"], "env.image_width": meta["image_size"]}
     cfg = sac.config_from_args(args.preset, overrides)
-    if policy is not None:
+    if policy is not None and LOG_LINES.is_set():  # process 0 writes the run's files
         rundir.carry_config(source, args.run_dir)
     _log(f"[sac] device {jax.devices()[0].device_kind}, config {config.describe(cfg)}")
     out = _train_phase(sac.train, args, "sac", cfg, args.run_dir, policy_params=policy)
@@ -308,9 +316,10 @@ def _stopped(args) -> int:
     return cli.INTERRUPTED
 
 
-def check_run_dir(args) -> str | None:
+def check_run_dir(args, main: bool = True) -> str | None:
     """None when the phase may start on --run-dir; else the one-line refusal. With --overwrite
-    the phase's old files are moved aside first (printed)."""
+    the phase's old files are moved aside first (printed), by process 0 alone (`main`) in a
+    multi-process run."""
     from bricklax.learn import rundir
 
     if args.resume and args.overwrite:
@@ -322,6 +331,8 @@ def check_run_dir(args) -> str | None:
         return None
     if not args.overwrite:
         return rundir.refusal(args.run_dir, args.phase, found)
+    if not main:
+        return None
     moved = rundir.move_aside(args.run_dir, args.phase)
     _log(f"[{args.phase}] moved the earlier {args.phase} run of {args.run_dir} into {moved}")
     return None
@@ -349,18 +360,24 @@ def main(argv=None) -> int:
         print("train.py: --baseline, --from, --episodes and --reward belong to --phase sac",
               file=sys.stderr)
         return 2
-    from bricklax import runtime
+    started = cli.start_processes("train.py", args, Path(__file__).resolve(), argv)
+    if started is not None:
+        return started
+    from bricklax import distributed, runtime
 
+    if not distributed.is_main():
+        LOG_LINES.clear()
     if args.tensorboard:
         try:
             runtime.require_tensorboard()
         except runtime.MissingExtraError as exc:
             print(f"train.py: {exc}", file=sys.stderr)
             return 2
-    refused = check_run_dir(args)
+    refused = check_run_dir(args, distributed.is_main())
     if refused is not None:
         print(f"train.py: {refused}", file=sys.stderr)
         return 2
+    distributed.barrier("train.py: run directory checked")  # process 0 may have moved files
     from bricklax.checkpoint import CheckpointError
 
     runtime.enable_compilation_cache()

@@ -1,9 +1,10 @@
 """What the command-line entry points share (train.py, eval.py, `python -m bricklax.sim.designs`):
-an argparse parser whose errors are one line, the flags -> dotted-overrides step, and the worker
-thread that keeps Ctrl-C live while JAX computes (a graceful stop, a heartbeat line).
+an argparse parser whose errors are one line, the flags -> dotted-overrides step, the flags
+that join a multi-process run (`add_process_flags`, `start_processes`), and the worker thread
+that keeps Ctrl-C live while JAX computes (a graceful stop, a heartbeat line).
 
-A foundation module: it imports nothing from bricklax but `config`, so that every floor may use
-it.
+A foundation module: it imports nothing from bricklax but `config` and `distributed`, so that
+every floor may use it.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import NoReturn
 
-from bricklax import config
+from bricklax import config, distributed
 
 INTERRUPTED = 130  # the exit code of Ctrl-C (128 + SIGINT)
 HEARTBEAT_S = 60.0  # the longest an entry point stays silent while a long call runs
@@ -53,6 +55,39 @@ def overrides_of(args: argparse.Namespace, setting_flags: Mapping[str, tuple[str
     out.update(derived or {})
     out.update(config.parse_assignments(args.set))
     return out
+
+
+def add_process_flags(p: argparse.ArgumentParser) -> None:
+    """--coordinator, --num-processes and --process-id: join a multi-process JAX run."""
+    g = p.add_argument_group(
+        "several processes (jax.distributed; docs/training.md). None of these inside a SLURM "
+        "or Open MPI job of several tasks: JAX reads the job's variables")
+    g.add_argument("--coordinator", metavar="HOST:PORT",
+                   help="process 0's machine and a free port there (the same for every process)")
+    g.add_argument("--num-processes", type=int, metavar="N", help="how many processes in all")
+    g.add_argument("--process-id", type=int, metavar="I", help="this process's index, 0..N-1")
+
+
+def start_processes(prog: str, args: argparse.Namespace, script: str | Path,
+                    argv: list[str] | None) -> int | None:
+    """Join the multi-process run the flags (or the cluster's environment) describe, before
+    anything touches JAX's devices. Returns None to go on in this process (a plain single run,
+    or a joined process, which has printed the line naming it and its devices), or the exit
+    code to end with: a one-line error (2), or the supervised child's code (`distributed.
+    supervise`, which runs this entry point again as `script` with `argv`)."""
+    try:
+        cluster = distributed.cluster_of(args.coordinator, args.num_processes, args.process_id)
+        if cluster is None:
+            return None
+        if not distributed.supervised():
+            command = [sys.executable, str(script), *(sys.argv[1:] if argv is None else argv)]
+            return distributed.supervise(prog, cluster, command)
+        distributed.join(cluster)
+    except distributed.DistributedError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+    distributed.announce(prog)
+    return None
 
 
 class Worker:

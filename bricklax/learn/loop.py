@@ -8,6 +8,11 @@ phase's config.json entry and metrics csv, compiles the iteration ahead of time,
 until the phase's episode target: per iteration one metrics row, one log line with the ETA, a
 stop on divergence, a checkpoint every `checkpoint_every_s`, `stop_after` and the stop request;
 at the end the final checkpoint, the policy and the learning curve.
+
+In a run of several processes (bricklax/distributed.py) every process runs the loop and saves
+its part of each checkpoint into the one directory all of them reach; process 0 alone writes
+config.json, the metrics csv, the learning curve and the log lines (the policy, replicated, is
+written by orbax's primary process, process 0).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from typing import Any
 
 import jax
 
-from bricklax import checkpoint, runtime
+from bricklax import checkpoint, distributed, runtime
 from bricklax.learn import rundir
 from bricklax.learn.train_config import TrainConfig
 from bricklax.sim import rollout
@@ -35,6 +40,10 @@ def _same(state):
 
 
 def _no_milestone(before: float, after: float) -> None:
+    return None
+
+
+def _quiet(line: str) -> None:
     return None
 
 
@@ -95,6 +104,9 @@ def run(phase: Phase, ckpt: checkpoint.Checkpointer, state, iteration, run_dir: 
     `stopped` set. `wall_s` counts every session of a resumed run (each checkpoint keeps the
     elapsed time), `session_s` this one."""
     cfg, prefix = phase.cfg, f"[{phase.name}]"
+    main = distributed.is_main()
+    if not main:  # process 0 alone writes the run's files and log lines
+        log, on_row = _quiet, None
     it, episodes, wall_before = 0, 0.0, 0.0
     if resume:
         state, meta = rundir.restore_state(ckpt, phase.to_disk(state))
@@ -103,8 +115,9 @@ def run(phase: Phase, ckpt: checkpoint.Checkpointer, state, iteration, run_dir: 
         wall_before = float(meta.get("wall_s", 0.0))
         log(f"{prefix} resumed from iteration {it} ({episodes:.0f} episodes, "
             f"{runtime.format_duration(wall_before)} of training before)")
-    rundir.write_config(run_dir, phase.name, cfg, **phase.config_extra)
-    metrics = rundir.MetricsLog(run_dir / rundir.METRICS_FILES[phase.name],
+    if main:
+        rundir.write_config(run_dir, phase.name, cfg, **phase.config_extra)
+    metrics = rundir.MetricsLog(run_dir / rundir.METRICS_FILES[phase.name] if main else None,
                                 it if resume else None, phase.fields)
 
     t_session = time.perf_counter()
@@ -167,7 +180,8 @@ def run(phase: Phase, ckpt: checkpoint.Checkpointer, state, iteration, run_dir: 
         save()
         rundir.save_policy(run_dir, phase.name, phase.policy(state), cfg.image_size,
                            **phase.policy_meta)
-        phase.plot(metrics.rows, run_dir / rundir.CURVE_FILES[phase.name])
+        if main:
+            phase.plot(metrics.rows, run_dir / rundir.CURVE_FILES[phase.name])
     ckpt.close()
     now = time.perf_counter()
     return {"iterations": it, "episodes": episodes, "state": state, "wall_s": now - t_start,

@@ -8,13 +8,20 @@ of a loss over a batch sharded along "worlds" becomes a local mean plus an all-r
 gradients every device applies to its replica of the parameters are the same.
 
 `devices=None` everywhere means "do nothing": the single-device code path is untouched.
-`devices=0` means all devices (`jax.devices()`, which spans every host after
-`jax.distributed.initialize`).
+`devices=0` means all devices (`jax.devices()`, which spans every process after
+`jax.distributed.initialize`, bricklax/distributed.py).
+
+Several processes: the mesh always spans every process's devices (None and 0 both mean all of
+them; a process steps only the worlds on its own devices). Every process computes the same
+initial state from the seed; `shard` and `replicate` then build each global array from this
+process's part of it (`jax.make_array_from_process_local_data`: its rows of a sharded axis,
+the whole of a replicated array), so no process sends another its initial data.
 """
 
 from __future__ import annotations
 
 import jax
+import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
@@ -24,9 +31,16 @@ AXIS = "worlds"
 def resolve(devices: int | None) -> int | None:
     """The device count a `devices` argument asks for: None stays None, 0 means all devices;
     a one-line ValueError when more are asked for than exist."""
+    available = len(jax.devices())
+    if jax.process_count() > 1:  # the mesh spans every process's devices
+        if devices not in (None, 0, available):
+            raise ValueError(
+                f"--devices {devices}: a run of {jax.process_count()} processes trains over "
+                f"all {available} devices of them; leave --devices out (or pass 0)"
+            )
+        return available
     if devices is None:
         return None
-    available = len(jax.devices())
     if devices == 0:
         return available
     if devices < 0 or devices > available:
@@ -85,15 +99,39 @@ def tree_shardings(tree, mesh: Mesh, size: int, axis: int = 0):
     return jax.tree.map(one, tree)
 
 
+def put(tree, shardings):
+    """`tree` placed with `shardings` (a sharding or a tree of them). In one process a
+    `device_put`; across processes each global array is built from this process's part of
+    the leaf (every process holds the whole leaf, the same on all)."""
+    if jax.process_count() == 1:
+        return jax.device_put(tree, shardings)
+    if isinstance(shardings, jax.sharding.Sharding):
+        shardings = jax.tree.map(lambda _: shardings, tree)
+    return jax.tree.map(_from_local_part, tree, shardings)
+
+
+def _from_local_part(x, sharding: NamedSharding):
+    """The global array of `x` under `sharding`, from the block of `x` this process's devices
+    hold (contiguous: the mesh lists each process's devices together)."""
+    x = np.asarray(x)
+    indices = sharding.addressable_devices_indices_map(x.shape).values()
+    block = tuple(
+        slice(min(i[d].start or 0 for i in indices),
+              max(x.shape[d] if i[d].stop is None else i[d].stop for i in indices))
+        for d in range(x.ndim)
+    )
+    return jax.make_array_from_process_local_data(sharding, np.asarray(x[block]), x.shape)
+
+
 def shard(tree, mesh: Mesh, size: int, axis: int = 0):
     """`tree` with every leaf whose `axis` has length `size` sharded along it, the rest
     replicated (a one-line ValueError when `size` does not split over the mesh)."""
-    return jax.device_put(tree, tree_shardings(tree, mesh, size, axis))
+    return put(tree, tree_shardings(tree, mesh, size, axis))
 
 
 def replicate(tree, mesh: Mesh):
     """`tree` with every leaf replicated on all devices of the mesh."""
-    return jax.device_put(tree, replicated(mesh))
+    return put(tree, replicated(mesh))
 
 
 def shardings_of(tree):

@@ -235,11 +235,15 @@ def _cell(value):
 
 class MetricsLog:
     """A phase's metrics csv in the run directory: one row per iteration, rewritten on resume.
-    A NaN (no episode ended: `loop.episode_rates`) is written as an empty cell."""
+    A NaN (no episode ended: `loop.episode_rates`) is written as an empty cell. `path=None`
+    keeps the rows in memory only (the processes other than 0 of a multi-process run)."""
 
-    def __init__(self, path: Path, resume_iteration: int | None, fields):
-        self.path = Path(path)
+    def __init__(self, path: Path | None, resume_iteration: int | None, fields):
+        self.path = None if path is None else Path(path)
         self.fields = tuple(fields)
+        self.rows = []
+        if self.path is None:
+            return
         rows = []
         if resume_iteration is not None and self.path.exists():
             with self.path.open() as f:
@@ -252,6 +256,9 @@ class MetricsLog:
 
     def append(self, row: dict):
         row = {k: _cell(row[k]) for k in self.fields}
+        if self.path is None:
+            self.rows.append(row)
+            return
         with self.path.open("a", newline="") as f:
             csv.DictWriter(f, fieldnames=self.fields).writerow(row)
         self.rows.append(row)

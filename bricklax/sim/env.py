@@ -147,7 +147,9 @@ class BrickEnv(Env):
         mujoco.mj_resetDataKeyframe(self.mj_model, data0, key.id)
         data0.mocap_pos[self.ids.wall_mocap] = _parked_positions()
         mujoco.mj_forward(self.mj_model, data0)
-        self._data0 = mjx.put_data(self.mj_model, data0, impl="jax")
+        # on this process's first device (MJX's default is process 0's in a multi-process run)
+        self._data0 = mjx.put_data(self.mj_model, data0, device=jax.local_devices()[0],
+                                   impl="jax")
         self._start_time = float(data0.time)  # every episode's physics clock starts here
         self.engine = engine_lib.make(self.engine_name, self.mj_model, self.mjx_model, self.ids,
                                       config.substeps, config.native_threads,

@@ -10,6 +10,7 @@ import dataclasses
 import weakref
 from pathlib import Path
 
+import jax
 import mujoco
 import numpy as np
 from mujoco import mjx
@@ -160,8 +161,9 @@ def rigid_grasp_spec(spec: mujoco.MjSpec) -> None:
 
 
 def load_mjx_model(mj_model: mujoco.MjModel) -> mjx.Model:
-    """The MJX (pure JAX backend) copy of `mj_model`, on the default device."""
-    return mjx.put_model(mj_model, impl="jax")
+    """The MJX (pure JAX backend) copy of `mj_model`, on this process's first device (MJX's
+    own default, `jax.devices()[0]`, belongs to process 0 in a multi-process run)."""
+    return mjx.put_model(mj_model, device=jax.local_devices()[0], impl="jax")
 
 
 def _frozen(values) -> np.ndarray:
