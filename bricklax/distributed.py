@@ -208,12 +208,18 @@ def supervise(prog: str, cluster: Cluster, argv: Sequence[str],
     seen = {"joined": False, "fatal": None}
 
     def pump(src, dst, watch):
+        in_log = False  # inside a C++ log message, whose lines after the first go unmarked
         for line in src:
             if watch and JOINED in line:
                 seen["joined"] = True
             if (m := _FATAL.match(line)) is not None and seen["fatal"] is None:
                 seen["fatal"] = m.group(1)
-            if not _NOISE.match(line):
+            if _NOISE.match(line):
+                in_log = True
+            elif in_log and not line.startswith(("Traceback", f"{prog}:", "[")):
+                continue
+            else:
+                in_log = False
                 dst.write(line)
                 dst.flush()
 

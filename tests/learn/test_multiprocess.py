@@ -139,5 +139,88 @@ def test_sac_on_two_processes_equals_one_process_of_four_devices(runs):
     tp._compare(out / "sac2.npz", out / "sac4.npz")
 
 
+# ----- train.py's command line ----------------------------------------------------------------
+
+# a DAgger run of 4 worlds whose episodes end by the time limit every 2 iterations: 8 episodes
+# in 4 iterations, a checkpoint after each
+SMALL = ("--preset", "smoke", "--worlds", "4", "--image-size", "16", "--bc-episodes", "4",
+         "--dagger-episodes", "4", "--set", "chunk_steps=4", "--set", "env.max_steps=8",
+         "--set", "updates_per_chunk=4", "--set", "batch_size=16", "--set",
+         "dataset_capacity=256", "--set", "designs_per_template=2", "--set",
+         "checkpoint_every_s=0")
+
+
+def _train(run_dir: Path, port: int, pid: int, *flags: str) -> subprocess.Popen:
+    return _start(["train.py", "--phase", "dagger", *SMALL, "--run-dir", str(run_dir),
+                   "--coordinator", f"localhost:{port}", "--num-processes", "2",
+                   "--process-id", str(pid), *flags], 2, start_new_session=True)
+
+
+def _one_line(stderr: str) -> str:
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, stderr[-3000:]
+    return lines[0]
+
+
+def test_malformed_process_flags_are_one_line_errors():
+    for flags, said in (
+        (["--coordinator", "nohost"], "--coordinator, --num-processes and --process-id go"),
+        (["--coordinator", "nohost", "--num-processes", "2", "--process-id", "0"],
+         "give HOST:PORT"),
+        (["--coordinator", "localhost:1", "--num-processes", "2", "--process-id", "2"],
+         "--process-id 2: give 0..1"),
+    ):
+        code, _, stderr = _finish(_start(["train.py", "--phase", "dagger", *flags], 1), 120)
+        assert code == 2 and said in _one_line(stderr), stderr
+
+
+def test_wrong_coordinator_address_is_one_line_within_the_timeout(tmp_path):
+    """Process 1 of 2 pointed at a port where no coordinator listens."""
+    env = {**_env(2), "BRICKLAX_JOIN_TIMEOUT_S": "5"}
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "train.py", "--phase", "dagger", "--run-dir", str(tmp_path / "r"),
+         "--coordinator", f"localhost:{free_port()}", "--num-processes", "2",
+         "--process-id", "1"], env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    took = time.perf_counter() - t0
+    print(f"{took:.1f} s:", proc.stderr)
+    assert proc.returncode != 0
+    line = _one_line(proc.stderr)
+    assert line.startswith("train.py: process 1: could not join the multi-process run at "
+                           "localhost:"), line
+    assert took < 60
+
+
+def test_killed_process_then_resume(tmp_path):
+    """Kill process 1 after a checkpoint: process 0 ends non-zero with one clear line; both
+    started again with --resume continue from the checkpoint to the end."""
+    run_dir, port = tmp_path / "run", free_port()
+    procs = [_train(run_dir, port, i) for i in range(2)]
+    metrics, t0 = run_dir / "metrics.csv", time.perf_counter()
+    # the header and two rows: iteration 1's checkpoint is on disk (saved before iteration 2)
+    while not (metrics.is_file() and len(metrics.read_text().splitlines()) >= 3):
+        assert procs[0].poll() is None, procs[0].communicate()
+        assert time.perf_counter() - t0 < 400, "no iteration in 400 s"
+        time.sleep(0.5)
+    os.kill(procs[1].pid, signal.SIGKILL)
+    procs[1].wait()
+    code, stdout, stderr = _finish(procs[0], 120)
+    print(stdout[-2000:], stderr[-2000:])
+    assert code != 0
+    said = [line for line in stderr.splitlines() if line.strip()]
+    assert said and said[-1].startswith("train.py: process 0: another process of the run died"), \
+        stderr[-3000:]
+    port = free_port()
+    procs = [_train(run_dir, port, i, "--resume") for i in range(2)]
+    results = [_finish(p) for p in procs]
+    print(results[0][1][-3000:])
+    assert [r[0] for r in results] == [0, 0], [r[2][-3000:] for r in results]
+    assert "[dagger] resumed from iteration" in results[0][1]
+    assert "[dagger] done:" in results[0][1]
+    assert "[dagger]" not in results[1][1]  # process 0 alone logs
+    assert "joined the run as process 1 of 2: cpu device(s)" in results[1][1]
+    assert (run_dir / "policy_dagger").is_dir()
+
+
 if __name__ == "__main__":
     _worker(sys.argv[1], Path(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]))
