@@ -162,6 +162,17 @@ def _one_line(stderr: str) -> str:
     return lines[0]
 
 
+def test_a_cluster_job_of_several_tasks_joins_and_a_plain_run_does_not():
+    from bricklax import distributed as D
+
+    assert D.cluster_of(None, None, None, {}) is None
+    assert D.cluster_of(None, None, None, {"SLURM_JOB_ID": "7", "SLURM_NTASKS": "1"}) is None
+    job = D.cluster_of(None, None, None, {"SLURM_JOB_ID": "7", "SLURM_NTASKS": "4"})
+    assert job is not None and job.source == "SLURM" and job.coordinator is None
+    flags = D.cluster_of("host0:12355", 2, 1, {"SLURM_JOB_ID": "7", "SLURM_NTASKS": "4"})
+    assert (flags.coordinator, flags.num_processes, flags.process_id) == ("host0:12355", 2, 1)
+
+
 def test_malformed_process_flags_are_one_line_errors():
     for flags, said in (
         (["--coordinator", "nohost"], "--coordinator, --num-processes and --process-id go"),
