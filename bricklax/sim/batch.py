@@ -3,12 +3,15 @@ worlds a step reset, and the episode summaries (`bricklax.sim.env` re-exports th
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import State
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
 
 from bricklax.sim import contract
 
@@ -20,10 +23,24 @@ def reset_batch(env, rng: jax.Array, n_worlds: int) -> State:
     return jax.vmap(env.reset)(jax.random.split(rng, n_worlds))
 
 
-def step_batch(env, state: State, action: jax.Array) -> State:
-    """One control step of every world; `action` is (n_worlds, 6)."""
+def step_batch(env, state: State, action: jax.Array, mesh: Mesh | None = None) -> State:
+    """One control step of every world; `action` is (n_worlds, 6).
+
+    With a `mesh` of several devices (worlds sharded along its one axis) and the native engine,
+    the step runs under `shard_map`: each device steps its own worlds, so each device's host
+    call gets only its shard, in its own process, instead of XLA gathering every world to one
+    device for a callback it cannot partition. MJX steps partition without it."""
     if action.ndim != 2 or action.shape[1] != ACTION_SIZE:
         raise ValueError(f"actions must have shape (n_worlds, {ACTION_SIZE}), got {action.shape}")
+    if mesh is not None and mesh.devices.size > 1 and env.engine_name == "native":
+        spec = P(mesh.axis_names[0])
+        return jax.shard_map(functools.partial(_step_local, env), mesh=mesh,
+                             in_specs=(spec, spec), out_specs=spec, check_vma=False)(state, action)
+    return _step_local(env, state, action)
+
+
+def _step_local(env, state: State, action: jax.Array) -> State:
+    """`step_batch` on the worlds at hand (all of them, or one device's shard)."""
     state, restarted = jax.vmap(env.advance)(state, action)
     info = state.info
     if env.config.render and env.config.auto_reset:  # else no world ever restarts

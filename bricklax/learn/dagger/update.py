@@ -81,7 +81,7 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
         action = jnp.where(use_teacher[:, None], shown, student)
         keep = jnp.all(jnp.isfinite(label), -1) & jnp.all(jnp.isfinite(state.obs["state"]), -1)
         data = dataset_add(ts.data, state.obs, label, keep)
-        state = E.step_batch(env, state, action)
+        state = E.step_batch(env, state, action, mesh)
         s, ret = rollout.step_stats(state, ts.episode_return)
         ts = ts._replace(env_state=state, episode_return=ret, data=data)
         if shardings is not None:

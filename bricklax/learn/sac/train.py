@@ -50,7 +50,7 @@ def make_iteration(env: E.BrickEnv, cfg: SacConfig, mesh=None, shardings=None):
         state = ts.env_state
         mean, log_std = actor_apply(ts.learner.actor, state.obs)
         action, _ = networks.sample_tanh_gaussian(mean, log_std, key)  # a unit step
-        nxt = E.step_batch(env, state, networks.unit_to_action(state.obs["state"], action))
+        nxt = E.step_batch(env, state, networks.unit_to_action(state.obs["state"], action), mesh)
         absorbing = nxt.metrics["collision"] if cfg.absorbing_collisions else None
         buf, n_bad = replay.add(
             ts.buffer,
