@@ -143,6 +143,7 @@ def parse_args(argv=None):
         "are shorthands for these keys",
     )
     p.add_argument("--out", type=Path, metavar="report.json", help="where the report goes")
+    cli.add_process_flags(p)
     p.add_argument(
         "--compare",
         nargs=2,
@@ -158,6 +159,10 @@ def parse_args(argv=None):
 
 def _log(line: str) -> None:
     print(line, flush=True)
+
+
+def _quiet(line: str) -> None:
+    """The log of a process other than 0 in a multi-process evaluation: nothing."""
 
 
 # the flags that set a leaf of EvalConfig (sugar for --set KEY=VALUE): the dotted keys of each
@@ -239,7 +244,11 @@ def write_partial(cfg, policy, design_list, progress, out) -> tuple:
 def run(args) -> int:
     import jax
 
+    from bricklax import distributed
     from bricklax import evaluation as ev
+
+    is_main = distributed.is_main()  # process 0 alone logs and writes the report and pictures
+    log = _log if is_main else _quiet
 
     if args.compare:
         a, b = (ev.load_report(p) for p in args.compare)
@@ -249,7 +258,7 @@ def run(args) -> int:
     source = args.designs or (f"{len(design_list)} designs of the {cfg.split} split (training "
                               f"seed {cfg.split_seed})")
     n_ep = len(design_list) * (18 if cfg.full_wall else cfg.episodes_per_design)
-    _log(
+    log(
         f"[eval] {policy.source} policy {policy.checkpoint or ''} on {source}, "
         f"{ev.engine_label(cfg)} on {jax.devices()[0].device_kind}"
         + (", full walls" if cfg.full_wall else
@@ -260,21 +269,25 @@ def run(args) -> int:
     if cfg.backend == "mjx" and jax.devices()[0].platform == "cpu":
         hint = ev.cpu_time_hint(n_ep, cfg.episode_steps, cfg.full_wall, ev.engine_of(cfg))
         if hint:
-            _log(f"[eval] {hint}")
+            log(f"[eval] {hint}")
     progress = ev.Progress(n_ep)
     try:
         result = cli.run_interruptible(
-            lambda: ev.evaluate(cfg, policy, design_list, _log, progress), "eval", _log,
+            lambda: ev.evaluate(cfg, policy, design_list, log, progress), "eval", log,
             heartbeat=heartbeat(progress))
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C: the report still lands
+        if not is_main:
+            return cli.INTERRUPTED
         report, written = write_partial(cfg, policy, design_list, progress, out)
         print(ev.format_report(report))
         print(f"[eval] interrupted: wrote the partial report {', '.join(map(str, written))}",
               flush=True)
         return cli.INTERRUPTED
+    if not is_main:
+        return 0
     print(ev.format_report(result.report))
-    written = ev.write_outputs(result, cfg, out, log=_log)
+    written = ev.write_outputs(result, cfg, out, log=log)
     print(f"[eval] wrote {', '.join(str(p) for p in written)}")
     return 0
 
@@ -284,6 +297,10 @@ def main(argv=None) -> int:
         args = parse_args(argv)
     except SystemExit as exc:  # bad flags (one line printed) or --help
         return int(exc.code or 0)
+    if not args.compare:
+        started = cli.start_processes("eval.py", args, Path(__file__).resolve(), argv)
+        if started is not None:
+            return started
     from bricklax import runtime
     from bricklax.checkpoint import CheckpointError
 

@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from bricklax.evaluation.config import EvalConfig, engine_of, resolve_engine
@@ -34,6 +35,11 @@ def evaluate(
             f"policy {policy.source!r} does not match EvalConfig.policy {cfg.policy!r}"
         )
     design_list = list(design_list)
+    if (cfg.backend == "pybullet" or cfg.full_wall) and jax.process_count() > 1:
+        what = "--backend pybullet" if cfg.backend == "pybullet" else "--full-wall"
+        raise ValueError(f"{what} runs in one process: leave out --coordinator, "
+                         "--num-processes and --process-id (several processes split the "
+                         "per-brick episodes of the mjx backend)")
     t0 = time.perf_counter()
     if cfg.backend == "pybullet":
         runner = run_pybullet

@@ -161,3 +161,45 @@ class Evaluation(NamedTuple):
 def pct(x) -> str:
     """A rate as a percentage for the console, "n/a" for None."""
     return "n/a" if x is None else f"{100 * x:.1f}%"
+
+
+def process_share(n_chunks: int) -> list[int]:
+    """The chunks this process runs: every `jax.process_count()`-th, from its index (all of
+    them in a single process)."""
+    import jax
+
+    return list(range(jax.process_index(), n_chunks, jax.process_count()))
+
+
+def merge_processes(owner: np.ndarray, metrics: dict[str, np.ndarray], final_qpos: np.ndarray,
+                    traj: dict[int, np.ndarray], recorded: list[int], max_len: int):
+    """Every process's episodes, on every process: (metrics, final_qpos, traj) in episode order.
+
+    Each process passes full-size arrays holding its own episodes (the rest anything) and
+    `owner`, the process that ran each episode; `recorded` are the episode ids whose
+    trajectories (at most `max_len` rows) the videos need. One `process_allgather` moves them
+    (no shared filesystem needed), and each episode is read from its owner's copy, so the
+    values are those the owner computed, bit for bit: every field is a float32 on the device
+    (steps and flags are small integers), so float32 carries it exactly."""
+    from jax.experimental import multihost_utils
+
+    nq = final_qpos.shape[1]
+    paths = np.zeros((len(recorded), max_len, nq), np.float32)
+    lengths = np.zeros(len(recorded), np.int32)
+    for i, e in enumerate(recorded):
+        if e in traj:
+            lengths[i] = len(traj[e])
+            paths[i, : lengths[i]] = traj[e]
+    local = {"metrics": {k: v.astype(np.float32) for k, v in metrics.items()},
+             "final_qpos": final_qpos.astype(np.float32), "paths": paths, "lengths": lengths}
+    every = multihost_utils.process_allgather(local)  # a leading axis of processes
+    rows = np.arange(len(owner))
+    metrics = {k: np.asarray(v)[owner, rows].astype(np.float64)
+               for k, v in every["metrics"].items()}
+    final_qpos = np.asarray(every["final_qpos"])[owner, rows]
+    paths, lengths = np.asarray(every["paths"]), np.asarray(every["lengths"])
+    traj = {}
+    for i, e in enumerate(recorded):
+        p = owner[e]
+        traj[e] = paths[p, i, : lengths[p, i]]
+    return metrics, final_qpos, traj

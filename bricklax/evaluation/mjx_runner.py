@@ -22,7 +22,14 @@ import numpy as np
 from bricklax import runtime
 from bricklax.evaluation.cases import episode_cases, showcase
 from bricklax.evaluation.config import EvalConfig
-from bricklax.evaluation.episodes import EPISODE_FIELDS, Episodes, Progress, pad
+from bricklax.evaluation.episodes import (
+    EPISODE_FIELDS,
+    Episodes,
+    Progress,
+    merge_processes,
+    pad,
+    process_share,
+)
 from bricklax.evaluation.policy import Policy, placeholder_params
 from bricklax.expert import BatchedExpert
 from bricklax.learn import networks
@@ -159,23 +166,33 @@ def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print,
     n_ep = len(design_idx)
     chunk = min(cfg.worlds, n_ep)
     n_chunks = math.ceil(n_ep / chunk)
-    rows, final_qpos, traj = [], [], {}
+    # several processes: each runs its share of the chunks, then they merge (the same episodes,
+    # keys and chunk shapes as one process, so the same numbers)
+    mine = process_share(n_chunks)
+    if jax.process_count() > 1:
+        progress.planned = sum(min(chunk, n_ep - c * chunk) for c in mine)
+    metrics = {k: np.zeros(n_ep) for k in EPISODE_FIELDS}
+    final_qpos = np.zeros((n_ep, env.mj_model.nq), np.float32)
+    traj = {}
     key = jax.random.PRNGKey(cfg.seed)
-    for c in range(n_chunks):
+    for c in mine:
         t0 = time.perf_counter()
         ids = np.arange(c * chunk, min((c + 1) * chunk, n_ep))
         d, b = pad(design_idx[ids], chunk), pad(brick_idx[ids], chunk)
         k_reset, k_run = jax.random.split(jax.random.fold_in(key, c))
         states = reset(jax.random.split(k_reset, chunk), params5[d], b, wall_pos[d], wall_quat[d])
-        if c == 0:
+        if c == mine[0]:
             run = _compile_chunk(run, (branch, params, k_run, states), log, env.engine_name)
             progress.mark_compiled()
             t0 = time.perf_counter()
         out = jax.device_get(run(branch, params, k_run, states))
         take = np.arange(len(ids))
-        rows.append(_episode_rows(out, take))
-        final_qpos.append(np.asarray(out.traj[int(out.steps), take]))
-        progress.add(design_idx[ids], brick_idx[ids], rows[-1], final_qpos[-1])
+        rows = _episode_rows(out, take)
+        final = np.asarray(out.traj[int(out.steps), take])
+        for k in EPISODE_FIELDS:
+            metrics[k][ids] = rows[k]
+        final_qpos[ids] = final
+        progress.add(design_idx[ids], brick_idx[ids], rows, final)
         for j, e in enumerate(ids):
             if int(e) in recorded:
                 traj[int(e)] = _trajectory(out, j)
@@ -183,8 +200,11 @@ def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print,
             f"[eval] {progress.line()} | chunk {c + 1}/{n_chunks}: {len(ids)} episodes, "
             f"{int(out.steps)} steps, {time.perf_counter() - t0:.1f} s"
         )
-    metrics = {k: np.concatenate([r[k] for r in rows]) for k in EPISODE_FIELDS}
-    episodes = Episodes(design_idx, brick_idx, metrics, np.concatenate(final_qpos), traj)
+    if jax.process_count() > 1:
+        owner = (np.arange(n_ep) // chunk) % jax.process_count()
+        metrics, final_qpos, traj = merge_processes(
+            owner, metrics, final_qpos, traj, sorted(recorded), cfg.episode_steps + 1)
+    episodes = Episodes(design_idx, brick_idx, metrics, final_qpos, traj)
     return episodes, (wall_pos, wall_quat), None
 
 
