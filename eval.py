@@ -7,6 +7,8 @@
     python eval.py --designs my_walls.json --policy expert --video 2
     python eval.py --backend pybullet --checkpoint runs/x --unseen 20   # the PyBullet reference
     python eval.py --compare runs/A runs/B            # two saved reports side by side
+    python eval.py --unseen 200 --coordinator host0:12355 --num-processes 2 --process-id 0
+                                # one of two processes, which split the chunks (docs/training.md)
     python eval.py --policy expert --set env.rest_speed=0.01   # any leaf of EvalConfig
 
 Reports go to <run_dir>/eval/report.json by default (run_dir: the checkpoint's run directory,

@@ -31,6 +31,8 @@ from collections.abc import Mapping, Sequence
 TIMEOUT_S = 60  # how long a process waits for all the others to reach the coordinator
 TIMEOUT_ENV = "BRICKLAX_JOIN_TIMEOUT_S"  # sets that wait, in seconds (tests use a few)
 HEARTBEAT_S = 30  # how long the coordination service waits for a silent process
+BARRIER_TIMEOUT_S = 1800  # how long a process waits at a barrier for the slowest one
+_BARRIERS = [0]  # barriers passed so far in this process
 SUPERVISED = "BRICKLAX_SUPERVISED"  # set in the child that `supervise` starts
 JOINED = "joined the run as"  # in the child's first line once every process is there
 # JAX's C++ log lines (glog's "F1221 20:37:36.243774 17306 file.cc:80] ..."), stack frames and
@@ -164,13 +166,37 @@ def describe() -> str:
 
 
 def barrier(name: str) -> None:
-    """Wait until every process got here (nothing in a single process)."""
+    """Wait until every process got here (nothing in a single process): a device collective,
+    for processes that reach it together (gloo waits 30 s for the others)."""
     import jax
 
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
 
         multihost_utils.sync_global_devices(name)
+
+
+def wait_for_all(name: str, timeout_s: int = BARRIER_TIMEOUT_S) -> None:
+    """Wait until every process got here, for up to `timeout_s` (nothing in a single process).
+
+    Through the coordination service's barrier, not a device collective: gloo gives up on a
+    collective whose peers are not all there within 30 s, and a process may be minutes behind
+    another (a slower compile, fewer chunks of an evaluation). So this goes before a
+    collective that the processes may reach far apart."""
+    import jax
+
+    if jax.process_count() == 1:
+        return
+    from jax._src import distributed as jax_distributed
+
+    client = jax_distributed.global_state.client
+    if client is None:  # joined by other means than jax.distributed.initialize
+        barrier(name)
+        return
+    # every process passes these in the same order, so the count makes the ids agree (the
+    # coordination service wants a fresh id for each)
+    _BARRIERS[0] += 1
+    client.wait_at_barrier(f"{name} #{_BARRIERS[0]}", int(timeout_s * 1000))
 
 
 def announce(prog: str) -> None:

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax import runtime
+from bricklax import distributed, runtime
 from bricklax.evaluation.cases import episode_cases, showcase
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import (
@@ -201,6 +201,8 @@ def run_mjx(cfg: EvalConfig, policy: Policy, design_list, log=print,
             f"{int(out.steps)} steps, {time.perf_counter() - t0:.1f} s"
         )
     if jax.process_count() > 1:
+        # a process with fewer chunks waits here, not in the gather (gloo's 30 s)
+        distributed.wait_for_all("eval: every chunk run")
         owner = (np.arange(n_ep) // chunk) % jax.process_count()
         metrics, final_qpos, traj = merge_processes(
             owner, metrics, final_qpos, traj, sorted(recorded), cfg.episode_steps + 1)

@@ -126,6 +126,9 @@ def run(phase: Phase, ckpt: checkpoint.Checkpointer, state, iteration, run_dir: 
         iteration, (state, *phase.inputs(episodes)), f"the {phase.title} iteration",
         phase.compile_minutes, log, prefix, phase.engine,
     )
+    # the first iteration's gradient all-reduce is the run's first gloo collective: every
+    # process is there within its 30 s only if none is still compiling
+    distributed.wait_for_all(f"{phase.name}: compiled")
 
     def save():
         rundir.save_state(ckpt, phase.to_disk(state), it, episodes, cfg,

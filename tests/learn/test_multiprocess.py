@@ -1,18 +1,21 @@
 """Training across several processes (jax.distributed over gloo, bricklax/distributed.py) on
 one CPU: two local processes of 2 forced host devices each, checked against one process of 4.
 
-This file is also the worker's script (`python tests/learn/test_multiprocess.py MODE DIR PORT
-ID`): mode "two" runs in two processes joined at localhost:PORT, mode "four" in one process of
-4 devices. Both train the configs of tests/learn/test_parallel.py, so the tolerances there
-hold: the 4-device mesh of two processes is the 4-device mesh of one, laid out the same. The
-command-line side (train.py's flags, a killed peer, --resume, a wrong address) runs train.py
-itself. Free ports come from binding port 0.
+DAgger runs through train.py: two processes train until a checkpoint, one of them is killed
+(the other ends with one line), and then both continue with --resume while one process of 4
+devices resumes a copy of the same checkpoint (another process count); the two policies agree
+to the tolerances of tests/learn/test_parallel.py, since the 4-device mesh of two processes is
+the 4-device mesh of one, laid out the same. SAC runs through this file as the worker's script
+(`python tests/learn/test_multiprocess.py MODE DIR PORT ID`): mode "two" in two processes
+joined at localhost:PORT, mode "four" in one process of 4 devices, on test_parallel's config.
+Free ports come from binding port 0.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -25,8 +28,6 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import test_parallel as tp  # noqa: E402  (the configs, tolerances and comparison)
-
-ITERATIONS = tp.ITERATIONS
 
 
 def free_port() -> int:
@@ -58,28 +59,16 @@ def _worker(mode: str, out: Path, port: int, pid: int) -> None:
     sys.path.insert(0, str(ROOT / "tests"))
     import conftest  # noqa: F401  (the persistent compilation cache)
 
-    from bricklax.learn import dagger, sac
+    from bricklax.learn import sac
 
     main = jax.process_index() == 0
     report = {"devices": jax.device_count(), "local": jax.local_device_count(),
               "processes": jax.process_count()}
     tag = "2" if mode == "two" else "4"
     t0 = time.perf_counter()
-    res = dagger.train(tp._dagger_cfg(), tp._teacher_factory, out / f"dagger{tag}", log=print,
-                       stop_after=ITERATIONS)
-    if main:
-        tp._save_leaves(out / f"dagger{tag}.npz", res["params"])
-    report["dagger_s"] = time.perf_counter() - t0
-    if mode == "four":
-        # one process of 4 devices resumes the two processes' checkpoint (another process
-        # count; the same count resumes in test_killed_process_then_resume)
-        res = dagger.train(tp._dagger_cfg(), tp._teacher_factory, out / "dagger2", log=print,
-                           resume=True, stop_after=ITERATIONS + 1)
-        report["resumed_iterations"] = res["iterations"]
-    t1 = time.perf_counter()
     res = sac.train(tp._sac_cfg(), out / f"sac{tag}", log=print, stop_after=1)
     report["sac_grad_steps"] = res["grad_steps"]
-    report["sac_s"] = time.perf_counter() - t1
+    report["sac_s"] = time.perf_counter() - t0
     if main:
         tp._save_leaves(out / f"sac{tag}.npz", res["actor"])
         (out / f"{mode}.json").write_text(json.dumps(report))
@@ -104,14 +93,13 @@ def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("multiprocess")
     port = free_port()
     script = str(Path(__file__).resolve())
+    # all three at once: compiling, the longest part, leaves the two cores idle at times
     procs = [_start([script, "two", str(out), str(port), str(i)], 2) for i in range(2)]
-    for i, proc in enumerate(procs):
+    procs.append(_start([script, "four", str(out), "0", "0"], 4))
+    for name, proc in zip(("process 0", "process 1", "one process"), procs, strict=True):
         code, stdout, stderr = _finish(proc)
-        print(f"process {i}:", stdout[-3000:])
+        print(f"{name}:", stdout[-3000:])
         assert code == 0, stderr[-4000:]
-    code, stdout, stderr = _finish(_start([script, "four", str(out), "0", "0"], 4))
-    print("one process:", stdout[-3000:])
-    assert code == 0, stderr[-4000:]
     two, four = (json.loads((out / f"{m}.json").read_text()) for m in ("two", "four"))
     print("2 processes", two, "\n1 process", four)
     return out, two, four
@@ -122,16 +110,6 @@ def test_two_processes_span_four_devices(runs):
     assert (two["devices"], two["local"], two["processes"]) == (4, 2, 2)
     assert (four["devices"], four["local"], four["processes"]) == (4, 4, 1)
     assert two["sac_grad_steps"] == four["sac_grad_steps"] > 0
-
-
-def test_dagger_on_two_processes_equals_one_process_of_four_devices(runs):
-    out, _, _ = runs
-    tp._compare(out / "dagger2.npz", out / "dagger4.npz")
-
-
-def test_one_process_resumes_the_checkpoint_of_two(runs):
-    _, _, four = runs
-    assert four["resumed_iterations"] == ITERATIONS + 1
 
 
 def test_sac_on_two_processes_equals_one_process_of_four_devices(runs):
@@ -202,9 +180,18 @@ def test_wrong_coordinator_address_is_one_line_within_the_timeout(tmp_path):
     assert took < 60
 
 
-def test_killed_process_then_resume(tmp_path):
-    """Kill process 1 after a checkpoint: process 0 ends non-zero with one clear line; both
-    started again with --resume continue from the checkpoint to the end."""
+def _policy_npz(policy_dir: Path, path: Path) -> Path:
+    from bricklax.learn import rundir
+
+    params, _ = rundir.load_policy(policy_dir, "")
+    tp._save_leaves(path, params)
+    return path
+
+
+def test_killed_process_then_resume_on_two_processes_and_on_one(tmp_path):
+    """Kill process 1 after a checkpoint: process 0 ends non-zero with one clear line. Then
+    both, started again with --resume, continue from the checkpoint to the end; so does one
+    process of 4 devices from a copy of it, and the two end with the same policy."""
     run_dir, port = tmp_path / "run", free_port()
     procs = [_train(run_dir, port, i) for i in range(2)]
     metrics, t0 = run_dir / "metrics.csv", time.perf_counter()
@@ -221,16 +208,23 @@ def test_killed_process_then_resume(tmp_path):
     said = [line for line in stderr.splitlines() if line.strip()]
     assert said and said[-1].startswith("train.py: process 0: another process of the run died"), \
         stderr[-3000:]
+    one_dir = tmp_path / "one"
+    shutil.copytree(run_dir, one_dir)
     port = free_port()
     procs = [_train(run_dir, port, i, "--resume") for i in range(2)]
+    procs.append(_start(["train.py", "--phase", "dagger", *SMALL, "--run-dir", str(one_dir),
+                         "--resume", "--devices", "4"], 4))
     results = [_finish(p) for p in procs]
-    print(results[0][1][-3000:])
-    assert [r[0] for r in results] == [0, 0], [r[2][-3000:] for r in results]
-    assert "[dagger] resumed from iteration" in results[0][1]
-    assert "[dagger] done:" in results[0][1]
+    print(results[0][1][-3000:], results[2][1][-3000:])
+    assert [r[0] for r in results] == [0, 0, 0], [r[2][-3000:] for r in results]
+    for r in (results[0], results[2]):
+        assert "[dagger] resumed from iteration" in r[1]
+        assert "[dagger] done:" in r[1]
     assert "[dagger]" not in results[1][1]  # process 0 alone logs
     assert "joined the run as process 1 of 2: cpu device(s)" in results[1][1]
-    assert (run_dir / "policy_dagger").is_dir()
+    assert "data-parallel over 4 devices" in results[2][1]
+    tp._compare(_policy_npz(run_dir / "policy_dagger", tmp_path / "two.npz"),
+                _policy_npz(one_dir / "policy_dagger", tmp_path / "one.npz"))
 
 
 if __name__ == "__main__":
