@@ -434,7 +434,9 @@ def test_ctrl_c_writes_the_partial_report_and_exits_130(tmp_path):
     text = "".join(lines) + rest
     print(text)
     assert proc.returncode == 130, text
-    assert stopped_in < 10, stopped_in
+    # a bound, not a timing: the chunk in flight is abandoned rather than run out (a chunk takes
+    # minutes); 30 s leaves room for a loaded 2-core machine, where 10 s was once exceeded
+    assert stopped_in < 30, stopped_in
     report = json.loads(out.read_text())
     assert report["partial"] is True
     assert report["n_episodes"] == WORLDS and report["n_episodes_planned"] == 2 * WORLDS
