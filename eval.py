@@ -299,13 +299,18 @@ def run(args) -> int:
             lambda: ev.evaluate(cfg, policy, design_list, log, progress), "eval", log,
             heartbeat=heartbeat(progress))
     except KeyboardInterrupt:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C: the report still lands
         if not is_main:
             return cli.INTERRUPTED
-        report, written = write_partial(cfg, policy, design_list, progress, out)
-        print(ev.format_report(report))
-        print(f"[eval] interrupted: wrote the partial report {', '.join(map(str, written))}",
-              flush=True)
+        # a second Ctrl-C: the report still lands; the handler is put back afterwards, so that
+        # a caller of run() in this process (a test) keeps its Ctrl-C and its children theirs
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            report, written = write_partial(cfg, policy, design_list, progress, out)
+            print(ev.format_report(report))
+            print(f"[eval] interrupted: wrote the partial report {', '.join(map(str, written))}",
+                  flush=True)
+        finally:
+            signal.signal(signal.SIGINT, previous)
         return cli.INTERRUPTED
     if not is_main:
         return 0
