@@ -107,29 +107,29 @@ def split_of_policy(policy: Policy) -> dict[str, int]:
     return found
 
 
+def _training_env(policy: Policy) -> dict:
+    """The env tree a trained policy learnt in: its run's config.json, else one shipped in its
+    policy directory; {} when neither holds one, and for the expert and the random policy."""
+    if policy.source != "trained":
+        return {}
+    for place in (policy.run_dir, None if policy.checkpoint is None else Path(policy.checkpoint)):
+        env = rundir.training_env(place)
+        if env:
+            return env
+    return {}
+
+
 def uncertainty_of_policy(policy: Policy) -> Uncertainty:
     """The uncertainty a trained policy learnt under, from its run's config.json (or one
     shipped in its policy directory); none (the exact cell) when neither says, or for the
     expert and the random policy."""
-    if policy.source != "trained":
-        return Uncertainty()
-    for place in (policy.run_dir, None if policy.checkpoint is None else Path(policy.checkpoint)):
-        env = rundir.training_env(place)
-        if env:
-            return config.from_dict(Uncertainty, env.get("uncertainty", {}))
-    return Uncertainty()
+    return config.from_dict(Uncertainty, _training_env(policy).get("uncertainty", {}))
 
 
 def trained_blind(policy: Policy) -> bool:
     """Whether a trained policy learnt with no image (its training env had render=false: a
     state-only policy, whose CNN never saw a non-zero pixel and so must be fed blank images)."""
-    if policy.source != "trained":
-        return False
-    for place in (policy.run_dir, None if policy.checkpoint is None else Path(policy.checkpoint)):
-        env = rundir.training_env(place)
-        if env:
-            return env.get("render", True) is False
-    return False
+    return _training_env(policy).get("render", True) is False
 
 
 def placeholder_params(image_shape):
