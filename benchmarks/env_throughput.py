@@ -74,6 +74,8 @@ from bricklax.sim import env as E
 # "/render_method" (EnvConfig.render_method; none: "auto", the fused kernel on a GPU):
 #   image        render the 64 x 64 RGB-D observation every step (else it is all zeros)
 #   policy       run the policy CNN on every observation (float32); policy-bf16: in bfloat16
+#   plainconv    the policy's first convolution as it is written (ImageEncoder.first_conv
+#                "plain"; else "auto": space to depth on an accelerator, conv.first_layer)
 #   fused        EnvConfig(fuse_static=True), the default: the scene compiled with fusestatic;
 #   unfused      EnvConfig(fuse_static=False)
 #   solverN      EnvConfig(solver_iterations=N): the constraint solver capped at N iterations
@@ -82,7 +84,8 @@ from bricklax.sim import env as E
 #   reach        the arm swings to each world's placement pose (common.reach_actions) instead of
 #                holding the post-pick pose, over the pile and mostly out of the camera's view
 CONTACTS = ("physics", "analytic", "kinematic", "rigid")
-OPTIONS = ("image", "policy", "policy-bf16", "fused", "unfused", "reach", "implicit")
+OPTIONS = ("image", "policy", "policy-bf16", "plainconv", "fused", "unfused", "reach",
+           "implicit")
 METHODS = ("scan", "stacked", "pallas")
 VARIANTS = (
     "physics", "physics+image", "analytic", "analytic+image", "analytic+image+policy",
@@ -92,6 +95,7 @@ VARIANTS = (
     "kinematic+image+reach", "kinematic+image+policy+reach", "kinematic+image+policy-bf16+reach",
     "kinematic+image+implicit+sub4+reach", "kinematic+image+policy-bf16+implicit+sub4+reach",
     "rigid+image+policy-bf16+reach", "rigid+image+policy-bf16+implicit+sub4+reach",
+    "rigid+image+policy-bf16+plainconv+implicit+sub4+reach",
 )
 
 
@@ -128,6 +132,7 @@ def parse_variant(name: str) -> dict:
     return {
         "env": env,
         "policy": "bfloat16" if "policy-bf16" in options else "policy" in options,
+        "first_conv": "plain" if "plainconv" in options else "auto",
         "reach": "reach" in options,
     }
 
@@ -151,7 +156,8 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
     policy, render = spec["policy"], spec["env"]["render"]
     env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, engine=engine,
                                        native_threads=threads, cameras=cameras, **spec["env"]))
-    module = networks.PolicyNetwork(dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32)
+    module = networks.PolicyNetwork(dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32,
+                                    first_conv=spec["first_conv"])
     params = networks.init_policy(jax.random.PRNGKey(0), env.observation_size["image"],
                                   module=module)
 

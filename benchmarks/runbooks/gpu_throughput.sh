@@ -25,7 +25,10 @@
 # smaller world counts; a second call can run those alone: WORLDS="4096 1024 256".
 #
 # Settings by environment variable (defaults for the GPU): WORLDS (in the order run), STEPS,
-# IMAGE, PROFILE_WORLDS (the world count profiled), RESERVE, OUT. A CPU dry run:
+# IMAGE, PROFILE_WORLDS (the world count profiled), VARIANTS and PROFILED (space-separated
+# variant names: those run at every world count, and those profiled; default V1 V2 V3 and V1 V2),
+# ONLY (space-separated "worlds:variant" rows: run just these, in this order, instead of every
+# pair), RESERVE, OUT. A CPU dry run:
 #   OUT=/tmp/gpu_dry WORLDS="4 2" PROFILE_WORLDS=4 STEPS=1 IMAGE=16 \
 #     bash benchmarks/runbooks/gpu_throughput.sh 400
 set -u
@@ -37,12 +40,20 @@ STEPS=${STEPS:-20}
 IMAGE=${IMAGE:-64}
 RESERVE=${RESERVE:-60}
 FINISH=15  # seconds kept for the summary at the end
-VARIANTS=(
-  kinematic+image+policy-bf16+reach
-  rigid+image+policy-bf16+implicit+sub4+reach
-  kinematic+image+policy-bf16+implicit+sub4+reach
-)
-PROFILED=("${VARIANTS[0]}" "${VARIANTS[1]}")
+if [ -n "${VARIANTS:-}" ]; then
+  read -r -a VARIANTS <<< "$VARIANTS"
+else
+  VARIANTS=(
+    kinematic+image+policy-bf16+reach
+    rigid+image+policy-bf16+implicit+sub4+reach
+    kinematic+image+policy-bf16+implicit+sub4+reach
+  )
+fi
+if [ -n "${PROFILED:-}" ]; then
+  read -r -a PROFILED <<< "$PROFILED"
+else
+  PROFILED=("${VARIANTS[0]}" "${VARIANTS[1]}")
+fi
 mkdir -p "$OUT/rows" "$OUT/logs" "$OUT/profile"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 export JAX_COMPILATION_CACHE_DIR=/tmp/bricklax_jax_cache
@@ -102,21 +113,33 @@ row() {  # one (worlds, variant) row in its own process, killed at the time limi
 
 device_info > "$OUT/device.txt"
 cat "$OUT/device.txt"
-for n in $WORLDS; do
-  for v in "${VARIANTS[@]}"; do row "$n" "$v"; done
-done
+if [ -n "${ONLY:-}" ]; then
+  for pair in $ONLY; do row "${pair%%:*}" "${pair#*:}"; done
+else
+  for n in $WORLDS; do
+    for v in "${VARIANTS[@]}"; do row "$n" "$v"; done
+  done
+fi
 
 {
   echo "# env_throughput.py, ${STEPS} steps, ${IMAGE} x ${IMAGE} image, one process per row"
   echo
   sed 's/^/    /' "$OUT/device.txt"
-  files=()  # the variants in the order above, so the merged table keeps it
-  for v in "${VARIANTS[@]}"; do
-    for n in $WORLDS; do
-      f="$OUT/rows/$n-${v//\//@}.json"
+  files=()  # the variants in the order above (or ONLY's), so the merged table keeps it
+  if [ -n "${ONLY:-}" ]; then
+    for pair in $ONLY; do
+      name="${pair%%:*}-${pair#*:}"
+      f="$OUT/rows/${name//\//@}.json"
       [ -f "$f" ] && files+=("$f")
     done
-  done
+  else
+    for v in "${VARIANTS[@]}"; do
+      for n in $WORLDS; do
+        f="$OUT/rows/$n-${v//\//@}.json"
+        [ -f "$f" ] && files+=("$f")
+      done
+    done
+  fi
   if [ "${#files[@]}" -gt 0 ]; then
     python benchmarks/env_throughput.py --tables "${files[@]}" --out "$OUT/rows.json" 2>&1 |
       grep -v "import warp\|import mujoco_warp"

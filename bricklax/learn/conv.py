@@ -99,3 +99,86 @@ def for_backend(backend: str | None = None):
     if (backend or jax.default_backend()) == "cpu":
         return conv_general_dilated
     return lax.conv_general_dilated
+
+
+# Space to depth: a 3 x 3 stride-2 SAME convolution of an image of few channels written as a 2 x 2
+# stride-1 convolution of its 2 x 2 pixel blocks. The same sums (up to their order), on a
+# quarter of the pixels with four times the channels: cuDNN's kernels use the tensor cores poorly
+# on 4 input channels (the policy's first convolution led the fast-physics env step's profile at
+# 16,384 worlds, 18% of the step, at about 12 TFLOP/s).
+SPACE_TO_DEPTH_MAX_CHANNELS = 8  # "auto" rewrites a first convolution of at most this many
+
+
+def space_to_depth_applies(in_shape, kernel_shape, strides, padding) -> bool:
+    """Whether `space_to_depth` can rewrite this convolution: a 3 x 3 kernel, stride 2, SAME
+    padding (or its explicit equivalent) on an even height and width, which pads one row and
+    one column after the image and none before."""
+    height, width = in_shape[-3], in_shape[-2]
+    if tuple(kernel_shape[:2]) != (3, 3) or tuple(strides) != (2, 2):
+        return False
+    if height % 2 or width % 2:
+        return False
+    return _pads(padding, (height, width), (3, 3), (2, 2)) == ((0, 1), (0, 1))
+
+
+def space_to_depth_kernel(w: jax.Array) -> jax.Array:
+    """(3, 3, C, O) kernel -> (2, 2, 4 C, O): tap (2a + dh, 2b + dw) of the 3 x 3 kernel is tap
+    (a, b) of the 2 x 2 one at input channel (dh, dw, c); the fourth row and column are zero."""
+    c, o = w.shape[2], w.shape[3]
+    w4 = jnp.pad(w, ((0, 1), (0, 1), (0, 0), (0, 0)))  # (4, 4, C, O)
+    w4 = w4.reshape(2, 2, 2, 2, c, o).transpose(0, 2, 1, 3, 4, 5)  # (a, b, dh, dw, C, O)
+    return w4.reshape(2, 2, 4 * c, o)
+
+
+def space_to_depth_image(x: jax.Array) -> jax.Array:
+    """(B, H, W, C) -> (B, H / 2, W / 2, 4 C): each 2 x 2 block's pixels as channels (dh, dw, c)."""
+    b, h, w, c = x.shape
+    x = x.reshape(b, h // 2, 2, w // 2, 2, c).transpose(0, 1, 3, 2, 4, 5)
+    return x.reshape(b, h // 2, w // 2, 4 * c)
+
+
+def space_to_depth(inner=lax.conv_general_dilated):
+    """A drop-in for `lax.conv_general_dilated` as nn.Conv calls it (NHWC / HWIO) that computes
+    the convolutions `space_to_depth_applies` to through `inner` on the blocked image, and every
+    other one through `inner` as it is. The kernel parameter keeps nn.Conv's (3, 3, C, O) shape,
+    so a policy's parameters are the same whichever way its first convolution runs."""
+
+    def conv_fn(lhs, rhs, window_strides, padding, lhs_dilation=None, rhs_dilation=None,
+                dimension_numbers=None, feature_group_count=1, precision=None,
+                preferred_element_type=None):
+        plain = (any(d not in (None, 1) and tuple(d) != (1,) * len(window_strides)
+                     for d in (lhs_dilation, rhs_dilation)) or feature_group_count != 1
+                 or lhs.ndim != 4
+                 or not space_to_depth_applies(lhs.shape, rhs.shape, window_strides, padding))
+        if plain:
+            kwargs = {} if preferred_element_type is None else {
+                "preferred_element_type": preferred_element_type}
+            return inner(lhs, rhs, window_strides, padding, lhs_dilation=lhs_dilation,
+                         rhs_dilation=rhs_dilation, dimension_numbers=dimension_numbers,
+                         feature_group_count=feature_group_count, precision=precision, **kwargs)
+        if dimension_numbers is not None and tuple(lax.conv_dimension_numbers(
+                lhs.shape, rhs.shape, dimension_numbers)) != tuple(lax.conv_dimension_numbers(
+                lhs.shape, rhs.shape, NHWC)):
+            raise ValueError(f"conv.space_to_depth takes NHWC / HWIO, got {dimension_numbers}")
+        return inner(space_to_depth_image(lhs), space_to_depth_kernel(rhs), (1, 1),
+                     ((0, 1), (0, 1)), dimension_numbers=NHWC, precision=precision)
+
+    return conv_fn
+
+
+def first_layer(mode: str, in_channels: int, backend: str | None = None):
+    """The convolution for an encoder's first layer: `for_backend`'s, wrapped in
+    `space_to_depth` for mode "space_to_depth", or for "auto" on an accelerator when the image
+    has at most SPACE_TO_DEPTH_MAX_CHANNELS channels ("plain": never). Auto keeps the CPU's
+    convolution as it is, so CPU runs stay bit for bit what they were."""
+    if mode not in FIRST_LAYER_MODES:
+        raise ValueError(f"first convolution {mode!r}: one of {FIRST_LAYER_MODES}")
+    base = for_backend(backend)
+    on_cpu = (backend or jax.default_backend()) == "cpu"
+    if mode == "space_to_depth" or (
+            mode == "auto" and not on_cpu and in_channels <= SPACE_TO_DEPTH_MAX_CHANNELS):
+        return space_to_depth(base)
+    return base
+
+
+FIRST_LAYER_MODES = ("auto", "plain", "space_to_depth")

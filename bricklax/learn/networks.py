@@ -111,6 +111,10 @@ class ImageEncoder(nn.Module):
 
     feature_dim: int = FEATURE_DIM
     dtype: Any = jnp.float32
+    # how the first convolution runs (`conv.first_layer`): "auto" as space to depth on an
+    # accelerator, "plain", "space_to_depth"; the same parameters and, up to float rounding,
+    # the same features either way
+    first_conv: str = "auto"
 
     @nn.compact
     def __call__(self, image: jax.Array) -> jax.Array:
@@ -121,7 +125,8 @@ class ImageEncoder(nn.Module):
                 f"{_MIN_IMAGE_SIZE} x {_MIN_IMAGE_SIZE} pixels"
             )
         x = image.astype(self.dtype) / 255.0
-        for channels, stride in zip(_CONV_CHANNELS, _CONV_STRIDES, strict=True):
+        for layer, (channels, stride) in enumerate(zip(_CONV_CHANNELS, _CONV_STRIDES,
+                                                       strict=True)):
             x = nn.Conv(
                 channels,
                 (3, 3),
@@ -129,7 +134,8 @@ class ImageEncoder(nn.Module):
                 padding="SAME",
                 dtype=self.dtype,
                 param_dtype=jnp.float32,
-                conv_general_dilated=conv.for_backend(),
+                conv_general_dilated=(conv.first_layer(self.first_conv, x.shape[-1])
+                                      if layer == 0 else conv.for_backend()),
             )(x)
             x = nn.relu(x)
         x = x.reshape(x.shape[:-3] + (-1,))
@@ -146,9 +152,10 @@ class PolicyNetwork(nn.Module):
     action_dim: int = ACTION_DIM
     dtype: Any = jnp.float32
     tool_features: bool = True  # the tool features in the input (`state_features`)
+    first_conv: str = "auto"  # ImageEncoder.first_conv
 
     def setup(self):
-        self.encoder = ImageEncoder(dtype=self.dtype)
+        self.encoder = ImageEncoder(dtype=self.dtype, first_conv=self.first_conv)
         self.fc = [nn.Dense(width) for width in self.hidden]
         self.mean = nn.Dense(self.action_dim)
 
