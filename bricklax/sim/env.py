@@ -316,6 +316,8 @@ class BrickEnv(Env):
                 success, jnp.rad2deg(jnp.max(err.angles)), info["final_ang_err"]
             ),
             "release_height": jnp.where(success, height, info["release_height"]),
+            **({"grasp": jnp.where(success, grasp.in_jaws(ids, data), info["grasp"])}
+               if cfg.uncertainty.grasp else {}),
             "truncation": timeout.astype(jnp.float32),
             "invalid": (~finite).astype(jnp.float32),
         }

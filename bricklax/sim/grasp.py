@@ -19,7 +19,13 @@ import jax.numpy as jnp
 
 from bricklax.sim import cell
 from bricklax.sim.env_config import Uncertainty
-from bricklax.sim.rotations import quat_conjugate, quat_from_yaw, quat_mul, quat_to_matrix
+from bricklax.sim.rotations import (
+    matrix_to_quat,
+    quat_conjugate,
+    quat_from_yaw,
+    quat_mul,
+    quat_to_matrix,
+)
 
 IDENTITY = jnp.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], jnp.float32)
 # the weld's eq_data: anchor (3), then the pose of body2 (the brick) in body1 (gripper_base):
@@ -51,6 +57,20 @@ def weld_eq_data(eq_data: jax.Array, grasp_eq: int, offset: jax.Array) -> jax.Ar
     relpose = jnp.concatenate([
         offset[:3] + jnp.array([0.0, 0.0, cell.TCP_OFFSET], offset.dtype), offset[3:]])
     return eq_data.at[grasp_eq, _RELPOSE].set(relpose.astype(eq_data.dtype))
+
+
+def in_jaws(ids, data) -> jax.Array:
+    """Where the held brick sits in the tcp frame now, (7,) as `draw` gives it: its body's pose
+    against the tcp site's, both from the same (last) kinematics pass. Where the pads press on
+    an offset brick it sits a little off the drawn offset (the weld is a soft constraint); the
+    env re-anchors the weld here as the release begins (docs/environment.md, "Release and
+    settling")."""
+    tcp_pos = data.site_xpos[ids.tcp_site]
+    tcp_rot = data.site_xmat[ids.tcp_site].reshape(3, 3)
+    body = ids.brick_held_body
+    pos = tcp_rot.T @ (data.xpos[body] - tcp_pos)
+    quat = quat_mul(quat_conjugate(matrix_to_quat(tcp_rot)), data.xquat[body])
+    return jnp.concatenate([pos, quat / jnp.linalg.norm(quat)]).astype(jnp.float32)
 
 
 def brick_at(tcp_pos, tcp_quat, offset):

@@ -86,3 +86,15 @@ def test_privileged_expert_places_the_offset_brick():
         if done.all():
             break
     assert strict.all(), (states.info["final_pos_err"], states.info["final_ang_err"])
+
+
+def test_in_jaws_reads_the_drawn_offset_back_at_reset():
+    cfg = E.EnvConfig(render=False, wall_contacts="kinematic", uncertainty=U, auto_reset=False)
+    env = E.make_env(config=cfg)
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 4))
+    now = jax.vmap(lambda d: grasp.in_jaws(env.ids, d))(states.pipeline_state)
+    drawn = np.asarray(states.info["grasp"])
+    np.testing.assert_allclose(now[:, :3], drawn[:, :3], atol=1e-5)
+    # the same rotation (a quaternion and its negative are one)
+    np.testing.assert_allclose(np.abs(np.sum(np.asarray(now[:, 3:]) * drawn[:, 3:], -1)), 1.0,
+                               atol=1e-5)
