@@ -74,8 +74,8 @@ from bricklax.sim import env as E
 # "/render_method" (EnvConfig.render_method; none: "auto", the fused kernel on a GPU):
 #   image        render the 64 x 64 RGB-D observation every step (else it is all zeros)
 #   policy       run the policy CNN on every observation (float32); policy-bf16: in bfloat16
-#   plainconv    the policy's first convolution as it is written (ImageEncoder.first_conv
-#                "plain"; else "auto": space to depth on an accelerator, conv.first_layer)
+#   s2d          the policy's first convolution as space to depth (ImageEncoder.first_conv
+#                "space_to_depth", conv.space_to_depth; else as it is written, "plain")
 #   fused        EnvConfig(fuse_static=True), the default: the scene compiled with fusestatic;
 #   unfused      EnvConfig(fuse_static=False)
 #   solverN      EnvConfig(solver_iterations=N): the constraint solver capped at N iterations
@@ -84,7 +84,7 @@ from bricklax.sim import env as E
 #   reach        the arm swings to each world's placement pose (common.reach_actions) instead of
 #                holding the post-pick pose, over the pile and mostly out of the camera's view
 CONTACTS = ("physics", "analytic", "kinematic", "rigid")
-OPTIONS = ("image", "policy", "policy-bf16", "plainconv", "fused", "unfused", "reach",
+OPTIONS = ("image", "policy", "policy-bf16", "s2d", "fused", "unfused", "reach",
            "implicit")
 METHODS = ("scan", "stacked", "pallas")
 VARIANTS = (
@@ -95,7 +95,7 @@ VARIANTS = (
     "kinematic+image+reach", "kinematic+image+policy+reach", "kinematic+image+policy-bf16+reach",
     "kinematic+image+implicit+sub4+reach", "kinematic+image+policy-bf16+implicit+sub4+reach",
     "rigid+image+policy-bf16+reach", "rigid+image+policy-bf16+implicit+sub4+reach",
-    "rigid+image+policy-bf16+plainconv+implicit+sub4+reach",
+    "rigid+image+policy-bf16+s2d+implicit+sub4+reach",
 )
 
 
@@ -132,7 +132,7 @@ def parse_variant(name: str) -> dict:
     return {
         "env": env,
         "policy": "bfloat16" if "policy-bf16" in options else "policy" in options,
-        "first_conv": "plain" if "plainconv" in options else "auto",
+        "first_conv": "space_to_depth" if "s2d" in options else "plain",
         "reach": "reach" in options,
     }
 

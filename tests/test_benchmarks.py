@@ -113,8 +113,8 @@ def test_env_variants_parse_into_env_configs():
     for name in VARIANTS:  # every listed variant is a valid EnvConfig
         E.EnvConfig(**parse_variant(name)["env"])
     spec = parse_variant("kinematic+image+policy-bf16+unfused+solver2+reach/pallas")
-    assert spec["policy"] == "bfloat16" and spec["reach"] and spec["first_conv"] == "auto"
-    assert parse_variant("rigid+image+policy-bf16+plainconv")["first_conv"] == "plain"
+    assert spec["policy"] == "bfloat16" and spec["reach"] and spec["first_conv"] == "plain"
+    assert parse_variant("rigid+image+policy-bf16+s2d")["first_conv"] == "space_to_depth"
     assert spec["env"] == {"wall_contacts": "kinematic", "render": True, "render_method": "pallas",
                            "fuse_static": False, "solver_iterations": 2}
     plain = parse_variant("physics")

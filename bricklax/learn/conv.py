@@ -103,9 +103,11 @@ def for_backend(backend: str | None = None):
 
 # Space to depth: a 3 x 3 stride-2 SAME convolution of an image of few channels written as a 2 x 2
 # stride-1 convolution of its 2 x 2 pixel blocks. The same sums (up to their order), on a
-# quarter of the pixels with four times the channels: cuDNN's kernels use the tensor cores poorly
-# on 4 input channels (the policy's first convolution led the fast-physics env step's profile at
-# 16,384 worlds, 18% of the step, at about 12 TFLOP/s).
+# quarter of the pixels with four times the channels, for cuDNN, whose kernels use the tensor
+# cores poorly on 4 input channels: the policy's first convolution led the fast-physics env
+# step's profile at 16,384 worlds on an H100 (18% of the step, about 12 TFLOP/s). Not yet timed
+# on a GPU, so the encoder's default stays "plain" (`benchmarks/env_throughput.py` +s2d is the
+# A/B).
 SPACE_TO_DEPTH_MAX_CHANNELS = 8  # "auto" rewrites a first convolution of at most this many
 
 

@@ -111,10 +111,10 @@ class ImageEncoder(nn.Module):
 
     feature_dim: int = FEATURE_DIM
     dtype: Any = jnp.float32
-    # how the first convolution runs (`conv.first_layer`): "auto" as space to depth on an
-    # accelerator, "plain", "space_to_depth"; the same parameters and, up to float rounding,
+    # how the first convolution runs (`conv.first_layer`): "plain", "space_to_depth", or
+    # "auto" (space to depth on an accelerator); the same parameters and, up to float rounding,
     # the same features either way
-    first_conv: str = "auto"
+    first_conv: str = "plain"
 
     @nn.compact
     def __call__(self, image: jax.Array) -> jax.Array:
@@ -152,7 +152,7 @@ class PolicyNetwork(nn.Module):
     action_dim: int = ACTION_DIM
     dtype: Any = jnp.float32
     tool_features: bool = True  # the tool features in the input (`state_features`)
-    first_conv: str = "auto"  # ImageEncoder.first_conv
+    first_conv: str = "plain"  # ImageEncoder.first_conv
 
     def setup(self):
         self.encoder = ImageEncoder(dtype=self.dtype, first_conv=self.first_conv)
