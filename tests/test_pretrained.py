@@ -43,6 +43,9 @@ VISION = Path(__file__).resolve().parents[1] / "pretrained" / "dagger_vision"
 def test_the_shipped_vision_policy_has_its_report_and_command():
     report = json.loads((VISION / "report.json").read_text())
     assert report["n_episodes"] == 3600 and report["success_rate_strict"] >= 0.95
+    # the release leaves it where it was put (settled strict was 92.1% before the weld was
+    # re-anchored where the brick sits in the jaws)
+    assert report["settled_success_rate_strict"] >= 0.97
     assert report["uncertainty"]["grasp_along"] == pytest.approx(0.02)
     assert "python train.py --phase dagger --preset vision" in (VISION / "README.md").read_text()
     size = sum(f.stat().st_size for f in VISION.rglob("*") if f.is_file())
