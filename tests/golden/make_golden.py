@@ -2,6 +2,7 @@
 
     python tests/golden/make_golden.py          # the numbers; tests/golden/run/ stays
     python tests/golden/make_golden.py --run    # also replace tests/golden/run/
+    python tests/golden/make_golden.py --as NAME   # another machine's: golden_NAME.json
 
 Run it only when a change of the numbers is intended; tests/test_golden.py compares against it.
 tests/golden/run/ is the policy directory written before config.json existed (its loader test
@@ -28,12 +29,24 @@ def main() -> int:
     from bricklax import runtime
 
     runtime.enable_compilation_cache()
-    replace_run = "--run" in sys.argv[1:]
+    args = sys.argv[1:]
+    replace_run = "--run" in args
+    target = golden.GOLDEN_JSON
+    if "--as" in args:  # another machine's recording; golden.json and the run stay
+        i = args.index("--as")
+        name = args[i + 1] if i + 1 < len(args) else ""
+        if not name.replace("_", "").isalnum() or replace_run:
+            print("make_golden.py: --as takes a name of letters, digits and _ (and no --run)",
+                  file=sys.stderr)
+            return 2
+        target = golden.GOLDEN_DIR / f"golden_{name}.json"
     old = json.loads(golden.GOLDEN_JSON.read_text()) if golden.GOLDEN_JSON.exists() else {}
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
         numbers = golden.record(run_dir)
-        if not replace_run:  # the kept run's own numbers, for its loader test
+        if target != golden.GOLDEN_JSON:
+            pass  # the loader test reads the kept run's numbers from golden.json
+        elif not replace_run:  # the kept run's own numbers, for its loader test
             numbers["pre_refactor"] = old.get("pre_refactor") or {
                 k: old["dagger"][k] for k in ("params", "actions")}
         else:
@@ -45,8 +58,8 @@ def main() -> int:
                     shutil.copytree(src, golden.GOLDEN_RUN / name)
                 elif src.exists():
                     shutil.copy(src, golden.GOLDEN_RUN / name)
-    golden.GOLDEN_JSON.write_text(json.dumps(numbers, indent=1, sort_keys=True) + "\n")
-    print(f"wrote {golden.GOLDEN_JSON}" + (f" and {golden.GOLDEN_RUN}" if replace_run else ""))
+    target.write_text(json.dumps(numbers, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {target}" + (f" and {golden.GOLDEN_RUN}" if replace_run else ""))
     return 0
 
 
