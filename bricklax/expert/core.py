@@ -359,8 +359,7 @@ def expert_plan(env: BrickEnv, data: mjx.Data, info, config: ExpertConfig = Expe
 def held_offset(ik: TcpIK, data: mjx.Data, q, brick_pos, brick_quat):
     """The held brick's pose in the tcp frame at joints q, (7,) as `grasp.draw` gives it."""
     tcp_pos, tcp_quat, _ = ik.tcp_pose_jac(data, q)
-    pos = quat_to_matrix(tcp_quat).T @ (brick_pos - tcp_pos)
-    return jnp.concatenate([pos, quat_mul(quat_conjugate(tcp_quat), brick_quat)])
+    return grasp.offset_of(tcp_pos, tcp_quat, brick_pos, brick_quat)
 
 
 def expert_action(env: BrickEnv, data: mjx.Data, info, config: ExpertConfig = ExpertConfig()):

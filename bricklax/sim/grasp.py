@@ -59,18 +59,24 @@ def weld_eq_data(eq_data: jax.Array, grasp_eq: int, offset: jax.Array) -> jax.Ar
     return eq_data.at[grasp_eq, _RELPOSE].set(relpose.astype(eq_data.dtype))
 
 
+def offset_of(tcp_pos, tcp_quat, brick_pos, brick_quat) -> jax.Array:
+    """The brick's pose in the tcp frame, (7,) as `draw` gives it: `brick_at`'s inverse in the
+    offset."""
+    pos = quat_to_matrix(tcp_quat).T @ (brick_pos - tcp_pos)
+    return jnp.concatenate([pos, quat_mul(quat_conjugate(tcp_quat), brick_quat)])
+
+
 def in_jaws(ids, data) -> jax.Array:
-    """Where the held brick sits in the tcp frame now, (7,) as `draw` gives it: its body's pose
-    against the tcp site's, both from the same (last) kinematics pass. Where the pads press on
-    an offset brick it sits a little off the drawn offset (the weld is a soft constraint); the
-    env re-anchors the weld here as the release begins (docs/environment.md, "Release and
+    """Where the held brick sits in the tcp frame now (`offset_of`): its body's pose against
+    the tcp site's, both from the same (last) kinematics pass. Where the pads press on an
+    offset brick it sits a little off the drawn offset (the weld is a soft constraint); the env
+    re-anchors the weld here as the release begins (docs/environment.md, "Release and
     settling")."""
-    tcp_pos = data.site_xpos[ids.tcp_site]
-    tcp_rot = data.site_xmat[ids.tcp_site].reshape(3, 3)
+    tcp_quat = matrix_to_quat(data.site_xmat[ids.tcp_site].reshape(3, 3))
     body = ids.brick_held_body
-    pos = tcp_rot.T @ (data.xpos[body] - tcp_pos)
-    quat = quat_mul(quat_conjugate(matrix_to_quat(tcp_rot)), data.xquat[body])
-    return jnp.concatenate([pos, quat / jnp.linalg.norm(quat)]).astype(jnp.float32)
+    offset = offset_of(data.site_xpos[ids.tcp_site], tcp_quat, data.xpos[body],
+                       data.xquat[body])
+    return offset.at[3:].divide(jnp.linalg.norm(offset[3:])).astype(jnp.float32)
 
 
 def brick_at(tcp_pos, tcp_quat, offset):
