@@ -74,19 +74,26 @@ def _conv_bwd(strides, pads, precision, res, g):
 _conv.defvjp(_conv_fwd, _conv_bwd)
 
 
+def _check_plain(lhs, rhs, strides, lhs_dilation, rhs_dilation, dimension_numbers,
+                 feature_group_count, who):
+    """A one-line ValueError unless the convolution is NHWC / HWIO without dilation or groups."""
+    if any(d not in (None, 1) and tuple(d) != (1,) * len(strides)
+           for d in (lhs_dilation, rhs_dilation)) or feature_group_count != 1:
+        raise ValueError(f"{who} supports no dilation and one feature group")
+    if dimension_numbers is not None and tuple(lax.conv_dimension_numbers(
+            lhs.shape, rhs.shape, dimension_numbers)) != tuple(lax.conv_dimension_numbers(
+            lhs.shape, rhs.shape, NHWC)):
+        raise ValueError(f"{who} takes NHWC / HWIO, got {dimension_numbers}")
+
+
 def conv_general_dilated(lhs, rhs, window_strides, padding, lhs_dilation=None,
                          rhs_dilation=None, dimension_numbers=None, feature_group_count=1,
                          precision=None, preferred_element_type=None):
     """`lax.conv_general_dilated` for NHWC / HWIO convolutions without dilation or groups, with
     loop-safe gradients (see the module)."""
     strides = tuple(window_strides)
-    if any(d not in (None, 1) and tuple(d) != (1,) * len(strides)
-           for d in (lhs_dilation, rhs_dilation)) or feature_group_count != 1:
-        raise ValueError("conv.conv_general_dilated supports no dilation and one feature group")
-    if dimension_numbers is not None and tuple(lax.conv_dimension_numbers(
-            lhs.shape, rhs.shape, dimension_numbers)) != tuple(lax.conv_dimension_numbers(
-            lhs.shape, rhs.shape, NHWC)):
-        raise ValueError(f"conv.conv_general_dilated takes NHWC / HWIO, got {dimension_numbers}")
+    _check_plain(lhs, rhs, strides, lhs_dilation, rhs_dilation, dimension_numbers,
+                 feature_group_count, "conv.conv_general_dilated")
     if preferred_element_type is not None:
         raise ValueError("conv.conv_general_dilated takes no preferred_element_type")
     pads = _pads(padding, lhs.shape[1:3], rhs.shape[:2], strides)
@@ -108,7 +115,7 @@ def for_backend(backend: str | None = None):
 # step's profile at 16,384 worlds on an H100 (18% of the step, about 12 TFLOP/s). Not yet timed
 # on a GPU, so the encoder's default stays "plain" (`benchmarks/env_throughput.py` +s2d is the
 # A/B).
-SPACE_TO_DEPTH_MAX_CHANNELS = 8  # "auto" rewrites a first convolution of at most this many
+FIRST_LAYER_MODES = ("plain", "space_to_depth")
 
 
 def space_to_depth_applies(in_shape, kernel_shape, strides, padding) -> bool:
@@ -140,47 +147,30 @@ def space_to_depth_image(x: jax.Array) -> jax.Array:
 
 
 def space_to_depth(inner=lax.conv_general_dilated):
-    """A drop-in for `lax.conv_general_dilated` as nn.Conv calls it (NHWC / HWIO) that computes
-    the convolutions `space_to_depth_applies` to through `inner` on the blocked image, and every
-    other one through `inner` as it is. The kernel parameter keeps nn.Conv's (3, 3, C, O) shape,
-    so a policy's parameters are the same whichever way its first convolution runs."""
+    """A drop-in for `lax.conv_general_dilated` as nn.Conv calls it (NHWC / HWIO, no dilation,
+    one feature group) that computes the convolutions `space_to_depth_applies` to through
+    `inner` on the blocked image, and every other one through `inner` as it is. The kernel
+    parameter keeps nn.Conv's (3, 3, C, O) shape, so a policy's parameters are the same
+    whichever way its first convolution runs."""
 
     def conv_fn(lhs, rhs, window_strides, padding, lhs_dilation=None, rhs_dilation=None,
                 dimension_numbers=None, feature_group_count=1, precision=None,
                 preferred_element_type=None):
-        plain = (any(d not in (None, 1) and tuple(d) != (1,) * len(window_strides)
-                     for d in (lhs_dilation, rhs_dilation)) or feature_group_count != 1
-                 or lhs.ndim != 4
-                 or not space_to_depth_applies(lhs.shape, rhs.shape, window_strides, padding))
-        if plain:
-            kwargs = {} if preferred_element_type is None else {
-                "preferred_element_type": preferred_element_type}
-            return inner(lhs, rhs, window_strides, padding, lhs_dilation=lhs_dilation,
-                         rhs_dilation=rhs_dilation, dimension_numbers=dimension_numbers,
-                         feature_group_count=feature_group_count, precision=precision, **kwargs)
-        if dimension_numbers is not None and tuple(lax.conv_dimension_numbers(
-                lhs.shape, rhs.shape, dimension_numbers)) != tuple(lax.conv_dimension_numbers(
-                lhs.shape, rhs.shape, NHWC)):
-            raise ValueError(f"conv.space_to_depth takes NHWC / HWIO, got {dimension_numbers}")
-        return inner(space_to_depth_image(lhs), space_to_depth_kernel(rhs), (1, 1),
-                     ((0, 1), (0, 1)), dimension_numbers=NHWC, precision=precision)
+        _check_plain(lhs, rhs, tuple(window_strides), lhs_dilation, rhs_dilation,
+                     dimension_numbers, feature_group_count, "conv.space_to_depth")
+        if space_to_depth_applies(lhs.shape, rhs.shape, window_strides, padding):
+            lhs, rhs = space_to_depth_image(lhs), space_to_depth_kernel(rhs)
+            window_strides, padding = (1, 1), ((0, 1), (0, 1))
+        return inner(lhs, rhs, window_strides, padding, dimension_numbers=NHWC,
+                     precision=precision, preferred_element_type=preferred_element_type)
 
     return conv_fn
 
 
-def first_layer(mode: str, in_channels: int, backend: str | None = None):
+def first_layer(mode: str, backend: str | None = None):
     """The convolution for an encoder's first layer: `for_backend`'s, wrapped in
-    `space_to_depth` for mode "space_to_depth", or for "auto" on an accelerator when the image
-    has at most SPACE_TO_DEPTH_MAX_CHANNELS channels ("plain": never). Auto keeps the CPU's
-    convolution as it is, so CPU runs stay bit for bit what they were."""
+    `space_to_depth` for mode "space_to_depth"."""
     if mode not in FIRST_LAYER_MODES:
         raise ValueError(f"first convolution {mode!r}: one of {FIRST_LAYER_MODES}")
     base = for_backend(backend)
-    on_cpu = (backend or jax.default_backend()) == "cpu"
-    if mode == "space_to_depth" or (
-            mode == "auto" and not on_cpu and in_channels <= SPACE_TO_DEPTH_MAX_CHANNELS):
-        return space_to_depth(base)
-    return base
-
-
-FIRST_LAYER_MODES = ("auto", "plain", "space_to_depth")
+    return space_to_depth(base) if mode == "space_to_depth" else base

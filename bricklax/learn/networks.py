@@ -111,9 +111,8 @@ class ImageEncoder(nn.Module):
 
     feature_dim: int = FEATURE_DIM
     dtype: Any = jnp.float32
-    # how the first convolution runs (`conv.first_layer`): "plain", "space_to_depth", or
-    # "auto" (space to depth on an accelerator); the same parameters and, up to float rounding,
-    # the same features either way
+    # how the first convolution runs (`conv.first_layer`): "plain" or "space_to_depth"; the
+    # same parameters and, up to float rounding, the same features either way
     first_conv: str = "plain"
 
     @nn.compact
@@ -134,8 +133,8 @@ class ImageEncoder(nn.Module):
                 padding="SAME",
                 dtype=self.dtype,
                 param_dtype=jnp.float32,
-                conv_general_dilated=(conv.first_layer(self.first_conv, x.shape[-1])
-                                      if layer == 0 else conv.for_backend()),
+                conv_general_dilated=(conv.first_layer(self.first_conv) if layer == 0
+                                      else conv.for_backend()),
             )(x)
             x = nn.relu(x)
         x = x.reshape(x.shape[:-3] + (-1,))

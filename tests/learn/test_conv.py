@@ -45,12 +45,14 @@ def test_space_to_depth_passes_other_convolutions_through():
 
 
 def test_first_layer_modes():
-    assert conv.first_layer("auto", 4, backend="cpu") is conv.conv_general_dilated
-    assert conv.first_layer("plain", 4, backend="gpu") is lax.conv_general_dilated
-    assert conv.first_layer("auto", 16, backend="gpu") is lax.conv_general_dilated
-    assert conv.first_layer("auto", 4, backend="gpu") is not lax.conv_general_dilated
-    with pytest.raises(ValueError, match="first convolution 'fast'"):
-        conv.first_layer("fast", 4)
+    assert conv.first_layer("plain", backend="cpu") is conv.conv_general_dilated
+    assert conv.first_layer("plain", backend="gpu") is lax.conv_general_dilated
+    assert conv.first_layer("space_to_depth", backend="gpu") is not lax.conv_general_dilated
+    with pytest.raises(ValueError, match="first convolution 'auto'"):
+        conv.first_layer("auto")
+    with pytest.raises(ValueError, match="no dilation"):
+        conv.space_to_depth()(jnp.ones((1, 8, 8, 4)), jnp.ones((3, 3, 4, 8)), (2, 2), "SAME",
+                              rhs_dilation=(2, 2), dimension_numbers=conv.NHWC)
 
 
 def test_policy_outputs_and_parameters_do_not_depend_on_the_first_convolution():
