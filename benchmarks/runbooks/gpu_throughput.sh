@@ -111,35 +111,28 @@ row() {  # one (worlds, variant) row in its own process, killed at the time limi
   prune "$OUT/profile"
 }
 
+PAIRS=${ONLY:-}  # the (worlds, variant) rows in the order run, as "worlds:variant"
+if [ -z "$PAIRS" ]; then
+  for n in $WORLDS; do for v in "${VARIANTS[@]}"; do PAIRS+=" $n:$v"; done; done
+fi
+
 device_info > "$OUT/device.txt"
 cat "$OUT/device.txt"
-if [ -n "${ONLY:-}" ]; then
-  for pair in $ONLY; do row "${pair%%:*}" "${pair#*:}"; done
-else
-  for n in $WORLDS; do
-    for v in "${VARIANTS[@]}"; do row "$n" "$v"; done
-  done
-fi
+for pair in $PAIRS; do row "${pair%%:*}" "${pair#*:}"; done
 
 {
   echo "# env_throughput.py, ${STEPS} steps, ${IMAGE} x ${IMAGE} image, one process per row"
   echo
   sed 's/^/    /' "$OUT/device.txt"
-  files=()  # the variants in the order above (or ONLY's), so the merged table keeps it
-  if [ -n "${ONLY:-}" ]; then
-    for pair in $ONLY; do
-      name="${pair%%:*}-${pair#*:}"
-      f="$OUT/rows/${name//\//@}.json"
-      [ -f "$f" ] && files+=("$f")
-    done
-  else
-    for v in "${VARIANTS[@]}"; do
-      for n in $WORLDS; do
-        f="$OUT/rows/$n-${v//\//@}.json"
-        [ -f "$f" ] && files+=("$f")
-      done
-    done
+  files=()  # the rows that finished, variant by variant (ONLY: in its order) for the tables
+  if [ -n "${ONLY:-}" ]; then order=$PAIRS; else
+    order=""; for v in "${VARIANTS[@]}"; do for n in $WORLDS; do order+=" $n:$v"; done; done
   fi
+  for pair in $order; do
+    name="${pair%%:*}-${pair#*:}"
+    f="$OUT/rows/${name//\//@}.json"
+    [ -f "$f" ] && files+=("$f")
+  done
   if [ "${#files[@]}" -gt 0 ]; then
     python benchmarks/env_throughput.py --tables "${files[@]}" --out "$OUT/rows.json" 2>&1 |
       grep -v "import warp\|import mujoco_warp"

@@ -19,14 +19,6 @@ import numpy as np
 
 GOLDEN_DIR = Path(__file__).resolve().parent
 GOLDEN_JSON = GOLDEN_DIR / "golden.json"
-# the same run recorded on other machines (golden_<name>.json, `make_golden.py --as NAME`): with
-# the same packages, a DAgger run's float path differs between machines and its numbers drift
-# apart over training, so each machine the tests run on has its recording
-
-
-def recordings() -> list[Path]:
-    """golden.json first, then the other machines' recordings by name."""
-    return [GOLDEN_JSON] + sorted(GOLDEN_DIR.glob("golden_*.json"))
 GOLDEN_RUN = GOLDEN_DIR / "run"  # the golden run's policy directory (and config), pre-refactor
 TIMING_COLUMNS = ("env_steps_per_s", "wall_s", "updates_per_s")
 REPORT_SKIP = ("wall_clock_s", "device", "checkpoint", "split", "image", "uncertainty",
@@ -36,6 +28,14 @@ IMAGE = 16
 # agreement tests (tests/sim/test_engine.py) instead
 ENGINE = "mjx"
 
+
+
+def recordings() -> list[Path]:
+    """golden.json first, then the same run recorded on other machines by name
+    (golden_<name>.json, `make_golden.py --as NAME`): with the same packages a DAgger run's float
+    path differs between machines and its numbers drift apart over training, so each machine
+    the tests run on has its recording."""
+    return [GOLDEN_JSON] + sorted(GOLDEN_DIR.glob("golden_*.json"))
 
 def dagger_config(engine: str = ENGINE):
     """The tiny configuration of tests/learn/test_dagger.py (its compiled iteration is shared),
