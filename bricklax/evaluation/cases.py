@@ -10,7 +10,8 @@ import jax
 import numpy as np
 
 from bricklax.evaluation.config import EvalConfig
-from bricklax.sim import cell, designs, splits
+from bricklax.sim import cell, designs
+from bricklax.sim.designs import splits
 
 
 def eval_designs(cfg: EvalConfig, designs_file: str | Path | None = None) -> list[designs.Design]:

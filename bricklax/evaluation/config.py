@@ -5,9 +5,10 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from bricklax.sim import cell, splits
+from bricklax.sim import cell
 from bricklax.sim import engine as engine_lib
 from bricklax.sim import env as E
+from bricklax.sim.designs import splits
 from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, Uncertainty
 
 POLICIES = ("trained", "expert", "random")

@@ -23,7 +23,8 @@ import numpy as np
 from bricklax.evaluation.config import ENGINE_NAMES, EvalConfig, engine_of
 from bricklax.evaluation.episodes import Episodes, pct
 from bricklax.evaluation.policy import Policy
-from bricklax.sim import cell, designs, splits
+from bricklax.sim import cell, designs
+from bricklax.sim.designs import splits
 
 METRIC_KEYS = (
     "n_designs",

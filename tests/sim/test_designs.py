@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from bricklax.sim import cell, design_plots
+from bricklax.sim import cell
 from bricklax.sim import designs as D
+from bricklax.sim.designs import plots
 
 REPO = Path(__file__).resolve().parents[2]
 N, C = cell.BRICKS_PER_COURSE, cell.COURSES
@@ -73,7 +74,7 @@ def overlapping_pairs(pos: np.ndarray, quat: np.ndarray, tol: float = 1e-6) -> l
 
 def plan_clearance(pos: np.ndarray, yaw: np.ndarray, a: int, b: int) -> float:
     """Floor-plan distance between two disjoint bricks (vertex-to-rectangle, both ways)."""
-    corners = design_plots.brick_corners(pos, yaw)
+    corners = plots.brick_corners(pos, yaw)
     best = np.inf
     for p, q in ((a, b), (b, a)):
         c, s = np.cos(yaw[q]), np.sin(yaw[q])

@@ -6,7 +6,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bricklax.sim import designs, splits
+from bricklax.sim import designs
+from bricklax.sim.designs import splits
 
 
 @pytest.fixture(scope="module")

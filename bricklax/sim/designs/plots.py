@@ -1,6 +1,7 @@
 """Pictures of wall designs for people: the walls of a designs file overlaid in a top view of
 the cell, and one wall in 3-D (`python -m bricklax.sim.designs plot designs.json --out x.png`).
-Kept apart from `designs` so that sampling and loading designs never import matplotlib."""
+matplotlib is imported only inside the drawing functions, so that importing this module (and
+sampling or loading designs) never loads it."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from bricklax.sim import cell
-from bricklax.sim.designs import REACH_MAX, REACH_MIN, Design, brick_targets, brick_yaws
+from bricklax.sim.designs.layout import REACH_MAX, REACH_MIN, brick_targets, brick_yaws
+from bricklax.sim.designs.space import Design
 
 _COURSE_COLOURS = ("#c0392b", "#e67e22", "#2e86c1")
 
