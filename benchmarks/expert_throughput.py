@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from bricklax.expert import BatchedExpert, ExpertConfig
-from bricklax.expert.reference import MinkExpert
+from bricklax.expert.mink import MinkExpert
 from bricklax.sim import designs
 from bricklax.sim import env as envlib
 

@@ -1,4 +1,5 @@
-"""The IK expert that labels brick placements: batched JAX (hot path) and a mink reference."""
+"""The IK expert that labels brick placements: batched JAX (`core`, the hot path), the mink
+expert it is checked against (`mink`), and the scripted pick from the pile (`pick`)."""
 
 from bricklax.expert.core import (
     APPROACH,

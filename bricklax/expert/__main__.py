@@ -18,8 +18,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bricklax.expert import pick
 from bricklax.expert.core import BatchedExpert, ExpertConfig
-from bricklax.sim import cell, designs, pick, video
+from bricklax.sim import cell, designs, video
 from bricklax.sim import env as envlib
 
 
@@ -72,8 +73,8 @@ def summarize(episodes) -> str:
 
 def agreement(n_cases: int, seed: int = 0):
     """|q_goal difference| (rad) between the JAX and mink experts on n random cases
-    (`reference.agreement_states`), and mink's time per state."""
-    from bricklax.expert.reference import MinkExpert, agreement_states
+    (`mink.agreement_states`), and mink's time per state."""
+    from bricklax.expert.mink import MinkExpert, agreement_states
 
     pool = designs.training_pool(8, seed=seed).designs
     env = envlib.BrickEnv(pool, envlib.EnvConfig(image_height=16, image_width=16, render=False))

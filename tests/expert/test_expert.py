@@ -23,7 +23,7 @@ from bricklax.expert.core import (
     waypoints,
     yaw_times,
 )
-from bricklax.expert.reference import MinkExpert, agreement_states
+from bricklax.expert.mink import MinkExpert, agreement_states
 from bricklax.sim import cell, designs
 from bricklax.sim import env as envlib
 

@@ -1,10 +1,13 @@
-"""The mink reference expert: the same waypoints and phase rule, IK by mink's QP (CPU, one state).
+"""The mink expert: the same waypoints and phase rule, IK by mink's QP (CPU, one state).
 
-Ground truth for the batched JAX expert. mink solves each IK step as a QP (daqp) with a
-`FrameTask` on the tcp site, a `PostureTask` holding the finger joints (the held brick's free
-joint is left out of posture by mink; its dofs see no task and stay put), `ConfigurationLimit`
-and a `VelocityLimit` at the arm's rated speeds, iterated until the tcp error is below
-`tol_pos` / `tol_ang`.
+Ground truth for the batched JAX expert. `MinkIK`, the one mink IK of bricklax (the scripted
+pick, `expert.pick`, solves its pile poses with it too), solves each IK step as a QP (daqp)
+with a `FrameTask` on the tcp site, a `PostureTask` holding the finger joints (the held
+brick's free joint is left out of posture by mink; its dofs see no task and stay put),
+`ConfigurationLimit` and a `VelocityLimit` at the arm's rated speeds, iterated until the tcp
+error is below `tol_pos` / `tol_ang`.
+
+`import mink` below is absolute: it finds the installed mink package, not this module.
 """
 
 from __future__ import annotations
@@ -54,13 +57,16 @@ def synchronous_step(q, q_goal, max_step):
 
 
 class MinkIK:
-    """tcp IK with mink on the scene model; arm joints only."""
+    """tcp IK with mink on the scene model; arm joints only. With `nearest_turns` (the
+    expert's) joint_4 and joint_6 of a solution are moved by whole turns nearest the start
+    configuration (`nearest_turn`); without (the pick's) a solution is mink's as it ends."""
 
     def __init__(self, mj_model: mujoco.MjModel, ids, dt: float = 0.04, max_iterations: int = 400,
-                 tol_pos: float = 1e-7, tol_ang: float = 1e-7):
+                 tol_pos: float = 1e-7, tol_ang: float = 1e-7, nearest_turns: bool = True):
         self.model, self.ids = mj_model, ids
         self.dt, self.max_iterations = dt, max_iterations
         self.tol_pos, self.tol_ang = tol_pos, tol_ang
+        self.nearest_turns = nearest_turns
         self.configuration = mink.Configuration(mj_model)
         self.frame = mink.FrameTask("tcp", "site", position_cost=1.0, orientation_cost=1.0)
         posture_cost = np.zeros(mj_model.nv)
@@ -72,11 +78,17 @@ class MinkIK:
         self.iterations = 0  # of the last solve
 
     def tcp_pose(self):
+        """tcp position (3,) and quaternion (4,) of the configuration as it stands."""
         data = self.configuration.data
         site = self.ids.tcp_site
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, data.site_xmat[site])
         return data.site_xpos[site].copy(), quat
+
+    def tcp_at(self, qpos_full):
+        """tcp position (3,) and quaternion (4,) at the full configuration `qpos_full`."""
+        self.configuration.update(np.array(qpos_full, np.float64))
+        return self.tcp_pose()
 
     def solve(self, qpos_full, goal_pos, goal_quat):
         """Arm joints reaching the tcp goal from the state's qpos: (q, pos and ang residual)."""
@@ -100,7 +112,8 @@ class MinkIK:
             self.configuration.integrate_inplace(vel, self.dt)
         self.iterations = k
         q = self.configuration.q[ids.arm_qpos].copy()
-        q = nearest_turn(q, qpos[ids.arm_qpos])
+        if self.nearest_turns:
+            q = nearest_turn(q, qpos[ids.arm_qpos])
         qpos[ids.arm_qpos] = q
         self.configuration.update(qpos)
         pos, quat = self.tcp_pose()

@@ -14,10 +14,10 @@ waypoints only, so MuJoCo, MJX and the PyBullet reference can all replay the sam
 
 Every move follows a quintic time scaling (zero speed and acceleration at both ends) whose
 duration is the slowest joint's at `speed_fraction` of its rated speed, and, on the straight
-moves, no less than `cartesian_speed` allows. Pile poses are solved by mink (the
-reference expert's IK: a tcp FrameTask under joint and speed limits), point by point along each
-straight move, seeded at Q_POST_PICK so every solution is on its branch. NumPy and MuJoCo
-only: no JAX, nothing to compile, and nothing imported from the expert above.
+moves, no less than `cartesian_speed` allows. Pile poses are solved by the mink expert's IK
+(`expert.mink.MinkIK`: a tcp FrameTask under joint and speed limits, 300 iterations at most,
+no whole-turn wrapping), point by point along each straight move, seeded at Q_POST_PICK so
+every solution is on its branch. The motion is NumPy, MuJoCo and mink: nothing to compile.
 
 `simulate_pick` plays a trajectory in MuJoCo C with the `grasp` weld off: the brick starts on
 the pile and only the finger pads' friction lifts it. The picked brick is a fifth one on top of
@@ -35,6 +35,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from bricklax.expert.mink import MinkIK
 from bricklax.sim import cell, model
 
 PHASES = ("retreat", "transfer", "descend", "close", "lift", "hold")
@@ -98,99 +99,52 @@ def post_pick_tcp() -> np.ndarray:
     return cell.PILE_POSITION + np.array([0.0, 0.0, top + cell.POST_PICK_LIFT])
 
 
-class _PickIK:
-    """tcp IK for the pile poses with mink (a `FrameTask` on the tcp site, joint limits, rated
-    speeds per iteration; the finger joints held by a posture task), and tcp kinematics by
-    MuJoCo: NumPy only, so the pick needs no compile and sits below the expert."""
-
-    def __init__(self, mj_model: mujoco.MjModel, max_iterations: int = 300):
-        import mink
-
-        self.mink, self.ids = mink, model.scene_ids(mj_model)
-        self.max_iterations = max_iterations
-        self.configuration = mink.Configuration(mj_model)
-        site = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_SITE, self.ids.tcp_site)
-        self.frame = mink.FrameTask(site, "site", position_cost=1.0, orientation_cost=1.0)
-        posture_cost = np.zeros(mj_model.nv)
-        posture_cost[mj_model.jnt_dofadr[self.ids.finger_joints]] = 1.0
-        self.posture = mink.PostureTask(mj_model, cost=posture_cost)
-        speeds = dict(zip(cell.JOINT_NAMES, cell.JOINT_MAX_SPEED, strict=True))
-        self.limits = [mink.ConfigurationLimit(mj_model), mink.VelocityLimit(mj_model, speeds)]
-        self.qpos0 = mj_model.key(model.POST_PICK_KEY).qpos.copy()
-        self.data = mujoco.MjData(mj_model)
-        self.mj_model = mj_model
-
-    def tcp(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """tcp position (3,) and quaternion (4,) at arm joints q."""
-        self.data.qpos[:] = self.qpos0
-        self.data.qpos[self.ids.arm_qpos] = q
-        mujoco.mj_kinematics(self.mj_model, self.data)
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, self.data.site_xmat[self.ids.tcp_site])
-        return self.data.site_xpos[self.ids.tcp_site].copy(), quat
-
-    def solve_one(self, q_seed, pos, quat, dt: float = 0.04):
-        """Arm joints reaching the tcp goal from q_seed: (q, position and angle residual)."""
-        mink = self.mink
-        qpos = self.qpos0.copy()
-        qpos[self.ids.arm_qpos] = q_seed
-        self.configuration.update(qpos)
-        self.posture.set_target(qpos)
-        goal = mink.SE3.from_rotation_and_translation(
-            mink.SO3(np.asarray(quat, float)), np.asarray(pos, float)
-        )
-        self.frame.set_target(goal)
-        for _ in range(self.max_iterations):
-            err = self.frame.compute_error(self.configuration)
-            if np.linalg.norm(err[:3]) < 1e-7 and np.linalg.norm(err[3:]) < 1e-7:
-                break
-            vel = mink.solve_ik(
-                self.configuration,
-                [self.frame, self.posture],
-                dt,
-                "daqp",
-                damping=1e-9,
-                limits=self.limits,
-            )
-            self.configuration.integrate_inplace(vel, dt)
-        q = self.configuration.q[self.ids.arm_qpos].copy()
-        tcp_pos, tcp_quat = self.tcp(q)
-        rel = np.zeros(3)
-        mujoco.mju_subQuat(rel, np.asarray(quat, float), tcp_quat)
-        return q, float(np.linalg.norm(tcp_pos - pos)), float(np.linalg.norm(rel))
-
-    def solve(self, q_seed, points, quat):
-        """Joints (n, 6) for tcp points (n, 3) at one orientation, each seeded by the one before
-        (the first by q_seed); ok (n,) where within 1 mm and 0.1 deg, and the residuals."""
-        q, out, e_pos, e_ang = np.asarray(q_seed, float), [], [], []
-        for point in np.atleast_2d(points):
-            q, dp, da = self.solve_one(q, point, quat)
-            out.append(q)
-            e_pos.append(dp)
-            e_ang.append(da)
-        e_pos, e_ang = np.array(e_pos), np.array(e_ang)
-        return np.array(out), (e_pos < 1e-3) & (e_ang < np.deg2rad(0.1)), e_pos, e_ang
-
-
-_IK_CACHE: weakref.WeakKeyDictionary[mujoco.MjModel, _PickIK] = weakref.WeakKeyDictionary()
+_IK_CACHE: weakref.WeakKeyDictionary[mujoco.MjModel, MinkIK] = weakref.WeakKeyDictionary()
 _DEFAULT_MODEL: list[mujoco.MjModel] = []
+_IK_ITERATIONS = 300  # per pile pose
 
 
-def _pick_ik(mj_model: mujoco.MjModel | None) -> _PickIK:
-    """One IK per model (the scene's by default)."""
+def _pick_ik(mj_model: mujoco.MjModel | None) -> MinkIK:
+    """One IK per model (the scene's by default): mink's solutions as they end, no turns."""
     if mj_model is None:
         if not _DEFAULT_MODEL:
             _DEFAULT_MODEL.append(model.load_model())
         mj_model = _DEFAULT_MODEL[0]
     if mj_model not in _IK_CACHE:
-        _IK_CACHE[mj_model] = _PickIK(mj_model)
+        _IK_CACHE[mj_model] = MinkIK(mj_model, model.scene_ids(mj_model),
+                                     max_iterations=_IK_ITERATIONS, nearest_turns=False)
     return _IK_CACHE[mj_model]
 
 
-def _vertical_line(ik: _PickIK, q_seed, start, stop, quat, n: int, what: str):
+def _post_pick_qpos(ik: MinkIK, q) -> np.ndarray:
+    """The post-pick keyframe's full configuration with arm joints q."""
+    qpos = ik.model.key(model.POST_PICK_KEY).qpos.copy()
+    qpos[ik.ids.arm_qpos] = q
+    return qpos
+
+
+def _tcp(ik: MinkIK, q) -> tuple[np.ndarray, np.ndarray]:
+    """tcp position (3,) and quaternion (4,) at arm joints q."""
+    return ik.tcp_at(_post_pick_qpos(ik, q))
+
+
+def _solve_line(ik: MinkIK, q_seed, points, quat):
+    """Joints (n, 6) for tcp points (n, 3) at one orientation, each seeded by the one before
+    (the first by q_seed); ok (n,) where within 1 mm and 0.1 deg, and the residuals."""
+    q, out, e_pos, e_ang = np.asarray(q_seed, float), [], [], []
+    for point in np.atleast_2d(points):
+        q, dp, da = ik.solve(_post_pick_qpos(ik, q), point, quat)
+        out.append(q)
+        e_pos.append(dp)
+        e_ang.append(da)
+    e_pos, e_ang = np.array(e_pos), np.array(e_ang)
+    return np.array(out), (e_pos < 1e-3) & (e_ang < np.deg2rad(0.1)), e_pos, e_ang
+
+
+def _vertical_line(ik: MinkIK, q_seed, start, stop, quat, n: int, what: str):
     """Joint waypoints (n, 6) on the straight tcp line start -> stop, solved from q_seed on."""
     points = np.linspace(start, stop, n)
-    q, ok, e_pos, e_ang = ik.solve(q_seed, points, quat)
+    q, ok, e_pos, e_ang = _solve_line(ik, q_seed, points, quat)
     if not ok.all():
         k = int(np.argmin(ok))
         raise ValueError(
@@ -247,9 +201,9 @@ def scripted_pick(
     moves = []  # (phase, joint targets (T, 6))
     q = q_start
     if cfg.retreat_height > 0:
-        start_pos, start_quat = ik.tcp(q_start)
+        start_pos, start_quat = _tcp(ik, q_start)
         line = np.linspace(start_pos, start_pos + [0.0, 0.0, cfg.retreat_height], n)
-        q_line, ok, _, _ = ik.solve(q_start, line, start_quat)
+        q_line, ok, _, _ = _solve_line(ik, q_start, line, start_quat)
         if ok.all():  # a start the IK cannot hold its pose from skips the retreat
             q_line[0] = q_start
             moves.append(
@@ -306,7 +260,7 @@ def scripted_pick(
 def tcp_path(q, mj_model: mujoco.MjModel | None = None) -> np.ndarray:
     """tcp positions (T, 3) of joint configurations (T, 6)."""
     ik = _pick_ik(mj_model)
-    return np.stack([ik.tcp(qi)[0] for qi in np.atleast_2d(q)])
+    return np.stack([_tcp(ik, qi)[0] for qi in np.atleast_2d(q)])
 
 
 # --- MuJoCo C simulation -----------------------------------------------------------------

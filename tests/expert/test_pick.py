@@ -2,7 +2,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax.sim import cell, model, pick
+from bricklax.expert import pick
+from bricklax.sim import cell, model
 
 # a start where a placement ends: arm turned to the wall, tool down over a first-course brick
 Q_PLACE_END = np.array([0.05, 0.55, 0.45, 0.0, 0.57, 0.05])
