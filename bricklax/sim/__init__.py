@@ -1,11 +1,11 @@
 """The simulated cell, from a wall design to a batched, rendered MJX world.
 
 `cell` (robot, gripper, brick and camera numbers), `model` (the MJCF and every name code refers
-to), `designs` (the five design parameters and the brick targets), `env` (reset/step over a
-State pytree, a brax Env), `render` / `render_kernel` (the RGB-D proxy), `contact`, `pick`,
-`reward` (the paper's reward and the success tests), `held_brick` (its pose, rest and
-collisions after a step), `episode` (the env's per-episode bookkeeping), `kinematics` (forward
-kinematics of the arm), `rotations`, `rollout` (a policy driving every world) and `video`
-(frames for people).
+to), `designs/` (the design space: the five parameters, the brick targets, sampling, the splits,
+files and pictures), `env` (reset/step over a State pytree, a brax Env), `render` / `render_kernel`
+(the RGB-D proxy), `contact`, `reward` (the paper's reward and the success tests), `held_brick`
+(its pose, rest and collisions after a step), `episode` (the env's per-episode bookkeeping),
+`kinematics` (forward kinematics of the arm), `rotations`, `rollout` (a policy driving every world)
+and `video` (frames for people).
 Nothing here imports from the learners or the evaluation.
 """
