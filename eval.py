@@ -64,9 +64,11 @@ def parse_args(argv=None):
     )
     p.add_argument(
         "--image",
-        choices=("rendered", "blank", "shuffled"),
+        metavar="CHOICE | CAMERA=CHOICE,...",
         help="what a trained policy sees, an ablation: the rendered image (default), a blank "
-        "one (zeros), or another world's of the same chunk (shuffled; mjx only)",
+        "one (zeros), or another world's of the same chunk (shuffled; mjx only); for all "
+        "cameras, or per camera: wrist=shuffled, static=shuffled (the control that measures "
+        "what a camera carries)",
     )
     p.add_argument(
         "--checkpoint",
@@ -95,16 +97,18 @@ def parse_args(argv=None):
     p.add_argument("--seed", type=int)
     p.add_argument(
         "--uncertainty",
-        choices=("policy", "none", "default", "env"),
-        help="what the cell does not know exactly (the grasp offset, the cameras' noise): "
-        "policy (default) what the trained policy learnt under, none for expert/random; none "
-        "the exact cell; default the vision preset's; env as --set env.uncertainty.* sets it",
+        choices=("policy", "none", "default", "as_built", "env"),
+        help="what the cell does not know exactly (the grasp offset, the cameras' noise, the "
+        "wall as built): policy (default) what the trained policy learnt under, none for "
+        "expert/random; none the exact cell; default the vision preset's; as_built that and "
+        "the wall set out and laid off its design; env as --set env.uncertainty.* sets it",
     )
     p.add_argument(
         "--offset-scale",
         type=float,
         metavar="F",
-        help="the grasp offset's ranges times F (0: none, 2: twice the uncertainty's)",
+        help="the grasp offset's and the wall's ranges times F (0: none, 2: twice the "
+        "uncertainty's)",
     )
     p.add_argument(
         "--worlds",

@@ -74,13 +74,15 @@ def parse_args(argv=None):
     p.add_argument("--phase", choices=sorted(PHASES), required=True)
     p.add_argument(
         "--preset",
-        choices=("cpu", "smoke", "gpu", "paper", "vision", "vision_gpu"),
+        choices=("cpu", "smoke", "gpu", "paper", "vision", "vision_gpu", "as_built",
+                 "as_built_gpu"),
         default="cpu",
         help="cpu (default): a trained policy on a CPU in under 30 minutes a phase on 2 cores; "
         "smoke: every piece of the pipeline in a few minutes, not a trained policy; gpu: "
         "placement to the millimetre on one GPU; paper: the paper's episode budget, end rule "
         "and reward; vision, vision_gpu: cpu and gpu under the grasp offset and camera noise "
-        "the state does not show, with both cameras",
+        "the state does not show, with both cameras; as_built, as_built_gpu: those with the "
+        "wall set out and laid off its design, seen by the cameras only",
     )
     p.add_argument(
         "--run-dir",

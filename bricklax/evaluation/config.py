@@ -9,7 +9,7 @@ from bricklax.sim import cell
 from bricklax.sim import engine as engine_lib
 from bricklax.sim import env as E
 from bricklax.sim.designs import splits
-from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, Uncertainty
+from bricklax.sim.env_config import AS_BUILT_UNCERTAINTY, DEFAULT_UNCERTAINTY, Uncertainty
 
 POLICIES = ("trained", "expert", "random")
 
@@ -19,11 +19,33 @@ BACKENDS = ("mjx", "pybullet")
 
 PYBULLET_IMAGES = ("pybullet", "proxy")
 IMAGES = ("rendered", "blank", "shuffled")
+IMAGE_CAMERAS = ("static", "wrist")
+
+
+def parse_image(spec: str) -> dict[str, str]:
+    """`EvalConfig.image` as {camera: choice}: one choice for every camera ("shuffled"), or
+    per camera ("wrist=shuffled", "static=blank,wrist=shuffled"; a camera not named is
+    rendered). Raises ValueError naming what is wrong."""
+    if "=" not in spec:
+        if spec not in IMAGES:
+            raise ValueError(f"image = {spec!r} is not one of {', '.join(IMAGES)} "
+                             "(or CAMERA=CHOICE,...)")
+        return dict.fromkeys(IMAGE_CAMERAS, spec)
+    out = dict.fromkeys(IMAGE_CAMERAS, "rendered")
+    for part in spec.split(","):
+        camera, _, choice = part.partition("=")
+        if camera not in IMAGE_CAMERAS or choice not in IMAGES:
+            raise ValueError(f"image = {spec!r}: {part!r} is not CAMERA=CHOICE with CAMERA one "
+                             f"of {', '.join(IMAGE_CAMERAS)} and CHOICE one of "
+                             f"{', '.join(IMAGES)}")
+        out[camera] = choice
+    return out
 # the uncertainty the episodes run under: "policy" what the trained policy learnt under (none
 # for the expert and the random policy), "none" the exact cell, "default" the vision preset's
-# (env_config.DEFAULT_UNCERTAINTY), "env" env.uncertainty as set; then the grasp offset's
-# ranges times offset_scale
-UNCERTAINTIES = ("policy", "none", "default", "env")
+# (env_config.DEFAULT_UNCERTAINTY), "as_built" that and the wall as built
+# (env_config.AS_BUILT_UNCERTAINTY), "env" env.uncertainty as set; then the grasp offset's and
+# the wall's ranges times offset_scale
+UNCERTAINTIES = ("policy", "none", "default", "as_built", "env")
 
 
 DEFAULT_RUN_DIR = Path("runs/default")
@@ -76,14 +98,13 @@ class EvalConfig:
         if self.split not in (*splits.SPLITS, "file"):
             allowed = ", ".join((*splits.SPLITS, "file"))
             raise ValueError(f"split = {self.split!r} is not one of {allowed}")
-        if self.image not in IMAGES:
-            raise ValueError(f"image = {self.image!r} is not one of {', '.join(IMAGES)}")
+        images = parse_image(self.image)
         if self.uncertainty not in UNCERTAINTIES:
             raise ValueError(f"uncertainty = {self.uncertainty!r} is not one of "
                              f"{', '.join(UNCERTAINTIES)}")
         if not 0.0 <= self.offset_scale <= 3.0:
             raise ValueError(f"offset_scale = {self.offset_scale} is outside [0, 3]")
-        if self.image == "shuffled" and self.backend != "mjx":
+        if "shuffled" in images.values() and self.backend != "mjx":
             raise ValueError("image = 'shuffled' needs the mjx backend (PyBullet runs one "
                              "world at a time: there is no other world's image)")
         if self.pybullet_image not in PYBULLET_IMAGES:
@@ -129,7 +150,7 @@ def resolve_uncertainty(cfg: EvalConfig, trained: Uncertainty) -> EvalConfig:
     learnt under), its grasp ranges scaled by `cfg.offset_scale`; then marked "env", so that a
     second call changes nothing."""
     base = {"policy": trained, "none": Uncertainty(), "default": DEFAULT_UNCERTAINTY,
-            "env": cfg.env.uncertainty}[cfg.uncertainty]
+            "as_built": AS_BUILT_UNCERTAINTY, "env": cfg.env.uncertainty}[cfg.uncertainty]
     # the scaled ranges are validated where they are made (Uncertainty's own checks)
     env = dataclasses.replace(cfg.env, uncertainty=base.scaled(cfg.offset_scale))
     return dataclasses.replace(cfg, env=env, uncertainty="env", offset_scale=1.0)

@@ -92,7 +92,7 @@ def default_out(cfg: EvalConfig, policy: Policy, designs_file: str | Path | None
     elif cfg.split != "test":
         name += f"_{cfg.split}"
     if cfg.image != "rendered":
-        name += f"_image_{cfg.image}"
+        name += "_image_" + cfg.image.replace("=", "-").replace(",", "_")
     if cfg.uncertainty not in ("policy", "env"):
         name += f"_uncertainty_{cfg.uncertainty}"
     if cfg.offset_scale != 1.0:

@@ -21,7 +21,7 @@ import numpy as np
 
 from bricklax import distributed, runtime
 from bricklax.evaluation.cases import episode_cases, episode_keys, showcase
-from bricklax.evaluation.config import EvalConfig
+from bricklax.evaluation.config import EvalConfig, parse_image
 from bricklax.evaluation.episodes import (
     EPISODE_FIELDS,
     Episodes,
@@ -33,7 +33,7 @@ from bricklax.evaluation.episodes import (
 from bricklax.evaluation.policy import Policy, placeholder_params
 from bricklax.expert import BatchedExpert
 from bricklax.learn import networks
-from bricklax.sim import cell, designs, rollout
+from bricklax.sim import as_built, cell, designs, rollout
 from bricklax.sim import env as E
 
 _BRANCH = {"expert": 0, "random": 1, "trained": 2}  # lax.switch index of each policy source
@@ -50,13 +50,27 @@ class Outcome(NamedTuple):
     steps: jax.Array  # control steps the loop ran
 
 
-def ablate_image(obs: dict, image: str) -> dict:
-    """The batched observation with its images as `EvalConfig.image` says: rendered (as they
-    are), blank (zeros) or shuffled (each world gets the next world's image of the batch)."""
-    if image == "rendered":
+def ablate_image(obs: dict, image: str, camera_names=("static",)) -> dict:
+    """The batched observation with its images as `EvalConfig.image` says, camera by camera
+    (`config.parse_image`): rendered (as they are), blank (zeros) or shuffled (each world gets
+    the next world's image of the batch). `camera_names`: the image's cameras in channel order
+    (4 RGB-D channels each); naming a camera the image does not hold is an error."""
+    choices = parse_image(image)
+    for camera, choice in choices.items():
+        if choice != "rendered" and camera not in camera_names and "=" in image:
+            raise ValueError(f"image = {image!r} names the {camera} camera, which this "
+                             f"policy's image does not hold (it has {', '.join(camera_names)})")
+    if all(choices[c] == "rendered" for c in camera_names):
         return obs
-    seen = jnp.zeros_like(obs["image"]) if image == "blank" else jnp.roll(obs["image"], 1, axis=0)
-    return {**obs, "image": seen}
+    parts = []
+    for i, camera in enumerate(camera_names):
+        part = obs["image"][..., 4 * i:4 * (i + 1)]
+        if choices[camera] == "blank":
+            part = jnp.zeros_like(part)
+        elif choices[camera] == "shuffled":
+            part = jnp.roll(part, 1, axis=0)
+        parts.append(part)
+    return {**obs, "image": parts[0] if len(parts) == 1 else jnp.concatenate(parts, axis=-1)}
 
 
 def make_policy_fn(env: E.BrickEnv, module: networks.PolicyNetwork | None = None,
@@ -70,7 +84,7 @@ def make_policy_fn(env: E.BrickEnv, module: networks.PolicyNetwork | None = None
         lambda params, key, states: expert(states),
         lambda params, key, states: rollout.random_policy(key, states),
         lambda params, key, states: networks.apply_policy(
-            params, ablate_image(states.obs, image), module),
+            params, ablate_image(states.obs, image, env.camera_names), module),
     )
 
     def act(branch, params, key, states):
@@ -120,8 +134,30 @@ def make_episode_runner(env: E.BrickEnv, n_steps: int,
 
 
 def make_reset(env: E.BrickEnv):
-    """Jitted batched `reset_to` with explicit wall poses (targets, or where bricks settled)."""
-    return jax.jit(jax.vmap(lambda key, p, k, wp, wq: env.reset_to(key, p, k, (wp, wq))))
+    """Jitted batched `reset_to` with explicit wall poses (targets, or where bricks settled).
+    With the wall as built, single bricks (`setout` None) stand in the laid wall that each
+    episode's key draws, and a whole wall's (`setout` (n, 3) given) where they settled."""
+    if not env.config.uncertainty.wall:
+        return jax.jit(jax.vmap(
+            lambda key, p, k, wp, wq, setout=None: env.reset_to(key, p, k, (wp, wq))))
+    single = jax.jit(jax.vmap(lambda key, p, k: env.reset_to(key, p, k)))
+    whole = jax.jit(jax.vmap(
+        lambda key, p, k, wp, wq, setout: env.reset_to(key, p, k, (wp, wq), setout)))
+
+    def reset(key, p, k, wp, wq, setout=None):
+        return single(key, p, k) if setout is None else whole(key, p, k, wp, wq, setout)
+
+    return reset
+
+
+def wall_setouts(env: E.BrickEnv, seed: int, n_designs: int):
+    """(D, 3) the set-out error of each whole wall (the same for all its bricks), from the
+    evaluation's seed; zeros where the wall is not drawn as built."""
+    if not env.config.uncertainty.wall:
+        return None
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), 0x5E7)
+    keys = jax.random.split(key, n_designs)
+    return np.asarray(jax.vmap(lambda k: as_built.draw_setout(k, env.config.uncertainty))(keys))
 
 
 def _episode_rows(out, take: np.ndarray) -> dict[str, np.ndarray]:
@@ -220,6 +256,7 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print,
     n_d, n_b = len(design_list), cell.N_WALL_BRICKS
     progress = progress or Progress(n_d * n_b)
     wall_pos, wall_quat, params5 = wall_targets(design_list)
+    setouts = wall_setouts(env, cfg.seed, n_d)
     placed = np.zeros(n_d, np.int32)
     alive = np.ones(n_d, bool)
     recorded_walls = set(range(min(cfg.video, n_d)))
@@ -240,7 +277,8 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print,
             k_reset, k_run = jax.random.split(jax.random.fold_in(key, c * n_b + k))
             bricks = np.full(chunk, k, np.int32)
             states = reset(
-                jax.random.split(k_reset, chunk), params5[d], bricks, wall_pos[d], wall_quat[d]
+                jax.random.split(k_reset, chunk), params5[d], bricks, wall_pos[d], wall_quat[d],
+                None if setouts is None else setouts[d],
             )
             if c == 0 and k == 0:
                 run = _compile_chunk(run, (branch, params, k_run, states), log, env.engine_name)

@@ -58,6 +58,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from bricklax.sim import (
+    as_built,
     cameras,
     cell,
     contract,
@@ -178,6 +179,9 @@ class BrickEnv(Env):
         self._wall_geom_rot = np.stack(
             [_quat_mat(self.mj_model.geom_quat[g]) for g in self.ids.wall_geoms]
         ).astype(np.float32)
+        self._mark_geom_rot = np.stack(
+            [_quat_mat(self.mj_model.geom_quat[g]) for g in self.ids.mark_geoms]
+        ).astype(np.float32)
 
     # --- brax Env interface -------------------------------------------------------------
     @property
@@ -199,12 +203,14 @@ class BrickEnv(Env):
         zero = jnp.zeros((), jnp.float32)
         return State(data, self._observe(data, info), zero, zero, episode.zero_metrics(), info)
 
-    def reset_to(self, rng: jax.Array, params, brick_index, wall=None) -> State:
+    def reset_to(self, rng: jax.Array, params, brick_index, wall=None, setout=None) -> State:
         """A world for an explicit design 5-vector and brick index (evaluation, demos).
 
         `wall = (pos (18, 3), quat (18, 4))` puts the placed bricks 0..k-1 at those poses (a
         whole wall built brick by brick, each where it actually settled) instead of at their
-        targets; rows k.. are ignored."""
+        targets (or, with the wall as built, instead of the laid wall drawn from `rng`); rows
+        k.. are ignored. `setout` (3,): the wall's set-out error (dx, dy m, dyaw rad) with the
+        wall as built, instead of one drawn from `rng` (a whole wall keeps one)."""
         if not isinstance(params, jax.core.Tracer):  # concrete input: validate at the edge
             designs.Design.from_params(np.asarray(params, float))
         if not isinstance(brick_index, jax.core.Tracer) and not (
@@ -222,8 +228,10 @@ class BrickEnv(Env):
                     f"wall poses must be ({cell.N_WALL_BRICKS}, 3) positions and "
                     f"({cell.N_WALL_BRICKS}, 4) quaternions, got {wall[0].shape}, {wall[1].shape}"
                 )
+        if setout is not None:
+            setout = jnp.asarray(setout, jnp.float32)
         data, info = self._world(
-            rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index), wall
+            rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index), wall, setout
         )
         info = self._with_static_layer(data, info)
         zero = jnp.zeros((), jnp.float32)
@@ -347,11 +355,19 @@ class BrickEnv(Env):
         brick = jax.random.randint(k_brick, (), 0, self.config.curriculum_max_brick)
         return self._world(k_world, params, brick)
 
-    def _world(self, rng, params, brick_index, wall=None):
+    def _world(self, rng, params, brick_index, wall=None, setout=None):
         ids = self.ids
         pos, quat = designs.brick_targets_jax(params)
         pos, quat = pos.astype(jnp.float32), quat.astype(jnp.float32)
-        wall_pos, wall_quat = (pos, quat) if wall is None else wall
+        wall_info = {}
+        if self.config.uncertainty.wall:
+            (wall_pos, wall_quat, target_pos, target_quat, marks,
+             setout) = self._as_built(rng, params, pos, quat, brick_index, wall, setout)
+            wall_info = {"plan_pos": pos[brick_index], "plan_quat": quat[brick_index],
+                         "setout": setout}
+        else:
+            wall_pos, wall_quat = (pos, quat) if wall is None else wall
+            target_pos, target_quat = pos[brick_index], quat[brick_index]
         placed = jnp.arange(cell.N_WALL_BRICKS) < brick_index
         mocap_pos = self._data0.mocap_pos.at[ids.wall_mocap].set(
             jnp.where(placed[:, None], wall_pos, self._parked)
@@ -359,14 +375,21 @@ class BrickEnv(Env):
         mocap_quat = self._data0.mocap_quat.at[ids.wall_mocap].set(
             jnp.where(placed[:, None], wall_quat, quat)
         )
+        if wall_info:  # the setting-out marks on the slab, where the wall is set out
+            mocap_pos = mocap_pos.at[ids.mark_mocap].set(marks[0])
+            mocap_quat = mocap_quat.at[ids.mark_mocap].set(marks[1])
         data = self._place_wall(mocap_pos, mocap_quat)
+        if wall_info:
+            data = world.move_mocap(self.mj_model, data, ids.mark_bodies, ids.mark_mocap,
+                                    ids.mark_geoms, self._mark_geom_rot)
         q0 = data.qpos[ids.arm_qpos]
         info = {
             "rng": rng,
             "design": params,
             "brick_index": brick_index.astype(jnp.int32),
-            "target_pos": pos[brick_index],
-            "target_quat": quat[brick_index],
+            "target_pos": target_pos,
+            "target_quat": target_quat,
+            **wall_info,
             **episode.start(q0),
             **self._camera_jitter(jax.random.fold_in(rng, 2)),
         }
@@ -375,6 +398,30 @@ class BrickEnv(Env):
             data = grasp.hold_at(self.mj_model, ids, data, self._tcp_pos0, self._tcp_quat0,
                                  info["grasp"])
         return data, info
+
+    def _as_built(self, rng, params, pos, quat, brick_index, wall, setout):
+        """The wall as built (`bricklax.sim.as_built`): the placed bricks' poses (N, 3/4), this
+        episode's target (where brick k belongs among them), the setting-out marks' poses and
+        the set-out error. `wall` (poses where the bricks 0..k-1 stand, a whole wall's
+        evaluation) and `setout` (the wall's own error, the same for all its bricks) replace
+        what is otherwise drawn from `rng`."""
+        u = self.config.uncertainty
+        yaw = 2.0 * jnp.arctan2(quat[:, 3], quat[:, 0])  # the design's quaternions are yaw-only
+        if setout is None:
+            setout = as_built.draw_setout(jax.random.fold_in(rng, 3), u)
+        anchor = jnp.stack([params[0], jnp.zeros_like(params[0])])
+        plan_pos, plan_yaw = as_built.set_out(pos, yaw, anchor, setout, jnp)
+        if wall is None:
+            errors = as_built.draw_laying_errors(jax.random.fold_in(rng, 4), u)
+            wall_pos, wall_yaw = as_built.draw_laid_wall(plan_pos, plan_yaw, *errors, xp=jnp)
+            wall_quat = designs.yaw_to_quat(wall_yaw, jnp)
+        else:
+            wall_pos, wall_quat = wall
+        t_pos, t_yaw = as_built.targets(plan_pos, plan_yaw, wall_pos, jnp)
+        target_quat = designs.yaw_to_quat(t_yaw[brick_index], jnp)
+        mark_pos, mark_yaw = as_built.mark_poses(plan_pos, plan_yaw, jnp)
+        marks = (mark_pos, designs.yaw_to_quat(mark_yaw, jnp))
+        return wall_pos, wall_quat, t_pos[brick_index], target_quat, marks, setout
 
     def _camera_jitter(self, rng):
         """{"camera_jitter": (n_cameras, 6)} (`cameras.draw_jitter`) where drawn, else {}."""
@@ -423,9 +470,11 @@ class BrickEnv(Env):
     def observe_state(self, data, info):
         """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
         q = normalize_joints(data.qpos[self.ids.arm_qpos])
-        rpy = quat_to_rpy(info["target_quat"])
+        # the design's target as drawn: with the wall as built, the true one is the cameras' to see
+        plan_pos = info.get("plan_pos", info["target_pos"])
+        rpy = quat_to_rpy(info.get("plan_quat", info["target_quat"]))
         return jnp.concatenate(
-            [q, info["target_pos"], rpy, designs.normalize_params(info["design"])]
+            [q, plan_pos, rpy, designs.normalize_params(info["design"])]
         ).astype(jnp.float32)
 
     def _observe(self, data, info) -> dict[str, jax.Array]:

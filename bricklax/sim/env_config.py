@@ -61,6 +61,16 @@ class Uncertainty:
     # about each axis)
     camera_jitter: float = 0.0
     camera_jitter_deg: float = 0.0
+    # the wall as built (bricklax.sim.as_built): the wall's frame set out off its design, its
+    # anchor shifted uniform in +-wall_setout in x and y and turned +-wall_setout_yaw_deg, and
+    # each brick already laid off its place (given the bricks before it) by +-laid_error along
+    # and across its length, +-laid_height in its bed (upper courses) and +-laid_error_deg in
+    # yaw. The state keeps the design as drawn: only the cameras see the wall as it stands
+    wall_setout: float = 0.0  # m
+    wall_setout_yaw_deg: float = 0.0  # deg
+    laid_error: float = 0.0  # m
+    laid_height: float = 0.0  # m
+    laid_error_deg: float = 0.0  # deg
 
     def __post_init__(self):
         checks = {
@@ -72,6 +82,11 @@ class Uncertainty:
             "rgb_noise": (0.0 <= self.rgb_noise <= 0.5, "0 to 0.5"),
             "camera_jitter": (0.0 <= self.camera_jitter <= 0.05, "0 to 0.05 m"),
             "camera_jitter_deg": (0.0 <= self.camera_jitter_deg <= 5.0, "0 to 5 deg"),
+            "wall_setout": (0.0 <= self.wall_setout <= 0.05, "0 to 0.05 m"),
+            "wall_setout_yaw_deg": (0.0 <= self.wall_setout_yaw_deg <= 5.0, "0 to 5 deg"),
+            "laid_error": (0.0 <= self.laid_error <= 0.01, "0 to 0.01 m"),
+            "laid_height": (0.0 <= self.laid_height <= 0.005, "0 to 0.005 m"),
+            "laid_error_deg": (0.0 <= self.laid_error_deg <= 3.0, "0 to 3 deg"),
         }
         _raise_invalid(self, checks)
 
@@ -81,17 +96,28 @@ class Uncertainty:
         return (self.grasp_along, self.grasp_across, self.grasp_yaw_deg) != (0.0, 0.0, 0.0)
 
     @property
+    def wall(self) -> bool:
+        """Whether the wall stands off its design (set out off it, or its bricks laid off)."""
+        return any((self.wall_setout, self.wall_setout_yaw_deg, self.laid_error,
+                    self.laid_height, self.laid_error_deg))
+
+    @property
     def camera(self) -> bool:
         """Whether the camera images are noisy or their poses jittered."""
         return any((self.depth_noise, self.depth_dropout, self.rgb_noise, self.camera_jitter,
                     self.camera_jitter_deg))
 
     def scaled(self, factor: float) -> Uncertainty:
-        """The grasp offset's ranges times `factor` (the camera's imperfections as they are):
-        the offset-size sweep of eval.py --offset-scale."""
+        """The grasp offset's and the wall's ranges times `factor` (the camera's imperfections
+        as they are): the offset-size sweep of eval.py --offset-scale."""
         return dataclasses.replace(self, grasp_along=self.grasp_along * factor,
                                    grasp_across=self.grasp_across * factor,
-                                   grasp_yaw_deg=self.grasp_yaw_deg * factor)
+                                   grasp_yaw_deg=self.grasp_yaw_deg * factor,
+                                   wall_setout=self.wall_setout * factor,
+                                   wall_setout_yaw_deg=self.wall_setout_yaw_deg * factor,
+                                   laid_error=self.laid_error * factor,
+                                   laid_height=self.laid_height * factor,
+                                   laid_error_deg=self.laid_error_deg * factor)
 
 
 # the uncertainty of the vision preset: a brick taken from a pile sits up to 2 cm off along its
@@ -100,6 +126,12 @@ class Uncertainty:
 DEFAULT_UNCERTAINTY = Uncertainty(grasp_along=0.02, grasp_across=0.003, grasp_yaw_deg=3.0,
                                   depth_noise=0.01, depth_dropout=0.02, rgb_noise=0.02,
                                   camera_jitter=0.003, camera_jitter_deg=0.3)
+# the default uncertainty and the wall as built: set out within 15 mm and 1.5 deg of its design
+# (a site's tape and string line, and the robot's base calibration), each laid brick within
+# 3 mm, 1 mm in its bed and 1 deg of its place (the order of the policy's own errors)
+AS_BUILT_UNCERTAINTY = dataclasses.replace(
+    DEFAULT_UNCERTAINTY, wall_setout=0.015, wall_setout_yaw_deg=1.5, laid_error=0.003,
+    laid_height=0.001, laid_error_deg=1.0)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -28,6 +28,8 @@ FINGER_PADS = ("left_pad_collision", "right_pad_collision")
 HELD_BRICK_GEOM = "brick_held"
 WALL_BRICK_NAMES = tuple(f"wall_brick_{i:02d}" for i in range(cell.N_WALL_BRICKS))
 FLOOR_GEOM = "floor"
+# the setting-out marks on the slab (bricklax.sim.as_built.mark_poses): visual mocap strips
+SETOUT_MARK_NAMES = tuple(f"setout_mark_{i:02d}" for i in range(cell.BRICKS_PER_COURSE + 1))
 # the contact sensors `load_model(contact_sensors=True)` adds: the held brick against each
 # obstacle it has a contact pair with (what the native engine reports of the contacts)
 CONTACT_SENSOR_PREFIX = "held_contact_"
@@ -195,6 +197,9 @@ class SceneIds:
     wall_bodies: np.ndarray  # (N_WALL_BRICKS,) body ids of wall_brick_00..
     wall_mocap: np.ndarray  # (N_WALL_BRICKS,) rows of mocap_pos / mocap_quat
     wall_geoms: np.ndarray  # (N_WALL_BRICKS,)
+    mark_bodies: np.ndarray  # (7,) the setting-out marks (SETOUT_MARK_NAMES), mocap bodies
+    mark_mocap: np.ndarray  # (7,) their rows of mocap_pos / mocap_quat
+    mark_geoms: np.ndarray  # (7,)
     floor_geom: int
     pad_geoms: np.ndarray  # (2,) the fingertips that touch the brick
     obstacle_geoms: np.ndarray  # what the held brick must not hit: floor, then wall bricks
@@ -234,6 +239,8 @@ def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
     for name, body in zip(WALL_BRICK_NAMES, wall_bodies, strict=True):
         if mj_model.body_mocapid[body] < 0:
             raise KeyError(f"scene {source}: body {name!r} is not a mocap body")
+    mark_bodies = [find(obj.mjOBJ_BODY, n) for n in SETOUT_MARK_NAMES]
+    mark_geoms = [find(obj.mjOBJ_GEOM, n) for n in SETOUT_MARK_NAMES]
     brick_joint = find_grasp(obj.mjOBJ_JOINT, "brick_held")
     floor = find(obj.mjOBJ_GEOM, "floor")
     return SceneIds(
@@ -255,6 +262,9 @@ def scene_ids(mj_model: mujoco.MjModel) -> SceneIds:
         wall_bodies=_frozen(wall_bodies),
         wall_mocap=_frozen(mj_model.body_mocapid[wall_bodies]),
         wall_geoms=_frozen(wall_geoms),
+        mark_bodies=_frozen(mark_bodies),
+        mark_mocap=_frozen(mj_model.body_mocapid[mark_bodies]),
+        mark_geoms=_frozen(mark_geoms),
         floor_geom=floor,
         pad_geoms=_frozen([find(obj.mjOBJ_GEOM, n) for n in FINGER_PADS]),
         obstacle_geoms=_frozen([floor, *wall_geoms]),

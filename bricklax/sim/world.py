@@ -18,20 +18,23 @@ def place_wall(mj_model, ids, data0, wall_geom_rot, mocap_pos, mocap_quat):
     `wall_geom_rot` their rotations) and nothing else in the forward kinematics changes;
     contacts and constraint rows are recomputed by the next `mjx.step` (tests check that this
     equals an `mjx.forward`)."""
-    rot = quat_to_matrix(mocap_quat[ids.wall_mocap])
-    geom_rot = jnp.asarray(wall_geom_rot)
-    d = data0
-    return d.replace(
-        mocap_pos=mocap_pos,
-        mocap_quat=mocap_quat,
-        xpos=d.xpos.at[ids.wall_bodies].set(mocap_pos[ids.wall_mocap]),
-        xquat=d.xquat.at[ids.wall_bodies].set(mocap_quat[ids.wall_mocap]),
-        xmat=d.xmat.at[ids.wall_bodies].set(rot),
-        geom_xpos=d.geom_xpos.at[ids.wall_geoms].set(
-            mocap_pos[ids.wall_mocap]
-            + jnp.einsum("bij,bj->bi", rot, jnp.asarray(mj_model.geom_pos[ids.wall_geoms]))
+    d = data0.replace(mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+    return move_mocap(mj_model, d, ids.wall_bodies, ids.wall_mocap, ids.wall_geoms, wall_geom_rot)
+
+
+def move_mocap(mj_model, data, bodies, rows, geoms, geom_rot):
+    """`data` with the frames of the mocap root `bodies` (and their one geom each, `geom_rot`
+    its fixed rotation) set from their rows of `data.mocap_pos` / `mocap_quat`."""
+    pos, quat = data.mocap_pos[rows], data.mocap_quat[rows]
+    rot = quat_to_matrix(quat)
+    return data.replace(
+        xpos=data.xpos.at[bodies].set(pos),
+        xquat=data.xquat.at[bodies].set(quat),
+        xmat=data.xmat.at[bodies].set(rot),
+        geom_xpos=data.geom_xpos.at[geoms].set(
+            pos + jnp.einsum("bij,bj->bi", rot, jnp.asarray(mj_model.geom_pos[geoms]))
         ),
-        geom_xmat=d.geom_xmat.at[ids.wall_geoms].set(rot @ geom_rot),
+        geom_xmat=data.geom_xmat.at[geoms].set(rot @ jnp.asarray(geom_rot)),
     )
 
 

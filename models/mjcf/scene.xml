@@ -43,6 +43,7 @@
     <material name="2fgp20/2fgp20_1" rgba="0.55 0.55 0.6 1"/>
     <material name="clay" rgba="0.7 0.33 0.22 1"/>
     <material name="floor" texture="grid" texrepeat="5 5"/>
+    <material name="chalk" rgba="0.95 0.9 0.35 1"/>
     <mesh name="base_link" content_type="model/stl" file="base_link.stl"/>
     <mesh name="link_1" content_type="model/stl" file="link_1.stl"/>
     <mesh name="link_2" content_type="model/stl" file="link_2.stl"/>
@@ -188,6 +189,27 @@
     </body>
     <body name="wall_brick_17" pos="8.5 0 -5" mocap="true">
       <geom name="wall_brick_17" class="brick"/>
+    </body>
+    <body name="setout_mark_00" pos="0 3 -5" mocap="true">
+      <geom name="setout_mark_00" size="0.12 0.005 0.001" type="box" contype="0" conaffinity="0" mass="0" material="chalk"/>
+    </body>
+    <body name="setout_mark_01" pos="0.5 3 -5" mocap="true">
+      <geom name="setout_mark_01" size="0.12 0.005 0.001" type="box" contype="0" conaffinity="0" mass="0" material="chalk"/>
+    </body>
+    <body name="setout_mark_02" pos="1 3 -5" mocap="true">
+      <geom name="setout_mark_02" size="0.12 0.005 0.001" type="box" contype="0" conaffinity="0" mass="0" material="chalk"/>
+    </body>
+    <body name="setout_mark_03" pos="1.5 3 -5" mocap="true">
+      <geom name="setout_mark_03" size="0.12 0.005 0.001" type="box" contype="0" conaffinity="0" mass="0" material="chalk"/>
+    </body>
+    <body name="setout_mark_04" pos="2 3 -5" mocap="true">
+      <geom name="setout_mark_04" size="0.12 0.005 0.001" type="box" contype="0" conaffinity="0" mass="0" material="chalk"/>
+    </body>
+    <body name="setout_mark_05" pos="2.5 3 -5" mocap="true">
+      <geom name="setout_mark_05" size="0.12 0.005 0.001" type="box" contype="0" conaffinity="0" mass="0" material="chalk"/>
+    </body>
+    <body name="setout_mark_06" pos="3 3 -5" mocap="true">
+      <geom name="setout_mark_06" size="0.12 0.005 0.001" type="box" contype="0" conaffinity="0" mass="0" material="chalk"/>
     </body>
   </worldbody>
 

@@ -7,7 +7,7 @@ from typing import ClassVar
 
 from bricklax import config
 from bricklax.learn.train_config import TrainConfig, train_env
-from bricklax.sim.env_config import DEFAULT_UNCERTAINTY
+from bricklax.sim.env_config import AS_BUILT_UNCERTAINTY, DEFAULT_UNCERTAINTY
 
 METRIC_FIELDS = (
     "episodes", "phase", "beta", "mean_return", "success_rate", "strict_success_rate",
@@ -111,6 +111,12 @@ PRESETS["vision"] = dataclasses.replace(
 PRESETS["vision_gpu"] = dataclasses.replace(
     PRESETS["gpu"], env=dataclasses.replace(
         PRESETS["gpu"].env, cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
+# the wall as built (env_config.AS_BUILT_UNCERTAINTY): the vision presets with the wall set out
+# and laid off its design, which only the cameras see (the state holds the design as drawn)
+PRESETS["as_built"] = dataclasses.replace(PRESETS["vision"], env=dataclasses.replace(
+    PRESETS["vision"].env, uncertainty=AS_BUILT_UNCERTAINTY))
+PRESETS["as_built_gpu"] = dataclasses.replace(PRESETS["vision_gpu"], env=dataclasses.replace(
+    PRESETS["vision_gpu"].env, uncertainty=AS_BUILT_UNCERTAINTY))
 
 
 def config_from_args(preset: str, overrides: dict) -> DaggerConfig:

@@ -8,7 +8,7 @@ from typing import ClassVar
 from bricklax import config
 from bricklax.learn import replay
 from bricklax.learn.train_config import TrainConfig, train_env
-from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, EnvConfig
+from bricklax.sim.env_config import AS_BUILT_UNCERTAINTY, DEFAULT_UNCERTAINTY, EnvConfig
 
 METRIC_FIELDS = (
     "episodes",
@@ -136,6 +136,10 @@ PRESETS["vision"] = dataclasses.replace(PRESETS["cpu"], env=dataclasses.replace(
     PRESETS["cpu"].env, cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
 PRESETS["vision_gpu"] = dataclasses.replace(PRESETS["gpu"], env=dataclasses.replace(
     _GPU_ENV, cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
+PRESETS["as_built"] = dataclasses.replace(PRESETS["vision"], env=dataclasses.replace(
+    PRESETS["vision"].env, uncertainty=AS_BUILT_UNCERTAINTY))
+PRESETS["as_built_gpu"] = dataclasses.replace(PRESETS["vision_gpu"], env=dataclasses.replace(
+    PRESETS["vision_gpu"].env, uncertainty=AS_BUILT_UNCERTAINTY))
 # the paper's end rule and reward exactly, with the gpu preset's budget
 PRESETS["paper"] = dataclasses.replace(
     PRESETS["gpu"], env=dataclasses.replace(_GPU_ENV, success="paper", reward="paper"))
