@@ -11,6 +11,10 @@
 # Logs, the summary and one tar of the run directories (policies, configs, reports; no
 # checkpoints) land in $OUT.
 #   bash benchmarks/runbooks/gpu_as_built.sh [SECONDS]    (default 550)
+#   LEVERS=1 bash benchmarks/runbooks/gpu_as_built.sh [SECONDS]: instead, the levers, seed 0,
+#      side by side: the privileged auxiliary head (aux: --set aux_weight=1), and that with
+#      64 px images (aux64); each one's eval.py --unseen 200 on the validation and the test
+#      split and its wall-shift check
 set -u
 OUT=${OUT:-runs/gpu_out}
 LIMIT=${1:-550}
@@ -39,6 +43,30 @@ shift_check() {  # NAME ARGS...
   say "shift_$name" "exit $?"
 }
 pack() { tar czf "$OUT/runs_ab.tgz" -C runs --exclude checkpoints ab 2>/dev/null; }
+
+lever() {  # NAME FLAGS...
+  local name=$1; shift
+  python train.py --phase dagger --preset as_built --engine native --set env.native_threads=7 \
+    --run-dir "runs/ab/$name" "$@" > "$L/train_$name.log" 2>&1
+  say "$name" "trained, exit $?"
+  evaluate "${name}_val" --checkpoint "runs/ab/$name" --unseen 200 --split val &
+  evaluate "${name}_test" --checkpoint "runs/ab/$name" --unseen 200 &
+  shift_check "$name" --checkpoint "runs/ab/$name" --unseen 20 &
+  wait
+}
+if [ "${LEVERS:-0}" = 1 ]; then
+  lever aux --set aux_weight=1.0 &
+  lever aux64 --set aux_weight=1.0 --set env.image_height=64 --set env.image_width=64 &
+  while [ "$(jobs -rp | wc -l)" -gt 0 ] && [ "$SECONDS" -lt "$LIMIT" ]; do sleep 5; done
+  say all "stopped waiting, $(jobs -rp | wc -l) still running"
+  pack
+  for f in "$L"/eval_*.log "$L"/shift_*.log; do
+    echo "== $f"; grep -A22 "^ *all " "$f" | head -22; grep "^| [xy] " "$f"
+  done > "$OUT/tables.txt" 2>/dev/null
+  tar czf "$OUT/logs.tgz" -C "$L" . 2>/dev/null
+  cat "$S" "$OUT/tables.txt"
+  exit 0
+fi
 
 pids=()
 for s in 0 1 2; do train "$s" & pids+=($!); done

@@ -152,18 +152,24 @@ class PolicyNetwork(nn.Module):
     dtype: Any = jnp.float32
     tool_features: bool = True  # the tool features in the input (`state_features`)
     first_conv: str = "plain"  # ImageEncoder.first_conv
+    # > 0: a linear head on the image features that predicts this many privileged numbers
+    # (what the state does not show: DaggerConfig.aux_weight), trained beside the action; the
+    # policy's action never reads it, so a policy loads and acts without it
+    aux_dim: int = 0
 
     def setup(self):
         self.encoder = ImageEncoder(dtype=self.dtype, first_conv=self.first_conv)
         self.fc = [nn.Dense(width) for width in self.hidden]
         self.mean = nn.Dense(self.action_dim)
+        if self.aux_dim:
+            self.aux_head = nn.Dense(self.aux_dim)
 
     def trunk(self, obs: Observation) -> jax.Array:
         """Penultimate features (..., hidden[-1]) from image and state."""
-        x = jnp.concatenate(
-            [self.encoder(obs["image"]), state_features(obs["state"], self.tool_features)],
-            axis=-1,
-        )
+        return self._trunk(self.encoder(obs["image"]), obs["state"])
+
+    def _trunk(self, image_features: jax.Array, state: jax.Array) -> jax.Array:
+        x = jnp.concatenate([image_features, state_features(state, self.tool_features)], axis=-1)
         for layer in self.fc:
             x = nn.relu(layer(x))
         return x
@@ -172,7 +178,15 @@ class PolicyNetwork(nn.Module):
         """Pre-tanh mean (..., action_dim) from penultimate features."""
         return self.mean(features)
 
+    def unit_and_privileged(self, obs: Observation) -> tuple[jax.Array, jax.Array]:
+        """(the unit step (..., action_dim), the privileged head's prediction (..., aux_dim)),
+        the image encoded once: what the DAgger loss with an auxiliary term reads."""
+        z = self.encoder(obs["image"])
+        return jnp.tanh(self.head(self._trunk(z, obs["state"]))), self.aux_head(z)
+
     def __call__(self, obs: Observation, pre_tanh: bool = False, unit: bool = False) -> jax.Array:
+        if self.aux_dim and self.is_initializing():  # create the head's parameters
+            self.unit_and_privileged(obs)
         mean = self.head(self.trunk(obs))
         if pre_tanh:
             return mean

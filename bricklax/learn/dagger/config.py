@@ -40,9 +40,15 @@ class DaggerConfig(TrainConfig):
     # the tool features (the tcp's pose and error from forward kinematics) in the policy's
     # input; False leaves them out (the ablation); saved with the policy, which eval reads
     tool_features: bool = True
+    # > 0: an auxiliary loss of this weight on a head that predicts, from the images alone,
+    # what the state does not show (the true target's offset from the design's, the brick's
+    # offset in the jaws: losses.privileged_label), a dense signal for the encoder
+    aux_weight: float = 0.0
 
     def __post_init__(self):
         super().__post_init__()
+        if self.aux_weight < 0:
+            raise ValueError(f"dagger.aux_weight = {self.aux_weight} must be >= 0")
         if self.bc_episodes < 0 or self.dagger_episodes < 0:
             raise ValueError("dagger.bc_episodes and dagger.dagger_episodes must be >= 0")
         if not 0.0 <= self.beta_start <= 1.0:

@@ -12,6 +12,7 @@ import optax
 
 from bricklax.learn import curves, loop, networks, parallel, rundir
 from bricklax.learn.dagger.config import METRIC_FIELDS, DaggerConfig
+from bricklax.learn.dagger.losses import AUX_DIM
 from bricklax.learn.dagger.update import disk_layout, init_state, make_iteration, place_state
 from bricklax.sim import designs
 from bricklax.sim import env as E
@@ -101,7 +102,8 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     if pool is None:
         pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
     env = E.BrickEnv(pool, cfg.env)
-    module = networks.PolicyNetwork(tool_features=cfg.tool_features)
+    module = networks.PolicyNetwork(tool_features=cfg.tool_features,
+                                    aux_dim=AUX_DIM if cfg.aux_weight else 0)
     tx = optax.adam(cfg.learning_rate)
     teacher = teacher_factory(env)
 

@@ -15,7 +15,13 @@ import optax
 
 from bricklax.learn import augment, networks, parallel, replay
 from bricklax.learn.dagger.config import DaggerConfig
-from bricklax.learn.dagger.losses import bc_loss, demo_action
+from bricklax.learn.dagger.losses import (
+    AUX_DIM,
+    bc_aux_loss,
+    bc_loss,
+    demo_action,
+    privileged_label,
+)
 from bricklax.sim import env as E
 from bricklax.sim import rollout
 
@@ -28,6 +34,9 @@ class Rows(NamedTuple):
     image: jax.Array  # (H, W, 4 per camera) uint8
     state: jax.Array  # (17,) float32
     label: jax.Array  # (6,) float32: the expert's action
+    # (AUX_DIM,) float32: the privileged label (`privileged_label`), kept only where
+    # DaggerConfig.aux_weight > 0 (else None: no column)
+    aux: jax.Array | None = None
 
 
 Dataset = replay.Ring  # of Rows: observations and expert labels, time-major on the device
@@ -48,11 +57,12 @@ def empty_dataset(cfg: DaggerConfig) -> Dataset:
         image=jax.ShapeDtypeStruct(cfg.image_shape, jnp.uint8),
         state=jax.ShapeDtypeStruct((E.STATE_SIZE,), f32),
         label=jax.ShapeDtypeStruct((E.ACTION_SIZE,), f32),
+        aux=jax.ShapeDtypeStruct((AUX_DIM,), f32) if cfg.aux_weight else None,
     )
     return replay.Ring.zeros(cfg.capacity // cfg.n_worlds, cfg.n_worlds, spec)
 
 
-def dataset_add(data: Dataset, obs, label, keep) -> Dataset:
+def dataset_add(data: Dataset, obs, label, keep, aux=None) -> Dataset:
     """Write one step of all worlds at `ptr`. Rows with keep == False (a non-finite state or
     label) are written as zeros, i.e. "stand still at the normalized joint centre", never as
     NaNs; the rollout counts and resets such worlds, so they are rare by construction."""
@@ -60,6 +70,7 @@ def dataset_add(data: Dataset, obs, label, keep) -> Dataset:
         image=jnp.where(keep[:, None, None, None], obs["image"], 0),
         state=jnp.where(keep[:, None], jnp.nan_to_num(obs["state"]), 0.0),
         label=jnp.where(keep[:, None], jnp.nan_to_num(label), 0.0),
+        aux=None if aux is None else jnp.where(keep[:, None], jnp.nan_to_num(aux), 0.0),
     ))
 
 
@@ -80,7 +91,8 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
         shown = demo_action(state.obs["state"], label, k_noise, cfg.demo_noise)
         action = jnp.where(use_teacher[:, None], shown, student)
         keep = jnp.all(jnp.isfinite(label), -1) & jnp.all(jnp.isfinite(state.obs["state"]), -1)
-        data = dataset_add(ts.data, state.obs, label, keep)
+        aux = privileged_label(state.info) if cfg.aux_weight else None
+        data = dataset_add(ts.data, state.obs, label, keep, aux)
         state = E.step_batch(env, state, action, mesh)
         s, ret = rollout.step_stats(state, ts.episode_return)
         ts = ts._replace(env_state=state, episode_return=ret, data=data)
@@ -97,7 +109,11 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
         if cfg.augment_shift:  # its own stream, so the rows drawn do not depend on it
             k_aug = jax.random.fold_in(key, 1)
             obs = {**obs, "image": augment.random_shift(k_aug, obs["image"], cfg.augment_shift)}
-        loss, grads = jax.value_and_grad(bc_loss)(params, module, obs, label)
+        if cfg.aux_weight:
+            loss, grads = jax.value_and_grad(bc_aux_loss)(params, module, obs, label, rows.aux,
+                                                          cfg.aux_weight)
+        else:
+            loss, grads = jax.value_and_grad(bc_loss)(params, module, obs, label)
         updates, opt_state = tx.update(grads, opt_state, params)
         # Adam's step is proportional to the learning rate: scaling it is the schedule
         updates = jax.tree.map(lambda u: u * lr_scale, updates)
