@@ -9,7 +9,20 @@ import dataclasses
 from typing import ClassVar
 
 from bricklax.sim import contract
-from bricklax.sim.env_config import EnvConfig
+from bricklax.sim.env_config import AS_BUILT_UNCERTAINTY, DEFAULT_UNCERTAINTY, EnvConfig
+
+# the cells the presets train in besides the exact one, declared once for both phases: the
+# vision cell (the grasp offset and the cameras' noise, which the state does not show, seen by
+# both cameras) and the wall as built (that, with the wall set out and laid off its design)
+CELLS = {
+    "vision": {"cameras": "both", "uncertainty": DEFAULT_UNCERTAINTY},
+    "as_built": {"cameras": "both", "uncertainty": AS_BUILT_UNCERTAINTY},
+}
+
+
+def in_cell(env: EnvConfig, cell: str, **fields) -> EnvConfig:
+    """`env` moved into one of `CELLS` (and `fields` replaced)."""
+    return dataclasses.replace(env, **CELLS[cell], **fields)
 
 
 def train_env(image_size: int = 24, **fields) -> EnvConfig:

@@ -6,8 +6,7 @@ import dataclasses
 from typing import ClassVar
 
 from bricklax import config
-from bricklax.learn.train_config import TrainConfig, train_env
-from bricklax.sim.env_config import AS_BUILT_UNCERTAINTY, DEFAULT_UNCERTAINTY
+from bricklax.learn.train_config import TrainConfig, in_cell, train_env
 
 METRIC_FIELDS = (
     "episodes", "phase", "beta", "mean_return", "success_rate", "strict_success_rate",
@@ -111,18 +110,16 @@ PRESETS = {
 # the lever (benchmarks/RESULTS.md, "Vision under uncertainty")
 VISION_IMAGE = 32
 PRESETS["vision"] = dataclasses.replace(
-    PRESETS["cpu"], bc_episodes=2000, dagger_episodes=4000, env=dataclasses.replace(
-        PRESETS["cpu"].env, image_height=VISION_IMAGE, image_width=VISION_IMAGE,
-        cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
+    PRESETS["cpu"], bc_episodes=2000, dagger_episodes=4000, env=in_cell(
+        PRESETS["cpu"].env, "vision", image_height=VISION_IMAGE, image_width=VISION_IMAGE))
 PRESETS["vision_gpu"] = dataclasses.replace(
-    PRESETS["gpu"], env=dataclasses.replace(
-        PRESETS["gpu"].env, cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
-# the wall as built (env_config.AS_BUILT_UNCERTAINTY): the vision presets with the wall set out
-# and laid off its design, which only the cameras see (the state holds the design as drawn)
-PRESETS["as_built"] = dataclasses.replace(PRESETS["vision"], env=dataclasses.replace(
-    PRESETS["vision"].env, uncertainty=AS_BUILT_UNCERTAINTY))
-PRESETS["as_built_gpu"] = dataclasses.replace(PRESETS["vision_gpu"], env=dataclasses.replace(
-    PRESETS["vision_gpu"].env, uncertainty=AS_BUILT_UNCERTAINTY))
+    PRESETS["gpu"], env=in_cell(PRESETS["gpu"].env, "vision"))
+# the wall as built: the vision presets with the wall set out and laid off its design, which
+# only the cameras see (the state holds the design as drawn)
+PRESETS["as_built"] = dataclasses.replace(
+    PRESETS["vision"], env=in_cell(PRESETS["vision"].env, "as_built"))
+PRESETS["as_built_gpu"] = dataclasses.replace(
+    PRESETS["vision_gpu"], env=in_cell(PRESETS["vision_gpu"].env, "as_built"))
 
 
 def config_from_args(preset: str, overrides: dict) -> DaggerConfig:

@@ -7,8 +7,8 @@ from typing import ClassVar
 
 from bricklax import config
 from bricklax.learn import replay
-from bricklax.learn.train_config import TrainConfig, train_env
-from bricklax.sim.env_config import AS_BUILT_UNCERTAINTY, DEFAULT_UNCERTAINTY, EnvConfig
+from bricklax.learn.train_config import TrainConfig, in_cell, train_env
+from bricklax.sim.env_config import EnvConfig
 
 METRIC_FIELDS = (
     "episodes",
@@ -132,14 +132,11 @@ PRESETS = {
 }
 # under the vision presets' uncertainty and camera (a fine-tuning run inherits them, and the
 # image size, from its DAgger run: rundir.inherited_settings)
-PRESETS["vision"] = dataclasses.replace(PRESETS["cpu"], env=dataclasses.replace(
-    PRESETS["cpu"].env, cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
-PRESETS["vision_gpu"] = dataclasses.replace(PRESETS["gpu"], env=dataclasses.replace(
-    _GPU_ENV, cameras="both", uncertainty=DEFAULT_UNCERTAINTY))
-PRESETS["as_built"] = dataclasses.replace(PRESETS["vision"], env=dataclasses.replace(
-    PRESETS["vision"].env, uncertainty=AS_BUILT_UNCERTAINTY))
-PRESETS["as_built_gpu"] = dataclasses.replace(PRESETS["vision_gpu"], env=dataclasses.replace(
-    PRESETS["vision_gpu"].env, uncertainty=AS_BUILT_UNCERTAINTY))
+PRESETS["vision"] = dataclasses.replace(PRESETS["cpu"], env=in_cell(PRESETS["cpu"].env, "vision"))
+PRESETS["vision_gpu"] = dataclasses.replace(PRESETS["gpu"], env=in_cell(_GPU_ENV, "vision"))
+PRESETS["as_built"] = dataclasses.replace(PRESETS["cpu"],
+                                          env=in_cell(PRESETS["cpu"].env, "as_built"))
+PRESETS["as_built_gpu"] = dataclasses.replace(PRESETS["gpu"], env=in_cell(_GPU_ENV, "as_built"))
 # the paper's end rule and reward exactly, with the gpu preset's budget
 PRESETS["paper"] = dataclasses.replace(
     PRESETS["gpu"], env=dataclasses.replace(_GPU_ENV, success="paper", reward="paper"))
