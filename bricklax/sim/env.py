@@ -112,10 +112,10 @@ class BrickEnv(Env):
         self.engine_name = engine_lib.resolve(config.engine)
         if mj_model is None:
             mj_model = model.load_model(
-                wall_pairs=config.wall_contacts == "physics",
-                held_pairs=config.wall_contacts not in ("kinematic", "rigid"),
+                wall_pairs=config.physics.wall_pairs,
+                held_pairs=config.physics.held_pairs,
                 fuse_static=config.fuse_static,
-                rigid_grasp=config.wall_contacts == "rigid",
+                rigid_grasp=config.physics.rigid_grasp,
                 contact_sensors=self.engine_name == "native",
             )
         if config.physics_dt or config.solver_iterations or config.integrator:

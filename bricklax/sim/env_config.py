@@ -8,7 +8,35 @@ import mujoco
 
 from bricklax.sim import cell, engine, render, reward
 
-WALL_CONTACT_MODES = ("physics", "analytic", "kinematic", "rigid")
+
+@dataclasses.dataclass(frozen=True)
+class PhysicsMode:
+    """What an `EnvConfig.wall_contacts` mode compiles into the model and what the collision
+    test then reads analytically (`model.load_model`, `held_brick.collides`)."""
+
+    wall_pairs: bool  # MJX contact pairs of the held brick with the wall bricks
+    held_pairs: bool  # any contact pairs of the held brick (finger pads, floor)
+    rigid_grasp: bool  # the brick a rigid part of the gripper (no weld, no gripper actuator)
+
+    @property
+    def analytic_wall(self) -> bool:
+        """Collisions with the wall read from the boxes' separating-axis depth."""
+        return not self.wall_pairs
+
+    @property
+    def analytic_floor(self) -> bool:
+        """Touching the floor reads from the brick's lowest corner below z = 0."""
+        return not self.held_pairs
+
+
+# each EnvConfig.wall_contacts mode, decoded once (the field's comment says what each does)
+PHYSICS_MODES = {
+    "physics": PhysicsMode(wall_pairs=True, held_pairs=True, rigid_grasp=False),
+    "analytic": PhysicsMode(wall_pairs=False, held_pairs=True, rigid_grasp=False),
+    "kinematic": PhysicsMode(wall_pairs=False, held_pairs=False, rigid_grasp=False),
+    "rigid": PhysicsMode(wall_pairs=False, held_pairs=False, rigid_grasp=True),
+}
+WALL_CONTACT_MODES = tuple(PHYSICS_MODES)
 # the episode's end rule: the tolerance (m, deg) within which a brick at rest is placed
 SUCCESS_RULES = {
     "paper": (reward.SUCCESS_POSITION_M, reward.SUCCESS_ANGLE_DEG),
@@ -217,16 +245,21 @@ class EnvConfig:
             "cameras": _one_of(self.cameras, CAMERAS),
         }
         _raise_invalid(self, checks)
-        if self.wall_contacts != "physics" and self.settle_steps > 0:
+        if not self.physics.wall_pairs and self.settle_steps > 0:
             raise ValueError(
                 "settle_steps > 0 needs wall_contacts='physics': with analytic wall contacts a "
                 "released brick has nothing to rest on"
             )
-        if self.uncertainty.grasp and self.wall_contacts == "rigid":
+        if self.uncertainty.grasp and self.physics.rigid_grasp:
             raise ValueError(
                 "a grasp offset (uncertainty.grasp_*) needs the grasp weld: wall_contacts='rigid' "
                 "makes the brick a fixed part of the gripper"
             )
+
+    @property
+    def physics(self) -> PhysicsMode:
+        """The contact model `wall_contacts` names."""
+        return PHYSICS_MODES[self.wall_contacts]
 
     @property
     def n_cameras(self) -> int:

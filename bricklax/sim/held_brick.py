@@ -65,7 +65,7 @@ def pads_pressing(ids, data):
 
 def collides(mj_model, ids, config, data):
     """Whether the held brick is deeper than `config.collision_depth` in a placed brick or the
-    floor: from MJX's contacts, plus the analytic depths where `config.wall_contacts` drops
+    floor: from MJX's contacts, plus the analytic depths where `config.physics` drops
     those contact pairs."""
     contact = data._impl.contact
     held = ids.brick_held_geom
@@ -74,9 +74,9 @@ def collides(mj_model, ids, config, data):
     obstacle = jnp.isin(other, jnp.asarray(ids.obstacle_geoms))
     deep = contact.dist < -config.collision_depth
     hit = jnp.any(involves_brick & obstacle & deep)
-    if config.wall_contacts != "physics":
+    if config.physics.analytic_wall:
         hit = hit | (jnp.max(wall_penetration(mj_model, ids, data)) > config.collision_depth)
-    if config.wall_contacts in ("kinematic", "rigid"):
+    if config.physics.analytic_floor:
         hit = hit | (floor_penetration(mj_model, ids, data) > config.collision_depth)
     return hit
 
