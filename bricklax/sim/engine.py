@@ -73,6 +73,17 @@ def resolve(engine: str, backend: str | None = None) -> str:
     return "native" if (backend or jax.default_backend()) == "cpu" else "mjx"
 
 
+def contacts(data: mjx.Data):
+    """MJX's contact arrays of `data` (geom1, geom2, dist, ...: one slot per contact the model
+    can make), the one place that reads them from MJX's JAX implementation (`Data._impl`)."""
+    return data._impl.contact
+
+
+def with_contacts(data: mjx.Data, contact, **fields) -> mjx.Data:
+    """`data` with these contact arrays (`contacts`' kind) and `fields` replaced."""
+    return data.replace(**fields, _impl=data._impl.replace(contact=contact))
+
+
 def cpu_threads() -> int:
     """The CPU cores this process may use (what `nthread=0` means)."""
     try:
@@ -169,14 +180,14 @@ class NativeEngine:
         out = jax.pure_callback(functools.partial(self._host_step, shapes=shapes), result_shape,
                                 inputs, vmap_method="broadcast_all")
         dist = out.pop("contact_dist")
-        contact = data._impl.contact
+        contact = contacts(data)
         if contact.dist.shape[-1]:
             contact = contact.replace(
                 dist=dist,
                 geom1=jnp.broadcast_to(self._slot_geom1, contact.geom1.shape),
                 geom2=jnp.broadcast_to(self._slot_geom2, contact.geom2.shape),
             )
-        return data.replace(**out, _impl=data._impl.replace(contact=contact))
+        return with_contacts(data, contact, **out)
 
     # --- the host side ------------------------------------------------------------------------
     def _host_step(self, inputs: dict[str, np.ndarray], shapes) -> dict[str, np.ndarray]:

@@ -163,7 +163,7 @@ class BrickEnv(Env):
         self._start_time = float(data0.time)  # every episode's physics clock starts here
         self.engine = engine_lib.make(self.engine_name, self.mj_model, self.mjx_model, self.ids,
                                       config.substeps, config.native_threads,
-                                      int(self._data0._impl.contact.dist.shape[0]))
+                                      int(engine_lib.contacts(self._data0).dist.shape[0]))
         # gripper commands: as the post-pick keyframe holds the brick, and open (settling);
         # a rigid grasp has no gripper actuator and never uses them
         self._hold_grip = (0.0 if self.ids.rigid_grasp

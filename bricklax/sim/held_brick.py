@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from bricklax.sim import cell
+from bricklax.sim import cell, engine
 from bricklax.sim import contact as contact_lib
 from bricklax.sim.rotations import quat_mul, quat_normalize, quat_to_matrix
 
@@ -67,7 +67,7 @@ def collides(mj_model, ids, config, data):
     """Whether the held brick is deeper than `config.collision_depth` in a placed brick or the
     floor: from MJX's contacts, plus the analytic depths where `config.physics` drops
     those contact pairs."""
-    contact = data._impl.contact
+    contact = engine.contacts(data)
     held = ids.brick_held_geom
     involves_brick = (contact.geom1 == held) | (contact.geom2 == held)
     other = jnp.where(contact.geom1 == held, contact.geom2, contact.geom1)

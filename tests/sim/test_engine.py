@@ -140,7 +140,7 @@ def test_native_contacts_come_back_in_mjx_slots(pool):
     below = brick - jnp.array([0.0, 0.0, cell.BRICK_SIZE[2] - 0.03])
     data = data.replace(mocap_pos=data.mocap_pos.at[env.ids.wall_mocap[0]].set(below))
     out = jax.jit(env.engine.step)(data)
-    contact = out._impl.contact
+    contact = engine_lib.contacts(out)
     n = env.engine.contacts.size
     assert n == 1 + cell.N_WALL_BRICKS
     np.testing.assert_array_equal(contact.geom1[:n], env.ids.brick_held_geom)
