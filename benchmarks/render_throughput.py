@@ -48,40 +48,40 @@ _CHECKED = {"static-layer-pallas": "static-layer", "composite-pallas": "composit
 
 
 def _renderers(env: E.BrickEnv):
-    cam = env.ids.camera
+    cam, sensor = env.ids.camera, env.sensor
 
     def poses(d):
         return d.geom_xpos, d.geom_xmat, d.cam_xpos[cam], d.cam_xmat[cam]
 
     def full(d, method):
         return render.to_uint8_image(
-            *render.render_rgbd(env.render_scene, env.rays, *poses(d), method=method)
+            *render.render_rgbd(sensor.render_scene, sensor.rays, *poses(d), method=method)
         )
 
     return {
         "full": lambda d, info: full(d, "scan"),
         "full-stacked": lambda d, info: full(d, "stacked"),
         "static-layer": lambda d, info: render.static_layer(
-            env.static_scene, env.rays, *poses(d)).image,
+            sensor.static_scene, sensor.rays, *poses(d)).image,
         "static-layer-pallas": lambda d, info: render_kernel.static_layer(
-            env.static_scene, env.rays, *poses(d)).image,
+            sensor.static_scene, sensor.rays, *poses(d)).image,
         "composite": lambda d, info: render.composite(
-            env.dynamic_scene, info["static_layer"], env.rays, *poses(d)
+            sensor.dynamic_scene, info["static_layer"], sensor.rays, *poses(d)
         ),
         "composite-stacked": lambda d, info: render.composite(
-            env.dynamic_scene, info["static_layer"], env.rays, *poses(d), method="stacked"
+            sensor.dynamic_scene, info["static_layer"], sensor.rays, *poses(d), method="stacked"
         ),
         "composite-pallas": lambda d, info: render_kernel.composite(
-            env.dynamic_scene, info["static_layer"], env.rays, *poses(d)
+            sensor.dynamic_scene, info["static_layer"], sensor.rays, *poses(d)
         ),
         "composite-pallas-nocull": lambda d, info: render_kernel.composite(
-            env.dynamic_scene, info["static_layer"], env.rays, *poses(d), cull=False
+            sensor.dynamic_scene, info["static_layer"], sensor.rays, *poses(d), cull=False
         ),
         "composite-pallas-b1024": lambda d, info: render_kernel.composite(
-            env.dynamic_scene, info["static_layer"], env.rays, *poses(d), block_rays=1024
+            sensor.dynamic_scene, info["static_layer"], sensor.rays, *poses(d), block_rays=1024
         ),
         "mjx.ray-depth": lambda d, info: render.render_depth_mjx(
-            env.mjx_model, d, env.rays, *poses(d)[2:]
+            env.mjx_model, d, sensor.rays, *poses(d)[2:]
         ),
     }
 
@@ -123,8 +123,8 @@ def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int,
     jax.block_until_ready(out)
     run_s = (time.perf_counter() - t0) / repeats
     # the geoms a variant draws follow from its name's first word
-    scenes = {"full": env.render_scene, "static-layer": env.static_scene,
-              "composite": env.dynamic_scene}
+    scenes = {"full": env.sensor.render_scene, "static-layer": env.sensor.static_scene,
+              "composite": env.sensor.dynamic_scene}
     scene = next((sc for prefix, sc in scenes.items() if variant.startswith(prefix)), None)
     agreement = {}
     if variant in _CHECKED:  # the kernel's image against the scan's, every pixel and channel
@@ -138,7 +138,7 @@ def measure(env: E.BrickEnv, n_worlds: int, variant: str, repeats: int,
         "worlds": n_worlds,
         "variant": variant,
         "pose": pose,
-        "image": f"{env.rays.height}x{env.rays.width}",
+        "image": f"{env.sensor.rays.height}x{env.sensor.rays.width}",
         "geoms": int(scene.geom_ids.shape[0]) if scene is not None else None,
         "ms_per_batch": round(1e3 * run_s, 2),
         "images_per_s": round(n_worlds / run_s, 1),

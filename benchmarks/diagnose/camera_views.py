@@ -51,7 +51,7 @@ def offset_images(env, state, along):
 
     def one(data, info):
         data = data.replace(geom_xpos=data.geom_xpos.at[g].add(data.geom_xmat[g][:, 0] * along))
-        return env._observe(data, info)["image"]
+        return env.observe(data, info)["image"]
 
     return np.asarray(jax.jit(jax.vmap(one))(state.pipeline_state, state.info))
 

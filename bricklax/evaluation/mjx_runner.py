@@ -84,7 +84,7 @@ def make_policy_fn(env: E.BrickEnv, module: networks.PolicyNetwork | None = None
         lambda params, key, states: expert(states),
         lambda params, key, states: rollout.random_policy(key, states),
         lambda params, key, states: networks.apply_policy(
-            params, ablate_image(states.obs, image, env.camera_names), module),
+            params, ablate_image(states.obs, image, env.sensor.camera_names), module),
     )
 
     def act(branch, params, key, states):

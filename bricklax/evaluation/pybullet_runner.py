@@ -70,7 +70,7 @@ def proxy_camera(design_list, size: int, cameras: str = "static"):
         # the cameras' poses: mjx.kinematics leaves cam_xpos / cam_xmat at the reset's, which
         # holds for the fixed static camera but not for the wrist one, which rides the gripper
         data = mjx.camlight(benv.mjx_model, mjx.com_pos(benv.mjx_model, data))
-        return benv._observe(data, info)["image"]
+        return benv.observe(data, info)["image"]
 
     def episode(d, k):
         data, info = world(d, k)

@@ -43,17 +43,17 @@ def _step_local(env, state: State, action: jax.Array) -> State:
     """`step_batch` on the worlds at hand (all of them, or one device's shard)."""
     state, restarted = jax.vmap(env.advance)(state, action)
     info = state.info
-    if env.uses_static_layer and env.config.auto_reset:  # else no world ever restarts
+    if env.sensor.uses_static_layer and env.config.auto_reset:  # else no world ever restarts
         info = {**info, "static_layer": refresh_static_layers(
-            env, state.pipeline_state, info["static_layer"], restarted, info
+            env.sensor, state.pipeline_state, info["static_layer"], restarted, info
         )}
-    return state.replace(obs=jax.vmap(env._observe)(state.pipeline_state, info), info=info)
+    return state.replace(obs=jax.vmap(env.observe)(state.pipeline_state, info), info=info)
 
 
-def refresh_static_layers(env, data, layers, restarted, info=None):
+def refresh_static_layers(sensor, data, layers, restarted, info=None):
     """Draw the static layer again for the worlds reset in this step, and only for them
     (`info`: the worlds' info after the step, where the static camera's jitter is read; needed
-    only where the env jitters its cameras).
+    only where the sensor, the env's `ImageSensor`, jitters its cameras).
 
     Up to `reset_capacity(n)` reset worlds are gathered, drawn and scattered back (a few
     percent of the worlds end in any one step); when more end together (a batch that started
@@ -63,10 +63,10 @@ def refresh_static_layers(env, data, layers, restarted, info=None):
     cap = reset_capacity(n)
 
     # only what the layer is drawn from, so that the gather moves a few KB per world
-    poses = (data.geom_xpos, data.geom_xmat, *env.camera_pose(data, info, 0))
+    poses = (data.geom_xpos, data.geom_xmat, *sensor.camera_pose(data, info, 0))
 
     def draw(poses):
-        return jax.vmap(env.static_layer_from)(*poses)
+        return jax.vmap(sensor.static_layer_from)(*poses)
 
     def gathered(layers):
         idx = jnp.nonzero(restarted, size=cap, fill_value=n)[0]

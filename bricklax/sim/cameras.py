@@ -1,6 +1,7 @@
 """The env's cameras: which ones its image holds, each one's rays and depth range, and what makes
 them imperfect (`Uncertainty`): a pose jitter drawn per episode, and per image Gaussian depth and
-RGB noise and depth dropout.
+RGB noise and depth dropout. Pure functions of arrays and settings; `sensor.ImageSensor` draws the
+env's images with them.
 
 A camera's image is (H, W, 4) uint8, RGB and depth linear over its own depth range
 (`render.to_uint8_image`); with `EnvConfig.cameras == "both"` the static camera's four channels
@@ -14,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax.sim import cell, render, render_kernel
+from bricklax.sim import cell, render
 from bricklax.sim.env_config import Uncertainty
 from bricklax.sim.rotations import quat_to_matrix, rpy_to_quat
 
@@ -98,63 +99,3 @@ def _to_byte(x01):
     """As `render.to_uint8_image` encodes a channel: round(clip(x, 0, 1) * 255)."""
     return jnp.round(jnp.clip(x01, 0.0, 1.0) * 255.0).astype(jnp.uint8)
 
-
-# --- the env's images (`env` a BrickEnv: its ids, rays, scenes, render method, config) ------
-
-
-def camera_pose(env, data, info, index: int):
-    """(position, camera-to-world matrix) of `env`'s image camera `index`, its episode's jitter
-    (info["camera_jitter"]) applied; data and info may carry batch axes."""
-    name = env.camera_names[index]
-    cam = env.ids.camera if name == "static" else env.ids.wrist_camera
-    pos, xmat = data.cam_xpos[..., cam, :], data.cam_xmat[..., cam, :, :]
-    if jitters(env.config.uncertainty):
-        if info is None or "camera_jitter" not in info:
-            raise ValueError("a jittered camera's pose needs the world's info (camera_jitter)")
-        pos, xmat = jittered_pose(pos, xmat, info["camera_jitter"][..., index, :])
-    return pos, xmat
-
-
-def camera_image(env, data, info, index: int):
-    """Camera `index`'s (H, W, 4) uint8 image: the static one composited over the world's static
-    layer (info["static_layer"]), the wrist one drawn whole (it moves with the gripper); with
-    its noise where the uncertainty has some."""
-    name = env.camera_names[index]
-    poses = (data.geom_xpos, data.geom_xmat, *camera_pose(env, data, info, index))
-    if name == "static" and env.render_method == "pallas":
-        image = render_kernel.composite(env.dynamic_scene, info["static_layer"], env.rays, *poses)
-    elif name == "static":
-        image = render.composite(env.dynamic_scene, info["static_layer"], env.rays, *poses,
-                                 method=env.render_method)
-    else:
-        image = render_whole(env, env.wrist_rays, DEPTH_RANGES[name], *poses)
-    u = env.config.uncertainty
-    if noisy(u):
-        key = noise_key(info["rng"], info["env_steps"], index)
-        image = add_noise(image, key, u, DEPTH_RANGES[name])
-    return image
-
-
-def render_whole(env, rays, depth_range, geom_xpos, geom_xmat, cam_pos, cam_xmat,
-                 method: str | None = None):
-    """The uint8 RGB-D image of every geom of `env`'s scene ray cast in one pass: through the
-    Pallas kernel where the env renders with it (its static layer drawn over nothing), else
-    `render.render_rgbd` by `method` (default: the env's)."""
-    poses = (geom_xpos, geom_xmat, cam_pos, cam_xmat)
-    method = env.render_method if method is None else method
-    if method == "pallas":
-        return render_kernel.static_layer(env.render_scene, rays, *poses,
-                                          depth_range=depth_range).image
-    rgb, depth = render.render_rgbd(env.render_scene, rays, *poses, method=method,
-                                    depth_range=depth_range)
-    return render.to_uint8_image(rgb, depth, depth_range)
-
-
-def render_full(env, data, camera: str = "static"):
-    """`camera`'s image at its mount (no jitter, no noise), every geom in one pass, by "scan"
-    (or "stacked" where the env renders so): what `BrickEnv.render_full` returns."""
-    cam = env.ids.camera if camera == "static" else env.ids.wrist_camera
-    rays = env.rays if camera == "static" else env.wrist_rays
-    method = "stacked" if env.render_method == "stacked" else "scan"
-    return render_whole(env, rays, DEPTH_RANGES[camera], data.geom_xpos, data.geom_xmat,
-                        data.cam_xpos[cam], data.cam_xmat[cam], method=method)

@@ -59,7 +59,6 @@ from mujoco import mjx
 
 from bricklax.sim import (
     as_built,
-    cameras,
     cell,
     contract,
     designs,
@@ -67,12 +66,11 @@ from bricklax.sim import (
     grasp,
     held_brick,
     model,
-    render,
-    render_kernel,
     reward,
     world,
 )
 from bricklax.sim import engine as engine_lib
+from bricklax.sim import sensor as sensor_lib
 from bricklax.sim.env_config import (  # noqa: F401  (re-exported)
     CAMERAS,
     INTEGRATORS,
@@ -131,24 +129,7 @@ class BrickEnv(Env):
         self.ids = model.scene_ids(self.mj_model)
         self.mjx_model = model.load_mjx_model(self.mj_model)
         self.pool = jnp.asarray(pool, jnp.float32)
-        # the image's cameras in channel order (bricklax.sim.cameras); the static layer serves
-        # the static D456 only, the wrist D405 moves with the gripper and is drawn whole
-        self.camera_names = cameras.names(config.cameras)
-        self.rays = cameras.camera_rays("static", config.image_height, config.image_width)
-        self.wrist_rays = cameras.camera_rays("wrist", config.image_height, config.image_width)
-        self.uses_static_layer = config.render and "static" in self.camera_names
-        self.render_scene = render.build_render_scene(self.mj_model)
-        # the floor, the pile, the robot base and the (mocap) wall bricks stand still within an
-        # episode: drawn once at reset into info["static_layer"], and the 12 moving geoms over
-        # it every step (render.composite)
-        bodies = self.mj_model.geom_bodyid[np.asarray(self.render_scene.geom_ids)]
-        is_static = (self.mj_model.body_weldid[bodies] == 0) | (
-            self.mj_model.body_mocapid[bodies] >= 0
-        )
-        self.static_scene, self.dynamic_scene = render.split_scene(self.render_scene, is_static)
-        self.render_method = config.render_method
-        if self.render_method == "auto":
-            self.render_method = "pallas" if jax.default_backend() == "gpu" else "scan"
+        self.sensor = sensor_lib.ImageSensor(config, self.mj_model, self.ids)  # the cameras
         self.control_dt = float(self.mj_model.opt.timestep) * config.substeps
         self.max_joint_step = jnp.asarray(cell.JOINT_MAX_SPEED * self.control_dt, jnp.float32)
 
@@ -199,9 +180,9 @@ class BrickEnv(Env):
     def reset(self, rng: jax.Array) -> State:
         """A world from the pool: random design and brick index, arm at the post-pick pose."""
         data, info = self._reset_world(rng)
-        info = self._with_static_layer(data, info)
+        info = self.sensor.with_static_layer(data, info)
         zero = jnp.zeros((), jnp.float32)
-        return State(data, self._observe(data, info), zero, zero, episode.zero_metrics(), info)
+        return State(data, self.observe(data, info), zero, zero, episode.zero_metrics(), info)
 
     def reset_to(self, rng: jax.Array, params, brick_index, wall=None, setout=None) -> State:
         """A world for an explicit design 5-vector and brick index (evaluation, demos).
@@ -233,9 +214,9 @@ class BrickEnv(Env):
         data, info = self._world(
             rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index), wall, setout
         )
-        info = self._with_static_layer(data, info)
+        info = self.sensor.with_static_layer(data, info)
         zero = jnp.zeros((), jnp.float32)
-        return State(data, self._observe(data, info), zero, zero, episode.zero_metrics(), info)
+        return State(data, self.observe(data, info), zero, zero, episode.zero_metrics(), info)
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control step of one world (brax's interface; `step_batch` is the batched one and
@@ -243,10 +224,10 @@ class BrickEnv(Env):
         AutoResetWrapper a world the env resets is also the wrapper's new first state."""
         state, restarted = self.advance(state, action)
         info = state.info
-        if self.uses_static_layer and self.config.auto_reset:  # else no world ever restarts
-            layer = self.static_layer(state.pipeline_state, info)
+        if self.sensor.uses_static_layer and self.config.auto_reset:  # else no world restarts
+            layer = self.sensor.static_layer(state.pipeline_state, info)
             info = {**info, "static_layer": episode.select(restarted, layer, info["static_layer"])}
-        obs = self._observe(state.pipeline_state, info)
+        obs = self.observe(state.pipeline_state, info)
         if self.config.auto_reset and episode.under_auto_reset_wrapper(info):
             # the wrapper puts its first state back where done: make that the new world
             first = dict(zip(FIRST_STATE_KEYS, (state.pipeline_state, obs), strict=True))
@@ -391,7 +372,7 @@ class BrickEnv(Env):
             "target_quat": target_quat,
             **wall_info,
             **episode.start(q0),
-            **self._camera_jitter(jax.random.fold_in(rng, 2)),
+            **self.sensor.draw_jitter(jax.random.fold_in(rng, 2)),
         }
         if self.config.uncertainty.grasp:
             info["grasp"] = grasp.episode_draw(rng, self.config.uncertainty)
@@ -422,17 +403,6 @@ class BrickEnv(Env):
         mark_pos, mark_yaw = as_built.mark_poses(plan_pos, plan_yaw, jnp)
         marks = (mark_pos, designs.yaw_to_quat(mark_yaw, jnp))
         return wall_pos, wall_quat, t_pos[brick_index], target_quat, marks, setout
-
-    def _camera_jitter(self, rng):
-        """{"camera_jitter": (n_cameras, 6)} (`cameras.draw_jitter`) where drawn, else {}."""
-        u = self.config.uncertainty
-        if not cameras.jitters(u):
-            return {}
-        return {"camera_jitter": cameras.draw_jitter(rng, len(self.camera_names), u)}
-
-    def camera_pose(self, data, info, index: int = 0):
-        """(position, camera-to-world matrix) of `camera_names[index]`, jittered."""
-        return cameras.camera_pose(self, data, info, index)
 
     def _restart_restored(self, data, info):
         """The episode bookkeeping started afresh where the physics is back at its start time.
@@ -477,41 +447,10 @@ class BrickEnv(Env):
             [q, plan_pos, rpy, designs.normalize_params(info["design"])]
         ).astype(jnp.float32)
 
-    def _observe(self, data, info) -> dict[str, jax.Array]:
+    def observe(self, data, info) -> dict[str, jax.Array]:
+        """The observation of one world: the sensor's image and the 17-d state."""
         state = self.observe_state(data, info)
-        if not self.config.render:
-            image = jnp.zeros(self.observation_size["image"], jnp.uint8)
-        else:
-            images = [cameras.camera_image(self, data, info, i)
-                      for i in range(len(self.camera_names))]
-            image = images[0] if len(images) == 1 else jnp.concatenate(images, axis=-1)
-        return {"image": image, "state": state}
-
-    def static_layer(self, data, info=None) -> render.StaticLayer:
-        """The image of what stands still in this world's episode (floor, pile, robot base,
-        placed bricks) and each ray's distance to it, seen by the static camera (its jitter
-        read from `info`)."""
-        return self.static_layer_from(data.geom_xpos, data.geom_xmat,
-                                      *self.camera_pose(data, info, 0))
-
-    def static_layer_from(self, geom_xpos, geom_xmat, cam_pos, cam_xmat) -> render.StaticLayer:
-        """`static_layer` from the poses alone (what `refresh_static_layers` gathers)."""
-        poses = (geom_xpos, geom_xmat, cam_pos, cam_xmat)
-        if self.render_method == "pallas":
-            return render_kernel.static_layer(self.static_scene, self.rays, *poses)
-        return render.static_layer(self.static_scene, self.rays, *poses,
-                                   method=self.render_method)
-
-    def _with_static_layer(self, data, info):
-        if not self.uses_static_layer:
-            return info
-        return {**info, "static_layer": self.static_layer(data, info)}
-
-    def render_full(self, data, camera: str = "static"):
-        """The uint8 RGB-D image of `camera` ("static" or "wrist", at its mount: no jitter, no
-        noise) with every geom ray cast in one pass (no static layer): what `_observe`
-        composites, for tests and benchmarks."""
-        return cameras.render_full(self, data, camera)
+        return {"image": self.sensor.image(data, info), "state": state}
 
 
 def _quat_mat(quat) -> np.ndarray:

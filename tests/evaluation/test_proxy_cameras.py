@@ -21,7 +21,7 @@ def test_the_proxy_wrist_image_is_the_envs_at_the_same_joints():
         jnp.array([0.3, -0.2, 0.2, 0.4, 0.3, 0.5]))
     # the env's image of the moved arm, its kinematics and camera poses brought up to date
     data = mjx.forward(env.mjx_model, state.pipeline_state.replace(qpos=q))
-    want = np.asarray(env._observe(data, state.info)["image"])
+    want = np.asarray(env.observe(data, state.info)["image"])
     got = episode(np.asarray(q))
     start = episode(np.asarray(state.pipeline_state.qpos))
     assert got.shape == (16, 16, 8)

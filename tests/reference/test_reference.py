@@ -97,15 +97,15 @@ def episodes(mj, pool):
 def mjx_rollout(pool, episodes):
     """All episodes as one vmapped MJX rollout: per-step brick pose, reward, done, success."""
     env = E.BrickEnv(pool, E.EnvConfig(image_height=IMAGE, image_width=IMAGE, max_steps=N_STEPS))
-    ids = env.ids
+    ids, sensor = env.ids, env.sensor
     cam = ids.camera
 
     def run(keys, params, k, actions):
         state0 = jax.vmap(env.reset_to)(keys, params, k)
         d0 = state0.pipeline_state
         rgb0, depth0 = jax.vmap(
-            lambda d: render.render_rgbd(env.render_scene, env.rays, d.geom_xpos, d.geom_xmat,
-                                         d.cam_xpos[cam], d.cam_xmat[cam])
+            lambda d: render.render_rgbd(sensor.render_scene, sensor.rays, d.geom_xpos,
+                                         d.geom_xmat, d.cam_xpos[cam], d.cam_xmat[cam])
         )(d0)
 
         def body(state, a):

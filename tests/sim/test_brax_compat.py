@@ -29,7 +29,7 @@ def wrapped():
         max_steps=MAX_STEPS, render_method="scan",
     )
     stack = training.EvalWrapper(training.wrap(env, episode_length=EPISODE_LENGTH))
-    return env, jax.jit(stack.reset), jax.jit(stack.step), jax.jit(jax.vmap(env.render_full))
+    return env, jax.jit(stack.reset), jax.jit(stack.step), jax.jit(jax.vmap(env.sensor.render_full))
 
 
 def _hold(state):

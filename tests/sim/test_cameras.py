@@ -47,8 +47,8 @@ def _moved_brick(env, data, along):
 def _brick_mask(env, data):
     """The wrist image's pixels of the held brick: those that change when it is taken away."""
     gone = data.replace(geom_xpos=data.geom_xpos.at[env.ids.brick_held_geom].set(100.0))
-    full = np.asarray(env.render_full(data, "wrist"))
-    return np.any(full != np.asarray(env.render_full(gone, "wrist")), axis=-1), full
+    full = np.asarray(env.sensor.render_full(data, "wrist"))
+    return np.any(full != np.asarray(env.sensor.render_full(gone, "wrist")), axis=-1), full
 
 
 def test_the_image_shape_follows_the_cameras(envs):
@@ -57,7 +57,7 @@ def test_the_image_shape_follows_the_cameras(envs):
         assert env.observation_size["image"] == (SIZE, SIZE, channels)
         assert env.config.image_shape == (SIZE, SIZE, channels)
         assert _start(env).obs["image"].shape == (SIZE, SIZE, channels)
-    assert envs["wrist"].uses_static_layer is False and envs["both"].uses_static_layer
+    assert envs["wrist"].sensor.uses_static_layer is False and envs["both"].sensor.uses_static_layer
 
 
 def test_both_stacks_the_static_image_then_the_wrist_image(envs):
@@ -99,7 +99,7 @@ def test_zero_uncertainty_adds_nothing(envs):
     assert not cameras.noisy(env.config.uncertainty)
     data = state.pipeline_state
     np.testing.assert_array_equal(np.asarray(state.obs["image"][..., :4]),
-                                  np.asarray(env.render_full(data, "static")))
+                                  np.asarray(env.sensor.render_full(data, "static")))
 
 
 def test_noise_has_the_configured_statistics():

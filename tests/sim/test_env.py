@@ -254,7 +254,7 @@ def test_static_layers_are_redrawn_for_reset_worlds_only(setup):
     n = 20  # reset_capacity(20) = 8
     assert E.reset_capacity(n) == 8
     state = jax.jit(lambda k: E.reset_batch(env, k, n))(jax.random.PRNGKey(5))
-    full = jax.jit(jax.vmap(env.render_full))
+    full = jax.jit(jax.vmap(env.sensor.render_full))
     per_world = jax.jit(jax.vmap(env.step))
     np.testing.assert_array_equal(np.asarray(state.obs["image"]), full(state.pipeline_state))
     # 3 worlds one step from the time limit, then all 20 together

@@ -65,7 +65,7 @@ def test_env_with_the_kernel_sees_what_the_scan_env_sees():
                                                  render_method=method))
             for method in ("scan", "pallas")}
     assert E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16,
-                                        render_method="auto")).render_method == (
+                                        render_method="auto")).sensor.render_method == (
         "pallas" if jax.default_backend() == "gpu" else "scan")
     images = {}
     for method, env in envs.items():
