@@ -47,6 +47,8 @@ from bricklax.expert.core import BatchedExpert
 from bricklax.learn import networks
 from bricklax.sim import designs, reward
 from bricklax.sim import env as E
+from bricklax.sim.batch import step_batch
+from bricklax.sim.env_config import EnvConfig
 
 MODES = ("kinematic", "rigid", "analytic", "physics")
 SINK = 0.08  # m: how far below its target the "collide" drive aims each brick
@@ -72,7 +74,7 @@ class PairedEnvs:
                 for f, s in zip(self.poses, states, strict=True)]
 
 
-def paired_envs(configs: tuple[E.EnvConfig, E.EnvConfig], n_worlds: int,
+def paired_envs(configs: tuple[EnvConfig, EnvConfig], n_worlds: int,
                 seed: int = 0) -> PairedEnvs:
     """The two envs of `configs`, each compiled once, with `n_worlds` shared episode cases."""
     pool = designs.training_pool(16, seed=seed).designs
@@ -84,7 +86,7 @@ def paired_envs(configs: tuple[E.EnvConfig, E.EnvConfig], n_worlds: int,
     return PairedEnvs(
         envs=envs,
         reset=lambda: [r(keys, p, k) for r in resets],
-        steps=tuple(jax.jit(lambda s, a, e=e: E.step_batch(e, s, a)) for e in envs),
+        steps=tuple(jax.jit(lambda s, a, e=e: step_batch(e, s, a)) for e in envs),
         poses=tuple(jax.jit(jax.vmap(e.held_brick_pose)) for e in envs))
 
 
@@ -95,10 +97,10 @@ def spread(values) -> dict:
             "max": float(g.max())}
 
 
-def compare_physics(fast: E.EnvConfig, n_worlds: int, image: int, seed: int = 0) -> dict:
+def compare_physics(fast: EnvConfig, n_worlds: int, image: int, seed: int = 0) -> dict:
     """The default physics (A) against `fast` (B) until either world's episode ends."""
-    base = E.EnvConfig(image_height=image, image_width=image, auto_reset=False,
-                       wall_contacts="kinematic")
+    base = EnvConfig(image_height=image, image_width=image, auto_reset=False,
+                     wall_contacts="kinematic")
     fast = dataclasses.replace(fast, image_height=image, image_width=image, auto_reset=False)
     pair = paired_envs((base, fast), n_worlds, seed)
     experts = [BatchedExpert(e) for e in pair.envs]
@@ -138,8 +140,8 @@ def compare_physics(fast: E.EnvConfig, n_worlds: int, image: int, seed: int = 0)
 
 def compare_engines(mode: str, n_worlds: int, steps: int, seed: int = 0) -> list[dict]:
     """Both drives of one wall-contact mode, MJX (A) against native MuJoCo (B)."""
-    cfg = E.EnvConfig(image_height=16, image_width=16, render=False, auto_reset=False,
-                      wall_contacts=mode)
+    cfg = EnvConfig(image_height=16, image_width=16, render=False, auto_reset=False,
+                    wall_contacts=mode)
     pair = paired_envs(tuple(dataclasses.replace(cfg, engine=e) for e in ("mjx", "native")),
                        n_worlds, seed)
     expert = BatchedExpert(pair.envs[0])
@@ -179,10 +181,10 @@ def drive(mode: str, pair: PairedEnvs, act, sink: float, steps: int) -> dict:
             "collided_either_not_both": int(((hit[0] >= 0) != (hit[1] >= 0)).sum())}
 
 
-def fast_physics(contacts: str, integrator: str, substeps: str) -> E.EnvConfig:
+def fast_physics(contacts: str, integrator: str, substeps: str) -> EnvConfig:
     """`--fast`'s three words as an EnvConfig: SUBSTEPS physics steps per control step."""
-    return E.EnvConfig(wall_contacts=contacts, integrator=integrator, substeps=int(substeps),
-                       physics_dt=networks.CONTROL_DT / int(substeps))
+    return EnvConfig(wall_contacts=contacts, integrator=integrator, substeps=int(substeps),
+                     physics_dt=networks.CONTROL_DT / int(substeps))
 
 
 def run_physics(args) -> int:

@@ -30,8 +30,9 @@ import numpy as np
 from bricklax.expert import ExpertConfig, make_expert_policy
 from bricklax.expert.core import TcpIK, solve_placement
 from bricklax.learn import networks
-from bricklax.sim import designs
+from bricklax.sim import contract, designs
 from bricklax.sim import env as E
+from bricklax.sim.batch import reset_batch, step_batch
 
 # The device line and the sweep over (world count, variant) pairs
 
@@ -87,7 +88,7 @@ def reach_actions(env: E.BrickEnv, states) -> jax.Array:
     def one(data, info):
         q = data.qpos[env.ids.arm_qpos]
         _, q_place, _, _ = solve_placement(ik, q, info["target_pos"], info["target_quat"], data)
-        return E.normalize_joints(q_place)
+        return contract.normalize_joints(q_place)
 
     return jax.vmap(one)(states.pipeline_state, states.info)
 
@@ -98,9 +99,9 @@ def reach_states(env: E.BrickEnv, key, n_worlds: int, steps: int = 15):
 
     @jax.jit
     def run(key):
-        state = E.reset_batch(env, key, n_worlds)
+        state = reset_batch(env, key, n_worlds)
         action = reach_actions(env, state)
-        return jax.lax.fori_loop(0, steps, lambda _, s: E.step_batch(env, s, action), state)
+        return jax.lax.fori_loop(0, steps, lambda _, s: step_batch(env, s, action), state)
 
     return run(key)
 
@@ -133,11 +134,11 @@ def make_evaluator(cfg, pool, n_worlds: int, seed: int):
 
     @jax.jit
     def run(params):
-        state = E.reset_batch(env, jax.random.PRNGKey(seed), n_worlds)
+        state = reset_batch(env, jax.random.PRNGKey(seed), n_worlds)
 
         def body(carry, _):
             state, finished, ret, acc, last = carry
-            state = E.step_batch(env, state, networks.apply_policy(params, state.obs, module))
+            state = step_batch(env, state, networks.apply_policy(params, state.obs, module))
             live = ~finished
             ret = ret + jnp.where(live, state.reward, 0.0)
             first = (state.done > 0) & live

@@ -67,8 +67,11 @@ from benchmarks.common import (
     summarize_trace,
 )
 from bricklax.learn import networks
-from bricklax.sim import designs
+from bricklax.sim import contract, designs
+from bricklax.sim import engine as engine_lib
 from bricklax.sim import env as E
+from bricklax.sim.batch import reset_batch, step_batch
+from bricklax.sim.env_config import CAMERAS, EnvConfig
 
 # A variant is its wall-contact mode, then "+"-joined options, then an optional
 # "/render_method" (EnvConfig.render_method; none: "auto", the fused kernel on a GPU):
@@ -154,15 +157,15 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
     ("profile")."""
     spec = parse_variant(variant)
     policy, render = spec["policy"], spec["env"]["render"]
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, engine=engine,
-                                       native_threads=threads, cameras=cameras, **spec["env"]))
+    env = E.BrickEnv(pool, EnvConfig(image_height=image, image_width=image, engine=engine,
+                                     native_threads=threads, cameras=cameras, **spec["env"]))
     module = networks.PolicyNetwork(dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32,
                                     first_conv=spec["first_conv"])
     params = networks.init_policy(jax.random.PRNGKey(0), env.observation_size["image"],
                                   module=module)
 
     def act(s, reach):
-        hold = reach if spec["reach"] else jax.vmap(E.normalize_joints)(s.info["q_cmd"])
+        hold = reach if spec["reach"] else jax.vmap(contract.normalize_joints)(s.info["q_cmd"])
         if not policy:
             return hold
         # the CNN runs on every observation; its output is mixed in at zero weight so that the
@@ -170,7 +173,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
         return hold + 0.0 * networks.apply_policy(params, s.obs, module)
 
     def start(key):
-        state = E.reset_batch(env, key, n_worlds)
+        state = reset_batch(env, key, n_worlds)
         reach = reach_actions(env, state) if spec["reach"] else None
         # episodes at staggered ages, so that about 1 / max_steps of the worlds time out and
         # are reset in every step (as in training) instead of none or all at once
@@ -179,7 +182,7 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
         return state.replace(info={**state.info, "env_steps": age}), reach
 
     def step(s, reach):
-        return E.step_batch(env, s, act(s, reach))
+        return step_batch(env, s, act(s, reach))
 
     @jax.jit
     def run(key):
@@ -348,12 +351,12 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--image", type=int, nargs="+", default=[64],
                         help="image sides to time (each a row)")
-    parser.add_argument("--cameras", nargs="+", default=["static"], choices=E.CAMERAS,
+    parser.add_argument("--cameras", nargs="+", default=["static"], choices=CAMERAS,
                         help="EnvConfig.cameras to time: static, wrist (the D405 on the "
                              "gripper, drawn whole each step), both")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), type=_variant,
                         help="names as in VARIANTS: contacts+option+.../render_method")
-    parser.add_argument("--engine", nargs="+", default=["auto"], choices=E.engine_lib.ENGINES,
+    parser.add_argument("--engine", nargs="+", default=["auto"], choices=engine_lib.ENGINES,
                         help="the physics engines to time (several: the ratio is printed)")
     parser.add_argument("--threads", type=int, nargs="+", default=[0],
                         help="the native engine's thread counts (0: every core)")
@@ -379,7 +382,7 @@ def main(argv=None) -> int:
     print(header, flush=True)
     largest = max(args.worlds)
 
-    engines = [(e, t) for e in dict.fromkeys(E.engine_lib.resolve(e) for e in args.engine)
+    engines = [(e, t) for e in dict.fromkeys(engine_lib.resolve(e) for e in args.engine)
                for t in (args.threads if e == "native" else [0])]
     rows = []
     for eng, threads in engines:

@@ -22,6 +22,8 @@ from bricklax.expert import BatchedExpert, ExpertConfig
 from bricklax.expert.mink import MinkExpert
 from bricklax.sim import designs
 from bricklax.sim import env as envlib
+from bricklax.sim.batch import reset_batch
+from bricklax.sim.env_config import EnvConfig
 
 
 def main() -> None:
@@ -32,13 +34,13 @@ def main() -> None:
     args = parser.parse_args()
 
     pool = designs.training_pool(16).designs
-    config = envlib.EnvConfig(image_height=16, image_width=16, render=False)
+    config = EnvConfig(image_height=16, image_width=16, render=False)
     env = envlib.BrickEnv(pool, config)
     expert = BatchedExpert(env)
     device = jax.devices()[0]
     rows = []
     for n in args.worlds:
-        states = envlib.reset_batch(env, jax.random.PRNGKey(0), n)
+        states = reset_batch(env, jax.random.PRNGKey(0), n)
         t0 = time.time()
         jax.block_until_ready(expert(states))
         compile_s = time.time() - t0
@@ -50,7 +52,7 @@ def main() -> None:
                      n / per_call, 1e3 * per_call, compile_s))
 
     reference = MinkExpert(env)
-    states = envlib.reset_batch(env, jax.random.PRNGKey(1), args.mink_states)
+    states = reset_batch(env, jax.random.PRNGKey(1), args.mink_states)
     singles = [jax.tree.map(lambda x, k=k: np.asarray(x[k]), states)
                for k in range(args.mink_states)]
     reference.plan(singles[0].pipeline_state, singles[0].info)  # warm-up (jit of waypoints)

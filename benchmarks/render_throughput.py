@@ -38,6 +38,8 @@ import jax.numpy as jnp
 from benchmarks.common import device_header, print_table, reach_states, run_variants
 from bricklax.sim import designs, render, render_kernel
 from bricklax.sim import env as E
+from bricklax.sim.batch import reset_batch
+from bricklax.sim.env_config import EnvConfig
 
 VARIANTS = ("full", "full-stacked", "static-layer", "static-layer-pallas", "composite",
             "composite-stacked", "composite-pallas", "composite-pallas-nocull",
@@ -97,7 +99,7 @@ def states_for(env: E.BrickEnv, n_worlds: int, pose: str):
         key = jax.random.PRNGKey(0)
         _STATES[n_worlds, pose] = (
             reach_states(env, key, n_worlds) if pose == "reach"
-            else jax.jit(lambda k: E.reset_batch(env, k, n_worlds))(key))
+            else jax.jit(lambda k: reset_batch(env, k, n_worlds))(key))
     return _STATES[n_worlds, pose]
 
 
@@ -163,8 +165,8 @@ def main(argv=None) -> int:
     header = device_header() + f", arm pose: {args.pose}"
     print(header, flush=True)
     env = E.BrickEnv(designs.training_pool(100).designs,
-                     E.EnvConfig(image_height=args.image, image_width=args.image,
-                                 wall_contacts="kinematic"))
+                     EnvConfig(image_height=args.image, image_width=args.image,
+                               wall_contacts="kinematic"))
     rows = run_variants(args.worlds, args.variants,
                         lambda n, v: measure(env, n, v, args.repeats, args.pose),
                         skip=lambda n, v: v == "mjx.ray-depth" and n > args.mjx_ray_max)

@@ -109,9 +109,10 @@ def test_env_variants_parse_into_env_configs():
     from benchmarks.env_throughput import VARIANTS, parse_variant
     from bricklax.sim import designs
     from bricklax.sim import env as E
+    from bricklax.sim.env_config import EnvConfig
 
     for name in VARIANTS:  # every listed variant is a valid EnvConfig
-        E.EnvConfig(**parse_variant(name)["env"])
+        EnvConfig(**parse_variant(name)["env"])
     spec = parse_variant("kinematic+image+policy-bf16+unfused+solver2+reach/pallas")
     assert spec["policy"] == "bfloat16" and spec["reach"] and spec["first_conv"] == "plain"
     assert parse_variant("rigid+image+policy-bf16+s2d")["first_conv"] == "space_to_depth"
@@ -125,7 +126,7 @@ def test_env_variants_parse_into_env_configs():
     longer = parse_variant("kinematic+implicit+sub4")["env"]
     assert longer["integrator"] == "implicitfast" and longer["substeps"] == 4
     assert E.BrickEnv(designs.training_pool().designs[:1],
-                      E.EnvConfig(**longer)).control_dt == pytest.approx(0.04)
+                      EnvConfig(**longer)).control_dt == pytest.approx(0.04)
     for bad in ("kinematc+image", "kinematic+imag", "kinematic/warp", "kinematic+solver0",
                 "kinematic+fused+unfused", "kinematic+sub0"):
         with pytest.raises(ValueError, match="unknown"):
@@ -141,20 +142,22 @@ def test_reach_actions_put_the_tcp_at_each_worlds_target():
 
     from benchmarks.common import reach_actions
     from bricklax.expert.core import ArmChain
-    from bricklax.sim import designs
+    from bricklax.sim import contract, designs
     from bricklax.sim import env as E
+    from bricklax.sim.batch import reset_batch
+    from bricklax.sim.env_config import EnvConfig
 
     env = E.BrickEnv(designs.training_pool(2).designs,
-                     E.EnvConfig(image_height=16, image_width=16, render=False,
-                                 wall_contacts="kinematic"))
-    state = E.reset_batch(env, jax.random.PRNGKey(3), 3)
+                     EnvConfig(image_height=16, image_width=16, render=False,
+                               wall_contacts="kinematic"))
+    state = reset_batch(env, jax.random.PRNGKey(3), 3)
     actions = np.asarray(jax.jit(lambda s: reach_actions(env, s))(state))
-    assert actions.shape == (3, E.ACTION_SIZE) and np.all(np.abs(actions) <= 1.0)
+    assert actions.shape == (3, contract.ACTION_DIM) and np.all(np.abs(actions) <= 1.0)
     chain = ArmChain(env.mj_model, env.ids)
     targets = np.asarray(state.info["target_pos"])
     assert len({tuple(t) for t in np.round(targets, 4)}) == 3  # three different targets
     for a, target in zip(actions, targets, strict=True):
-        pos, _, _ = chain.tcp(E.denormalize_joints(jnp.asarray(a)))
+        pos, _, _ = chain.tcp(contract.denormalize_joints(jnp.asarray(a)))
         assert np.linalg.norm(np.asarray(pos) - target) < 0.01
 
 

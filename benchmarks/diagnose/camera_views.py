@@ -23,6 +23,8 @@ import numpy as np  # noqa: E402
 from bricklax.expert.core import BatchedExpert  # noqa: E402
 from bricklax.sim import designs, render  # noqa: E402
 from bricklax.sim import env as E  # noqa: E402
+from bricklax.sim.batch import step_batch  # noqa: E402
+from bricklax.sim.env_config import EnvConfig  # noqa: E402
 
 OFFSET_M = 0.02  # the held brick moved this far along its length in the last column
 
@@ -34,7 +36,7 @@ def rollout(env, design, bricks):
         jax.random.split(jax.random.PRNGKey(0), n), jnp.tile(jnp.asarray(design.params), (n, 1)),
         jnp.asarray(bricks))
     expert = BatchedExpert(env)
-    step = jax.jit(lambda s, a: E.step_batch(env, s, a))
+    step = jax.jit(lambda s, a: step_batch(env, s, a))
     states = [state]
     for _ in range(env.config.max_steps):
         state = step(state, expert(state))
@@ -63,8 +65,8 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/cameras.png"))
     args = parser.parse_args(argv)
     design = designs.Design("linear", 0.85, 0.0, 0.02)
-    env = E.BrickEnv([design], E.EnvConfig(image_height=args.size, image_width=args.size,
-                                           cameras="both", auto_reset=False))
+    env = E.BrickEnv([design], EnvConfig(image_height=args.size, image_width=args.size,
+                                         cameras="both", auto_reset=False))
     states = rollout(env, design, args.bricks)
     picks = {"start": states[0], "halfway": states[len(states) // 2], "placed": states[-1]}
     columns = [(name, np.asarray(s.obs["image"])) for name, s in picks.items()]

@@ -32,6 +32,8 @@ from bricklax.expert import APPROACH, DESCEND, BatchedExpert
 from bricklax.learn import networks
 from bricklax.sim import designs
 from bricklax.sim import env as E
+from bricklax.sim.batch import step_batch
+from bricklax.sim.env_config import SUCCESS_RULES, EnvConfig
 
 PHASES = ("transfer", "alignment", "descent", "at target")
 NEAR_HORIZONTAL_M = 0.05
@@ -63,7 +65,7 @@ def make_runner(env: E.BrickEnv, expert: BatchedExpert, n_steps: int, driver: st
             action = (networks.unit_to_action(obs_state, student) if driver == "student"
                       else plan.action)
             horiz, height, _ = brick_terms(states)
-            new = E.step_batch(env, states, action)
+            new = step_batch(env, states, action)
             n_horiz, n_height, n_speed = brick_terms(new)
             ended = (new.done > 0) & ~done
             m = new.metrics
@@ -205,7 +207,7 @@ def main(argv=None) -> int:
     p.add_argument("--unseen", type=int, default=50)
     p.add_argument("--episodes-per-design", type=int, default=6)
     p.add_argument("--worlds", type=int, default=1024)
-    p.add_argument("--success", choices=tuple(E.SUCCESS_RULES), default="paper")
+    p.add_argument("--success", choices=tuple(SUCCESS_RULES), default="paper")
     p.add_argument("--driver", choices=("student", "expert"), default="student")
     p.add_argument("--max-steps", type=int, default=64)
     p.add_argument("--seed", type=int, default=0)
@@ -216,7 +218,7 @@ def main(argv=None) -> int:
     design_list = list(designs.unseen_split(args.unseen, seed=0).designs)
     d_idx, b_idx = ev.episode_cases(len(design_list), args.episodes_per_design, args.seed)
     size = policy.image_size
-    env = E.BrickEnv(design_list, E.EnvConfig(
+    env = E.BrickEnv(design_list, EnvConfig(
         image_height=size, image_width=size, max_steps=args.max_steps, auto_reset=False,
         success=args.success))
     expert = BatchedExpert(env)

@@ -7,9 +7,13 @@ from pathlib import Path
 
 from bricklax.sim import cell
 from bricklax.sim import engine as engine_lib
-from bricklax.sim import env as E
 from bricklax.sim.designs import splits
-from bricklax.sim.env_config import AS_BUILT_UNCERTAINTY, DEFAULT_UNCERTAINTY, Uncertainty
+from bricklax.sim.env_config import (
+    AS_BUILT_UNCERTAINTY,
+    DEFAULT_UNCERTAINTY,
+    EnvConfig,
+    Uncertainty,
+)
 
 POLICIES = ("trained", "expert", "random")
 
@@ -51,7 +55,7 @@ UNCERTAINTIES = ("policy", "none", "default", "as_built", "env")
 DEFAULT_RUN_DIR = Path("runs/default")
 
 
-EVAL_ENV = E.EnvConfig(max_steps=64, settle_steps=10, auto_reset=False, success="paper")
+EVAL_ENV = EnvConfig(max_steps=64, settle_steps=10, auto_reset=False, success="paper")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,7 +82,7 @@ class EvalConfig:
     # steps of release and settling after a success; success (mjx): the episode's end rule,
     # "paper" places a brick at its first rest within 0.15 m / 7 deg, "strict" only at a rest
     # within 10 mm / 2 deg
-    env: E.EnvConfig = dataclasses.field(default_factory=lambda: EVAL_ENV)
+    env: EnvConfig = dataclasses.field(default_factory=lambda: EVAL_ENV)
     full_wall: bool = False
     video: int = 0  # episodes (walls with full_wall) recorded as GIF + PNG strip
     snapshots: int = 12  # final placements in the snapshot grid

@@ -35,6 +35,7 @@ from bricklax.expert import BatchedExpert
 from bricklax.learn import networks
 from bricklax.sim import as_built, cell, designs, rollout
 from bricklax.sim import env as E
+from bricklax.sim.batch import step_batch
 
 _BRANCH = {"expert": 0, "random": 1, "trained": 2}  # lax.switch index of each policy source
 
@@ -119,7 +120,7 @@ def make_episode_runner(env: E.BrickEnv, n_steps: int,
         def body(carry):
             t, states, done, key, traj = carry
             key, k_act = jax.random.split(key)
-            new = E.step_batch(env, states, act(branch, params, k_act, states))
+            new = step_batch(env, states, act(branch, params, k_act, states))
             states = freeze(done, new, states)
             done = done | (new.done > 0)
             traj = traj.at[t + 1].set(states.pipeline_state.qpos)

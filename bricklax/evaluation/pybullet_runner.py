@@ -29,7 +29,7 @@ from bricklax.evaluation.policy import Policy
 from bricklax.learn import networks
 from bricklax.sim import contract, designs, grasp, model
 from bricklax.sim import env as E
-from bricklax.sim.env_config import Uncertainty
+from bricklax.sim.env_config import EnvConfig, Uncertainty
 
 
 def _mirror_qpos(base_qpos: np.ndarray, ids, q, brick_pos, brick_quat) -> np.ndarray:
@@ -55,8 +55,8 @@ def proxy_camera(design_list, size: int, cameras: str = "static"):
     is kinematics + render only."""
     from mujoco import mjx
 
-    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=size, image_width=size,
-                                               cameras=cameras))
+    benv = E.BrickEnv(design_list, EnvConfig(image_height=size, image_width=size,
+                                             cameras=cameras))
     params5 = jnp.asarray(np.stack([d.params for d in design_list]), jnp.float32)
 
     @jax.jit
@@ -102,7 +102,7 @@ def _host_policy(policy: Policy, design_list, seed: int, image: str = "rendered"
     blanked with image = "blank"; the expert privileged under `uncertainty`'s grasp offset)."""
     if policy.source == "random":
         rng = np.random.default_rng(seed)
-        return lambda obs, qpos, info: rng.uniform(-1.0, 1.0, E.ACTION_SIZE)
+        return lambda obs, qpos, info: rng.uniform(-1.0, 1.0, contract.ACTION_DIM)
     if policy.source == "trained":
         module = policy.module()
         apply = jax.jit(lambda p, o: networks.apply_policy(p, o, module)[0])
@@ -116,9 +116,9 @@ def _host_policy(policy: Policy, design_list, seed: int, image: str = "rendered"
 
     from bricklax.expert import expert_plan
 
-    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=16, image_width=16, render=False,
-                                                uncertainty=grasp_part(uncertainty or
-                                                                       Uncertainty())))
+    benv = E.BrickEnv(design_list, EnvConfig(image_height=16, image_width=16, render=False,
+                                             uncertainty=grasp_part(uncertainty or
+                                                                    Uncertainty())))
     data0 = mjx.put_data(benv.mj_model, mujoco.MjData(benv.mj_model), impl="jax")
     plan = jax.jit(
         lambda data, qpos, tp, tq: (

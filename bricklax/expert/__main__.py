@@ -22,6 +22,8 @@ from bricklax.expert import pick
 from bricklax.expert.core import BatchedExpert, ExpertConfig
 from bricklax.sim import cell, designs, video
 from bricklax.sim import env as envlib
+from bricklax.sim.batch import reset_batch, step_batch
+from bricklax.sim.env_config import EnvConfig
 
 
 def measure(
@@ -30,7 +32,7 @@ def measure(
     """One expert episode per world, world k placing brick bricks[k] of design params[k];
     returns the per-world episode metrics (list of dicts, world order) and the wall time."""
     expert = BatchedExpert(env, expert_config or ExpertConfig())
-    step = jax.jit(lambda s, a: envlib.step_batch(env, s, a))
+    step = jax.jit(lambda s, a: step_batch(env, s, a))
     n = len(bricks)
     keys = jax.random.split(jax.random.PRNGKey(seed), n)
     states = jax.jit(jax.vmap(env.reset_to))(
@@ -77,9 +79,9 @@ def agreement(n_cases: int, seed: int = 0):
     from bricklax.expert.mink import MinkExpert, agreement_states
 
     pool = designs.training_pool(8, seed=seed).designs
-    env = envlib.BrickEnv(pool, envlib.EnvConfig(image_height=16, image_width=16, render=False))
+    env = envlib.BrickEnv(pool, EnvConfig(image_height=16, image_width=16, render=False))
     expert, reference = BatchedExpert(env), MinkExpert(env)
-    base = jax.jit(lambda key: envlib.reset_batch(env, key, 1))(jax.random.PRNGKey(seed))
+    base = jax.jit(lambda key: reset_batch(env, key, 1))(jax.random.PRNGKey(seed))
     states = agreement_states(env, base, pool, n_cases, seed)
     plan = expert.plan(states)
     diffs, t_ref = [], 0.0
@@ -131,7 +133,7 @@ def demo(
         raise ValueError(f"n_bricks = {n_bricks} is outside [1, {cell.N_WALL_BRICKS}]")
     if every < 1:
         raise ValueError(f"every = {every} must be >= 1")
-    config = envlib.EnvConfig(
+    config = EnvConfig(
         image_height=16,
         image_width=16,
         render=False,
@@ -141,7 +143,7 @@ def demo(
     )
     env = envlib.BrickEnv([design], config)
     expert = BatchedExpert(env)
-    step = jax.jit(lambda s, a: envlib.step_batch(env, s, a))
+    step = jax.jit(lambda s, a: step_batch(env, s, a))
     reset = jax.jit(
         lambda key, k, wall: jax.vmap(env.reset_to, in_axes=(0, None, None, None))(
             key[None], jnp.asarray(design.params, jnp.float32), k, wall
@@ -297,7 +299,7 @@ def main(argv=None) -> int:
             episode_cases(pool, args.worlds, args.seed + i)
             for i, pool in enumerate(splits.values())
         ]
-        config = envlib.EnvConfig(
+        config = EnvConfig(
             image_height=16, image_width=16, render=False, max_steps=args.max_steps
         )
         env = envlib.BrickEnv(splits["train"], config)  # the pool only feeds auto-resets

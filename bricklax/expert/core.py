@@ -31,7 +31,8 @@ import numpy as np
 from mujoco import mjx
 
 from bricklax.sim import cell, designs, grasp, model, reward
-from bricklax.sim.env import BrickEnv, normalize_joints
+from bricklax.sim.contract import normalize_joints
+from bricklax.sim.env import BrickEnv
 from bricklax.sim.rotations import (
     matrix_to_quat,
     quat_conjugate,

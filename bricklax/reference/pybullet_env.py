@@ -49,7 +49,7 @@ from bricklax.reference import scene, servo
 from bricklax.reference.scene import TIMESTEP, parked_positions
 from bricklax.reference.servo import servo_params
 from bricklax.sim import cell, contract, designs, grasp, render, reward
-from bricklax.sim.env import EnvConfig
+from bricklax.sim.env_config import EnvConfig
 from bricklax.sim.rotations import quat_to_rpy
 
 STATE_SIZE = 17
@@ -72,7 +72,7 @@ _LIGHT = dict(
 
 @dataclasses.dataclass(frozen=True)
 class ReferenceConfig(EnvConfig):
-    """The MJX env's settings (`bricklax.sim.env.EnvConfig`) plus the reference's own two."""
+    """The MJX env's settings (`bricklax.sim.env_config.EnvConfig`) plus the reference's own two."""
 
     render_camera: bool = True  # False: the image is all zeros (speed baseline without camera)
     servo: str = "matched"  # or "position"; see the module docstring

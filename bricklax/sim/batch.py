@@ -1,5 +1,5 @@
 """The env over a batch of worlds: vmapped reset and step, the static image layers of the
-worlds a step reset, and the episode summaries (`bricklax.sim.env` re-exports them)."""
+worlds a step reset, and the episode summaries. Callers import them from here."""
 
 from __future__ import annotations
 

@@ -71,27 +71,11 @@ from bricklax.sim import (
 )
 from bricklax.sim import engine as engine_lib
 from bricklax.sim import sensor as sensor_lib
-from bricklax.sim.env_config import (  # noqa: F401  (re-exported)
-    CAMERAS,
-    INTEGRATORS,
-    RENDER_METHODS,
-    SUCCESS_RULES,
-    WALL_CONTACT_MODES,
-    EnvConfig,
-)
-from bricklax.sim.episode import (  # noqa: F401  (re-exported)
-    FIRST_STATE_KEYS,
-    METRIC_NAMES,
-    STEP_INFO_KEYS,
-)
+from bricklax.sim.env_config import INTEGRATORS, SUCCESS_RULES, EnvConfig
+from bricklax.sim.episode import FIRST_STATE_KEYS, STEP_INFO_KEYS
 from bricklax.sim.rotations import quat_to_rpy
 
-STATE_SIZE = contract.STATE_DIM  # 6 joints, target position + rpy, 5 design parameters
-ACTION_SIZE = contract.ACTION_DIM
 BRAX_NAME = "bricklax"  # brax.envs.get_environment(BRAX_NAME, ...) builds `make_env(...)`
-
-normalize_joints = contract.normalize_joints
-denormalize_joints = contract.denormalize_joints
 
 
 class BrickEnv(Env):
@@ -167,11 +151,11 @@ class BrickEnv(Env):
     # --- brax Env interface -------------------------------------------------------------
     @property
     def observation_size(self) -> dict[str, tuple[int, ...]]:
-        return {"image": self.config.image_shape, "state": (17,)}
+        return {"image": self.config.image_shape, "state": (contract.STATE_DIM,)}
 
     @property
     def action_size(self) -> int:
-        return ACTION_SIZE
+        return contract.ACTION_DIM
 
     @property
     def backend(self) -> str:
@@ -240,8 +224,8 @@ class BrickEnv(Env):
         Returns (state with `obs` still the previous one, restarted): `restarted` says that the
         world was reset in this step, so its `info["static_layer"]` is stale (the caller draws
         it again: `step` always, `step_batch` for the reset worlds only)."""
-        if action.shape[-1:] != (ACTION_SIZE,):
-            raise ValueError(f"action must have shape ({ACTION_SIZE},), got {action.shape}")
+        if action.shape[-1:] != (contract.ACTION_DIM,):
+            raise ValueError(f"action must have shape ({contract.ACTION_DIM},), got {action.shape}")
         cfg, ids, info = self.config, self.ids, state.info
         data = state.pipeline_state
         if episode.under_auto_reset_wrapper(info):  # decided at trace time
@@ -250,7 +234,7 @@ class BrickEnv(Env):
         holding = ~settling  # the grasp weld; a rigid grasp has none to let go
 
         q = data.qpos[ids.arm_qpos]
-        q_goal = denormalize_joints(action.astype(jnp.float32))
+        q_goal = contract.denormalize_joints(action.astype(jnp.float32))
         q_cmd = q + jnp.clip(q_goal - q, -self.max_joint_step, self.max_joint_step)
         q_cmd = jnp.where(settling, info["q_cmd"], q_cmd)  # the arm holds still while settling
         if ids.rigid_grasp:  # no gripper to command and no weld to release (no settling)
@@ -439,7 +423,7 @@ class BrickEnv(Env):
 
     def observe_state(self, data, info):
         """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
-        q = normalize_joints(data.qpos[self.ids.arm_qpos])
+        q = contract.normalize_joints(data.qpos[self.ids.arm_qpos])
         # the design's target as drawn: with the wall as built, the true one is the cameras' to see
         plan_pos = info.get("plan_pos", info["target_pos"])
         rpy = quat_to_rpy(info.get("plan_quat", info["target_quat"]))
@@ -477,13 +461,5 @@ def make_env(pool=None, config: EnvConfig | None = None, mj_model: mujoco.MjMode
     config = dataclasses.replace(config if config is not None else EnvConfig(), **overrides)
     return BrickEnv(pool, config, mj_model)
 
-
-from bricklax.sim.batch import (  # noqa: E402, F401  (re-exported: E.step_batch and the rest)
-    episode_summary,
-    refresh_static_layers,
-    reset_batch,
-    reset_capacity,
-    step_batch,
-)
 
 brax_envs.register_environment(BRAX_NAME, make_env)

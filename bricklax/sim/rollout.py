@@ -13,7 +13,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from bricklax.sim import contract
 from bricklax.sim import env as E
+from bricklax.sim.batch import step_batch
 
 Policy = Callable[[jax.Array, object], jax.Array]
 
@@ -81,7 +83,7 @@ def rollout(env: E.BrickEnv, policy: Policy, state, episode_return, key, n_steps
     def body(carry, key):
         state, ret, stats = carry
         action = policy(key, state)
-        state = E.step_batch(env, state, action)
+        state = step_batch(env, state, action)
         s, ret = step_stats(state, ret)
         return (state, ret, stats.add(s)), None
 
@@ -95,4 +97,4 @@ def rollout(env: E.BrickEnv, policy: Policy, state, episode_return, key, n_steps
 def random_policy(key, state):
     """Uniform joint targets in [-1, 1] (the env's rate limit makes this a random walk)."""
     n = state.obs["state"].shape[0]
-    return jax.random.uniform(key, (n, E.ACTION_SIZE), minval=-1.0, maxval=1.0)
+    return jax.random.uniform(key, (n, contract.ACTION_DIM), minval=-1.0, maxval=1.0)

@@ -290,10 +290,11 @@ def test_proxy_camera_is_the_envs_own_image():
     the same pixels."""
     from bricklax.sim import env as E
     from bricklax.sim import model
+    from bricklax.sim.env_config import EnvConfig
 
     design_list = ev.eval_designs(dataclasses.replace(BASE, n_designs=1))
     k = 4
-    benv = E.BrickEnv(design_list, E.EnvConfig(image_height=IMAGE, image_width=IMAGE))
+    benv = E.BrickEnv(design_list, EnvConfig(image_height=IMAGE, image_width=IMAGE))
     state = benv.reset_to(jax.random.PRNGKey(5), design_list[0].params, k)
     qpos = np.asarray(state.pipeline_state.qpos)
     camera = pybullet_runner.proxy_camera(design_list, IMAGE)(0, k)

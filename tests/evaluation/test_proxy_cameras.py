@@ -9,13 +9,14 @@ from mujoco import mjx
 from bricklax.evaluation.pybullet_runner import proxy_camera
 from bricklax.sim import designs
 from bricklax.sim import env as E
+from bricklax.sim.env_config import EnvConfig
 
 
 def test_the_proxy_wrist_image_is_the_envs_at_the_same_joints():
     design = designs.unseen_split(2).designs[:1]
     episode = proxy_camera(design, 16, "both")(0, 3)
-    env = E.BrickEnv(design, E.EnvConfig(image_height=16, image_width=16, cameras="both",
-                                         auto_reset=False))
+    env = E.BrickEnv(design, EnvConfig(image_height=16, image_width=16, cameras="both",
+                                       auto_reset=False))
     state = env.reset_to(jax.random.PRNGKey(0), jnp.asarray(design[0].params, jnp.float32), 3)
     q = state.pipeline_state.qpos.at[env.ids.arm_qpos].add(
         jnp.array([0.3, -0.2, 0.2, 0.4, 0.3, 0.5]))

@@ -26,6 +26,8 @@ from bricklax.expert.core import (
 from bricklax.expert.mink import MinkExpert, agreement_states
 from bricklax.sim import cell, designs
 from bricklax.sim import env as envlib
+from bricklax.sim.batch import reset_batch, step_batch
+from bricklax.sim.env_config import EnvConfig
 
 N_WORLDS = 6
 
@@ -37,7 +39,7 @@ def pool():
 
 @pytest.fixture(scope="module")
 def env(pool):
-    config = envlib.EnvConfig(image_height=16, image_width=16, render=False, max_steps=60)
+    config = EnvConfig(image_height=16, image_width=16, render=False, max_steps=60)
     return envlib.BrickEnv(pool, config)
 
 
@@ -49,7 +51,7 @@ def expert(env):
 @pytest.fixture(scope="module")
 def states0(env):
     """N_WORLDS reset states (jitted reset: eager vmap of mjx.forward is slow)."""
-    return jax.jit(lambda key: envlib.reset_batch(env, key, N_WORLDS))(jax.random.PRNGKey(7))
+    return jax.jit(lambda key: reset_batch(env, key, N_WORLDS))(jax.random.PRNGKey(7))
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +145,7 @@ def test_jax_and_mink_experts_agree(env, pool, expert, mink_expert, states0):
 @pytest.fixture(scope="module")
 def rollout(env, expert, states0):
     """N_WORLDS worlds run until each has finished one episode; one jitted step, one expert."""
-    step = jax.jit(lambda s, a: envlib.step_batch(env, s, a))
+    step = jax.jit(lambda s, a: step_batch(env, s, a))
     states = states0
     first = None
     finished = np.zeros(N_WORLDS, bool)
@@ -247,9 +249,9 @@ def test_implicitfast_at_10_ms_keeps_the_expert_placing_where_euler_does_not(poo
     success = {}
     for contacts, integrator in (("kinematic", "implicitfast"), ("kinematic", "euler"),
                                  ("rigid", "implicitfast")):
-        config = envlib.EnvConfig(image_height=16, image_width=16, render=False, max_steps=64,
-                                  wall_contacts=contacts, integrator=integrator,
-                                  substeps=4, physics_dt=0.01)
+        config = EnvConfig(image_height=16, image_width=16, render=False, max_steps=64,
+                           wall_contacts=contacts, integrator=integrator,
+                           substeps=4, physics_dt=0.01)
         episodes, _ = measure(envlib.BrickEnv(pool, config), params, bricks)
         success[contacts, integrator] = [e["success"] for e in episodes]
         if integrator == "implicitfast":

@@ -10,8 +10,9 @@ import pytest
 from bricklax import checkpoint, config
 from bricklax.learn import curves, dagger, loop, networks, replay, rundir
 from bricklax.learn.train_config import train_env
-from bricklax.sim import designs, rollout
+from bricklax.sim import contract, designs, rollout
 from bricklax.sim import env as E
+from bricklax.sim.batch import reset_batch
 
 # one tiny configuration for every run in this file, so the jitted iteration compiles once
 # (later runs hit the persistent compilation cache)
@@ -98,7 +99,7 @@ def test_trained_policy_beats_the_untrained_one(full_run):
 
     @jax.jit
     def evaluate(params, key):
-        state = E.reset_batch(env, key, 8)
+        state = reset_batch(env, key, 8)
         _, _, stats = rollout.rollout(
             env, dagger.policy_fn(params, module), state, jnp.zeros(8), key, CFG.env.max_steps
         )
@@ -143,7 +144,8 @@ def _assert_flat_dataset_on_disk(run_dir, steps):
     shapes = [tuple(np.shape(x)) for x in leaves]
     c_, s = CFG.capacity, CFG.image_size
     i = shapes.index((c_, s, s, 4))
-    assert shapes[i:i + 5] == [(c_, s, s, 4), (c_, E.STATE_SIZE), (c_, E.ACTION_SIZE), (), ()]
+    assert shapes[i:i + 5] == [(c_, s, s, 4), (c_, contract.STATE_DIM), (c_, contract.ACTION_DIM),
+                               (), ()]
     entries = min(steps, c_ // CFG.n_worlds) * CFG.n_worlds
     assert int(leaves[i + 3]) == entries and int(leaves[i + 4]) == steps * CFG.n_worlds % c_
 
@@ -201,8 +203,8 @@ def test_dataset_ring_buffer():
     keep = jnp.array([True, True, False, True])
     for step in range(3):
         obs = {"image": jnp.full((4, 16, 16, 4), step, jnp.uint8),
-               "state": jnp.full((4, E.STATE_SIZE), float(step))}
-        label = jnp.full((4, E.ACTION_SIZE), float(step)).at[2].set(jnp.nan)
+               "state": jnp.full((4, contract.STATE_DIM), float(step))}
+        label = jnp.full((4, contract.ACTION_DIM), float(step)).at[2].set(jnp.nan)
         data = dagger.dataset_add(data, obs, label, keep)
     assert int(data.size) == 2 and int(data.ptr) == 1 and int(data.entries) == 8
     # the third step overwrote row 0; world 2 was not kept: zeros, never NaN
@@ -222,7 +224,7 @@ def test_demo_action_adds_noise_only_to_full_speed_steps():
     from bricklax.learn import networks
 
     n = 4096
-    state = jnp.zeros((n, E.STATE_SIZE))
+    state = jnp.zeros((n, contract.STATE_DIM))
     step = jnp.asarray(networks.ACTION_STEP)
     fast = jnp.broadcast_to(0.98 / 1.25 * step, (n, 6))  # the expert at rated speed: unit 0.92
     slow = jnp.broadcast_to(0.01 * step, (n, 6))  # a descent's small step: unit 0.22

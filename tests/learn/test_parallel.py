@@ -84,14 +84,14 @@ def _gradient_difference() -> float:
     import numpy as np
 
     from bricklax.learn import dagger, networks, parallel
-    from bricklax.sim import env as E
+    from bricklax.sim import contract
 
     module, mesh = networks.PolicyNetwork(), parallel.make_mesh(4)
     k_p, k_i, k_s, k_l = jax.random.split(jax.random.PRNGKey(5), 4)
     params = networks.init_policy(k_p, (16, 16, 4), module=module)
     obs = {"image": jax.random.randint(k_i, (64, 16, 16, 4), 0, 256).astype(np.uint8),
-           "state": jax.random.uniform(k_s, (64, E.STATE_SIZE), minval=-1, maxval=1)}
-    label = jax.random.uniform(k_l, (64, E.ACTION_SIZE), minval=-1, maxval=1)
+           "state": jax.random.uniform(k_s, (64, contract.STATE_DIM), minval=-1, maxval=1)}
+    label = jax.random.uniform(k_l, (64, contract.ACTION_DIM), minval=-1, maxval=1)
     grad = jax.jit(jax.grad(lambda p, o, y: dagger.bc_loss(p, module, o, y)))
     one = grad(params, obs, label)
     batch = parallel.shard((obs, label), mesh, 64)

@@ -13,6 +13,7 @@ from bricklax.learn import dagger, networks, replay, rundir, sac
 from bricklax.learn.train_config import train_env
 from bricklax.sim import designs, rollout
 from bricklax.sim import env as E
+from bricklax.sim.batch import reset_batch
 
 # ----- losses and the update on stub networks (a linear actor and two linear critics) ----------
 
@@ -199,7 +200,7 @@ def _evaluator(cfg, n_worlds):
     @jax.jit
     def run(params):
         key = jax.random.PRNGKey(EVAL_SEED)
-        state = E.reset_batch(env, key, n_worlds)
+        state = reset_batch(env, key, n_worlds)
         policy = dagger.policy_fn(params, module)
         return rollout.rollout(env, policy, state, jnp.zeros(n_worlds), key, cfg.env.max_steps)[2]
 

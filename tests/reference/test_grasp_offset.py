@@ -11,7 +11,7 @@ from bricklax.evaluation import pybullet_runner
 from bricklax.reference import PyBulletBrickEnv, ReferenceConfig
 from bricklax.sim import designs, grasp
 from bricklax.sim import env as E
-from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, Uncertainty
+from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, EnvConfig, Uncertainty
 
 U = Uncertainty(grasp_along=0.02, grasp_across=0.003, grasp_yaw_deg=3.0)
 N = 4
@@ -43,14 +43,14 @@ def ref(pool):
 
 @pytest.fixture(scope="module")
 def eval_cfg():
-    env = E.EnvConfig(image_height=16, image_width=16, uncertainty=U)
+    env = EnvConfig(image_height=16, image_width=16, uncertainty=U)
     return ev.EvalConfig(policy="expert", backend="pybullet", n_designs=2, episodes_per_design=2,
                          env=env, seed=1, snapshots=0)
 
 
 def test_brick_hangs_at_the_offset_after_reset_and_while_the_arm_moves(ref, pool):
     offsets = pybullet_runner.episode_offsets(
-        ev.EvalConfig(env=E.EnvConfig(uncertainty=U)), N)
+        ev.EvalConfig(env=EnvConfig(uncertainty=U)), N)
     assert np.all(np.abs(offsets[:, 0]) > 1e-4)
     for e, offset in enumerate(offsets):
         obs, info = ref.reset_to(pool[e % len(pool)].params, 3 + e, offset)
@@ -69,8 +69,8 @@ def test_brick_hangs_at_the_offset_after_reset_and_while_the_arm_moves(ref, pool
 def test_offset_is_the_mujoco_envs_for_the_same_episode(ref, pool, eval_cfg):
     """The runner's offsets are the MuJoCo env's draws for the MJX runner's reset keys, and both
     engines hold the brick there: the same brick pose in the world after reset."""
-    env = E.make_env(pool, E.EnvConfig(render=False, wall_contacts="kinematic", engine="native",
-                                       uncertainty=U, auto_reset=False))
+    env = E.make_env(pool, EnvConfig(render=False, wall_contacts="kinematic", engine="native",
+                                     uncertainty=U, auto_reset=False))
     n = 2 * len(pool)
     keys = ev.episode_keys(eval_cfg.seed, n)
     d, k = np.arange(n) % len(pool), np.arange(n) + 2

@@ -12,8 +12,9 @@ import pytest
 
 from bricklax.reference import PyBulletBrickEnv, ReferenceConfig, replay_actions
 from bricklax.reference import pybullet_env as R
-from bricklax.sim import cell, designs, model, render, reward
+from bricklax.sim import cell, contract, designs, model, render, reward
 from bricklax.sim import env as E
+from bricklax.sim.env_config import EnvConfig
 
 N_EPISODES = 24
 N_STEPS = 50
@@ -96,7 +97,7 @@ def episodes(mj, pool):
 @pytest.fixture(scope="module")
 def mjx_rollout(pool, episodes):
     """All episodes as one vmapped MJX rollout: per-step brick pose, reward, done, success."""
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=IMAGE, image_width=IMAGE, max_steps=N_STEPS))
+    env = E.BrickEnv(pool, EnvConfig(image_height=IMAGE, image_width=IMAGE, max_steps=N_STEPS))
     ids, sensor = env.ids, env.sensor
     cam = ids.camera
 
@@ -171,10 +172,10 @@ def test_reset_holds_the_brick_where_the_mjx_env_does(ref, episodes, mjx_rollout
 
 def test_normalization_is_the_mjx_envs():
     q = np.random.default_rng(2).uniform(cell.JOINT_LOWER, cell.JOINT_UPPER, (50, 6))
-    np.testing.assert_allclose(R.normalize_joints(q), np.asarray(E.normalize_joints(q)),
+    np.testing.assert_allclose(R.normalize_joints(q), np.asarray(contract.normalize_joints(q)),
                                atol=1e-5)
     a = np.random.default_rng(3).uniform(-1.2, 1.2, (50, 6))
-    np.testing.assert_allclose(R.denormalize_joints(a), np.asarray(E.denormalize_joints(a)),
+    np.testing.assert_allclose(R.denormalize_joints(a), np.asarray(contract.denormalize_joints(a)),
                                atol=1e-5)
 
 

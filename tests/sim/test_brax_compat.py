@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 from brax.envs.wrappers import training
 
-from bricklax.sim import designs
+from bricklax.sim import contract, designs
 from bricklax.sim import env as E
+from bricklax.sim.env_config import EnvConfig
+from bricklax.sim.episode import METRIC_NAMES
 
 N_WORLDS = 2
 MAX_STEPS = 6
@@ -34,7 +36,7 @@ def wrapped():
 
 def _hold(state):
     """Actions that command the current joint targets: the arm holds still at the pile."""
-    return jax.vmap(E.normalize_joints)(state.info["q_cmd"])
+    return jax.vmap(contract.normalize_joints)(state.info["q_cmd"])
 
 
 def _world(tree, w):
@@ -61,14 +63,14 @@ def _assert_consistent(env, render_full, state):
 
 def test_registered_factory_builds_the_configured_env():
     pool = designs.training_pool(3).designs
-    env = brax.envs.get_environment("bricklax", pool=pool, config=E.EnvConfig(max_steps=9),
+    env = brax.envs.get_environment("bricklax", pool=pool, config=EnvConfig(max_steps=9),
                                     image_height=16, image_width=24)
     assert isinstance(env, E.BrickEnv)
     assert (env.config.max_steps, env.config.image_height, env.config.image_width) == (9, 16, 24)
     assert env.pool.shape == (len(pool), 5)
     default = E.make_env(render=False)
     assert default.pool.shape == (len(designs.training_pool().designs), 5)  # the training pool
-    assert default.config == E.EnvConfig(render=False)
+    assert default.config == EnvConfig(render=False)
     with pytest.raises(TypeError):
         E.make_env(pool, image_size=16)  # not an EnvConfig field
 
@@ -88,8 +90,8 @@ def test_training_wrappers_keep_their_keys_and_both_auto_resets_work(wrapped):
     np.testing.assert_array_equal(state.info["truncation"], [0, 0])  # not the wrapper's limit
     np.testing.assert_array_equal(state.info["env_steps"], [0, 2])
     assert set(WRAPPER_INFO) <= set(state.info)
-    assert set(E.METRIC_NAMES) | {"reward"} <= set(state.metrics)  # EvalWrapper's "reward"
-    assert set(E.METRIC_NAMES) <= set(state.info["episode_metrics"])
+    assert set(METRIC_NAMES) | {"reward"} <= set(state.metrics)  # EvalWrapper's "reward"
+    assert set(METRIC_NAMES) <= set(state.info["episode_metrics"])
     np.testing.assert_array_equal(state.info["episode_metrics"]["timeout"], [1, 0])
     np.testing.assert_array_equal(state.info["episode_metrics"]["length"], [2, 2])
     # world 0 is a new world (design or brick), and the wrapper's restore put back that one

@@ -9,9 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax.sim import cameras, cell, designs, render
+from bricklax.sim import cameras, cell, contract, designs, render
 from bricklax.sim import env as E
-from bricklax.sim.env_config import EnvConfig, Uncertainty
+from bricklax.sim.batch import reset_batch, step_batch
+from bricklax.sim.env_config import CAMERAS, EnvConfig, Uncertainty
 
 SIZE = 24
 DESIGN = designs.Design("linear", 0.85, 0.0, 0.02)
@@ -30,7 +31,7 @@ def _env(cameras="static", uncertainty=EXACT, **fields):
 
 @pytest.fixture(scope="module")
 def envs():
-    return {c: _env(c) for c in E.CAMERAS}
+    return {c: _env(c) for c in CAMERAS}
 
 
 def _start(env, seed=0):
@@ -140,7 +141,7 @@ def test_jitter_is_drawn_per_episode_and_held_within_it():
     assert np.any(np.asarray(state.info["static_layer"].image)
                   != np.asarray(plain.info["static_layer"].image))
     step = jax.jit(env.step)
-    hold = E.normalize_joints(state.info["q_cmd"])
+    hold = contract.normalize_joints(state.info["q_cmd"])
     images = [np.asarray(state.obs["image"])]
     for _ in range(2):
         state = step(state, hold)
@@ -154,9 +155,9 @@ def test_a_step_batch_resets_worlds_with_their_new_jitter():
     it (what `refresh_static_layers` gathers), equal to the per-world `step`."""
     env = _env("static", dataclasses.replace(CAMERA_NOISE, depth_noise=0.0, depth_dropout=0.0,
                                              rgb_noise=0.0), max_steps=2)
-    state = jax.jit(lambda k: E.reset_batch(env, k, 3))(jax.random.PRNGKey(2))
-    hold = jax.vmap(E.normalize_joints)(state.info["q_cmd"])
-    batch = jax.jit(lambda s, a: E.step_batch(env, s, a))
+    state = jax.jit(lambda k: reset_batch(env, k, 3))(jax.random.PRNGKey(2))
+    hold = jax.vmap(contract.normalize_joints)(state.info["q_cmd"])
+    batch = jax.jit(lambda s, a: step_batch(env, s, a))
     per_world = jax.jit(jax.vmap(env.step))
     for _ in range(2):
         nxt = batch(state, hold)
@@ -165,5 +166,5 @@ def test_a_step_batch_resets_worlds_with_their_new_jitter():
         state = nxt
     assert np.all(np.asarray(state.done) > 0)  # every world restarted, with a new jitter
     assert np.any(np.asarray(state.info["camera_jitter"])
-                  != np.asarray(jax.jit(lambda k: E.reset_batch(env, k, 3))(
+                  != np.asarray(jax.jit(lambda k: reset_batch(env, k, 3))(
                       jax.random.PRNGKey(2)).info["camera_jitter"]))

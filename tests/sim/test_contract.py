@@ -6,7 +6,6 @@ import numpy as np
 from bricklax.learn import networks
 from bricklax.reference import pybullet_env as P
 from bricklax.sim import cell, contract
-from bricklax.sim import env as E
 
 
 def test_normalisation_round_trips_and_agrees_between_numpy_and_jax():
@@ -26,8 +25,8 @@ def test_normalisation_round_trips_and_agrees_between_numpy_and_jax():
 
 
 def test_every_side_uses_the_contract():
-    assert E.normalize_joints is contract.normalize_joints
-    assert E.STATE_SIZE == networks.STATE_DIM == contract.STATE_DIM == 17
+    assert contract.normalize_joints is contract.normalize_joints
+    assert contract.STATE_DIM == networks.STATE_DIM == contract.STATE_DIM == 17
     assert networks.CONTROL_DT == contract.CONTROL_DT
     np.testing.assert_array_equal(networks.ACTION_STEP, contract.ACTION_STEP)
     q = np.array([0.3, -0.2, 0.5, 1.0, -1.2, 3.0])

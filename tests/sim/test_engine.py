@@ -9,9 +9,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax.sim import cell, designs, model
+from bricklax.sim import cell, contract, designs, model
 from bricklax.sim import engine as engine_lib
 from bricklax.sim import env as E
+from bricklax.sim.batch import reset_batch, step_batch
+from bricklax.sim.env_config import EnvConfig
 
 N_WORLDS = 4
 STEPS = 24
@@ -23,13 +25,13 @@ def pool():
 
 
 def _env(pool, engine, **fields):
-    cfg = E.EnvConfig(image_height=16, image_width=16, render=False, auto_reset=False,
-                      engine=engine, **fields)
+    cfg = EnvConfig(image_height=16, image_width=16, render=False, auto_reset=False,
+                    engine=engine, **fields)
     return E.BrickEnv(pool, cfg)
 
 
 def _hold(state):
-    return jax.vmap(E.normalize_joints)(state.info["q_cmd"])
+    return jax.vmap(contract.normalize_joints)(state.info["q_cmd"])
 
 
 def test_auto_is_native_on_a_cpu_and_mjx_on_an_accelerator(pool):
@@ -38,9 +40,9 @@ def test_auto_is_native_on_a_cpu_and_mjx_on_an_accelerator(pool):
     assert engine_lib.resolve("mjx", "cpu") == "mjx"
     assert engine_lib.resolve("native", "gpu") == "native"
     with pytest.raises(ValueError, match="engine"):
-        E.EnvConfig(engine="warp")
+        EnvConfig(engine="warp")
     with pytest.raises(ValueError, match="native_threads"):
-        E.EnvConfig(native_threads=-1)
+        EnvConfig(native_threads=-1)
     env = E.make_env(pool, engine="auto", render=False)
     assert jax.default_backend() == "cpu" and env.engine_name == "native"
     assert isinstance(env.engine, engine_lib.NativeEngine)
@@ -73,7 +75,7 @@ def test_native_model_reports_the_held_bricks_obstacle_pairs():
 
 def test_a_model_without_the_sensors_is_refused_by_the_native_engine(pool):
     with pytest.raises(ValueError, match="contact_sensors=True"):
-        E.BrickEnv(pool, E.EnvConfig(engine="native"), mj_model=model.load_model(fuse_static=True))
+        E.BrickEnv(pool, EnvConfig(engine="native"), mj_model=model.load_model(fuse_static=True))
 
 
 @pytest.mark.parametrize("mode", ["kinematic", "rigid", "physics"])
@@ -86,14 +88,14 @@ def test_native_follows_mjx_along_the_same_actions(pool, mode):
 
     envs = [_env(pool, e, wall_contacts=mode) for e in ("mjx", "native")]
     key = jax.random.PRNGKey(7)
-    states = [E.reset_batch(e, key, N_WORLDS) for e in envs]
+    states = [reset_batch(e, key, N_WORLDS) for e in envs]
     reach = reach_actions(envs[0], states[0])
-    steps = [jax.jit(lambda s, a, e=e: E.step_batch(e, s, a)) for e in envs]
+    steps = [jax.jit(lambda s, a, e=e: step_batch(e, s, a)) for e in envs]
     pose = [jax.jit(jax.vmap(e.held_brick_pose)) for e in envs]
     for _ in range(STEPS):
         states = [f(s, reach) for f, s in zip(steps, states, strict=True)]
     pos = [np.asarray(p(s.pipeline_state)[0]) for p, s in zip(pose, states, strict=True)]
-    start = np.asarray(E.reset_batch(envs[0], key, N_WORLDS).pipeline_state.qpos)
+    start = np.asarray(reset_batch(envs[0], key, N_WORLDS).pipeline_state.qpos)
     assert np.abs(np.asarray(states[0].pipeline_state.qpos) - start).max() > 0.1  # it moved
     gap = np.linalg.norm(pos[1] - pos[0], axis=-1)
     if mode == "physics":
@@ -118,7 +120,7 @@ def test_collision_decisions_agree(pool, mode):
         state = env.reset_to(jax.random.PRNGKey(0), jnp.asarray(pool[0].params, jnp.float32), 3)
         data = state.pipeline_state
         brick = env.held_brick_pose(data)[0]
-        hold = E.normalize_joints(state.info["q_cmd"])
+        hold = contract.normalize_joints(state.info["q_cmd"])
         one_step = jax.jit(env.step)
         row = [bool(one_step(state, hold).metrics["collision"])]
         for depth in (0.03, -0.01):
@@ -156,16 +158,16 @@ def test_native_contacts_come_back_in_mjx_slots(pool):
 def test_divergence_comes_back_nonfinite_and_is_counted_and_reset(pool):
     """Native MuJoCo would reset a diverging world by itself; the engine hands it back as NaN,
     and the env counts it as non-finite, flags the transition invalid and resets the world."""
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, render=False,
-                                       engine="native"))
-    state = E.reset_batch(env, jax.random.PRNGKey(1), N_WORLDS)
+    env = E.BrickEnv(pool, EnvConfig(image_height=16, image_width=16, render=False,
+                                     engine="native"))
+    state = reset_batch(env, jax.random.PRNGKey(1), N_WORLDS)
     data = state.pipeline_state
     state = state.replace(pipeline_state=data.replace(qvel=data.qvel.at[2].set(1e12)))
     raw = jax.jit(jax.vmap(env.engine.step))(state.pipeline_state)
     qpos = np.asarray(raw.qpos)
     assert not np.isfinite(qpos[2]).any()
     assert np.isfinite(qpos[[0, 1, 3]]).all()
-    state = jax.jit(lambda s, a: E.step_batch(env, s, a))(state, _hold(state))
+    state = jax.jit(lambda s, a: step_batch(env, s, a))(state, _hold(state))
     np.testing.assert_array_equal(state.metrics["nonfinite"], [0, 0, 1, 0])
     np.testing.assert_array_equal(state.info["invalid"], [0, 0, 1, 0])
     assert np.asarray(state.done)[2] == 1 and int(state.info["env_steps"][2]) == 0  # reset
@@ -174,7 +176,7 @@ def test_divergence_comes_back_nonfinite_and_is_counted_and_reset(pool):
 
 def test_a_host_error_names_the_world(pool, monkeypatch):
     env = _env(pool, "native")
-    state = E.reset_batch(env, jax.random.PRNGKey(2), N_WORLDS)
+    state = reset_batch(env, jax.random.PRNGKey(2), N_WORLDS)
 
     def failing_step(self, ids=None, nstep=1, stage=0):
         raise mujoco.batch.SimulationError(np.array([2, 3]), "mj_stackAlloc: out of memory")
@@ -190,8 +192,8 @@ def test_one_world_unbatched_and_threads_agree(pool):
     two: the host batch is rebuilt from the pytree on every call."""
     envs = [_env(pool, "native", native_threads=t) for t in (1, 2)]
     key = jax.random.PRNGKey(3)
-    batch = [E.reset_batch(e, key, N_WORLDS) for e in envs]
-    moved = [jax.jit(lambda s, a, e=e: E.step_batch(e, s, a))(s, _hold(s) + 0.01)
+    batch = [reset_batch(e, key, N_WORLDS) for e in envs]
+    moved = [jax.jit(lambda s, a, e=e: step_batch(e, s, a))(s, _hold(s) + 0.01)
              for e, s in zip(envs, batch, strict=True)]
     np.testing.assert_array_equal(moved[0].pipeline_state.qpos, moved[1].pipeline_state.qpos)
     one = jax.tree.map(lambda x: x[1], batch[0])
@@ -202,8 +204,8 @@ def test_one_world_unbatched_and_threads_agree(pool):
 def test_config_json_and_train_env_carry_the_engine():
     from bricklax import config
 
-    cfg = dataclasses.replace(E.EnvConfig(), engine="native", native_threads=1)
-    back = config.from_dict(E.EnvConfig, config.to_dict(cfg))
+    cfg = dataclasses.replace(EnvConfig(), engine="native", native_threads=1)
+    back = config.from_dict(EnvConfig, config.to_dict(cfg))
     assert back.engine == "native" and back.native_threads == 1
 
 
@@ -212,7 +214,7 @@ def test_the_first_call_of_a_fresh_engine_returns_the_derived_fields(pool):
     only the fields bound before a call): the same geom and camera poses as MJX's first step,
     to the millimetres by which the fingers' contacts differ."""
     envs = [_env(pool, e) for e in ("mjx", "native")]
-    state = E.reset_batch(envs[0], jax.random.PRNGKey(4), N_WORLDS)
+    state = reset_batch(envs[0], jax.random.PRNGKey(4), N_WORLDS)
     out = [jax.jit(jax.vmap(e.engine.step))(state.pipeline_state) for e in envs]
     for field in ("geom_xpos", "geom_xmat", "cam_xpos", "cam_xmat", "xpos", "cdof"):
         np.testing.assert_allclose(getattr(out[1], field), getattr(out[0], field), atol=5e-3,

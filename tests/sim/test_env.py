@@ -4,8 +4,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax.sim import cell, designs, render
+from bricklax.sim import cell, contract, designs, render
 from bricklax.sim import env as E
+from bricklax.sim.batch import episode_summary, reset_batch, reset_capacity, step_batch
+from bricklax.sim.env_config import EnvConfig
 
 N_WORLDS = 4
 MAX_STEPS = 6
@@ -16,16 +18,16 @@ def setup():
     pool = designs.training_pool(3).designs
     # the scan renderer on every backend: these tests compare images byte for byte, which the
     # GPU kernel ("auto" there) matches only up to edge pixels (tests/sim/test_render_kernel.py)
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, max_steps=MAX_STEPS,
-                                       render_method="scan"))
-    reset = jax.jit(lambda key: E.reset_batch(env, key, N_WORLDS))
-    step = jax.jit(lambda s, a: E.step_batch(env, s, a))
+    env = E.BrickEnv(pool, EnvConfig(image_height=16, image_width=16, max_steps=MAX_STEPS,
+                                     render_method="scan"))
+    reset = jax.jit(lambda key: reset_batch(env, key, N_WORLDS))
+    step = jax.jit(lambda s, a: step_batch(env, s, a))
     return pool, env, reset, step
 
 
 def _hold(state):
     """Actions that command the current joint targets: the arm holds still."""
-    return jax.vmap(E.normalize_joints)(state.info["q_cmd"])
+    return jax.vmap(contract.normalize_joints)(state.info["q_cmd"])
 
 
 def test_targets_are_the_designs_brick_poses(setup):
@@ -44,7 +46,7 @@ def test_targets_are_the_designs_brick_poses(setup):
         assert np.all(mocap[k:, 2] < -1.0)  # the rest wait below the floor
         # the 17-d state: joints, target position + rpy, normalized design
         obs = np.asarray(state.obs["state"][w])
-        assert obs.shape == (E.STATE_SIZE,)
+        assert obs.shape == (contract.STATE_DIM,)
         np.testing.assert_allclose(obs[6:9], pos[k], atol=1e-5)
         np.testing.assert_allclose(obs[12:], designs.normalize_params(params[w]), atol=1e-5)
 
@@ -96,7 +98,7 @@ def test_timeout_metrics(setup):
     # where the world was reset in it; the episode bookkeeping starts afresh
     assert np.asarray(state.info["truncation"]).all()
     assert np.asarray(state.info["env_steps"]).tolist() == [0] * N_WORLDS
-    summary = E.episode_summary(state.metrics, state.done)
+    summary = episode_summary(state.metrics, state.done)
     assert summary["episodes"] == N_WORLDS and summary["timeout"] == 1.0
 
 
@@ -131,7 +133,7 @@ def test_bad_input_is_an_error_before_compiling(setup):
     pool, env, reset, step = setup
     state = reset(jax.random.PRNGKey(0))
     with pytest.raises(ValueError, match="shape"):
-        E.step_batch(env, state, jnp.zeros((N_WORLDS, 5)))
+        step_batch(env, state, jnp.zeros((N_WORLDS, 5)))
     with pytest.raises(ValueError, match="angle"):
         E.BrickEnv([[0.85, 40.0, 0.02, 0.0, 0.0]])
     with pytest.raises(ValueError, match="start"):
@@ -139,13 +141,13 @@ def test_bad_input_is_an_error_before_compiling(setup):
     with pytest.raises(ValueError, match="brick_index"):
         env.reset_to(jax.random.PRNGKey(0), designs.Design("linear", 0.85, 0.0, 0.02).params, 18)
     with pytest.raises(ValueError, match="image_height"):
-        E.EnvConfig(image_height=2)
+        EnvConfig(image_height=2)
     with pytest.raises(ValueError, match="physics_dt"):
-        E.EnvConfig(physics_dt=0.5)
+        EnvConfig(physics_dt=0.5)
     with pytest.raises(ValueError, match="solver_iterations"):
-        E.EnvConfig(solver_iterations=-1)
+        EnvConfig(solver_iterations=-1)
     with pytest.raises(ValueError, match="integrator"):
-        E.EnvConfig(integrator="rk5")
+        EnvConfig(integrator="rk5")
 
 
 @pytest.mark.parametrize("field,bad,allowed", [
@@ -159,30 +161,30 @@ def test_bad_input_is_an_error_before_compiling(setup):
 ])
 def test_a_bad_setting_says_what_it_got_and_what_is_allowed(field, bad, allowed):
     with pytest.raises(ValueError) as err:
-        E.EnvConfig(**{field: bad})
+        EnvConfig(**{field: bad})
     assert str(err.value) == f"EnvConfig.{field} = {bad!r} is invalid (allowed: {allowed})"
 
 
 def test_physics_overrides_change_a_copy_of_the_model(setup):
     """physics_dt / solver_iterations set the env's own model; the caller's is left alone."""
     pool, env, _, _ = setup
-    fast = E.BrickEnv(pool, E.EnvConfig(substeps=4, physics_dt=0.01, solver_iterations=3,
-                                        integrator="implicitfast"))
+    fast = E.BrickEnv(pool, EnvConfig(substeps=4, physics_dt=0.01, solver_iterations=3,
+                                      integrator="implicitfast"))
     assert fast.control_dt == pytest.approx(env.control_dt)  # 4 x 10 ms = 8 x 5 ms
     assert fast.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     assert env.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     assert fast.mj_model.opt.timestep == pytest.approx(0.01)
     assert fast.mj_model.opt.iterations == 3 and fast.mj_model.opt.ls_iterations == 3
-    shared = E.BrickEnv(pool, E.EnvConfig(solver_iterations=2), mj_model=env.mj_model)
+    shared = E.BrickEnv(pool, EnvConfig(solver_iterations=2), mj_model=env.mj_model)
     assert shared.mj_model.opt.iterations == 2
     assert env.mj_model.opt.iterations == 20 and env.mj_model.opt.timestep == pytest.approx(0.005)
 
 
 def test_joint_normalization_round_trips():
     q = np.random.default_rng(0).uniform(cell.JOINT_LOWER, cell.JOINT_UPPER, size=(16, 6))
-    a = np.asarray(E.normalize_joints(q))
+    a = np.asarray(contract.normalize_joints(q))
     assert np.all(np.abs(a) <= 1.0)
-    np.testing.assert_allclose(np.asarray(E.denormalize_joints(a)), q, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(contract.denormalize_joints(a)), q, atol=1e-5)
 
 
 def test_reset_to_places_the_wall_where_given(setup):
@@ -218,14 +220,14 @@ def test_analytic_modes_detect_wall_collisions(setup, mode, pairs):
     """analytic keeps the floor and two finger-pad pairs, kinematic none (the weld carries the
     brick); both find a wall brick 3 cm inside the held one and none 1 cm below it."""
     pool, env, reset, step = setup
-    cfg = E.EnvConfig(image_height=16, image_width=16, max_steps=MAX_STEPS, wall_contacts=mode)
+    cfg = EnvConfig(image_height=16, image_width=16, max_steps=MAX_STEPS, wall_contacts=mode)
     fast = E.BrickEnv(pool, cfg)
     assert fast.mj_model.npair == pairs
     state = fast.reset_to(jax.random.PRNGKey(0), jnp.asarray(pool[0].params, jnp.float32), 3)
     data = state.pipeline_state
     adr = fast.ids.brick_held_qpos
     brick = data.qpos[adr : adr + 3]
-    hold = E.normalize_joints(state.info["q_cmd"])
+    hold = contract.normalize_joints(state.info["q_cmd"])
     one_step = jax.jit(fast.step)
     s = one_step(state, hold)  # holding still in the air: nothing touched
     assert not bool(s.metrics["collision"]) and not bool(s.done)
@@ -235,7 +237,7 @@ def test_analytic_modes_detect_wall_collisions(setup, mode, pairs):
         s = one_step(state.replace(pipeline_state=data.replace(mocap_pos=mocap)), hold)
         assert bool(s.metrics["collision"]) is hit
     with pytest.raises(ValueError, match="settle_steps"):
-        E.EnvConfig(wall_contacts=mode, settle_steps=5)
+        EnvConfig(wall_contacts=mode, settle_steps=5)
     if mode != "kinematic":
         return
     # the floor: the brick's lowest corner 2 cm below z = 0 is a collision, 1 cm above is not
@@ -252,15 +254,15 @@ def test_static_layers_are_redrawn_for_reset_worlds_only(setup):
     few worlds reset) and the fallback (more than `reset_capacity` at once)."""
     pool, env, reset, step = setup
     n = 20  # reset_capacity(20) = 8
-    assert E.reset_capacity(n) == 8
-    state = jax.jit(lambda k: E.reset_batch(env, k, n))(jax.random.PRNGKey(5))
+    assert reset_capacity(n) == 8
+    state = jax.jit(lambda k: reset_batch(env, k, n))(jax.random.PRNGKey(5))
     full = jax.jit(jax.vmap(env.sensor.render_full))
     per_world = jax.jit(jax.vmap(env.step))
     np.testing.assert_array_equal(np.asarray(state.obs["image"]), full(state.pipeline_state))
     # 3 worlds one step from the time limit, then all 20 together
     for ages in ([MAX_STEPS - 1] * 3 + [0] * 17, [MAX_STEPS - 1] * n):
         s = state.replace(info={**state.info, "env_steps": jnp.asarray(ages, jnp.int32)})
-        nxt = jax.jit(lambda s: E.step_batch(env, s, _hold(s)))(s)
+        nxt = jax.jit(lambda s: step_batch(env, s, _hold(s)))(s)
         done = np.asarray(nxt.done) > 0
         assert done.sum() == sum(a == MAX_STEPS - 1 for a in ages)
         # the reset worlds carry new walls, so their old layer would be wrong
@@ -280,8 +282,8 @@ def test_success_rule_decides_whether_a_hover_above_the_mark_is_a_placement(rule
     from bricklax.expert.core import TcpIK, solve_placement
 
     pool = designs.training_pool(2).designs
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, render=False,
-                                       wall_contacts="rigid", success=rule, auto_reset=False))
+    env = E.BrickEnv(pool, EnvConfig(image_height=16, image_width=16, render=False,
+                                     wall_contacts="rigid", success=rule, auto_reset=False))
     state = env.reset_to(jax.random.PRNGKey(0), pool[0].params, 3)
     ik = TcpIK(env)
     q_pre, _, pos_err, _ = solve_placement(
@@ -295,7 +297,7 @@ def test_success_rule_decides_whether_a_hover_above_the_mark_is_a_placement(rule
     state = state.replace(pipeline_state=data, info={**state.info, "q_cmd": q_pre})
     step = jax.jit(env.step)
     for _ in range(3):
-        state = step(state, E.normalize_joints(q_pre))
+        state = step(state, contract.normalize_joints(q_pre))
         if float(state.done):
             break
     pos, _ = env.held_brick_pose(state.pipeline_state)

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from bricklax.expert.core import BatchedExpert
+from bricklax.sim import contract, grasp
 from bricklax.sim import env as E
-from bricklax.sim import grasp
-from bricklax.sim.env_config import Uncertainty
+from bricklax.sim.env_config import EnvConfig, Uncertainty
 from bricklax.sim.rotations import quat_to_rpy
 
 U = Uncertainty(grasp_along=0.02, grasp_across=0.003, grasp_yaw_deg=3.0)
@@ -45,8 +45,8 @@ def test_brick_and_tcp_poses_invert():
 
 @pytest.mark.parametrize("engine", ["native", "mjx"])
 def test_weld_holds_the_drawn_offset_while_the_arm_moves(engine):
-    env = E.make_env(config=E.EnvConfig(render=False, wall_contacts="kinematic", engine=engine,
-                                        uncertainty=U, auto_reset=False))
+    env = E.make_env(config=EnvConfig(render=False, wall_contacts="kinematic", engine=engine,
+                                      uncertainty=U, auto_reset=False))
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
     drawn = np.asarray(states.info["grasp"][:, :3])
     assert np.all(np.abs(drawn[:, 0]) > 1e-4)
@@ -54,7 +54,7 @@ def test_weld_holds_the_drawn_offset_while_the_arm_moves(engine):
     np.testing.assert_allclose(rel, drawn, atol=1e-5)  # the reset puts the brick there
     step = jax.jit(jax.vmap(env.step))
     q = states.pipeline_state.qpos[:, env.ids.arm_qpos]
-    action = E.normalize_joints(q + jnp.array([0.3, 0.2, -0.2, 0.5, 0.3, 0.8]))
+    action = contract.normalize_joints(q + jnp.array([0.3, 0.2, -0.2, 0.5, 0.3, 0.8]))
     for _ in range(15):
         states = step(states, action)
     rel, _ = _offset_now(env, states)
@@ -63,7 +63,7 @@ def test_weld_holds_the_drawn_offset_while_the_arm_moves(engine):
 
 
 def test_zero_uncertainty_adds_nothing():
-    env = E.make_env(config=E.EnvConfig(render=False, wall_contacts="kinematic"))
+    env = E.make_env(config=EnvConfig(render=False, wall_contacts="kinematic"))
     state = env.reset(jax.random.PRNGKey(0))
     assert "grasp" not in state.info
     rel, _ = _offset_now(env, jax.tree.map(lambda x: x[None], state))
@@ -71,8 +71,8 @@ def test_zero_uncertainty_adds_nothing():
 
 
 def test_privileged_expert_places_the_offset_brick():
-    cfg = E.EnvConfig(render=False, wall_contacts="kinematic", uncertainty=U, auto_reset=False,
-                      success="strict")
+    cfg = EnvConfig(render=False, wall_contacts="kinematic", uncertainty=U, auto_reset=False,
+                    success="strict")
     env = E.make_env(config=cfg)
     expert = BatchedExpert(env)
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 6))
@@ -89,7 +89,7 @@ def test_privileged_expert_places_the_offset_brick():
 
 
 def test_in_jaws_reads_the_drawn_offset_back_at_reset():
-    cfg = E.EnvConfig(render=False, wall_contacts="kinematic", uncertainty=U, auto_reset=False)
+    cfg = EnvConfig(render=False, wall_contacts="kinematic", uncertainty=U, auto_reset=False)
     env = E.make_env(config=cfg)
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 4))
     now = jax.vmap(lambda d: grasp.in_jaws(env.ids, d))(states.pipeline_state)

@@ -9,6 +9,7 @@ from bricklax.learn import networks
 from bricklax.sim import cell, designs, model
 from bricklax.sim import env as E
 from bricklax.sim import kinematics as K
+from bricklax.sim.env_config import EnvConfig
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +63,7 @@ def test_network_features_from_the_env_state_match_the_brick(scene):
     """What the policy reads from the 17-d state: the held brick's error to its target, as the
     env measures it from MuJoCo's pose of the brick."""
     pool = designs.training_pool(2, seed=0).designs
-    env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, render=False))
+    env = E.BrickEnv(pool, EnvConfig(image_height=16, image_width=16, render=False))
     import jax
 
     state = env.reset(jax.random.PRNGKey(3))

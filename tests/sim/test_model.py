@@ -316,9 +316,10 @@ def test_rigid_brick_velocity_is_its_bodys():
     the brick's body frame."""
     from bricklax.sim import designs
     from bricklax.sim import env as E
+    from bricklax.sim.env_config import EnvConfig
 
     env = E.BrickEnv(designs.training_pool(1).designs,
-                     E.EnvConfig(wall_contacts="rigid", render=False))
+                     EnvConfig(wall_contacts="rigid", render=False))
     m = env.mj_model
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, env.ids.post_pick_key)
@@ -342,11 +343,12 @@ def test_rigid_brick_pose_keeps_up_with_the_arm():
     3.3 mm, 0.57 deg), where the stale body pose lags by 4.6 cm and 13.7 deg."""
     from bricklax.sim import designs
     from bricklax.sim import env as E
+    from bricklax.sim.env_config import EnvConfig
     from bricklax.sim.rotations import quat_conjugate, quat_mul, quat_to_rotvec
 
     env = E.BrickEnv(designs.training_pool(1).designs,
-                     E.EnvConfig(wall_contacts="rigid", render=False, integrator="implicitfast",
-                                 substeps=4, physics_dt=0.01))
+                     EnvConfig(wall_contacts="rigid", render=False, integrator="implicitfast",
+                               substeps=4, physics_dt=0.01))
     m, body = env.mj_model, env.ids.brick_held_body
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, env.ids.post_pick_key)

@@ -8,6 +8,8 @@ import pytest
 
 from bricklax.sim import designs, render, render_kernel
 from bricklax.sim import env as E
+from bricklax.sim.batch import reset_batch, step_batch
+from bricklax.sim.env_config import EnvConfig
 from tests.sim.test_render import SCENE
 
 
@@ -61,18 +63,18 @@ def test_env_with_the_kernel_sees_what_the_scan_env_sees():
     """Reset and two steps of 6 worlds (one of them at its time limit, so its static layer is
     drawn again by the batched refresh), both renderers, the same images."""
     pool = designs.training_pool(3).designs
-    envs = {method: E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, max_steps=4,
-                                                 render_method=method))
+    envs = {method: E.BrickEnv(pool, EnvConfig(image_height=16, image_width=16, max_steps=4,
+                                               render_method=method))
             for method in ("scan", "pallas")}
-    assert E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16,
-                                        render_method="auto")).sensor.render_method == (
+    assert E.BrickEnv(pool, EnvConfig(image_height=16, image_width=16,
+                                      render_method="auto")).sensor.render_method == (
         "pallas" if jax.default_backend() == "gpu" else "scan")
     images = {}
     for method, env in envs.items():
-        state = E.reset_batch(env, jax.random.PRNGKey(2), 6)
+        state = reset_batch(env, jax.random.PRNGKey(2), 6)
         state = state.replace(info={**state.info, "env_steps": jnp.asarray([3, 0, 0, 0, 0, 0])})
         shots = [state.obs["image"]]
-        step = jax.jit(lambda s, a, env=env: E.step_batch(env, s, a))
+        step = jax.jit(lambda s, a, env=env: step_batch(env, s, a))
         for _ in range(2):
             state = step(state, jnp.full((6, 6), 0.3))
             shots.append(state.obs["image"])
@@ -81,7 +83,7 @@ def test_env_with_the_kernel_sees_what_the_scan_env_sees():
     for got, want in zip(images["pallas"], images["scan"], strict=True):
         _close(got, want)
     with pytest.raises(ValueError, match="render_method"):
-        E.EnvConfig(render_method="raster")
+        EnvConfig(render_method="raster")
 
 
 def test_culling_skips_only_geoms_that_no_ray_of_the_block_hits():

@@ -22,8 +22,9 @@ from bricklax.learn.dagger.losses import (
     demo_action,
     privileged_label,
 )
+from bricklax.sim import contract, rollout
 from bricklax.sim import env as E
-from bricklax.sim import rollout
+from bricklax.sim.batch import reset_batch, step_batch
 
 Teacher = Callable[[object], jax.Array]  # batched State -> expert actions (n_worlds, 6)
 
@@ -55,8 +56,8 @@ def empty_dataset(cfg: DaggerConfig) -> Dataset:
     f32 = jnp.float32
     spec = Rows(
         image=jax.ShapeDtypeStruct(cfg.image_shape, jnp.uint8),
-        state=jax.ShapeDtypeStruct((E.STATE_SIZE,), f32),
-        label=jax.ShapeDtypeStruct((E.ACTION_SIZE,), f32),
+        state=jax.ShapeDtypeStruct((contract.STATE_DIM,), f32),
+        label=jax.ShapeDtypeStruct((contract.ACTION_DIM,), f32),
         aux=jax.ShapeDtypeStruct((AUX_DIM,), f32) if cfg.aux_weight else None,
     )
     return replay.Ring.zeros(cfg.capacity // cfg.n_worlds, cfg.n_worlds, spec)
@@ -93,7 +94,7 @@ def make_iteration(env: E.BrickEnv, teacher: Teacher, cfg: DaggerConfig, module,
         keep = jnp.all(jnp.isfinite(label), -1) & jnp.all(jnp.isfinite(state.obs["state"]), -1)
         aux = privileged_label(state.info) if cfg.aux_weight else None
         data = dataset_add(ts.data, state.obs, label, keep, aux)
-        state = E.step_batch(env, state, action, mesh)
+        state = step_batch(env, state, action, mesh)
         s, ret = rollout.step_stats(state, ts.episode_return)
         ts = ts._replace(env_state=state, episode_return=ret, data=data)
         if shardings is not None:
@@ -185,7 +186,7 @@ def init_params(cfg: DaggerConfig, module):
 def init_state(env: E.BrickEnv, cfg: DaggerConfig, module, tx) -> DaggerState:
     _, k_env, key = _init_keys(cfg)
     params = init_params(cfg, module)
-    env_state = jax.jit(lambda k: E.reset_batch(env, k, cfg.n_worlds))(k_env)
+    env_state = jax.jit(lambda k: reset_batch(env, k, cfg.n_worlds))(k_env)
     return DaggerState(
         params=params,
         opt_state=tx.init(params),

@@ -16,8 +16,9 @@ import numpy as np
 from bricklax.learn import curves, loop, networks, parallel, replay, rundir
 from bricklax.learn.sac.config import METRIC_FIELDS, SacConfig
 from bricklax.learn.sac.update import Learner, init_learner, make_optimizers, make_update
-from bricklax.sim import designs, rollout
+from bricklax.sim import contract, designs, rollout
 from bricklax.sim import env as E
+from bricklax.sim.batch import reset_batch, step_batch
 
 
 class SacState(NamedTuple):
@@ -50,7 +51,7 @@ def make_iteration(env: E.BrickEnv, cfg: SacConfig, mesh=None, shardings=None):
         state = ts.env_state
         mean, log_std = actor_apply(ts.learner.actor, state.obs)
         action, _ = networks.sample_tanh_gaussian(mean, log_std, key)  # a unit step
-        nxt = E.step_batch(env, state, networks.unit_to_action(state.obs["state"], action), mesh)
+        nxt = step_batch(env, state, networks.unit_to_action(state.obs["state"], action), mesh)
         absorbing = nxt.metrics["collision"] if cfg.absorbing_collisions else None
         buf, n_bad = replay.add(
             ts.buffer,
@@ -120,8 +121,9 @@ def init_state(env: E.BrickEnv, cfg: SacConfig, policy_params=None) -> SacState:
     actor = networks.init_actor(k_actor, image_shape, module=actor_m, policy_params=policy_params)
     critic = networks.init_twin_q(k_critic, image_shape, module=q_m)
     learner = init_learner(actor, critic, cfg, make_optimizers(cfg))
-    env_state = jax.jit(lambda k: E.reset_batch(env, k, cfg.n_worlds))(k_env)
-    buf = replay.init(cfg.replay_rows, cfg.n_worlds, image_shape, E.STATE_SIZE, E.ACTION_SIZE)
+    env_state = jax.jit(lambda k: reset_batch(env, k, cfg.n_worlds))(k_env)
+    buf = replay.init(cfg.replay_rows, cfg.n_worlds, image_shape, contract.STATE_DIM,
+                      contract.ACTION_DIM)
     return SacState(learner, env_state, jnp.zeros((cfg.n_worlds,), jnp.float32), buf, key)
 
 
