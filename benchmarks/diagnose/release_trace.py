@@ -111,7 +111,7 @@ def main(argv=None) -> int:
     ids = env.ids
     clear = cell.BRICK_SIZE[1] + RELEASE_CLEARANCE_M
     data.eq_active[ids.grasp_eq] = int(args.release == "fingers-first")
-    data.ctrl[ids.gripper_actuator] = env._open_grip
+    data.ctrl[ids.gripper_actuator] = cell.GRIPPER_CTRL_OPEN
     brick = ids.brick_held_body
     target = np.asarray(state.info["target_pos"])
     z0 = float(data.xpos[brick][2])

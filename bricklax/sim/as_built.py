@@ -149,3 +149,34 @@ def draw_laying_errors(key, uncertainty):
                      np.float32)
     e = jax.random.uniform(key, (4, N), minval=-1.0, maxval=1.0) * scale[:, None]
     return e[0], e[1], e[2], e[3]
+
+
+def episode_wall(rng, uncertainty, params, pos, quat, brick_index, wall=None, setout=None):
+    """One episode's wall as built, in JAX (the env's reset): the placed bricks' poses (N, 3)
+    and (N, 4), this episode's target (where brick `brick_index` belongs among them), the
+    setting-out marks' poses and the set-out error, for the design `params` whose brick targets
+    are `pos`, `quat` (yaw-only quaternions). `wall` (poses where the bricks 0..k-1 stand, a
+    whole wall's evaluation) and `setout` (the wall's own error, the same for all its bricks)
+    replace what is otherwise drawn from `rng`."""
+    import jax
+    import jax.numpy as jnp
+
+    from bricklax.sim.designs.layout import yaw_to_quat
+
+    u = uncertainty
+    yaw = 2.0 * jnp.arctan2(quat[:, 3], quat[:, 0])  # the design's quaternions are yaw-only
+    if setout is None:
+        setout = draw_setout(jax.random.fold_in(rng, 3), u)
+    anchor = jnp.stack([params[0], jnp.zeros_like(params[0])])
+    plan_pos, plan_yaw = set_out(pos, yaw, anchor, setout, jnp)
+    if wall is None:
+        errors = draw_laying_errors(jax.random.fold_in(rng, 4), u)
+        wall_pos, wall_yaw = draw_laid_wall(plan_pos, plan_yaw, *errors, xp=jnp)
+        wall_quat = yaw_to_quat(wall_yaw, jnp)
+    else:
+        wall_pos, wall_quat = wall
+    t_pos, t_yaw = targets(plan_pos, plan_yaw, wall_pos, jnp)
+    target_quat = yaw_to_quat(t_yaw[brick_index], jnp)
+    mark_pos, mark_yaw = mark_poses(plan_pos, plan_yaw, jnp)
+    marks = (mark_pos, yaw_to_quat(mark_yaw, jnp))
+    return wall_pos, wall_quat, t_pos[brick_index], target_quat, marks, setout

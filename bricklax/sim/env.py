@@ -29,7 +29,8 @@ episode metrics describe the step that ended (brax's convention). With
 finished world further is the caller's business (the evaluator masks it).
 
 Everything is a pure function of a `State` pytree (brax's), vmapped over worlds by the caller
-(`reset_batch`, `step_batch`).
+(`bricklax.sim.batch`: `reset_batch`, `step_batch`). The image is the env's `ImageSensor`'s
+(`bricklax.sim.sensor`: the cameras, their scenes, the static layer and the noise).
 
 brax's training wrappers (`brax.envs.wrappers.training.wrap`, what brax's agents apply; the env
 is registered as "bricklax", built by `make_env`) work on it as they are: every key they keep
@@ -46,7 +47,6 @@ below `max_steps` for the time limit to read as one.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 
 import jax
@@ -55,7 +55,6 @@ import mujoco
 import numpy as np
 from brax import envs as brax_envs
 from brax.envs.base import Env, State
-from mujoco import mjx
 
 from bricklax.sim import (
     as_built,
@@ -100,53 +99,20 @@ class BrickEnv(Env):
                 rigid_grasp=config.physics.rigid_grasp,
                 contact_sensors=self.engine_name == "native",
             )
-        if config.physics_dt or config.solver_iterations or config.integrator:
-            mj_model = copy.deepcopy(mj_model)  # never edit a caller's model in place
-            if config.integrator:
-                mj_model.opt.integrator = INTEGRATORS[config.integrator]
-            if config.physics_dt:
-                mj_model.opt.timestep = config.physics_dt
-            if config.solver_iterations:
-                mj_model.opt.iterations = config.solver_iterations
-                mj_model.opt.ls_iterations = config.solver_iterations
-        self.mj_model = mj_model
+        self.mj_model = model.with_options(mj_model, INTEGRATORS[config.integrator],
+                                           config.physics_dt, config.solver_iterations)
         self.ids = model.scene_ids(self.mj_model)
         self.mjx_model = model.load_mjx_model(self.mj_model)
         self.pool = jnp.asarray(pool, jnp.float32)
         self.sensor = sensor_lib.ImageSensor(config, self.mj_model, self.ids)  # the cameras
         self.control_dt = float(self.mj_model.opt.timestep) * config.substeps
         self.max_joint_step = jnp.asarray(cell.JOINT_MAX_SPEED * self.control_dt, jnp.float32)
-
-        key = self.mj_model.key(model.POST_PICK_KEY)
-        data0 = mujoco.MjData(self.mj_model)
-        mujoco.mj_resetDataKeyframe(self.mj_model, data0, key.id)
-        data0.mocap_pos[self.ids.wall_mocap] = world.parked_positions()
-        mujoco.mj_forward(self.mj_model, data0)
-        # on this process's first device (MJX's default is process 0's in a multi-process run)
-        self._data0 = mjx.put_data(self.mj_model, data0, device=jax.local_devices()[0],
-                                   impl="jax")
-        self._start_time = float(data0.time)  # every episode's physics clock starts here
+        self._start = world.start(self.mj_model, self.ids)  # what every reset builds on
         self.engine = engine_lib.make(self.engine_name, self.mj_model, self.mjx_model, self.ids,
                                       config.substeps, config.native_threads,
-                                      int(engine_lib.contacts(self._data0).dist.shape[0]))
-        # gripper commands: as the post-pick keyframe holds the brick, and open (settling);
-        # a rigid grasp has no gripper actuator and never uses them
-        self._hold_grip = (0.0 if self.ids.rigid_grasp
-                           else float(key.ctrl[self.ids.gripper_actuator]))
-        self._open_grip = float(cell.GRIPPER_CTRL_OPEN)
-        self._parked = jnp.asarray(world.parked_positions(), jnp.float32)
-        # the held brick at reset: the tcp's pose in the post-pick data, where a grasp offset
-        # puts the brick relative to it, and the weld's equality data the offset moves
-        self._tcp_pos0 = jnp.asarray(data0.site_xpos[self.ids.tcp_site], jnp.float32)
-        self._tcp_quat0 = jnp.asarray(
-            _mat_quat(data0.site_xmat[self.ids.tcp_site].reshape(3, 3)), jnp.float32)
+                                      int(engine_lib.contacts(self._start.data).dist.shape[0]))
+        # the weld's equality data, which a grasp offset moves
         self._eq_data = jnp.asarray(self.mj_model.eq_data, jnp.float32)
-        self._wall_geom_rot = np.stack(
-            [_quat_mat(self.mj_model.geom_quat[g]) for g in self.ids.wall_geoms]
-        ).astype(np.float32)
-        self._mark_geom_rot = np.stack(
-            [_quat_mat(self.mj_model.geom_quat[g]) for g in self.ids.mark_geoms]
-        ).astype(np.float32)
 
     # --- brax Env interface -------------------------------------------------------------
     @property
@@ -163,10 +129,7 @@ class BrickEnv(Env):
 
     def reset(self, rng: jax.Array) -> State:
         """A world from the pool: random design and brick index, arm at the post-pick pose."""
-        data, info = self._reset_world(rng)
-        info = self.sensor.with_static_layer(data, info)
-        zero = jnp.zeros((), jnp.float32)
-        return State(data, self.observe(data, info), zero, zero, episode.zero_metrics(), info)
+        return self._first_state(*self._reset_world(rng))
 
     def reset_to(self, rng: jax.Array, params, brick_index, wall=None, setout=None) -> State:
         """A world for an explicit design 5-vector and brick index (evaluation, demos).
@@ -178,29 +141,18 @@ class BrickEnv(Env):
         wall as built, instead of one drawn from `rng` (a whole wall keeps one)."""
         if not isinstance(params, jax.core.Tracer):  # concrete input: validate at the edge
             designs.Design.from_params(np.asarray(params, float))
-        if not isinstance(brick_index, jax.core.Tracer) and not (
-            0 <= int(brick_index) < cell.N_WALL_BRICKS
-        ):
-            raise ValueError(
-                f"brick_index = {int(brick_index)} is outside [0, {cell.N_WALL_BRICKS - 1}]"
-            )
+        n = cell.N_WALL_BRICKS
+        if not isinstance(brick_index, jax.core.Tracer) and not 0 <= int(brick_index) < n:
+            raise ValueError(f"brick_index = {int(brick_index)} is outside [0, {n - 1}]")
         if wall is not None:
             wall = (jnp.asarray(wall[0], jnp.float32), jnp.asarray(wall[1], jnp.float32))
-            if wall[0].shape[-2:] != (cell.N_WALL_BRICKS, 3) or wall[1].shape[-2:] != (
-                cell.N_WALL_BRICKS, 4
-            ):
-                raise ValueError(
-                    f"wall poses must be ({cell.N_WALL_BRICKS}, 3) positions and "
-                    f"({cell.N_WALL_BRICKS}, 4) quaternions, got {wall[0].shape}, {wall[1].shape}"
-                )
+            if wall[0].shape[-2:] != (n, 3) or wall[1].shape[-2:] != (n, 4):
+                raise ValueError(f"wall poses must be ({n}, 3) positions and ({n}, 4) "
+                                 f"quaternions, got {wall[0].shape}, {wall[1].shape}")
         if setout is not None:
             setout = jnp.asarray(setout, jnp.float32)
-        data, info = self._world(
-            rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index), wall, setout
-        )
-        info = self.sensor.with_static_layer(data, info)
-        zero = jnp.zeros((), jnp.float32)
-        return State(data, self.observe(data, info), zero, zero, episode.zero_metrics(), info)
+        return self._first_state(*self._world(
+            rng, jnp.asarray(params, jnp.float32), jnp.asarray(brick_index), wall, setout))
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control step of one world (brax's interface; `step_batch` is the batched one and
@@ -240,7 +192,8 @@ class BrickEnv(Env):
         if ids.rigid_grasp:  # no gripper to command and no weld to release (no settling)
             data = data.replace(ctrl=data.ctrl.at[ids.arm_actuators].set(q_cmd))
         else:
-            grip = jnp.where(settling, self._open_grip, self._hold_grip)
+            # as the post-pick keyframe holds the brick, or open (settling)
+            grip = jnp.where(settling, float(cell.GRIPPER_CTRL_OPEN), self._start.hold_grip)
             ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
             # the weld stands for the pads' grip: it holds until the opening pads have let go
             # of the brick, as friction would (dropping it while the pads still squeezed threw
@@ -277,23 +230,10 @@ class BrickEnv(Env):
         metrics = episode.step_metrics(info, err, success, settling, collision, timeout, finite,
                                        steps, height, at_rest)
         metrics = {**state.metrics, **metrics}  # a wrapper's own metrics ride along
-        info = {
-            **info,
-            "env_steps": steps,
-            "q_cmd": q_cmd,
-            "settle_left": settle_left,
-            "succeeded": info["succeeded"] | success,
-            "strict": jnp.where(success, reward.is_strict_success(err), info["strict"]),
-            "final_pos_err": jnp.where(success, err.position, info["final_pos_err"]),
-            "final_ang_err": jnp.where(
-                success, jnp.rad2deg(jnp.max(err.angles)), info["final_ang_err"]
-            ),
-            "release_height": jnp.where(success, height, info["release_height"]),
-            **({"grasp": jnp.where(success, grasp.in_jaws(ids, data), info["grasp"])}
-               if cfg.uncertainty.grasp else {}),
-            "truncation": timeout.astype(jnp.float32),
-            "invalid": (~finite).astype(jnp.float32),
-        }
+        info = {**info, **episode.after_step(info, steps, q_cmd, settle_left, success, err, height,
+                                             timeout, finite)}
+        if cfg.uncertainty.grasp:  # the offset in the jaws at the success, as the errors
+            info["grasp"] = jnp.where(success, grasp.in_jaws(ids, data), info["grasp"])
 
         # auto-reset: a new world where done; physics selected first so that one render serves
         restarted = jnp.zeros((), bool)
@@ -313,7 +253,37 @@ class BrickEnv(Env):
                       info)
         return state, restarted
 
-    # --- pieces ---------------------------------------------------------------------------
+    # --- observation and the held brick -------------------------------------------------
+    def observe(self, data, info) -> dict[str, jax.Array]:
+        """The observation of one world: the sensor's image and the 17-d state."""
+        state = self.observe_state(data, info)
+        return {"image": self.sensor.image(data, info), "state": state}
+
+    def observe_state(self, data, info):
+        """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
+        q = contract.normalize_joints(data.qpos[self.ids.arm_qpos])
+        # the design's target as drawn: with the wall as built, the true one is the cameras' to see
+        plan_pos = info.get("plan_pos", info["target_pos"])
+        rpy = quat_to_rpy(info.get("plan_quat", info["target_quat"]))
+        return jnp.concatenate(
+            [q, plan_pos, rpy, designs.normalize_params(info["design"])]
+        ).astype(jnp.float32)
+
+    def held_brick_pose(self, data):
+        """Position and quaternion of the held brick after a step (`held_brick.pose`)."""
+        return held_brick.pose(self.mj_model, self.ids, data)
+
+    def held_brick_velocity(self, data):
+        """Linear and angular velocity of the held brick after a step (`held_brick.velocity`)."""
+        return held_brick.velocity(self.mj_model, self.ids, data)
+
+    # --- the world's reset --------------------------------------------------------------
+    def _first_state(self, data, info) -> State:
+        """An episode's first state: its static layer drawn, observed, nothing scored yet."""
+        info = self.sensor.with_static_layer(data, info)
+        zero = jnp.zeros((), jnp.float32)
+        return State(data, self.observe(data, info), zero, zero, episode.zero_metrics(), info)
+
     def _reset_world(self, rng):
         k_design, k_brick, k_world = jax.random.split(rng, 3)
         params = self.pool[jax.random.randint(k_design, (), 0, self.pool.shape[0])]
@@ -324,29 +294,21 @@ class BrickEnv(Env):
         ids = self.ids
         pos, quat = designs.brick_targets_jax(params)
         pos, quat = pos.astype(jnp.float32), quat.astype(jnp.float32)
-        wall_info = {}
+        wall_info, marks = {}, None
         if self.config.uncertainty.wall:
             (wall_pos, wall_quat, target_pos, target_quat, marks,
-             setout) = self._as_built(rng, params, pos, quat, brick_index, wall, setout)
+             setout) = as_built.episode_wall(rng, self.config.uncertainty, params, pos, quat,
+                                             brick_index, wall, setout)
             wall_info = {"plan_pos": pos[brick_index], "plan_quat": quat[brick_index],
                          "setout": setout}
         else:
             wall_pos, wall_quat = (pos, quat) if wall is None else wall
             target_pos, target_quat = pos[brick_index], quat[brick_index]
+        # the bricks 0..k-1 stand, the rest are parked; the setting-out marks on the slab
+        # where the wall is set out (as built)
         placed = jnp.arange(cell.N_WALL_BRICKS) < brick_index
-        mocap_pos = self._data0.mocap_pos.at[ids.wall_mocap].set(
-            jnp.where(placed[:, None], wall_pos, self._parked)
-        )
-        mocap_quat = self._data0.mocap_quat.at[ids.wall_mocap].set(
-            jnp.where(placed[:, None], wall_quat, quat)
-        )
-        if wall_info:  # the setting-out marks on the slab, where the wall is set out
-            mocap_pos = mocap_pos.at[ids.mark_mocap].set(marks[0])
-            mocap_quat = mocap_quat.at[ids.mark_mocap].set(marks[1])
-        data = self._place_wall(mocap_pos, mocap_quat)
-        if wall_info:
-            data = world.move_mocap(self.mj_model, data, ids.mark_bodies, ids.mark_mocap,
-                                    ids.mark_geoms, self._mark_geom_rot)
+        data = world.place_wall(self.mj_model, ids, self._start, placed, wall_pos, wall_quat,
+                                quat, marks)
         q0 = data.qpos[ids.arm_qpos]
         info = {
             "rng": rng,
@@ -360,33 +322,9 @@ class BrickEnv(Env):
         }
         if self.config.uncertainty.grasp:
             info["grasp"] = grasp.episode_draw(rng, self.config.uncertainty)
-            data = grasp.hold_at(self.mj_model, ids, data, self._tcp_pos0, self._tcp_quat0,
-                                 info["grasp"])
+            data = grasp.hold_at(self.mj_model, ids, data, self._start.tcp_pos,
+                                 self._start.tcp_quat, info["grasp"])
         return data, info
-
-    def _as_built(self, rng, params, pos, quat, brick_index, wall, setout):
-        """The wall as built (`bricklax.sim.as_built`): the placed bricks' poses (N, 3/4), this
-        episode's target (where brick k belongs among them), the setting-out marks' poses and
-        the set-out error. `wall` (poses where the bricks 0..k-1 stand, a whole wall's
-        evaluation) and `setout` (the wall's own error, the same for all its bricks) replace
-        what is otherwise drawn from `rng`."""
-        u = self.config.uncertainty
-        yaw = 2.0 * jnp.arctan2(quat[:, 3], quat[:, 0])  # the design's quaternions are yaw-only
-        if setout is None:
-            setout = as_built.draw_setout(jax.random.fold_in(rng, 3), u)
-        anchor = jnp.stack([params[0], jnp.zeros_like(params[0])])
-        plan_pos, plan_yaw = as_built.set_out(pos, yaw, anchor, setout, jnp)
-        if wall is None:
-            errors = as_built.draw_laying_errors(jax.random.fold_in(rng, 4), u)
-            wall_pos, wall_yaw = as_built.draw_laid_wall(plan_pos, plan_yaw, *errors, xp=jnp)
-            wall_quat = designs.yaw_to_quat(wall_yaw, jnp)
-        else:
-            wall_pos, wall_quat = wall
-        t_pos, t_yaw = as_built.targets(plan_pos, plan_yaw, wall_pos, jnp)
-        target_quat = designs.yaw_to_quat(t_yaw[brick_index], jnp)
-        mark_pos, mark_yaw = as_built.mark_poses(plan_pos, plan_yaw, jnp)
-        marks = (mark_pos, designs.yaw_to_quat(mark_yaw, jnp))
-        return wall_pos, wall_quat, t_pos[brick_index], target_quat, marks, setout
 
     def _restart_restored(self, data, info):
         """The episode bookkeeping started afresh where the physics is back at its start time.
@@ -396,57 +334,10 @@ class BrickEnv(Env):
         the env's episode goes on); the clock of the restored data reads the start time, and
         the env's own counters, settling and success flags then restart with it. Only under
         that wrapper: elsewhere the bookkeeping is reset together with the world."""
-        fresh = data.time < self._start_time + 0.5 * float(self.mj_model.opt.timestep)
+        fresh = data.time < self._start.time + 0.5 * float(self.mj_model.opt.timestep)
         start = episode.start(data.qpos[self.ids.arm_qpos])
         return {**info, **episode.select(fresh, start, {k: info[k] for k in start})}
 
-    def _place_wall(self, mocap_pos, mocap_quat):
-        """The post-pick data with the wall bricks at these mocap poses (`world.place_wall`)."""
-        return world.place_wall(self.mj_model, self.ids, self._data0, self._wall_geom_rot,
-                                mocap_pos, mocap_quat)
-
-    def held_brick_pose(self, data):
-        """Position and quaternion of the held brick after a step (`held_brick.pose`)."""
-        return held_brick.pose(self.mj_model, self.ids, data)
-
-    def held_brick_velocity(self, data):
-        """Linear and angular velocity of the held brick after a step (`held_brick.velocity`)."""
-        return held_brick.velocity(self.mj_model, self.ids, data)
-
-    def floor_penetration(self, data):
-        """How far (m) the held brick's lowest corner is below the floor plane z = 0."""
-        return held_brick.floor_penetration(self.mj_model, self.ids, data)
-
-    def wall_penetration(self, data):
-        """(18,) overlap depth (m) of the held brick with each wall brick."""
-        return held_brick.wall_penetration(self.mj_model, self.ids, data)
-
-    def observe_state(self, data, info):
-        """The paper's 17-d state: joints, target position + rpy, design (normalized)."""
-        q = contract.normalize_joints(data.qpos[self.ids.arm_qpos])
-        # the design's target as drawn: with the wall as built, the true one is the cameras' to see
-        plan_pos = info.get("plan_pos", info["target_pos"])
-        rpy = quat_to_rpy(info.get("plan_quat", info["target_quat"]))
-        return jnp.concatenate(
-            [q, plan_pos, rpy, designs.normalize_params(info["design"])]
-        ).astype(jnp.float32)
-
-    def observe(self, data, info) -> dict[str, jax.Array]:
-        """The observation of one world: the sensor's image and the 17-d state."""
-        state = self.observe_state(data, info)
-        return {"image": self.sensor.image(data, info), "state": state}
-
-
-def _quat_mat(quat) -> np.ndarray:
-    mat = np.zeros(9)
-    mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
-    return mat.reshape(3, 3)
-
-
-def _mat_quat(mat) -> np.ndarray:
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.asarray(mat, float).reshape(9))
-    return quat
 
 
 def make_env(pool=None, config: EnvConfig | None = None, mj_model: mujoco.MjModel | None = None,

@@ -1,5 +1,5 @@
-"""The env's per-episode bookkeeping: what `State.info` holds at an episode's start, the names of
-`State.metrics`, and the keys that brax's AutoResetWrapper shares with the env.
+"""The env's per-episode bookkeeping: what `State.info` holds at an episode's start and after each
+step, the names of `State.metrics`, and the keys that brax's AutoResetWrapper shares with the env.
 """
 
 from __future__ import annotations
@@ -42,6 +42,27 @@ def start(q0) -> dict[str, jax.Array]:
         "release_height": jnp.zeros((), jnp.float32),
         "truncation": jnp.zeros((), jnp.float32),
         "invalid": jnp.zeros((), jnp.float32),
+    }
+
+
+def after_step(info, steps, q_cmd, settle_left, success, err, height, timeout, finite):
+    """`start`'s keys after a step of one world: its count `steps`, the arm's command `q_cmd`,
+    the settling steps left, and at a success the strict flag, the errors (`err`) and the
+    release height (`height` above the mark) of that moment; `timeout` and `finite` describe
+    the step (`truncation`, `invalid`). `info` is the episode's bookkeeping before it."""
+    return {
+        "env_steps": steps,
+        "q_cmd": q_cmd,
+        "settle_left": settle_left,
+        "succeeded": info["succeeded"] | success,
+        "strict": jnp.where(success, reward.is_strict_success(err), info["strict"]),
+        "final_pos_err": jnp.where(success, err.position, info["final_pos_err"]),
+        "final_ang_err": jnp.where(
+            success, jnp.rad2deg(jnp.max(err.angles)), info["final_ang_err"]
+        ),
+        "release_height": jnp.where(success, height, info["release_height"]),
+        "truncation": timeout.astype(jnp.float32),
+        "invalid": (~finite).astype(jnp.float32),
     }
 
 

@@ -6,6 +6,7 @@ name, once; this is the only module that calls `mujoco.mj_name2id`.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import weakref
 from pathlib import Path
@@ -97,6 +98,24 @@ def load_model(path: str | Path | None = None, wall_pairs: bool = True,
             add_contact_sensors(spec)
         mj_model = spec.compile()
     _SOURCES[mj_model] = path
+    return mj_model
+
+
+def with_options(mj_model: mujoco.MjModel, integrator=None, timestep: float = 0.0,
+                 iterations: int = 0) -> mujoco.MjModel:
+    """`mj_model` with these options (a `mujoco.mjtIntegrator`, the physics step in s, the
+    solver's and its line search's iterations; None or 0 keeps the model's own), edited in a
+    copy: a caller's model is never edited in place, and with no option set it is returned."""
+    if integrator is None and not timestep and not iterations:
+        return mj_model
+    mj_model = copy.deepcopy(mj_model)
+    if integrator is not None:
+        mj_model.opt.integrator = integrator
+    if timestep:
+        mj_model.opt.timestep = timestep
+    if iterations:
+        mj_model.opt.iterations = iterations
+        mj_model.opt.ls_iterations = iterations
     return mj_model
 
 

@@ -1,25 +1,101 @@
 """The reset data of a world: the post-pick data with the wall bricks moved to their poses, and
-where the unplaced wall bricks wait. Pure functions of the compiled model and its ids, so that a
-reset costs a few scatters instead of an `mjx.forward` (which the auto-reset would pay in every
-world at every step)."""
+where the unplaced wall bricks wait. Built once per model (`Start`), then pure functions of the
+compiled model and its ids, so that a reset costs a few scatters instead of an `mjx.forward`
+(which the auto-reset would pay in every world at every step)."""
 
 from __future__ import annotations
 
-import jax.numpy as jnp
-import numpy as np
+import dataclasses
 
-from bricklax.sim import cell
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from bricklax.sim import cell, model
 from bricklax.sim.rotations import quat_to_matrix
 
 
-def place_wall(mj_model, ids, data0, wall_geom_rot, mocap_pos, mocap_quat):
-    """`data0` (the post-pick data) with the wall bricks moved: the wall bodies are mocap roots,
-    so their body and geom frames are the mocap poses (composed with the geoms' fixed offsets,
-    `wall_geom_rot` their rotations) and nothing else in the forward kinematics changes;
-    contacts and constraint rows are recomputed by the next `mjx.step` (tests check that this
-    equals an `mjx.forward`)."""
-    d = data0.replace(mocap_pos=mocap_pos, mocap_quat=mocap_quat)
-    return move_mocap(mj_model, d, ids.wall_bodies, ids.wall_mocap, ids.wall_geoms, wall_geom_rot)
+@dataclasses.dataclass(frozen=True, eq=False)
+class Start:
+    """What every world's reset starts from (`start`): the post-pick data with the wall bricks
+    parked, and the constants a reset reads besides."""
+
+    data: mjx.Data  # the post-pick keyframe, forward kinematics run
+    time: float  # its physics clock: every episode's starts here
+    parked: jax.Array  # (N, 3) float32: where unplaced wall bricks wait
+    wall_geom_rot: np.ndarray  # (N, 3, 3) float32: each wall brick geom's fixed rotation
+    mark_geom_rot: np.ndarray  # (M, 3, 3) float32: each setting-out mark's
+    # the tcp's pose in `data`: a grasp offset puts the brick relative to it
+    tcp_pos: jax.Array  # (3,) float32
+    tcp_quat: jax.Array  # (4,) float32
+    hold_grip: float  # the keyframe's gripper command (0: a rigid grasp has no gripper)
+
+
+def start(mj_model: mujoco.MjModel, ids) -> Start:
+    """The `Start` of `mj_model` (its `model.SceneIds` `ids`), its data on this process's first
+    device (MJX's default is process 0's in a multi-process run)."""
+    key = mj_model.key(model.POST_PICK_KEY)
+    data0 = mujoco.MjData(mj_model)
+    mujoco.mj_resetDataKeyframe(mj_model, data0, key.id)
+    data0.mocap_pos[ids.wall_mocap] = parked_positions()
+    mujoco.mj_forward(mj_model, data0)
+    return Start(
+        data=mjx.put_data(mj_model, data0, device=jax.local_devices()[0], impl="jax"),
+        time=float(data0.time),
+        parked=jnp.asarray(parked_positions(), jnp.float32),
+        wall_geom_rot=geom_rotations(mj_model, ids.wall_geoms),
+        mark_geom_rot=geom_rotations(mj_model, ids.mark_geoms),
+        tcp_pos=jnp.asarray(data0.site_xpos[ids.tcp_site], jnp.float32),
+        tcp_quat=jnp.asarray(_mat_quat(data0.site_xmat[ids.tcp_site].reshape(3, 3)),
+                             jnp.float32),
+        hold_grip=0.0 if ids.rigid_grasp else float(key.ctrl[ids.gripper_actuator]),
+    )
+
+
+def geom_rotations(mj_model: mujoco.MjModel, geoms) -> np.ndarray:
+    """(len(geoms), 3, 3) float32: the geoms' fixed rotations in their bodies (MuJoCo's)."""
+    return np.stack([_quat_mat(mj_model.geom_quat[g]) for g in geoms]).astype(np.float32)
+
+
+def _quat_mat(quat) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
+    return mat.reshape(3, 3)
+
+
+def _mat_quat(mat) -> np.ndarray:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(mat, float).reshape(9))
+    return quat
+
+
+def place_wall(mj_model, ids, start: Start, placed, wall_pos, wall_quat, parked_quat,
+               marks=None):
+    """`start.data` (the post-pick data) with the wall bricks moved: those `placed` ((N,) bool)
+    to `wall_pos` (N, 3), `wall_quat` (N, 4), the others parked (turned as `parked_quat`), and
+    the setting-out marks to `marks` = (pos, quat) where given (the wall as built). The wall
+    and mark bodies are mocap roots, so their body and geom frames are the mocap poses
+    (composed with the geoms' fixed offsets) and nothing else in the forward kinematics
+    changes; contacts and constraint rows are recomputed by the next `mjx.step` (tests check
+    that this equals an `mjx.forward`)."""
+    mocap_pos = start.data.mocap_pos.at[ids.wall_mocap].set(
+        jnp.where(placed[:, None], wall_pos, start.parked)
+    )
+    mocap_quat = start.data.mocap_quat.at[ids.wall_mocap].set(
+        jnp.where(placed[:, None], wall_quat, parked_quat)
+    )
+    if marks is not None:
+        mocap_pos = mocap_pos.at[ids.mark_mocap].set(marks[0])
+        mocap_quat = mocap_quat.at[ids.mark_mocap].set(marks[1])
+    d = start.data.replace(mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+    d = move_mocap(mj_model, d, ids.wall_bodies, ids.wall_mocap, ids.wall_geoms,
+                   start.wall_geom_rot)
+    if marks is not None:
+        d = move_mocap(mj_model, d, ids.mark_bodies, ids.mark_mocap, ids.mark_geoms,
+                       start.mark_geom_rot)
+    return d
 
 
 def move_mocap(mj_model, data, bodies, rows, geoms, geom_rot):
