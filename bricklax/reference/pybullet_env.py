@@ -268,7 +268,7 @@ class PyBulletBrickEnv(gym.Env):
             "q_cmd": cell.Q_POST_PICK.copy(),
             "grasp_offset": np.asarray(grasp.IDENTITY if offset is None else offset, np.float64),
         }
-        q, _ = self._arm_state()
+        q, _ = self.arm_state()
         err = self._score()
         info = self._info(err, at_rest=True, collision=False, success=False)
         return self._observe(q), info
@@ -280,7 +280,7 @@ class PyBulletBrickEnv(gym.Env):
         if not self._episode:
             raise RuntimeError("call reset() before step()")
         cfg, ep = self.config, self._episode
-        q, _ = self._arm_state()
+        q, _ = self.arm_state()
         q_goal = denormalize_joints(action)
         q_cmd = q + np.clip(q_goal - q, -self.max_joint_step, self.max_joint_step)
         ep["q_cmd"] = q_cmd
@@ -296,7 +296,7 @@ class PyBulletBrickEnv(gym.Env):
             pb.stepSimulation(physicsClientId=self._client)
         ep["steps"] += 1
 
-        q, _ = self._arm_state()
+        q, _ = self.arm_state()
         at_rest = self._at_rest()
         err = self._score(at_rest)
         success = bool(err["pose_success"]) and at_rest
@@ -342,7 +342,8 @@ class PyBulletBrickEnv(gym.Env):
         pos, orn = pb.multiplyTransforms(*pb.invertTransform(tcp[4], tcp[5]), *brick)
         return np.concatenate([pos, _xyzw_to_wxyz(orn)])
 
-    def _arm_state(self):
+    def arm_state(self):
+        """The arm's joint angles (6,) and velocities (6,), rad and rad/s."""
         states = pb.getJointStates(self.scene.robot, self.scene.arm_joints,
                                    physicsClientId=self._client)
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
@@ -485,7 +486,7 @@ def replay_actions(env: PyBulletBrickEnv, actions, design, brick_index: int,
     terminated = truncated = False
     for a in actions:
         _, r, terminated, truncated, info = env.step(a)
-        q, _ = env._arm_state()
+        q, _ = env.arm_state()
         rows.append((info["brick_pos"], info["brick_quat"], q, r, info["success"],
                      info["collision"]))
         if terminated or truncated:

@@ -77,7 +77,7 @@ def test_state_stays_within_its_bounds():
         overrun = 0.0
         for _ in range(20):
             obs, _, terminated, truncated, _ = env.step(np.ones(R.ACTION_SIZE))
-            overrun = max(overrun, np.abs(R.normalize_joints(env._arm_state()[0])).max())
+            overrun = max(overrun, np.abs(R.normalize_joints(env.arm_state()[0])).max())
             assert np.all((obs["state"] >= low) & (obs["state"] <= high))
             if terminated or truncated:
                 break
