@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from bricklax.sim import cell, contract, designs, render
+from bricklax.sim import cell, contract, designs, held_brick, render
 from bricklax.sim import env as E
 from bricklax.sim.batch import episode_summary, reset_batch, reset_capacity, step_batch
 from bricklax.sim.env_config import EnvConfig
@@ -241,11 +241,14 @@ def test_analytic_modes_detect_wall_collisions(setup, mode, pairs):
     if mode != "kinematic":
         return
     # the floor: the brick's lowest corner 2 cm below z = 0 is a collision, 1 cm above is not
-    reach = float(fast.floor_penetration(data)) + float(brick[2])  # centre to lowest corner
+    def floor_depth(d):
+        return float(held_brick.floor_penetration(fast.mj_model, fast.ids, d))
+
+    reach = floor_depth(data) + float(brick[2])  # centre to lowest corner
     assert 0.5 * cell.BRICK_SIZE[2] - 1e-6 <= reach <= 0.5 * np.linalg.norm(cell.BRICK_SIZE)
     for z, hit in ((reach - 0.02, True), (reach + 0.01, False)):
         lowered = data.replace(qpos=data.qpos.at[adr + 2].set(z))
-        assert (float(fast.floor_penetration(lowered)) > cfg.collision_depth) is hit
+        assert (floor_depth(lowered) > cfg.collision_depth) is hit
 
 
 def test_static_layers_are_redrawn_for_reset_worlds_only(setup):
