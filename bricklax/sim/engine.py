@@ -75,7 +75,8 @@ def resolve(engine: str, backend: str | None = None) -> str:
 
 def contacts(data: mjx.Data):
     """MJX's contact arrays of `data` (geom1, geom2, dist, ...: one slot per contact the model
-    can make), the one place that reads them from MJX's JAX implementation (`Data._impl`)."""
+    can make). This and `with_contacts` are the one place that reaches into MJX's JAX
+    implementation (`Data._impl`), where the contacts live."""
     return data._impl.contact
 
 
