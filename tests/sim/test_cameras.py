@@ -9,9 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bricklax.sim import cameras, cell, designs, render
+from bricklax.sim import cameras, cell, contract, designs, render
 from bricklax.sim import env as E
-from bricklax.sim.env_config import EnvConfig, Uncertainty
+from bricklax.sim.batch import reset_batch, step_batch
+from bricklax.sim.env_config import CAMERAS, EnvConfig, Uncertainty
 
 SIZE = 24
 DESIGN = designs.Design("linear", 0.85, 0.0, 0.02)
@@ -30,7 +31,7 @@ def _env(cameras="static", uncertainty=EXACT, **fields):
 
 @pytest.fixture(scope="module")
 def envs():
-    return {c: _env(c) for c in E.CAMERAS}
+    return {c: _env(c) for c in CAMERAS}
 
 
 def _start(env, seed=0):
@@ -47,8 +48,8 @@ def _moved_brick(env, data, along):
 def _brick_mask(env, data):
     """The wrist image's pixels of the held brick: those that change when it is taken away."""
     gone = data.replace(geom_xpos=data.geom_xpos.at[env.ids.brick_held_geom].set(100.0))
-    full = np.asarray(env.render_full(data, "wrist"))
-    return np.any(full != np.asarray(env.render_full(gone, "wrist")), axis=-1), full
+    full = np.asarray(env.sensor.render_full(data, "wrist"))
+    return np.any(full != np.asarray(env.sensor.render_full(gone, "wrist")), axis=-1), full
 
 
 def test_the_image_shape_follows_the_cameras(envs):
@@ -57,7 +58,7 @@ def test_the_image_shape_follows_the_cameras(envs):
         assert env.observation_size["image"] == (SIZE, SIZE, channels)
         assert env.config.image_shape == (SIZE, SIZE, channels)
         assert _start(env).obs["image"].shape == (SIZE, SIZE, channels)
-    assert envs["wrist"].uses_static_layer is False and envs["both"].uses_static_layer
+    assert envs["wrist"].sensor.uses_static_layer is False and envs["both"].sensor.uses_static_layer
 
 
 def test_both_stacks_the_static_image_then_the_wrist_image(envs):
@@ -99,7 +100,7 @@ def test_zero_uncertainty_adds_nothing(envs):
     assert not cameras.noisy(env.config.uncertainty)
     data = state.pipeline_state
     np.testing.assert_array_equal(np.asarray(state.obs["image"][..., :4]),
-                                  np.asarray(env.render_full(data, "static")))
+                                  np.asarray(env.sensor.render_full(data, "static")))
 
 
 def test_noise_has_the_configured_statistics():
@@ -140,7 +141,7 @@ def test_jitter_is_drawn_per_episode_and_held_within_it():
     assert np.any(np.asarray(state.info["static_layer"].image)
                   != np.asarray(plain.info["static_layer"].image))
     step = jax.jit(env.step)
-    hold = E.normalize_joints(state.info["q_cmd"])
+    hold = contract.normalize_joints(state.info["q_cmd"])
     images = [np.asarray(state.obs["image"])]
     for _ in range(2):
         state = step(state, hold)
@@ -154,9 +155,9 @@ def test_a_step_batch_resets_worlds_with_their_new_jitter():
     it (what `refresh_static_layers` gathers), equal to the per-world `step`."""
     env = _env("static", dataclasses.replace(CAMERA_NOISE, depth_noise=0.0, depth_dropout=0.0,
                                              rgb_noise=0.0), max_steps=2)
-    state = jax.jit(lambda k: E.reset_batch(env, k, 3))(jax.random.PRNGKey(2))
-    hold = jax.vmap(E.normalize_joints)(state.info["q_cmd"])
-    batch = jax.jit(lambda s, a: E.step_batch(env, s, a))
+    state = jax.jit(lambda k: reset_batch(env, k, 3))(jax.random.PRNGKey(2))
+    hold = jax.vmap(contract.normalize_joints)(state.info["q_cmd"])
+    batch = jax.jit(lambda s, a: step_batch(env, s, a))
     per_world = jax.jit(jax.vmap(env.step))
     for _ in range(2):
         nxt = batch(state, hold)
@@ -165,5 +166,5 @@ def test_a_step_batch_resets_worlds_with_their_new_jitter():
         state = nxt
     assert np.all(np.asarray(state.done) > 0)  # every world restarted, with a new jitter
     assert np.any(np.asarray(state.info["camera_jitter"])
-                  != np.asarray(jax.jit(lambda k: E.reset_batch(env, k, 3))(
+                  != np.asarray(jax.jit(lambda k: reset_batch(env, k, 3))(
                       jax.random.PRNGKey(2)).info["camera_jitter"]))
