@@ -127,7 +127,7 @@ def make_evaluator(cfg, pool, n_worlds: int, seed: int):
     speed and the share that sat inside the paper's tolerance (kept from success only by not
     coming to rest); for collisions the mean step at which they happened."""
     env = E.BrickEnv(pool, dataclasses.replace(cfg.env, auto_reset=False))
-    module = networks.PolicyNetwork()
+    module = networks.policy_module()
     names = ("success", "strict_success", "collision", "timeout")
     brick_speed = jax.vmap(lambda d: jnp.linalg.norm(env.held_brick_velocity(d)[0]))
 

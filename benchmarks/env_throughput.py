@@ -67,6 +67,7 @@ from benchmarks.common import (
     summarize_trace,
 )
 from bricklax.learn import networks
+from bricklax.learn.spec import PolicySpec
 from bricklax.sim import designs
 from bricklax.sim import env as E
 
@@ -156,8 +157,8 @@ def measure(pool, n_worlds: int, n_steps: int, image: int, variant: str,
     policy, render = spec["policy"], spec["env"]["render"]
     env = E.BrickEnv(pool, E.EnvConfig(image_height=image, image_width=image, engine=engine,
                                        native_threads=threads, cameras=cameras, **spec["env"]))
-    module = networks.PolicyNetwork(dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32,
-                                    first_conv=spec["first_conv"])
+    module = networks.policy_module(PolicySpec(first_conv=spec["first_conv"]),
+                                    dtype=jnp.bfloat16 if policy == "bfloat16" else jnp.float32)
     params = networks.init_policy(jax.random.PRNGKey(0), env.observation_size["image"],
                                   module=module)
 

@@ -41,8 +41,8 @@ NEAR_HEIGHT_M = 0.005
 def make_runner(env: E.BrickEnv, expert: BatchedExpert, n_steps: int, driver: str,
                 module: networks.PolicyNetwork | None = None):
     """Jitted (params, states) -> per-step and per-episode records over `n_steps` steps of
-    the network `module` (default PolicyNetwork())."""
-    module = module or networks.PolicyNetwork()
+    the network `module` (default `networks.policy_module()`)."""
+    module = module or networks.policy_module()
 
     def brick_terms(states):
         pos, _ = jax.vmap(env.held_brick_pose)(states.pipeline_state)

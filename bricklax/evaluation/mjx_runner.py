@@ -76,10 +76,11 @@ def ablate_image(obs: dict, image: str, camera_names=("static",)) -> dict:
 def make_policy_fn(env: E.BrickEnv, module: networks.PolicyNetwork | None = None,
                    image: str = "rendered"):
     """fn(branch, params, key, states) -> actions (n, 6): expert, random or network `module`
-    (default PolicyNetwork()), chosen by `branch` (`_BRANCH`) inside one program; the network
-    sees the images as `image` says (`ablate_image`), the expert reads the state."""
+    (default `networks.policy_module()`), chosen by `branch` (`_BRANCH`) inside one program;
+    the network sees the images as `image` says (`ablate_image`), the expert reads the
+    state."""
     expert = BatchedExpert(env)
-    module = module or networks.PolicyNetwork()
+    module = module or networks.policy_module()
     branches = (
         lambda params, key, states: expert(states),
         lambda params, key, states: rollout.random_policy(key, states),

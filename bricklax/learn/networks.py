@@ -48,6 +48,10 @@ against the jump from "stand still" to "turn at full speed" in the label. sin an
 angles in radians make that change 0.35; the raw state stays in (it tells the wrist's turns
 apart, which sin and cos do not).
 
+One factory builds them from a policy's spec (bricklax.learn.spec.PolicySpec: its tool
+features, first convolution and privileged head): `policy_module(spec)`, `actor_module(spec)`,
+`critic_module(spec)`; the classes' own defaults are the default spec's.
+
 Parameter trees are the inner "params" dicts (no {"params": ...} wrapper), so
 `actor_params["policy"] = policy_params` is the whole DAgger -> SAC hand-over
 (`actor_from_policy` does it without mutating).
@@ -65,6 +69,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bricklax.learn import conv
+from bricklax.learn.spec import PolicySpec
 from bricklax.sim import contract, kinematics
 
 Params = Mapping[str, Any]
@@ -232,9 +237,13 @@ class GaussianActor(nn.Module):
     action_dim: int = ACTION_DIM
     dtype: Any = jnp.float32
     init_log_std: float = -1.0
+    tool_features: bool = True  # PolicyNetwork.tool_features
+    first_conv: str = "plain"  # PolicyNetwork.first_conv
 
     def setup(self):
-        self.policy = PolicyNetwork(self.hidden, self.action_dim, self.dtype)
+        self.policy = PolicyNetwork(self.hidden, self.action_dim, self.dtype,
+                                    tool_features=self.tool_features,
+                                    first_conv=self.first_conv)
         # Zero kernel: at initialisation the std is the same everywhere (exp(init_log_std)).
         self.log_std = nn.Dense(
             self.action_dim,
@@ -254,12 +263,14 @@ class QNetwork(nn.Module):
 
     hidden: Sequence[int] = (256, 256)
     dtype: Any = jnp.float32
+    first_conv: str = "plain"  # ImageEncoder.first_conv
 
     @nn.compact
     def __call__(self, obs: Observation, action: jax.Array) -> jax.Array:
         x = jnp.concatenate(
             [
-                ImageEncoder(dtype=self.dtype, name="encoder")(obs["image"]),
+                ImageEncoder(dtype=self.dtype, first_conv=self.first_conv,
+                             name="encoder")(obs["image"]),
                 state_features(obs["state"]),
                 action.astype(jnp.float32),
             ],
@@ -276,6 +287,7 @@ class TwinQ(nn.Module):
     hidden: Sequence[int] = (256, 256)
     dtype: Any = jnp.float32
     num_heads: int = 2
+    first_conv: str = "plain"  # QNetwork.first_conv
 
     @nn.compact
     def __call__(self, obs: Observation, action: jax.Array) -> jax.Array:
@@ -287,7 +299,33 @@ class TwinQ(nn.Module):
             out_axes=-1,
             axis_size=self.num_heads,
         )
-        return ensemble(self.hidden, self.dtype, name="heads")(obs, action)
+        return ensemble(self.hidden, self.dtype, self.first_conv, name="heads")(obs, action)
+
+
+# ----- the one factory: networks from a policy spec --------------------------------------------
+
+DEFAULT_SPEC = PolicySpec()
+
+
+def policy_module(spec: PolicySpec = DEFAULT_SPEC, dtype: Any = jnp.float32) -> PolicyNetwork:
+    """The PolicyNetwork of `spec` (its tool features, first convolution and privileged head),
+    computing its encoder in `dtype`."""
+    return PolicyNetwork(dtype=dtype, tool_features=spec.tool_features,
+                         first_conv=spec.first_conv, aux_dim=spec.aux_dim)
+
+
+def actor_module(spec: PolicySpec = DEFAULT_SPEC, init_log_std: float = -1.0,
+                 dtype: Any = jnp.float32) -> GaussianActor:
+    """SAC's actor for the policy of `spec`: its mean head is `policy_module(spec)` without the
+    privileged head (SAC does not train one), so the policy's parameters drop in."""
+    return GaussianActor(dtype=dtype, init_log_std=init_log_std,
+                         tool_features=spec.tool_features, first_conv=spec.first_conv)
+
+
+def critic_module(spec: PolicySpec = DEFAULT_SPEC, dtype: Any = jnp.float32) -> TwinQ:
+    """SAC's twin critic for the policy of `spec` (its own encoders, run as `spec` runs the
+    policy's first convolution; every critic takes the tool features)."""
+    return TwinQ(dtype=dtype, first_conv=spec.first_conv)
 
 
 # ----- tanh-Gaussian policy distribution -------------------------------------------------------
@@ -337,8 +375,8 @@ def init_policy(
     state_dim: int = STATE_DIM,
     module: PolicyNetwork | None = None,
 ) -> Params:
-    """Parameters of `module` (default PolicyNetwork())."""
-    module = module or PolicyNetwork()
+    """Parameters of `module` (default `policy_module()`)."""
+    module = module or policy_module()
     return module.init(key, dummy_observation(image_shape, state_dim))["params"]
 
 
@@ -350,7 +388,7 @@ def apply_policy(
     unit: bool = False,
 ) -> jax.Array:
     """Env actions (..., 6) in [-1, 1]; `unit=True`: the unit steps; `pre_tanh`: the mean."""
-    return (module or PolicyNetwork()).apply(
+    return (module or policy_module()).apply(
         {"params": params}, obs, pre_tanh=pre_tanh, unit=unit
     )
 
@@ -364,7 +402,7 @@ def init_actor(
 ) -> Params:
     """GaussianActor parameters {"policy": ..., "log_std": ...}; `policy_params` (DAgger) replace
     the freshly initialised mean head when given."""
-    module = module or GaussianActor()
+    module = module or actor_module()
     params = module.init(key, dummy_observation(image_shape, state_dim))["params"]
     return params if policy_params is None else actor_from_policy(params, policy_params)
 
@@ -385,7 +423,7 @@ def apply_actor(
     params: Params, obs: Observation, module: GaussianActor | None = None
 ) -> tuple[jax.Array, jax.Array]:
     """(mean_pre_tanh, log_std), each (..., 6)."""
-    return (module or GaussianActor()).apply({"params": params}, obs)
+    return (module or actor_module()).apply({"params": params}, obs)
 
 
 def init_twin_q(
@@ -396,7 +434,7 @@ def init_twin_q(
     module: TwinQ | None = None,
 ) -> Params:
     """TwinQ parameters; every leaf has a leading axis of size 2 (one slice per head)."""
-    module = module or TwinQ()
+    module = module or critic_module()
     action = jnp.zeros((1, action_dim), jnp.float32)
     return module.init(key, dummy_observation(image_shape, state_dim), action)["params"]
 
@@ -405,7 +443,7 @@ def apply_twin_q(
     params: Params, obs: Observation, action: jax.Array, module: TwinQ | None = None
 ) -> jax.Array:
     """Q values (..., 2)."""
-    return (module or TwinQ()).apply({"params": params}, obs, action)
+    return (module or critic_module()).apply({"params": params}, obs, action)
 
 
 def count_params(params: Any) -> int:

@@ -7,6 +7,7 @@ import pytest
 
 from bricklax.learn import networks
 from bricklax.learn.dagger import losses
+from bricklax.learn.spec import PolicySpec
 
 
 def yaw_quat(deg):
@@ -27,7 +28,7 @@ def test_privileged_label_scales_and_zeros():
 
 
 def test_aux_loss_reaches_the_encoder_and_the_policy_loads_without_the_head():
-    module = networks.PolicyNetwork(aux_dim=losses.AUX_DIM)
+    module = networks.policy_module(PolicySpec(aux_dim=losses.AUX_DIM))
     shape = (16, 16, 4)
     params = networks.init_policy(jax.random.PRNGKey(0), shape, module=module)
     assert "aux_head" in params
@@ -43,5 +44,5 @@ def test_aux_loss_reaches_the_encoder_and_the_policy_loads_without_the_head():
                      - losses.bc_loss(p, module, obs, label))(params)
     assert float(jnp.abs(grads["encoder"]["Dense_0"]["kernel"]).max()) > 0
     # the plain network acts with the head's parameters present, as with the head
-    plain = networks.apply_policy(params, obs, networks.PolicyNetwork())
+    plain = networks.apply_policy(params, obs, networks.policy_module())
     np.testing.assert_allclose(plain, networks.apply_policy(params, obs, module), atol=1e-6)

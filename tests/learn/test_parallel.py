@@ -86,7 +86,7 @@ def _gradient_difference() -> float:
     from bricklax.learn import dagger, networks, parallel
     from bricklax.sim import env as E
 
-    module, mesh = networks.PolicyNetwork(), parallel.make_mesh(4)
+    module, mesh = networks.policy_module(), parallel.make_mesh(4)
     k_p, k_i, k_s, k_l = jax.random.split(jax.random.PRNGKey(5), 4)
     params = networks.init_policy(k_p, (16, 16, 4), module=module)
     obs = {"image": jax.random.randint(k_i, (64, 16, 16, 4), 0, 256).astype(np.uint8),
@@ -153,7 +153,7 @@ def _worker(mode: str, out: Path) -> None:
         res = dagger.train(_dagger_cfg(), _teacher_factory, out / "dagger1", log=print,
                            stop_after=ITERATIONS)
         _save_leaves(out / "dagger1.npz", res["params"])
-        _save_leaves(out / "init.npz", dagger.init_params(_dagger_cfg(), networks.PolicyNetwork()))
+        _save_leaves(out / "init.npz", dagger.init_params(_dagger_cfg(), networks.policy_module()))
         report["dagger_s"] = time.perf_counter() - t0
         # the 4-device run's checkpoint, restored into this process's 1-device template
         ckpt = checkpoint.Checkpointer(out / "dagger4" / "checkpoints" / "dagger")
