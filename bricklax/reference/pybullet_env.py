@@ -36,7 +36,6 @@ module is the env over them.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -46,10 +45,10 @@ import numpy as np
 import pybullet as pb
 
 from bricklax.reference import scene, servo
+from bricklax.reference.config import ReferenceConfig, with_overrides
 from bricklax.reference.scene import TIMESTEP, parked_positions
 from bricklax.reference.servo import servo_params
 from bricklax.sim import cell, contract, designs, grasp, render, reward
-from bricklax.sim.env import EnvConfig
 from bricklax.sim.rotations import quat_to_rpy
 
 STATE_SIZE = 17
@@ -68,30 +67,6 @@ _LIGHT = dict(
     lightSpecularCoeff=0.0,
     shadow=0,
 )
-
-
-@dataclasses.dataclass(frozen=True)
-class ReferenceConfig(EnvConfig):
-    """The MJX env's settings (`bricklax.sim.env.EnvConfig`) plus the reference's own two."""
-
-    render_camera: bool = True  # False: the image is all zeros (speed baseline without camera)
-    servo: str = "matched"  # or "position"; see the module docstring
-    # how the camera sees the arm: "proxy" draws what the MJX proxy draws (each link as its
-    # collision boxes and capsules in its mesh's colour; the gripper is boxes either way),
-    # "mesh" the URDF's meshes, the paper's look, which no MJX-trained CNN has seen
-    arm_visual: str = "proxy"
-
-    def __post_init__(self):
-        super().__post_init__()
-        if self.servo not in ("matched", "position"):
-            raise ValueError(f"ReferenceConfig.servo = {self.servo!r} is not matched/position")
-        if self.arm_visual not in ("proxy", "mesh"):
-            raise ValueError(f"ReferenceConfig.arm_visual = {self.arm_visual!r} is not proxy/mesh")
-        if self.settle_steps:
-            raise ValueError("ReferenceConfig.settle_steps: the reference does not settle yet")
-        if self.uncertainty.camera:
-            raise ValueError("ReferenceConfig.uncertainty: the reference models the grasp "
-                             "offset only, not the cameras' noise and jitter")
 
 
 def normalize_joints(q) -> np.ndarray:
@@ -146,7 +121,8 @@ class PyBulletBrickEnv(gym.Env):
     sends 6 joint targets in [-1, 1]. The episode truncates itself at `config.max_steps`.
     Registered with gymnasium as `ENV_ID` on `import bricklax.reference`: keywords other than
     `pool`, `config` and `render_mode` replace fields of `config` (default `ReferenceConfig()`),
-    e.g. `gymnasium.make(ENV_ID, image_height=32, image_width=32, max_steps=50)`.
+    e.g. `gymnasium.make(ENV_ID, image_height=32, image_width=32, max_steps=50)`; a field it
+    does not hold is a ValueError (`reference.reference_config` builds one from an EnvConfig).
     `render_mode` "rgb_array" renders the camera's RGB (H, W, 3) uint8, "depth_array" its
     metric depth (H, W).
     """
@@ -159,9 +135,7 @@ class PyBulletBrickEnv(gym.Env):
             raise ValueError(
                 f"render_mode = {render_mode!r} is not one of {self.metadata['render_modes']}"
             )
-        config = dataclasses.replace(
-            config if config is not None else ReferenceConfig(), **overrides
-        )
+        config = with_overrides(config, overrides)
         if pool is None:
             pool = designs.training_pool(10).designs
         pool = np.asarray([d.params if isinstance(d, designs.Design) else d for d in pool], float)
