@@ -261,30 +261,32 @@ def run_sac(args) -> int:
     from bricklax.learn import rundir, sac
 
     overrides = overrides_of(args, "sac")
-    policy = None
+    policy = spec = None
     if not args.baseline:
         source = args.from_dir or args.run_dir
-        policy, meta = rundir.dagger_policy(source)
-        if not meta.get("tool_features", True):
+        policy, spec = rundir.dagger_policy(source)
+        if not spec.tool_features:
             raise ValueError(
                 f"the DAgger policy in {source} was trained without the tool features "
-                "(dagger.tool_features=false, an ablation); SAC's actor takes them"
+                "(dagger.tool_features=false, an ablation); SAC fine-tunes only policies that "
+                "take them"
             )
-        if args.image_size not in (None, meta["image_size"]):
+        if args.image_size not in (None, spec.image_size):
             raise ValueError(
                 f"--image-size {args.image_size} does not match the DAgger policy's "
-                f"{meta['image_size']} px in {source}"
+                f"{spec.image_size} px in {source}"
             )
         # fine-tune on the DAgger run's image size, training pool, time limit and seed (the
         # seed draws the pool), unless the command line says otherwise
-        inherited = rundir.inherited_settings(source, meta)
+        inherited = rundir.inherited_settings(source, spec)
         overrides = {**inherited, **overrides,
-                     "env.image_height": meta["image_size"], "env.image_width": meta["image_size"]}
+                     "env.image_height": spec.image_size, "env.image_width": spec.image_size}
     cfg = sac.config_from_args(args.preset, overrides)
     if policy is not None and LOG_LINES.is_set():  # process 0 writes the run's files
         rundir.carry_config(source, args.run_dir)
     _log(f"[sac] device {jax.devices()[0].device_kind}, config {config.describe(cfg)}")
-    out = _train_phase(sac.train, args, "sac", cfg, args.run_dir, policy_params=policy)
+    out = _train_phase(sac.train, args, "sac", cfg, args.run_dir, policy_params=policy,
+                       parent_spec=spec)
     if out.get("stopped"):
         return _stopped(args)
     _log(

@@ -144,12 +144,14 @@ def main(argv=None) -> int:
     if args.dagger_policy is None:
         d_out = timed("dagger", lambda: dagger.train(dcfg, teacher, main_dir, log=log))
     else:  # a policy trained earlier (benchmarks/dagger_sweep.py keeps them)
-        params, meta = rundir.dagger_policy(args.dagger_policy)
-        d_out = {"params": params, "episodes": dcfg.bc_episodes + dcfg.dagger_episodes}
-        log(f"== dagger: loaded {args.dagger_policy} ({meta})")
+        params, spec = rundir.dagger_policy(args.dagger_policy)
+        d_out = {"params": params, "episodes": dcfg.bc_episodes + dcfg.dagger_episodes,
+                 "spec": spec}
+        log(f"== dagger: loaded {args.dagger_policy} ({spec})")
     evaluate("dagger", d_out["params"])
     s_out = timed(
-        "sac_finetune", lambda: sac.train(scfg, main_dir, policy_params=d_out["params"], log=log)
+        "sac_finetune", lambda: sac.train(scfg, main_dir, policy_params=d_out["params"],
+                                          parent_spec=d_out["spec"], log=log)
     )
     res["dagger_plus_sac_s"] = round(
         sum(v["wall_s"] for k, v in res["phases"].items() if k != "sac_baseline"), 1

@@ -244,9 +244,9 @@ def test_sac_refuses_a_policy_without_tool_features(tmp_path, capsys):
     import numpy as np
 
     source = tmp_path / "d"
-    rundir.write_config(source, "dagger", dagger.DaggerConfig(env=train_env(16),
-                                                              tool_features=False))
-    rundir.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, 16, tool_features=False)
+    dcfg = dagger.DaggerConfig(env=train_env(16), tool_features=False)
+    rundir.write_config(source, "dagger", dcfg)
+    rundir.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, dagger.policy_spec(dcfg))
     code = train.main(["--phase", "sac", "--from", str(source), "--run-dir", str(tmp_path / "s")])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "without the tool features" in err and len(err.splitlines()) == 1
@@ -264,10 +264,11 @@ def test_sac_from_another_directory_inherits_the_dagger_run(tmp_path, monkeypatc
     dcfg = dagger.DaggerConfig(env=train_env(16, max_steps=40), seed=3,
                                designs_per_template=5)
     rundir.write_config(source, "dagger", dcfg)
-    rundir.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, 16)
+    rundir.save_policy(source, "dagger", {"w": np.zeros(3, np.float32)}, dagger.policy_spec(dcfg))
     seen = []
 
-    def sac_stub(cfg, run_dir, policy_params=None, **kwargs):
+    def sac_stub(cfg, run_dir, policy_params=None, parent_spec=None, **kwargs):
+        assert parent_spec == dagger.policy_spec(dcfg)  # the DAgger policy's contract
         seen.append(cfg)
         rundir.write_config(run_dir, "sac", cfg, baseline=policy_params is None)
         return {"iterations": 1, "episodes": 4.0, "wall_s": 1.0, "session_s": 1.0,

@@ -36,7 +36,8 @@ def main(argv=None) -> int:
         return 2
     # The params lead the state's leaves (DaggerState's first field), so they are read by
     # position from the raw checkpoint: that holds across changes to the env state's layout.
-    module = networks.PolicyNetwork(tool_features=cfg.tool_features)
+    spec = dagger.policy_spec(cfg)
+    module = networks.policy_module(spec)
     like = dagger.init_params(cfg, module)
     template, treedef = jax.tree.flatten(like)
     raw, meta = ckpt.restore(args.step)
@@ -51,8 +52,7 @@ def main(argv=None) -> int:
     params = jax.tree.unflatten(treedef, leaves)
     at = {k: meta[k] for k in ("iteration", "episodes", "wall_s")}
     rundir.write_config(args.out, "dagger", cfg, checkpoint_of={"run_dir": str(args.run_dir), **at})
-    rundir.save_policy(args.out, "dagger", params, cfg.image_size,
-                    tool_features=cfg.tool_features)
+    rundir.save_policy(args.out, "dagger", params, spec)
     print(f"{args.out}: the policy of {args.run_dir} at iteration {at['iteration']} "
           f"({at['episodes']:.0f} episodes, {at['wall_s'] / 60:.1f} min of training)")
     return 0

@@ -1,5 +1,7 @@
-"""The policy under evaluation: a trained network found in a run or policy directory, the expert or
-a random one, and the training split to keep out.
+"""The policy under evaluation: a trained network found in a run or policy directory (its params
+and its spec, read once by `rundir.load_policy`), the expert or a random one, and what the spec
+says an evaluation needs: the training split to keep out, the uncertainty it learnt under,
+whether it learnt with no image.
 """
 
 from __future__ import annotations
@@ -10,30 +12,47 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from bricklax import checkpoint, config
+from bricklax import checkpoint
 from bricklax.learn import networks, rundir
+from bricklax.learn.spec import PolicySpec
 from bricklax.sim.env_config import Uncertainty
 
 POLICY_DIRS = rundir.PREFERRED_POLICY_DIRS  # a run directory's policies, preferred first
 
 
 class Policy(NamedTuple):
-    """What acts: `source` trained | expert | random; a trained one has its network params."""
+    """What acts: `source` trained | expert | random; a trained one has its network params and
+    its spec (the one record of what its network takes and what it learnt under)."""
 
     source: str
     params: Any = None  # PolicyNetwork params (trained only)
-    image_size: int | None = None  # the camera side the network was trained on
+    spec: PolicySpec | None = None  # the policy's contract (trained only: rundir.load_policy)
     checkpoint: str | None = None  # the policy directory it was read from
     run_dir: Path | None = None  # where its run's outputs (and eval reports) live
-    trained_by: str | None = None  # the checkpoint's "source" metadata: dagger | sac
-    tool_features: bool = True  # whether the network takes the tool features (its metadata)
-    # the cameras its image holds (EnvConfig.cameras, its metadata; a policy saved before they
-    # were recorded saw the static camera)
-    cameras: str = "static"
+
+    @property
+    def image_size(self) -> int | None:
+        """The camera side the network was trained on (trained only)."""
+        return None if self.spec is None else self.spec.image_size
+
+    @property
+    def trained_by(self) -> str | None:
+        """The phase that saved it: dagger | sac (trained only)."""
+        return None if self.spec is None else self.spec.trained_by
+
+    @property
+    def tool_features(self) -> bool:
+        """Whether its network takes the tool features."""
+        return (self.spec or networks.DEFAULT_SPEC).tool_features
+
+    @property
+    def cameras(self) -> str:
+        """The cameras its image holds (EnvConfig.cameras)."""
+        return (self.spec or networks.DEFAULT_SPEC).cameras
 
     def module(self) -> networks.PolicyNetwork:
         """The network these params belong to."""
-        return networks.PolicyNetwork(tool_features=self.tool_features)
+        return networks.policy_module(self.spec or networks.DEFAULT_SPEC)
 
 
 def find_policy_dir(path: str | Path) -> Path:
@@ -70,21 +89,14 @@ def outputs_dir(policy_dir: Path) -> Path:
 
 
 def load_policy(path: str | Path) -> Policy:
-    """A trained policy from a run directory or a policy directory (`rundir.load_policy`)."""
+    """A trained policy from a run directory or a policy directory (`rundir.load_policy`: its
+    params and spec; an old policy's spec completed from its run's config.json, else from one
+    shipped in its policy directory)."""
     policy_dir = find_policy_dir(path)
     run_dir = outputs_dir(policy_dir)
     hint = f"run `{rundir.train_command('dagger', run_dir)}` first"
-    params, meta = rundir.load_policy(policy_dir, hint)
-    return Policy(
-        "trained",
-        jax.tree.map(jnp.asarray, params),
-        int(meta["image_size"]),
-        str(policy_dir),
-        run_dir,
-        str(meta.get("source", policy_dir.name.removeprefix("policy_"))),
-        bool(meta.get("tool_features", True)),  # policies saved before the flag have them
-        str(meta.get("cameras", "static")),
-    )
+    params, spec = rundir.load_policy(policy_dir, hint, run_dir)
+    return Policy("trained", jax.tree.map(jnp.asarray, params), spec, str(policy_dir), run_dir)
 
 
 def split_of_run(run_dir: Path | None) -> dict[str, int]:
@@ -98,38 +110,34 @@ def split_of_run(run_dir: Path | None) -> dict[str, int]:
             "train_designs_per_template": found["designs_per_template"]}
 
 
+def _spec(policy: Policy) -> PolicySpec | None:
+    """A trained policy's spec; None for the expert and the random policy."""
+    return policy.spec if policy.source == "trained" else None
+
+
 def split_of_policy(policy: Policy) -> dict[str, int]:
-    """`split_of_run` of the policy's run directory, else of a config.json shipped in the
-    policy directory itself (a pretrained policy); {} when neither says."""
-    found = split_of_run(policy.run_dir)
-    if not found and policy.checkpoint is not None:
-        found = split_of_run(Path(policy.checkpoint))
-    return found
-
-
-def _training_env(policy: Policy) -> dict:
-    """The env tree a trained policy learnt in: its run's config.json, else one shipped in its
-    policy directory; {} when neither holds one, and for the expert and the random policy."""
-    if policy.source != "trained":
+    """The training pool a trained policy saw (its spec's split), as EvalConfig's fields, so
+    that the unseen split excludes exactly those designs; {} when unknown, and for the expert
+    and the random policy."""
+    spec = _spec(policy)
+    if spec is None or spec.split is None:
         return {}
-    for place in (policy.run_dir, None if policy.checkpoint is None else Path(policy.checkpoint)):
-        env = rundir.training_env(place)
-        if env:
-            return env
-    return {}
+    return {"split_seed": spec.split.seed,
+            "train_designs_per_template": spec.split.designs_per_template}
 
 
 def uncertainty_of_policy(policy: Policy) -> Uncertainty:
-    """The uncertainty a trained policy learnt under, from its run's config.json (or one
-    shipped in its policy directory); none (the exact cell) when neither says, or for the
-    expert and the random policy."""
-    return config.from_dict(Uncertainty, _training_env(policy).get("uncertainty", {}))
+    """The uncertainty a trained policy learnt under (its spec's); none (the exact cell) for
+    the expert and the random policy."""
+    spec = _spec(policy)
+    return Uncertainty() if spec is None else spec.uncertainty
 
 
 def trained_blind(policy: Policy) -> bool:
-    """Whether a trained policy learnt with no image (its training env had render=false: a
+    """Whether a trained policy learnt with no image (its spec's render flag is false: a
     state-only policy, whose CNN never saw a non-zero pixel and so must be fed blank images)."""
-    return _training_env(policy).get("render", True) is False
+    spec = _spec(policy)
+    return spec is not None and not spec.render
 
 
 def placeholder_params(image_shape):

@@ -28,6 +28,7 @@ import jax
 
 from bricklax import checkpoint, distributed, runtime
 from bricklax.learn import rundir
+from bricklax.learn.spec import PolicySpec
 from bricklax.learn.train_config import TrainConfig
 from bricklax.sim import rollout
 
@@ -66,7 +67,8 @@ class Phase:
     line: Callable[[dict], str]  # the log line's middle: after "it N", before the throughput
     diverged: Callable[[dict], str | None]  # the error to stop on, given the row; None: go on
     policy: Callable[[Any], Any]  # the final state's policy params, on the host
-    policy_meta: Mapping[str, Any]  # saved with the policy (save_policy's metadata)
+    spec: PolicySpec  # the policy's contract, saved with it (save_policy)
+    policy_meta: Mapping[str, Any]  # the phase's own metadata saved beside the spec
     plot: Callable[[list, Path], None]  # (metrics rows, png path): the learning curve
     config_extra: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     # (episodes before the last iteration, after it) -> a line to log when it crossed a stage
@@ -181,8 +183,8 @@ def run(phase: Phase, ckpt: checkpoint.Checkpointer, state, iteration, run_dir: 
         note = target_note(phase.title, episodes, phase.target, cfg.n_worlds, cfg.chunk_steps)
         log(f"{prefix} {note}")
         save()
-        rundir.save_policy(run_dir, phase.name, phase.policy(state), cfg.image_size,
-                           cameras=cfg.env.cameras, **phase.policy_meta)
+        rundir.save_policy(run_dir, phase.name, phase.policy(state), phase.spec,
+                           **phase.policy_meta)
         if main:
             phase.plot(metrics.rows, run_dir / rundir.CURVE_FILES[phase.name])
     ckpt.close()

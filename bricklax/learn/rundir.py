@@ -9,6 +9,11 @@ DAgger policy of another directory (`--from`) copies that run's "dagger" entry, 
 training pool and env are known where the SAC run lives. Directories written before config.json
 (dagger_config.json / sac_config.json, the env's fields flat) are read too.
 
+A policy directory (policy_dagger, policy_sac) holds the network's parameters and, in its
+metadata, the policy's spec (bricklax.learn.spec.PolicySpec), written by `save_policy` and read
+back by `load_policy` alone; a policy saved before the spec takes what its metadata lacks from
+its run's config.json.
+
 A phase started without `--resume` on a directory that already holds that phase's run would
 silently replace it; train.py refuses instead, and with `--overwrite` moves its files into a
 timestamped sibling folder, <run_dir>.<phase>-<YYYYmmdd-HHMMSS>. A DAgger run's files include
@@ -19,6 +24,7 @@ and eval.py would prefer the old policy_sac).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import shutil
 import time
@@ -29,6 +35,8 @@ import jax
 
 from bricklax import checkpoint, config
 from bricklax.checkpoint import CheckpointError
+from bricklax.learn import spec as spec_module
+from bricklax.learn.spec import PolicySpec
 from bricklax.sim import contract
 
 CONFIG_FILE = "config.json"
@@ -142,8 +150,8 @@ def training_env(run_dir) -> dict[str, Any]:
 # ----- what a run inherits from the run before it ----------------------------------------------
 
 
-def dagger_policy(source: str | Path):
-    """(params, metadata) of `source`'s DAgger policy: the one check that there is one, whose
+def dagger_policy(source: str | Path) -> tuple[Any, PolicySpec]:
+    """(params, spec) of `source`'s DAgger policy: the one check that there is one, whose
     one-line error names the command that makes it."""
     source = Path(source)
     path = source / POLICY_DIRS["dagger"]
@@ -151,17 +159,17 @@ def dagger_policy(source: str | Path):
             "scratch)")
     if not has_steps(path):
         raise CheckpointError(f"no DAgger policy in {path}: {hint}")
-    return load_policy(path, hint)
+    return load_policy(path, hint, source)
 
 
-def inherited_settings(source: str | Path, policy_meta: dict) -> dict[str, Any]:
-    """The dotted overrides a SAC run takes from the DAgger run in `source`: the policy's image
-    size and cameras (a policy saved before the cameras were recorded saw the static one), and
-    the run's time limit, uncertainty (the grasp offset and the cameras' noise the policy learnt
-    under), training pool and seed (the seed draws the pool)."""
-    size = int(policy_meta["image_size"])
-    out: dict[str, Any] = {"env.image_height": size, "env.image_width": size,
-                           "env.cameras": str(policy_meta.get("cameras", "static"))}
+def inherited_settings(source: str | Path, spec: PolicySpec) -> dict[str, Any]:
+    """The dotted overrides a SAC run takes from the DAgger run in `source`: its policy's image
+    size and cameras and the pool it trained on (the spec's: `spec.split`, the seed that
+    draws the pool included), and the run's time limit and uncertainty (the grasp offset and
+    the cameras' noise the policy learnt under: the keys its config.json lists, so that a key
+    an older run predates keeps the SAC preset's value)."""
+    out: dict[str, Any] = {"env.image_height": spec.image_size,
+                           "env.image_width": spec.image_size, "env.cameras": spec.cameras}
     tree = read_config(source).get("dagger")
     if tree is not None:
         env = tree.get("env", {})
@@ -169,7 +177,8 @@ def inherited_settings(source: str | Path, policy_meta: dict) -> dict[str, Any]:
             out["env.max_steps"] = env["max_steps"]
         for key, value in env.get("uncertainty", {}).items():
             out[f"env.uncertainty.{key}"] = value
-        out.update({k: tree[k] for k in ("designs_per_template", "seed") if k in tree})
+    if spec.split is not None:
+        out.update(designs_per_template=spec.split.designs_per_template, seed=spec.split.seed)
     return out
 
 
@@ -218,19 +227,25 @@ def has_steps(path: Path) -> bool:
     return path.is_dir() and any(p.is_dir() and p.name.isdigit() for p in path.iterdir())
 
 
-def save_policy(run_dir: str | Path, phase: str, params, image_size: int, **meta) -> Path:
+def save_policy(run_dir: str | Path, phase: str, params, spec: PolicySpec, **meta) -> Path:
     """The trained PolicyNetwork alone, for the next phase and evaluation: run_dir/policy_<phase>
-    (tree {"params"}, metadata {"image_size", "source": phase, **meta}: the training loop adds
-    "cameras", the env's EnvConfig.cameras, so that evaluation renders the same ones)."""
+    (tree {"params"}, metadata: the policy's spec (`PolicySpec.to_json`, its "source" the
+    `phase`) and the phase's `meta`, e.g. SAC's "baseline")."""
     path = Path(run_dir) / POLICY_DIRS[phase]
+    spec = dataclasses.replace(spec, trained_by=phase)
     with checkpoint.Checkpointer(path, max_to_keep=1) as c:
-        c.save(0, {"params": params}, {"image_size": int(image_size), "source": phase, **meta})
+        c.save(0, {"params": params}, {**spec.to_json(), **meta})
     return path
 
 
-def load_policy(policy_dir: str | Path, hint: str):
-    """(params, metadata) of a policy directory written by `save_policy`; a one-line error
-    (finished by `hint`) when it is missing or is not a policy."""
+def load_policy(policy_dir: str | Path, hint: str,
+                run_dir: str | Path | None = None) -> tuple[Any, PolicySpec]:
+    """(params, spec) of a policy directory written by `save_policy`: the one place a policy's
+    contract is read back. A policy saved before its metadata held the whole spec takes what
+    it lacks from its run (`run_fallback`: `run_dir`, default the policy directory's parent,
+    else the policy directory itself) and the rest from an old policy's defaults
+    (`PolicySpec.from_json`). A one-line error (finished by `hint`) when the directory is
+    missing or is not a policy."""
     policy_dir = Path(policy_dir)
     with checkpoint.Checkpointer(policy_dir, hint=hint) as c:
         if c.latest_step() is None:
@@ -241,7 +256,27 @@ def load_policy(policy_dir: str | Path, hint: str):
             f"{policy_dir} is not a policy checkpoint (needs params and image_size metadata): "
             f"{hint}"
         )
-    return tree["params"], meta
+    fallback = {"source": policy_dir.name.removeprefix("policy_")}
+    if not all(key in meta for key in spec_module.RUN_KEYS):
+        places = (policy_dir.parent if run_dir is None else Path(run_dir), policy_dir)
+        fallback.update(run_fallback(places))
+    return tree["params"], PolicySpec.from_json(meta, fallback)
+
+
+def run_fallback(places) -> dict[str, Any]:
+    """What an old policy's run says of its spec (`spec.RUN_KEYS`, as `PolicySpec.to_json`
+    writes them): the uncertainty and the render flag of the env it trained in and its training
+    split, each from the first of `places` (run directories, or a policy directory shipping
+    its run's config.json) whose config holds it; absent when none does."""
+    found: dict[str, Any] = {}
+    env = next((e for e in map(training_env, places) if e), {})
+    if env:
+        found["uncertainty"] = env.get("uncertainty", {})
+        found["render"] = env.get("render", True) is not False
+    split = next((s for s in map(training_split, places) if s), None)
+    if split:
+        found["split"] = split
+    return found
 
 
 # ----- the metrics csv -------------------------------------------------------------------------

@@ -160,13 +160,13 @@ def _tiny_trained_checkpoint(run_dir):
     label = rng.uniform(-1, 1, (8, 6)).astype(np.float32)
     tx = optax.adam(1e-3)
     opt = tx.init(params)
-    module = networks.PolicyNetwork()
+    module = networks.policy_module()
     for _ in range(3):
         grads = jax.grad(dagger.bc_loss)(params, module, obs, label)
         updates, opt = tx.update(grads, opt, params)
         params = optax.apply_updates(params, updates)
     cfg = dagger.DaggerConfig(env=train_env(IMAGE))
-    rundir.save_policy(run_dir, "dagger", params, cfg.image_size)
+    rundir.save_policy(run_dir, "dagger", params, dagger.policy_spec(cfg))
     rundir.write_config(run_dir, "dagger", cfg)
     return params
 
@@ -187,19 +187,20 @@ def test_cli_tiny_trained_checkpoint_every_key(tmp_path, capsys):
 def test_a_policy_without_tool_features_is_evaluated_as_one(tmp_path):
     """The policy's metadata says whether its network takes the tool features, and eval builds
     that network: a policy trained with dagger.tool_features=false evaluates."""
-    module = networks.PolicyNetwork(tool_features=False)
+    cfg = dagger.DaggerConfig(env=train_env(IMAGE), tool_features=False)
+    module = networks.policy_module(dagger.policy_spec(cfg))
     params = networks.init_policy(jax.random.PRNGKey(0), (IMAGE, IMAGE, 4), module=module)
     run_dir = tmp_path / "run"
-    rundir.save_policy(run_dir, "dagger", params, IMAGE, tool_features=False)
-    rundir.write_config(run_dir, "dagger", dagger.DaggerConfig(env=train_env(IMAGE),
-                                                               tool_features=False))
+    rundir.save_policy(run_dir, "dagger", params, dagger.policy_spec(cfg))
+    rundir.write_config(run_dir, "dagger", cfg)
     policy = ev.load_policy(run_dir)
     assert policy.tool_features is False and policy.module().tool_features is False
     assert eval_cli.main([*FLAGS, "--checkpoint", str(run_dir), "--snapshots", "0"]) == 0
     report = json.loads((run_dir / "eval" / "report.json").read_text())
     assert report["n_episodes"] == WORLDS
     # a policy saved before the flag existed takes them
-    rundir.save_policy(tmp_path / "old", "dagger", {"w": np.zeros(1)}, IMAGE)
+    with checkpoint.Checkpointer(tmp_path / "old", max_to_keep=1) as c:
+        c.save(0, {"params": {"w": np.zeros(1)}}, {"image_size": IMAGE, "source": "dagger"})
     assert ev.load_policy(tmp_path / "old").tool_features is True
 
 

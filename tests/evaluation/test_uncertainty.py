@@ -4,8 +4,10 @@ eval env, the policy's training uncertainty read from its run, and where the rep
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from bricklax import checkpoint
 from bricklax import evaluation as ev
 from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, Uncertainty
 
@@ -41,8 +43,12 @@ def test_bad_settings_are_refused():
 
 
 def _run_dir(tmp_path: Path, env: dict) -> ev.Policy:
+    """A policy saved before its metadata held its spec, in a run whose config.json's env is
+    `env`: its spec is completed from the run."""
     (tmp_path / "config.json").write_text(json.dumps({"dagger": {"env": env}}))
-    return ev.Policy("trained", checkpoint=str(tmp_path / "policy_dagger"), run_dir=tmp_path)
+    with checkpoint.Checkpointer(tmp_path / "policy_dagger", max_to_keep=1) as c:
+        c.save(0, {"params": {"w": np.zeros(1)}}, {"image_size": 16, "source": "dagger"})
+    return ev.load_policy(tmp_path)
 
 
 def test_the_policy_run_says_what_it_learnt_under(tmp_path):

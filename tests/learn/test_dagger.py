@@ -64,8 +64,8 @@ def test_full_run_writes_its_outputs_and_learns(full_run):
     assert bc, "the expert never succeeded in phase 1"
     assert (run_dir / "learning_curve.png").stat().st_size > 10_000
     assert config.from_dict(dagger.DaggerConfig, rundir.read_config(run_dir)["dagger"]) == CFG
-    params, meta = rundir.dagger_policy(run_dir)
-    assert meta["image_size"] == CFG.image_size
+    params, spec = rundir.dagger_policy(run_dir)
+    assert spec == dagger.policy_spec(CFG) and spec.image_size == CFG.image_size
     chex_equal = jax.tree.map(lambda a, b: np.array_equal(a, b), params, out["params"])
     assert all(jax.tree.leaves(chex_equal))
 
@@ -93,7 +93,7 @@ def test_trained_policy_beats_the_untrained_one(full_run):
     from bricklax.learn import networks
     from bricklax.sim import rollout
 
-    module = networks.PolicyNetwork()
+    module = networks.policy_module()
     untrained = networks.init_policy(jax.random.PRNGKey(123), (CFG.image_size,) * 2 + (4,))
 
     @jax.jit

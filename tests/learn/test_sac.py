@@ -194,7 +194,7 @@ def _evaluator(cfg, n_worlds):
     compile for every policy): EpisodeStats rates of `max_steps` steps with auto-reset."""
     pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
     env = E.BrickEnv(pool, cfg.env)
-    module = networks.PolicyNetwork()
+    module = networks.policy_module()
 
     @jax.jit
     def run(params):
@@ -220,8 +220,8 @@ def dagger_run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def finetuned(dagger_run):
-    params, _ = rundir.dagger_policy(dagger_run)
-    out = sac.train(SCFG, dagger_run, policy_params=params)
+    params, spec = rundir.dagger_policy(dagger_run)
+    out = sac.train(SCFG, dagger_run, policy_params=params, parent_spec=spec)
     return dagger_run, params, out
 
 
@@ -238,8 +238,11 @@ def test_finetuning_runs_end_to_end_and_keeps_the_dagger_policy(finetuned):
     trees = rundir.read_config(run_dir)
     assert config.from_dict(sac.SacConfig, trees["sac"]) == SCFG and not trees["sac"]["baseline"]
     assert config.from_dict(dagger.DaggerConfig, trees["dagger"]) == DCFG  # kept beside it
-    params, meta = rundir.load_policy(run_dir / "policy_sac", "")
-    assert meta["source"] == "sac" and meta["image_size"] == SCFG.image_size
+    params, spec = rundir.load_policy(run_dir / "policy_sac", "")
+    assert spec.trained_by == "sac" and spec.image_size == SCFG.image_size
+    # a fine-tuned policy keeps its DAgger policy's contract: what it learnt under first
+    _, parent = rundir.dagger_policy(run_dir)
+    assert spec == sac.policy_spec(SCFG, parent) and spec.split == parent.split
     same = jax.tree.map(np.array_equal, params, out["params"])
     assert all(jax.tree.leaves(same))
     evaluate = _evaluator(SCFG, EVAL_WORLDS)
@@ -273,7 +276,9 @@ def test_baseline_runs_end_to_end_through_the_cli(tmp_path, capsys, monkeypatch)
     rows = _rows(run_dir)
     assert {r["phase"] for r in rows} == {"sac"}  # no warm-up from scratch
     assert float(rows[-1]["episodes"]) >= 4
-    _, meta = rundir.load_policy(run_dir / "policy_sac", "")
+    _, spec = rundir.load_policy(run_dir / "policy_sac", "")
+    assert spec == sac.policy_spec(SCFG)  # the baseline's contract is its own run's
+    meta = checkpoint.Checkpointer(run_dir / "policy_sac").restore()[1]
     assert meta["baseline"] is True
     assert "[sac] done" in capsys.readouterr().out
 

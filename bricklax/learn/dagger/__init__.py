@@ -28,6 +28,7 @@ from bricklax.learn.dagger.train import (
     learning_rate_scale,
     plot_learning_curve,
     policy_fn,
+    policy_spec,
     train,
 )
 from bricklax.learn.dagger.update import DaggerState, dataset_add, empty_dataset, init_params
@@ -47,5 +48,6 @@ __all__ = [
     "learning_rate_scale",
     "plot_learning_curve",
     "policy_fn",
+    "policy_spec",
     "train",
 ]

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from bricklax.learn import curves, loop, networks, parallel, rundir
+from bricklax.learn import curves, loop, networks, parallel, rundir, spec
 from bricklax.learn.dagger.config import METRIC_FIELDS, DaggerConfig
 from bricklax.learn.dagger.losses import AUX_DIM
 from bricklax.learn.dagger.update import disk_layout, init_state, make_iteration, place_state
@@ -32,6 +32,13 @@ def learning_rate_scale(cfg: DaggerConfig, episodes_done: float) -> float:
     total = max(cfg.bc_episodes + cfg.dagger_episodes, 1)
     frac = min(max(episodes_done / total, 0.0), 1.0)
     return cfg.lr_final_fraction + (1.0 - cfg.lr_final_fraction) * 0.5 * (1 + np.cos(np.pi * frac))
+
+
+def policy_spec(cfg: DaggerConfig) -> spec.PolicySpec:
+    """The contract of the policy a DAgger run of `cfg` trains: its env's image, cameras,
+    uncertainty and render flag, its pool, the tool features and the privileged head."""
+    return spec.of_training(cfg, "dagger", tool_features=cfg.tool_features,
+                            aux_dim=AUX_DIM if cfg.aux_weight else 0)
 
 
 def policy_fn(params, module):
@@ -75,7 +82,7 @@ def phase_of(cfg: DaggerConfig, engine: str, mesh) -> loop.Phase:
         engine=engine, compile_minutes="1-2", inputs=inputs, row=row, line=line,
         diverged=diverged,
         policy=lambda ts: ts.params if mesh is None else parallel.to_host(ts.params),
-        policy_meta={"tool_features": cfg.tool_features},
+        spec=policy_spec(cfg), policy_meta={},
         plot=lambda rows, out: plot_learning_curve(rows, out, "DAgger"),
         milestone=milestone, to_disk=to_disk, from_disk=from_disk,
     )
@@ -102,8 +109,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     if pool is None:
         pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
     env = E.BrickEnv(pool, cfg.env)
-    module = networks.PolicyNetwork(tool_features=cfg.tool_features,
-                                    aux_dim=AUX_DIM if cfg.aux_weight else 0)
+    module = networks.policy_module(policy_spec(cfg))
     tx = optax.adam(cfg.learning_rate)
     teacher = teacher_factory(env)
 
@@ -122,7 +128,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     return {"iterations": out["iterations"], "episodes": out["episodes"],
             "params": out["state"].params, "wall_s": out["wall_s"],
             "session_s": out["session_s"], "target": cfg.bc_episodes + cfg.dagger_episodes,
-            "stopped": out["stopped"]}
+            "stopped": out["stopped"], "spec": policy_spec(cfg)}
 
 
 def plot_learning_curve(rows, out: Path, title: str):

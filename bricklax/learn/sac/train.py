@@ -5,6 +5,7 @@ replay ring, then `updates_per_chunk` gradient steps), its state, `train()` on t
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
@@ -13,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax.learn import curves, loop, networks, parallel, replay, rundir
+from bricklax.learn import curves, loop, networks, parallel, replay, rundir, spec
 from bricklax.learn.sac.config import METRIC_FIELDS, SacConfig
 from bricklax.learn.sac.update import Learner, init_learner, make_optimizers, make_update
 from bricklax.sim import designs, rollout
@@ -28,18 +29,33 @@ class SacState(NamedTuple):
     key: jax.Array
 
 
-def modules(cfg: SacConfig):
-    return networks.GaussianActor(init_log_std=cfg.init_log_std), networks.TwinQ()
+def policy_spec(cfg: SacConfig, parent: spec.PolicySpec | None = None) -> spec.PolicySpec:
+    """The contract of the policy a SAC run of `cfg` trains. Fine-tuning (`parent`, the DAgger
+    policy's spec): the DAgger policy's network, uncertainty, render flag and training split
+    (what it learnt under first; the SAC run inherits them: train.py,
+    `rundir.inherited_settings`), on the SAC env's image and cameras, without a privileged
+    head (SAC trains none); the baseline: the SAC run's own."""
+    if parent is None:
+        return spec.of_training(cfg, "sac")
+    return dataclasses.replace(parent, image_size=cfg.image_size, cameras=cfg.env.cameras,
+                               aux_dim=0, trained_by="sac")
 
 
-def make_iteration(env: E.BrickEnv, cfg: SacConfig, mesh=None, shardings=None):
-    """The jitted COLLECT + UPDATE step: (SacState, warmup_steps, bc_weight) ->
-    (SacState, EpisodeStats, mean update metrics, non-finite replay rows).
+def modules(cfg: SacConfig, policy: spec.PolicySpec):
+    """(actor, twin critic) of the policy `policy` (its spec)."""
+    return (networks.actor_module(policy, cfg.init_log_std), networks.critic_module(policy))
+
+
+def make_iteration(env: E.BrickEnv, cfg: SacConfig, policy: spec.PolicySpec, mesh=None,
+                   shardings=None):
+    """The jitted COLLECT + UPDATE step of the policy `policy` (its spec): (SacState,
+    warmup_steps, bc_weight) -> (SacState, EpisodeStats, mean update metrics, non-finite
+    replay rows).
 
     With a `mesh` (bricklax.learn.parallel) and the placed state's `shardings` the carry keeps them,
     minibatches are split over the mesh and the outputs are pinned to the inputs' shardings."""
-    actor_m, q_m = modules(cfg)
-    policy_m = networks.PolicyNetwork()
+    actor_m, q_m = modules(cfg, policy)
+    policy_m = networks.policy_module(policy)
     actor_apply = lambda p, obs: networks.apply_actor(p, obs, actor_m)  # noqa: E731
     q_apply = lambda p, obs, a: networks.apply_twin_q(p, obs, a, q_m)  # noqa: E731
     prior_apply = lambda p, obs: networks.apply_policy(p, obs, policy_m, unit=True)  # noqa: E731
@@ -111,11 +127,13 @@ def place_state(ts: SacState, cfg: SacConfig, mesh) -> SacState:
     )
 
 
-def init_state(env: E.BrickEnv, cfg: SacConfig, policy_params=None) -> SacState:
-    """Fresh SAC state; the actor's mean head is `policy_params` (DAgger) when given."""
+def init_state(env: E.BrickEnv, cfg: SacConfig, policy: spec.PolicySpec,
+               policy_params=None) -> SacState:
+    """Fresh SAC state of the policy `policy` (its spec); the actor's mean head is
+    `policy_params` (DAgger) when given."""
     key = jax.random.PRNGKey(cfg.seed)
     k_actor, k_critic, k_env, key = jax.random.split(key, 4)
-    actor_m, q_m = modules(cfg)
+    actor_m, q_m = modules(cfg, policy)
     image_shape = cfg.image_shape
     actor = networks.init_actor(k_actor, image_shape, module=actor_m, policy_params=policy_params)
     critic = networks.init_twin_q(k_critic, image_shape, module=q_m)
@@ -125,10 +143,11 @@ def init_state(env: E.BrickEnv, cfg: SacConfig, policy_params=None) -> SacState:
     return SacState(learner, env_state, jnp.zeros((cfg.n_worlds,), jnp.float32), buf, key)
 
 
-def phase_of(cfg: SacConfig, engine: str, mesh, baseline: bool) -> loop.Phase:
+def phase_of(cfg: SacConfig, engine: str, mesh, baseline: bool,
+             contract: spec.PolicySpec) -> loop.Phase:
     """What the outer loop needs of a SAC run: the iteration's fixed inputs (the critic
     warm-up and the BC weight), the row (losses, alpha, gradient steps, replay size), the log
-    line, the policy saved (the actor's mean head) and the curve."""
+    line, the policy saved (the actor's mean head, with its spec `contract`) and the curve."""
     # the baseline is plain SAC: no DAgger anchor, no critic warm-up in front of a random actor
     bc_weight = jnp.float32(0.0 if baseline else cfg.bc_weight)
     warmup = jnp.int32(0 if baseline else cfg.critic_warmup_steps)
@@ -168,7 +187,7 @@ def phase_of(cfg: SacConfig, engine: str, mesh, baseline: bool) -> loop.Phase:
     return loop.Phase(
         name="sac", title="SAC", cfg=cfg, target=cfg.episodes, fields=METRIC_FIELDS,
         engine=engine, compile_minutes="1", inputs=lambda episodes: (warmup, bc_weight),
-        row=row, line=line, diverged=diverged, policy=policy,
+        row=row, line=line, diverged=diverged, policy=policy, spec=contract,
         policy_meta={"baseline": baseline},
         plot=lambda rows, out: plot_learning_curve(rows, out, title, cfg),
         config_extra={"baseline": baseline},
@@ -179,6 +198,7 @@ def train(
     cfg: SacConfig,
     run_dir: Path,
     policy_params=None,
+    parent_spec: spec.PolicySpec | None = None,
     resume: bool = False,
     log: Callable[[str], None] = print,
     pool=None,
@@ -187,7 +207,9 @@ def train(
     on_row: Callable[[dict], None] | None = None,
     stop: Callable[[], bool] | None = None,
 ) -> dict:
-    """SAC from `policy_params` (the DAgger policy), or from scratch (the baseline) when None.
+    """SAC from `policy_params` (the DAgger policy, whose spec is `parent_spec`; None: the
+    default network, the SAC run's own uncertainty and split), or from scratch (the baseline)
+    when None.
 
     Writes metrics_sac.csv, learning_curve_sac.png, config.json's "sac" entry, checkpoints/sac
     and the final policy_sac into `run_dir`. `stop_after=N` returns after iteration N without
@@ -205,13 +227,14 @@ def train(
     if pool is None:
         pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
     env = E.BrickEnv(pool, cfg.env)
+    policy = policy_spec(cfg, None if baseline else parent_spec)
 
-    ts = init_state(env, cfg, policy_params)
+    ts = init_state(env, cfg, policy, policy_params)
     if mesh is None:
-        iteration_fn = make_iteration(env, cfg)
+        iteration_fn = make_iteration(env, cfg, policy)
     else:
         ts = place_state(ts, cfg, mesh)
-        iteration_fn = make_iteration(env, cfg, mesh, parallel.shardings_of(ts))
+        iteration_fn = make_iteration(env, cfg, policy, mesh, parallel.shardings_of(ts))
         log(f"[sac] data-parallel over {mesh.devices.size} devices: "
             f"{cfg.n_worlds // mesh.devices.size} worlds each")
     mib = replay.nbytes(ts.buffer) / 2**20
@@ -221,8 +244,8 @@ def train(
         f"{cfg.replay_rows * cfg.n_worlds:,} transitions, {mib:,.1f} MiB on "
         f"{jax.devices()[0].platform}"
     )
-    out = loop.run(phase_of(cfg, env.engine_name, mesh, baseline), ckpt, ts, iteration_fn,
-                   run_dir, resume, log, stop_after, on_row, stop)
+    out = loop.run(phase_of(cfg, env.engine_name, mesh, baseline, policy), ckpt, ts,
+                   iteration_fn, run_dir, resume, log, stop_after, on_row, stop)
     learner = out["state"].learner
     return {
         "iterations": out["iterations"],
@@ -233,6 +256,7 @@ def train(
         "wall_s": out["wall_s"],
         "session_s": out["session_s"],
         "stopped": out["stopped"],
+        "spec": policy,
     }
 
 
