@@ -7,6 +7,7 @@ import pytest
 from jax import lax
 
 from bricklax.learn import conv, networks
+from bricklax.learn.spec import PolicySpec
 
 
 @pytest.mark.parametrize("size,channels", [(24, 4), (32, 8), (64, 4), (16, 3)])
@@ -60,8 +61,8 @@ def test_policy_outputs_and_parameters_do_not_depend_on_the_first_convolution():
                                        ).astype(jnp.uint8),
            "state": jax.random.uniform(jax.random.PRNGKey(2), (5, networks.STATE_DIM),
                                        minval=-1.0, maxval=1.0)}
-    plain = networks.PolicyNetwork(first_conv="plain")
-    blocked = networks.PolicyNetwork(first_conv="space_to_depth")
+    plain = networks.policy_module(PolicySpec(first_conv="plain"))
+    blocked = networks.policy_module(PolicySpec(first_conv="space_to_depth"))
     params = networks.init_policy(jax.random.PRNGKey(0), (32, 32, 4), module=plain)
     params_b = networks.init_policy(jax.random.PRNGKey(0), (32, 32, 4), module=blocked)
     assert jax.tree.structure(params) == jax.tree.structure(params_b)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from bricklax.learn import networks as N
+from bricklax.learn.spec import PolicySpec
 
 IMAGE = (24, 24, 4)
 
@@ -227,7 +228,7 @@ def test_critic_encoder_is_separate_from_actor(params):
 
 
 def test_bfloat16_encoder_runs():
-    module = N.PolicyNetwork(dtype=jnp.bfloat16)
+    module = N.policy_module(dtype=jnp.bfloat16)
     p = init_policy(init_key(0), IMAGE, module=module)
     assert all(leaf.dtype == jnp.float32 for leaf in jax.tree.leaves(p))
     obs = _obs(1, (3,))
@@ -235,7 +236,7 @@ def test_bfloat16_encoder_runs():
     assert action.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(action)))
     reference = apply_policy(p, obs)  # same params in float32
     np.testing.assert_allclose(action, reference, atol=0.1)
-    twin = N.TwinQ(dtype=jnp.bfloat16)
+    twin = N.critic_module(dtype=jnp.bfloat16)
     qp = jax.eval_shape(lambda k: N.init_twin_q(k, IMAGE, module=twin), jax.random.key(2))
     assert jax.eval_shape(lambda: N.apply_twin_q(qp, obs, action, module=twin)).dtype == jnp.float32
 
@@ -319,11 +320,12 @@ def test_without_tool_features_the_input_is_the_rest():
     assert full.shape == (3, N.STATE_FEATURES) and rest.shape == (3, N.STATE_FEATURES - tool)
     np.testing.assert_array_equal(rest, full[:, :-tool])
     with_tool = init_policy(init_key(0), (16, 16, 4))
-    without = init_policy(init_key(0), (16, 16, 4), module=N.PolicyNetwork(tool_features=False))
+    no_tool = N.policy_module(PolicySpec(tool_features=False))
+    without = init_policy(init_key(0), (16, 16, 4), module=no_tool)
     assert with_tool["fc_0"]["kernel"].shape == (N.FEATURE_DIM + N.STATE_FEATURES, 256)
     assert without["fc_0"]["kernel"].shape == (N.FEATURE_DIM + N.STATE_FEATURES - tool, 256)
     obs = N.dummy_observation((16, 16, 4))
-    out = N.apply_policy(without, obs, N.PolicyNetwork(tool_features=False))
+    out = N.apply_policy(without, obs, no_tool)
     assert out.shape == (1, N.ACTION_DIM) and np.isfinite(np.asarray(out)).all()
     with pytest.raises(flax.errors.ScopeParamShapeError):  # one's params do not fit the other
         N.apply_policy(without, obs)
