@@ -99,6 +99,9 @@ class Uncertainty:
     laid_error: float = 0.0  # m
     laid_height: float = 0.0  # m
     laid_error_deg: float = 0.0  # deg
+    # the setting-out marks on the slab (as_built.mark_poses): a site's, not an error, so
+    # `scaled` keeps them (at 0 times the errors the wall stands on its design, still marked)
+    setout_marks: bool = False
 
     def __post_init__(self):
         checks = {
@@ -125,9 +128,10 @@ class Uncertainty:
 
     @property
     def wall(self) -> bool:
-        """Whether the wall stands off its design (set out off it, or its bricks laid off)."""
-        return any((self.wall_setout, self.wall_setout_yaw_deg, self.laid_error,
-                    self.laid_height, self.laid_error_deg))
+        """Whether the wall as built is modelled: the wall set out or its bricks laid off its
+        design, or the setting-out marks on the slab (drawn whenever this is on)."""
+        return self.setout_marks or any((self.wall_setout, self.wall_setout_yaw_deg,
+                                         self.laid_error, self.laid_height, self.laid_error_deg))
 
     @property
     def camera(self) -> bool:
@@ -159,7 +163,7 @@ DEFAULT_UNCERTAINTY = Uncertainty(grasp_along=0.02, grasp_across=0.003, grasp_ya
 # 3 mm, 1 mm in its bed and 1 deg of its place (the order of the policy's own errors)
 AS_BUILT_UNCERTAINTY = dataclasses.replace(
     DEFAULT_UNCERTAINTY, wall_setout=0.015, wall_setout_yaw_deg=1.5, laid_error=0.003,
-    laid_height=0.001, laid_error_deg=1.0)
+    laid_height=0.001, laid_error_deg=1.0, setout_marks=True)
 
 
 @dataclasses.dataclass(frozen=True)

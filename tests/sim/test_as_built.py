@@ -105,6 +105,9 @@ def test_uncertainty_fields_validate_and_scale():
     double = AS_BUILT_UNCERTAINTY.scaled(2.0)
     assert double.wall_setout == pytest.approx(0.03)
     assert double.laid_error_deg == pytest.approx(2.0)
+    # at 0 times the errors the wall stands on its design, still marked on the slab
+    none = AS_BUILT_UNCERTAINTY.scaled(0.0)
+    assert none.wall and none.setout_marks and none.wall_setout == 0.0
 
 
 @pytest.fixture(scope="module")
