@@ -25,6 +25,7 @@ from bricklax.sim.rotations import (
     quat_from_yaw,
     quat_mul,
     quat_to_matrix,
+    relative_pose,
 )
 
 IDENTITY = jnp.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], jnp.float32)
@@ -59,11 +60,10 @@ def weld_eq_data(eq_data: jax.Array, grasp_eq: int, offset: jax.Array) -> jax.Ar
     return eq_data.at[grasp_eq, _RELPOSE].set(relpose.astype(eq_data.dtype))
 
 
-def offset_of(tcp_pos, tcp_quat, brick_pos, brick_quat) -> jax.Array:
+def offset_of(tcp_pos, tcp_quat, brick_pos, brick_quat, xp=jnp) -> jax.Array:
     """The brick's pose in the tcp frame, (7,) as `draw` gives it: `brick_at`'s inverse in the
-    offset."""
-    pos = quat_to_matrix(tcp_quat).T @ (brick_pos - tcp_pos)
-    return jnp.concatenate([pos, quat_mul(quat_conjugate(tcp_quat), brick_quat)])
+    offset (`rotations.relative_pose`; xp = numpy keeps NumPy in and out)."""
+    return xp.concatenate(relative_pose(tcp_pos, tcp_quat, brick_pos, brick_quat, xp))
 
 
 def in_jaws(ids, data) -> jax.Array:

@@ -17,6 +17,7 @@ from scipy.integrate import quad
 from bricklax.sim import cell
 from bricklax.sim import designs as D
 from bricklax.sim.designs import plots
+from bricklax.sim.rotations import quat_from_yaw
 
 REPO = Path(__file__).resolve().parents[2]
 N, C = cell.BRICKS_PER_COURSE, cell.COURSES
@@ -229,7 +230,7 @@ def test_curvature_beyond_the_bound_would_overlap():
     assert bound == pytest.approx(0.878, abs=1e-3)
     # Raw parameters outside the design space: amplitude 0.2 m puts curvature at 1.26 1/m.
     pos, yaw = D.brick_layout(np.array([0.85, 0.0, 0.012, 0.2, 0.6]))
-    assert overlapping_pairs(pos, D.yaw_to_quat(yaw)) != []
+    assert overlapping_pairs(pos, quat_from_yaw(yaw, np)) != []
 
 
 def test_numpy_and_jax_targets_agree_and_vmap():

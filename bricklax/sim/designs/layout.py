@@ -32,6 +32,7 @@ import numpy as np
 
 from bricklax.sim import cell
 from bricklax.sim.designs.space import NOMINAL_SPAN, Design
+from bricklax.sim.rotations import quat_from_yaw
 
 # --- Geometric reach of the IRB2600 with the tool pointing down ----------------------------
 REACH_MIN = 0.45  # m, horizontal distance of a brick centre from the base axis
@@ -86,16 +87,16 @@ def brick_layout(params, xp=np):
 
 
 def yaw_to_quat(yaw, xp=np):
-    """Quaternions (w, x, y, z), MuJoCo order, of rotations by `yaw` about z."""
-    zero = xp.zeros_like(yaw)
-    return xp.stack([xp.cos(yaw / 2.0), zero, zero, xp.sin(yaw / 2.0)], axis=-1)
+    """Quaternions (w, x, y, z), MuJoCo order, of rotations by `yaw` about z: the NumPy-default
+    name of `rotations.quat_from_yaw`, kept for bricklax/sim/env.py's callers."""
+    return quat_from_yaw(yaw, xp)
 
 
 def brick_targets(design: Design | Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     """Target centres (N_WALL_BRICKS, 3) and quaternions (N_WALL_BRICKS, 4) of a design."""
     params = design.params if isinstance(design, Design) else np.asarray(design, np.float64)
     pos, yaw = brick_layout(params, np)
-    return pos, yaw_to_quat(yaw, np)
+    return pos, quat_from_yaw(yaw, np)
 
 
 def brick_targets_jax(params):
@@ -106,7 +107,7 @@ def brick_targets_jax(params):
     if not jnp.issubdtype(params.dtype, jnp.floating):
         params = params.astype(jnp.result_type(float))
     pos, yaw = brick_layout(params, jnp)
-    return pos, yaw_to_quat(yaw, jnp)
+    return pos, quat_from_yaw(yaw, jnp)
 
 
 def brick_yaws(design: Design | Sequence[float]) -> np.ndarray:
