@@ -42,14 +42,7 @@ FINGER_DAMPING = 5.0
 TIMESTEP = 0.005
 FINGER_FRICTION = 0.4  # FACTS.md
 BRICK_FRICTION = 0.6  # clay on clay and on the floor (assumed)
-WALL_PARK_Z = -5.0  # unused wall bricks wait far below the floor
-N_SETOUT_MARKS = cell.BRICKS_PER_COURSE + 1  # a chalk-line segment per first-course brick + start
 SETOUT_MARK_HALF = [0.12, 0.005, 0.001]  # m: a 240 x 10 x 2 mm strip
-
-
-def _mark_park(i: int) -> list[float]:
-    """Where an unused setting-out mark waits: far below the floor, apart from the bricks."""
-    return [0.5 * i, 3.0, WALL_PARK_Z]
 
 PILE_TOP_Z = cell.PILE_POSITION[2] + cell.PILE_LAYERS * cell.BRICK_SIZE[2]
 # post_pick: tcp above the pile, tool0 z = world -z, tool0 x (brick length) = world +x
@@ -343,15 +336,15 @@ def build_scene(arm: mujoco.MjSpec, gripper: mujoco.MjSpec, brick: mujoco.MjSpec
 
     _add_brick_body(world, spec, "brick_held", [0.0, 0.0, 0.0], free=True)
     for i in range(cell.N_WALL_BRICKS):
-        _add_brick_body(world, spec, f"wall_brick_{i:02d}", [0.5 * i, 0.0, WALL_PARK_Z], mocap=True)
+        _add_brick_body(world, spec, f"wall_brick_{i:02d}", cell.SCENE_WALL_PARK[i], mocap=True)
     for i in range(cell.PILE_LAYERS):
         pos = cell.PILE_POSITION + [0.0, 0.0, cell.BRICK_HALF[2] * (2 * i + 1)]
         world.add_geom(default=spec.find_default("brick"), name=f"pile_brick_{i}", pos=pos)
     # The setting-out marks (bricklax.sim.as_built): chalk strips on the slab, visual only, at
     # the wall's line and start; mocap bodies moved at reset, parked below the floor when unused
     spec.add_material(name="chalk", rgba=[0.95, 0.90, 0.35, 1.0])
-    for i in range(N_SETOUT_MARKS):
-        mark = world.add_body(name=f"setout_mark_{i:02d}", pos=_mark_park(i), mocap=True)
+    for i in range(cell.N_SETOUT_MARKS):
+        mark = world.add_body(name=f"setout_mark_{i:02d}", pos=cell.SCENE_MARK_PARK[i], mocap=True)
         mark.add_geom(name=f"setout_mark_{i:02d}", type=mujoco.mjtGeom.mjGEOM_BOX,
                       size=SETOUT_MARK_HALF, material="chalk", contype=0, conaffinity=0,
                       group=0, mass=0.0)
@@ -393,8 +386,7 @@ def _scene_keyframes(spec: mujoco.MjSpec) -> None:
     arm_qpos = [model.joint(n).qposadr[0] for n in cell.JOINT_NAMES]
     finger_qpos = [model.joint(f"{s}_finger_joint").qposadr[0] for s in ("left", "right")]
     brick_qpos = model.joint("brick_held").qposadr[0]
-    parked = np.array([[0.5 * i, 0.0, WALL_PARK_Z] for i in range(cell.N_WALL_BRICKS)]
-                      + [_mark_park(i) for i in range(N_SETOUT_MARKS)])
+    parked = np.concatenate([cell.SCENE_WALL_PARK, cell.SCENE_MARK_PARK])  # as the bodies wait
     keys = {
         "home": (cell.Q_HOME, cell.GRIPPER_CTRL_OPEN / 2, cell.GRIPPER_CTRL_OPEN),
         "post_pick": (cell.Q_POST_PICK, cell.GRIPPER_CTRL_ON_BRICK / 2, cell.GRIPPER_CTRL_CLOSED),
@@ -415,7 +407,7 @@ def _scene_keyframes(spec: mujoco.MjSpec) -> None:
             qpos=data.qpos.copy(),
             ctrl=ctrl,
             mpos=parked.ravel(),
-            mquat=np.tile([1.0, 0.0, 0.0, 0.0], cell.N_WALL_BRICKS + N_SETOUT_MARKS),
+            mquat=np.tile([1.0, 0.0, 0.0, 0.0], cell.N_WALL_BRICKS + cell.N_SETOUT_MARKS),
         )
 
 

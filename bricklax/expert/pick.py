@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 
 from bricklax.expert.mink import MinkIK
-from bricklax.sim import cell, model
+from bricklax.sim import cell, model, world
 
 PHASES = ("retreat", "transfer", "descend", "close", "lift", "hold")
 _DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])  # tcp (and held brick) orientation at post-pick
@@ -319,18 +319,12 @@ def pick_start_data(mj_model: mujoco.MjModel, q_start, wall=None, n_placed: int 
     d.ctrl[ids.arm_actuators] = q_start
     d.ctrl[ids.gripper_actuator] = cell.GRIPPER_CTRL_OPEN
     d.eq_active[ids.grasp_eq] = 0
-    parked = _parked()
-    d.mocap_pos[ids.wall_mocap] = parked
+    d.mocap_pos[ids.wall_mocap] = world.parked_positions()  # as the env parks them
     if wall is not None and n_placed > 0:
         d.mocap_pos[ids.wall_mocap[:n_placed]] = np.asarray(wall[0])[:n_placed]
         d.mocap_quat[ids.wall_mocap[:n_placed]] = np.asarray(wall[1])[:n_placed]
     mujoco.mj_forward(mj_model, d)
     return d
-
-
-def _parked() -> np.ndarray:
-    x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0  # as the env parks them: out of sight
-    return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
 
 
 def pad_forces(mj_model: mujoco.MjModel, d: mujoco.MjData, ids=None) -> np.ndarray:

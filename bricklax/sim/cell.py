@@ -78,6 +78,26 @@ WRIST_CAMERA_FOVX_DEG = 87.0  # along the brick (tcp x)
 WRIST_DEPTH_MIN = 0.07
 WRIST_DEPTH_MAX = 1.0
 
+# --- Where the unused mocap bodies wait: far below the floor, PARK_PITCH apart along x, never
+# seen or touched. The model (models/build_mjcf.py: scene.xml's bodies and both keyframes) holds
+# the wall bricks at SCENE_WALL_PARK and the setting-out marks at SCENE_MARK_PARK; every reset
+# (bricklax.sim.world.parked_positions: the env, the scripted pick's MuJoCo data, the PyBullet
+# reference) moves the unplaced wall bricks to WALL_PARK instead. Two rows, not one, because
+# scene.xml and the recorded numbers were each made with their own: moving either changes them.
+N_SETOUT_MARKS = BRICKS_PER_COURSE + 1  # a chalk line per first-course brick, and a start mark
+PARK_PITCH = 0.5  # m between neighbours
+
+
+def parked_row(n: int, start) -> np.ndarray:
+    """(n, 3) points PARK_PITCH apart along x from `start` (3,)."""
+    x = np.arange(n) * PARK_PITCH + start[0]
+    return np.stack([x, np.full_like(x, start[1]), np.full_like(x, start[2])], axis=-1)
+
+
+WALL_PARK = parked_row(N_WALL_BRICKS, (-4.0, 6.0, -2.0))
+SCENE_WALL_PARK = parked_row(N_WALL_BRICKS, (0.0, 0.0, -5.0))
+SCENE_MARK_PARK = parked_row(N_SETOUT_MARKS, (0.0, 3.0, -5.0))
+
 # --- Additions for the models (models/build_urdf.py, models/build_mjcf.py) ---
 GRIPPER_STROKE = 0.040  # per finger from fully open: aperture 0.140 down to 0.060
 GRIPPER_FORCE = 150.0  # N, squeeze force limit of the `gripper` actuator (assumed, FACTS.md)

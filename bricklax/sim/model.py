@@ -29,7 +29,7 @@ HELD_BRICK_GEOM = "brick_held"
 WALL_BRICK_NAMES = tuple(f"wall_brick_{i:02d}" for i in range(cell.N_WALL_BRICKS))
 FLOOR_GEOM = "floor"
 # the setting-out marks on the slab (bricklax.sim.as_built.mark_poses): visual mocap strips
-SETOUT_MARK_NAMES = tuple(f"setout_mark_{i:02d}" for i in range(cell.BRICKS_PER_COURSE + 1))
+SETOUT_MARK_NAMES = tuple(f"setout_mark_{i:02d}" for i in range(cell.N_SETOUT_MARKS))
 # the contact sensors `load_model(contact_sensors=True)` adds: the held brick against each
 # obstacle it has a contact pair with (what the native engine reports of the contacts)
 CONTACT_SENSOR_PREFIX = "held_contact_"

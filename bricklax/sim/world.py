@@ -39,6 +39,6 @@ def move_mocap(mj_model, data, bodies, rows, geoms, geom_rot):
 
 
 def parked_positions() -> np.ndarray:
-    """Where unplaced wall bricks wait: below the floor, spread out, never seen or touched."""
-    x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0
-    return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
+    """Where unplaced wall bricks wait (N_WALL_BRICKS, 3): `cell.WALL_PARK`, below the floor,
+    spread out, never seen or touched (a copy)."""
+    return cell.WALL_PARK.copy()

@@ -115,3 +115,21 @@ def test_expert_demo_builds_two_bricks(tmp_path, capsys):
     assert len(bricks) == 2 and all("success" in line for line in bricks), lines
     with Image.open(out) as im:
         assert im.size == (32, 24) and im.n_frames > 50
+
+
+def test_unused_wall_bricks_wait_where_the_cell_parks_them():
+    """One definition (cell.py): scene.xml's bodies and keyframes hold the wall bricks and the
+    setting-out marks at the scene's rows, a reset (the env's, the pick's) at WALL_PARK."""
+    from bricklax.sim import world
+
+    m = model.load_model()
+    ids = model.scene_ids(m)
+    for key in ("home", model.POST_PICK_KEY):
+        mpos = m.key(key).mpos.reshape(-1, 3)
+        np.testing.assert_array_equal(mpos[ids.wall_mocap], cell.SCENE_WALL_PARK)
+        np.testing.assert_array_equal(mpos[ids.mark_mocap], cell.SCENE_MARK_PARK)
+    np.testing.assert_array_equal(m.body_pos[ids.wall_bodies], cell.SCENE_WALL_PARK)
+    np.testing.assert_array_equal(world.parked_positions(), cell.WALL_PARK)
+    d = pick.pick_start_data(m, cell.Q_HOME)
+    np.testing.assert_array_equal(d.mocap_pos[ids.wall_mocap], cell.WALL_PARK)
+    assert np.all(cell.WALL_PARK[:, 2] < 0) and np.all(cell.SCENE_WALL_PARK[:, 2] < 0)
