@@ -140,9 +140,9 @@ def test_reach_actions_put_the_tcp_at_each_worlds_target():
     import numpy as np
 
     from benchmarks.common import reach_actions
-    from bricklax.expert.core import ArmChain
     from bricklax.sim import designs
     from bricklax.sim import env as E
+    from bricklax.sim.kinematics import ArmChain
 
     env = E.BrickEnv(designs.training_pool(2).designs,
                      E.EnvConfig(image_height=16, image_width=16, render=False,

@@ -32,13 +32,12 @@ from mujoco import mjx
 
 from bricklax.sim import cell, designs, grasp, model, reward
 from bricklax.sim.env import BrickEnv, normalize_joints
+from bricklax.sim.kinematics import ArmChain
 from bricklax.sim.rotations import (
     matrix_to_quat,
     quat_conjugate,
-    quat_from_axis_angle,
     quat_from_yaw,
     quat_mul,
-    quat_to_matrix,
     quat_to_rotvec,
     quat_to_rpy,
 )
@@ -156,66 +155,10 @@ def yaw_times(q, q_goals, config: ExpertConfig):
     return jax.vmap(motion_time, in_axes=(None, 0))(ref, near)
 
 
-class ArmChain:
-    """Forward kinematics and the tcp Jacobian of the arm's serial chain, read off the MjModel.
-
-    The same numbers as `mjx.kinematics` + `mjx.com_pos` + `mjx.jac` for the tcp site (the
-    tests check it), but only the 6 joints' chain: on a 2-core CPU `mjx.kinematics` of the
-    whole scene costs about 6 ms a call, this about 50 us, and the IK calls it 120 times a state.
-    """
-
-    def __init__(self, mj_model, ids):
-        site = int(ids.tcp_site)
-        chain, body = [], int(mj_model.site_bodyid[site])
-        while body != 0:
-            chain.append(body)
-            body = int(mj_model.body_parentid[body])
-        chain.reverse()
-        links = []
-        arm_joints = [int(j) for j in ids.arm_joints]
-        for body in chain:
-            joints = [j for j in range(mj_model.njnt) if mj_model.jnt_bodyid[j] == body]
-            if len(joints) > 1 or (joints and joints[0] not in arm_joints):
-                raise ValueError(f"body {body} on the tcp chain has non-arm joints {joints}")
-            links.append((
-                np.array(mj_model.body_pos[body]), np.array(mj_model.body_quat[body]),
-                arm_joints.index(joints[0]) if joints else -1,
-                np.array(mj_model.jnt_axis[joints[0]]) if joints else np.zeros(3),
-                np.array(mj_model.jnt_pos[joints[0]]) if joints else np.zeros(3),
-            ))
-        self.links = links
-        self.site_pos = np.array(mj_model.site_pos[site])
-        self.site_quat = np.array(mj_model.site_quat[site])
-
-    def tcp(self, q):
-        """tcp position (3,), rotation matrix (3, 3) and the (6, 6) [linear; angular] Jacobian
-        over the arm joints, all in the world frame."""
-        dtype = q.dtype
-        pos = jnp.zeros(3, dtype)
-        rot = jnp.eye(3, dtype=dtype)
-        anchors, axes = [None] * 6, [None] * 6
-        for body_pos, body_quat, k, axis, jnt_pos in self.links:
-            pos = pos + rot @ jnp.asarray(body_pos, dtype)
-            rot = rot @ quat_to_matrix(jnp.asarray(body_quat, dtype))
-            if k >= 0:
-                anchor = pos + rot @ jnp.asarray(jnt_pos, dtype)
-                world_axis = rot @ jnp.asarray(axis, dtype)
-                rot = quat_to_matrix(quat_from_axis_angle(world_axis, q[k])) @ rot
-                pos = anchor + quat_to_matrix(quat_from_axis_angle(world_axis, q[k])) @ (
-                    pos - anchor
-                )
-                anchors[k], axes[k] = anchor, world_axis
-        tcp_pos = pos + rot @ jnp.asarray(self.site_pos, dtype)
-        tcp_rot = rot @ quat_to_matrix(jnp.asarray(self.site_quat, dtype))
-        axes = jnp.stack(axes)
-        jacp = jnp.cross(axes, tcp_pos - jnp.stack(anchors))
-        return tcp_pos, tcp_rot, jnp.concatenate([jacp.T, axes.T], axis=0)
-
-
 class TcpIK:
     """Damped-least-squares IK of the tcp site over the arm joints, in JAX (jit/vmap-able).
 
-    kinematics="chain" (default) uses `ArmChain`; "mjx" the scene's `mjx.kinematics` +
+    kinematics="chain" (default) uses `kinematics.ArmChain`; "mjx" the scene's `mjx.kinematics` +
     `mjx.com_pos` + `mjx.jac` (same result, slow on CPU, for cross-checks and GPUs).
     """
 

@@ -23,12 +23,11 @@ from bricklax.expert.core import (
     DESCEND,
     ExpertConfig,
     ExpertPlan,
-    TcpIK,
-    held_offset,
     waypoints,
 )
 from bricklax.sim import cell, grasp
 from bricklax.sim.env import BrickEnv
+from bricklax.sim.kinematics import ArmChain
 
 # the waypoint rule is shared with the JAX expert (float32, as there); jitted once per config
 _waypoints = functools.lru_cache(maxsize=None)(
@@ -133,7 +132,7 @@ class MinkExpert:
     def __init__(self, env: BrickEnv, config: ExpertConfig | None = None, **ik_kwargs):
         self.env, self.config = env, config if config is not None else ExpertConfig()
         self.ik = MinkIK(env.mj_model, env.ids, **ik_kwargs)
-        self._chain = TcpIK(env, self.config)  # the tcp's forward kinematics (grasp offset)
+        self._chain = ArmChain(env.mj_model, env.ids)  # tcp forward kinematics (grasp offset)
 
     def plan(self, data, info) -> ExpertPlan:
         cfg, ids = self.config, self.env.ids
@@ -152,8 +151,8 @@ class MinkExpert:
         goals_quat = [pre_quat[0], pre_quat[1], down_quat]
         if self.env.config.uncertainty.grasp:  # privileged, as the JAX expert: tcp goals that
             # put the offset brick at the waypoints
-            offset = held_offset(self._chain, None, np.asarray(q, np.float32), brick_pos,
-                                 brick_quat)
+            tcp_pos, tcp_quat = self._chain.tcp_pose(np.asarray(q, np.float32))
+            offset = grasp.offset_of(tcp_pos, tcp_quat, brick_pos, brick_quat)
             moved = [grasp.tcp_for_brick(p, r, offset) for p, r in zip(goals_pos, goals_quat,
                                                                         strict=True)]
             goals_pos = [np.asarray(p, np.float64) for p, _ in moved]

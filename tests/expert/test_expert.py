@@ -17,7 +17,6 @@ from bricklax.expert import (
 )
 from bricklax.expert.core import (
     APPROACH,
-    ArmChain,
     ExpertConfig,
     solve_placement,
     waypoints,
@@ -26,6 +25,7 @@ from bricklax.expert.core import (
 from bricklax.expert.mink import MinkExpert, agreement_states
 from bricklax.sim import cell, designs
 from bricklax.sim import env as envlib
+from bricklax.sim.kinematics import ArmChain
 
 N_WORLDS = 6
 
