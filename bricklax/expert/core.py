@@ -39,12 +39,12 @@ from bricklax.sim.rotations import (
     quat_from_yaw,
     quat_mul,
     quat_to_rotvec,
-    quat_to_rpy,
+    quat_yaw,
 )
 
 APPROACH, DESCEND = 0, 1
 _FLIP_X = np.array([0.0, 1.0, 0.0, 0.0])  # half turn about x: tool z points down
-_WRIST_TURNS = np.array([False, False, False, True, False, True])  # joints free to turn 2 pi
+WRIST_TURNS = np.array([False, False, False, True, False, True])  # joints free to turn 2 pi
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,7 +113,7 @@ def tool_down_quat(yaw):
 
 
 def target_yaw(target_quat):
-    return quat_to_rpy(target_quat)[..., 2]
+    return quat_yaw(target_quat)
 
 
 def pose_error(pos, quat, goal_pos, goal_quat):
@@ -122,12 +122,13 @@ def pose_error(pos, quat, goal_pos, goal_quat):
     return goal_pos - pos, rot
 
 
-def synchronous_step(q, q_goal, max_step):
-    """q moved toward q_goal on the joint-space line, no joint farther than its max_step."""
+def synchronous_step(q, q_goal, max_step, xp=jnp):
+    """q moved toward q_goal on the joint-space line, no joint farther than its max_step
+    (xp = numpy: the mink expert's, in float64)."""
     dq = q_goal - q
-    scale = jnp.min(jnp.where(jnp.abs(dq) > 1e-12, max_step / jnp.maximum(jnp.abs(dq), 1e-12),
-                              jnp.inf))
-    return q + dq * jnp.minimum(1.0, scale)
+    scale = xp.min(xp.where(xp.abs(dq) > 1e-12, max_step / xp.maximum(xp.abs(dq), 1e-12),
+                            xp.inf))
+    return q + dq * xp.minimum(1.0, scale)
 
 
 def nearest_turn(q, q_ref):
@@ -135,14 +136,15 @@ def nearest_turn(q, q_ref):
     where that stays within the limits: DLS may wind the wrist the long way round."""
     wrapped = q_ref + _wrap(q - q_ref)
     lo, hi = jnp.asarray(cell.JOINT_LOWER, q.dtype), jnp.asarray(cell.JOINT_UPPER, q.dtype)
-    ok = _WRIST_TURNS & (wrapped >= lo) & (wrapped <= hi)
+    ok = WRIST_TURNS & (wrapped >= lo) & (wrapped <= hi)
     return jnp.where(ok, wrapped, q)
 
 
-def motion_time(q, q_goal):
-    """Seconds to reach q_goal at the rated joint speeds (the slowest joint decides)."""
-    t = jnp.abs(q_goal - q) / jnp.asarray(cell.JOINT_MAX_SPEED, q.dtype)
-    return jnp.max(t, axis=-1) + 1e-3 * jnp.sum(t, axis=-1)  # ties: the smaller motion
+def motion_time(q, q_goal, xp=jnp):
+    """Seconds to reach q_goal at the rated joint speeds (the slowest joint decides; xp = numpy:
+    the mink expert's, in float64)."""
+    t = xp.abs(q_goal - q) / xp.asarray(cell.JOINT_MAX_SPEED, q.dtype)
+    return xp.max(t, axis=-1) + 1e-3 * xp.sum(t, axis=-1)  # ties: the smaller motion
 
 
 def yaw_times(q, q_goals, config: ExpertConfig):
@@ -240,7 +242,7 @@ def waypoints(brick_pos, brick_quat, target_pos, target_quat, control_dt, config
     pre_quat = tool_down_quat(yaws)
 
     # descent: keep the candidate yaw the brick already shows (its long axis, tool x)
-    heading = quat_to_rpy(brick_quat)[2]
+    heading = quat_yaw(brick_quat)
     flip = jnp.abs(_wrap(heading - yaw)) > jnp.pi / 2
     down_quat = tool_down_quat(jnp.where(flip, yaw + jnp.pi, yaw))
     height = brick_pos[2] - target_pos[2]

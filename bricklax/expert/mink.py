@@ -19,13 +19,10 @@ import mink
 import mujoco
 import numpy as np
 
-from bricklax.expert.core import (
-    DESCEND,
-    ExpertConfig,
-    ExpertPlan,
-    waypoints,
-)
+from bricklax.expert import core
+from bricklax.expert.core import DESCEND, WRIST_TURNS, ExpertConfig, ExpertPlan, waypoints
 from bricklax.sim import cell, grasp
+from bricklax.sim.contract import normalize_joints
 from bricklax.sim.env import BrickEnv
 from bricklax.sim.kinematics import ArmChain
 
@@ -33,26 +30,15 @@ from bricklax.sim.kinematics import ArmChain
 _waypoints = functools.lru_cache(maxsize=None)(
     lambda dt, config: jax.jit(lambda *poses: waypoints(*poses, dt, config))
 )
-_WRIST_TURNS = np.array([False, False, False, True, False, True])
 
 
 def nearest_turn(q, q_ref):
-    """NumPy `core.nearest_turn`: joint_4/joint_6 by whole turns nearest q_ref, within limits."""
+    """NumPy `core.nearest_turn`: joint_4/joint_6 by whole turns nearest q_ref, within limits.
+    Its own, not `core.nearest_turn` in NumPy: it adds the wrapped difference to q_ref before
+    the - pi, the JAX one after, and the two round apart (in about 8% of float64 cases)."""
     wrapped = q_ref + (q - q_ref + np.pi) % (2 * np.pi) - np.pi
-    ok = _WRIST_TURNS & (wrapped >= cell.JOINT_LOWER) & (wrapped <= cell.JOINT_UPPER)
+    ok = WRIST_TURNS & (wrapped >= cell.JOINT_LOWER) & (wrapped <= cell.JOINT_UPPER)
     return np.where(ok, wrapped, q)
-
-
-def motion_time(q, q_goal):
-    t = np.abs(q_goal - q) / cell.JOINT_MAX_SPEED
-    return float(np.max(t) + 1e-3 * np.sum(t))
-
-
-def synchronous_step(q, q_goal, max_step):
-    dq = q_goal - q
-    big = np.abs(dq) > 1e-12
-    scale = np.min(max_step[big] / np.abs(dq[big])) if big.any() else np.inf
-    return q + dq * min(1.0, scale)
 
 
 class MinkIK:
@@ -165,15 +151,14 @@ class MinkExpert:
             solved.append((qj, e_pos, e_ang))
             ok.append(e_pos < cfg.reach_pos and e_ang < np.deg2rad(cfg.reach_angle_deg))
         ref = q if cfg.yaw_reference == "current" else cell.Q_POST_PICK
-        times = [motion_time(ref, nearest_turn(solved[j][0], ref)) + (0.0 if ok[j] else 1e3)
-                 for j in (0, 1)]
+        times = [float(core.motion_time(ref, nearest_turn(solved[j][0], ref), np))
+                 + (0.0 if ok[j] else 1e3) for j in (0, 1)]
         pick = int(np.argmin(times))
         use = 2 if descend else pick
         q_goal, e_pos, e_ang = solved[use]
         max_step = cell.JOINT_MAX_SPEED * self.env.control_dt * cfg.speed_fraction
-        q_next = synchronous_step(q, q_goal, max_step)
-        lo, hi = cell.JOINT_LOWER, cell.JOINT_UPPER
-        action = np.clip(2.0 * (q_next - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+        q_next = core.synchronous_step(q, q_goal, max_step, np)
+        action = np.clip(normalize_joints(q_next, np), -1.0, 1.0)
         return ExpertPlan(
             action=action,
             q_goal=q_goal,
