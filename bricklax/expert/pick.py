@@ -37,6 +37,7 @@ import numpy as np
 
 from bricklax.expert.mink import MinkIK
 from bricklax.sim import cell, model, world
+from bricklax.sim.grasp import offset_of
 
 PHASES = ("retreat", "transfer", "descend", "close", "lift", "hold")
 _DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])  # tcp (and held brick) orientation at post-pick
@@ -387,12 +388,8 @@ _POSE_FIELDS = ("brick_pos", "brick_quat", "tcp_pos", "tcp_quat")
 
 
 def brick_in_tcp(brick_pos, brick_quat, tcp_pos, tcp_quat):
-    """The brick's pose in the tcp frame: (position (3,), rotation angle to identity, rad)."""
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, np.asarray(tcp_quat, float))
-    rel_pos = rot.reshape(3, 3).T @ (np.asarray(brick_pos) - np.asarray(tcp_pos))
-    neg = np.zeros(4)
-    mujoco.mju_negQuat(neg, np.asarray(tcp_quat, float))
-    rel = np.zeros(4)
-    mujoco.mju_mulQuat(rel, neg, np.asarray(brick_quat, float))
-    return rel_pos, 2.0 * np.arccos(min(1.0, abs(rel[0])))
+    """The brick's pose in the tcp frame (`grasp.offset_of` in NumPy, float64): (position (3,),
+    rotation angle to identity, rad)."""
+    offset = offset_of(np.asarray(tcp_pos, float), np.asarray(tcp_quat, float),
+                       np.asarray(brick_pos, float), np.asarray(brick_quat, float), np)
+    return offset[:3], 2.0 * np.arccos(min(1.0, abs(offset[3])))
