@@ -141,11 +141,11 @@ def test_reach_actions_put_the_tcp_at_each_worlds_target():
     import numpy as np
 
     from benchmarks.common import reach_actions
-    from bricklax.expert.core import ArmChain
     from bricklax.sim import contract, designs
     from bricklax.sim import env as E
     from bricklax.sim.batch import reset_batch
     from bricklax.sim.env_config import EnvConfig
+    from bricklax.sim.kinematics import ArmChain
 
     env = E.BrickEnv(designs.training_pool(2).designs,
                      EnvConfig(image_height=16, image_width=16, render=False,

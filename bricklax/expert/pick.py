@@ -36,7 +36,8 @@ import mujoco
 import numpy as np
 
 from bricklax.expert.mink import MinkIK
-from bricklax.sim import cell, model
+from bricklax.sim import cell, model, world
+from bricklax.sim.grasp import offset_of
 
 PHASES = ("retreat", "transfer", "descend", "close", "lift", "hold")
 _DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])  # tcp (and held brick) orientation at post-pick
@@ -319,18 +320,12 @@ def pick_start_data(mj_model: mujoco.MjModel, q_start, wall=None, n_placed: int 
     d.ctrl[ids.arm_actuators] = q_start
     d.ctrl[ids.gripper_actuator] = cell.GRIPPER_CTRL_OPEN
     d.eq_active[ids.grasp_eq] = 0
-    parked = _parked()
-    d.mocap_pos[ids.wall_mocap] = parked
+    d.mocap_pos[ids.wall_mocap] = world.parked_positions()  # as the env parks them
     if wall is not None and n_placed > 0:
         d.mocap_pos[ids.wall_mocap[:n_placed]] = np.asarray(wall[0])[:n_placed]
         d.mocap_quat[ids.wall_mocap[:n_placed]] = np.asarray(wall[1])[:n_placed]
     mujoco.mj_forward(mj_model, d)
     return d
-
-
-def _parked() -> np.ndarray:
-    x = np.arange(cell.N_WALL_BRICKS) * 0.5 - 4.0  # as the env parks them: out of sight
-    return np.stack([x, np.full_like(x, 6.0), np.full_like(x, -2.0)], axis=-1)
 
 
 def pad_forces(mj_model: mujoco.MjModel, d: mujoco.MjData, ids=None) -> np.ndarray:
@@ -393,12 +388,8 @@ _POSE_FIELDS = ("brick_pos", "brick_quat", "tcp_pos", "tcp_quat")
 
 
 def brick_in_tcp(brick_pos, brick_quat, tcp_pos, tcp_quat):
-    """The brick's pose in the tcp frame: (position (3,), rotation angle to identity, rad)."""
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, np.asarray(tcp_quat, float))
-    rel_pos = rot.reshape(3, 3).T @ (np.asarray(brick_pos) - np.asarray(tcp_pos))
-    neg = np.zeros(4)
-    mujoco.mju_negQuat(neg, np.asarray(tcp_quat, float))
-    rel = np.zeros(4)
-    mujoco.mju_mulQuat(rel, neg, np.asarray(brick_quat, float))
-    return rel_pos, 2.0 * np.arccos(min(1.0, abs(rel[0])))
+    """The brick's pose in the tcp frame (`grasp.offset_of` in NumPy, float64): (position (3,),
+    rotation angle to identity, rad)."""
+    offset = offset_of(np.asarray(tcp_pos, float), np.asarray(tcp_quat, float),
+                       np.asarray(brick_pos, float), np.asarray(brick_quat, float), np)
+    return offset[:3], 2.0 * np.arccos(min(1.0, abs(offset[3])))

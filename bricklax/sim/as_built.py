@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bricklax.sim import cell
+from bricklax.sim import cell, rotations
 
 N = cell.N_WALL_BRICKS
 COURSE = np.repeat(np.arange(cell.COURSES), cell.BRICKS_PER_COURSE)  # (N,) course of brick k
@@ -164,7 +164,7 @@ def episode_wall(rng, uncertainty, params, pos, quat, brick_index, wall=None, se
     from bricklax.sim.designs.layout import yaw_to_quat
 
     u = uncertainty
-    yaw = 2.0 * jnp.arctan2(quat[:, 3], quat[:, 0])  # the design's quaternions are yaw-only
+    yaw = rotations.z_quat_yaw(quat)  # the design's quaternions are yaw-only
     if setout is None:
         setout = draw_setout(jax.random.fold_in(rng, 3), u)
     anchor = jnp.stack([params[0], jnp.zeros_like(params[0])])

@@ -17,7 +17,6 @@ from bricklax.expert import (
 )
 from bricklax.expert.core import (
     APPROACH,
-    ArmChain,
     ExpertConfig,
     solve_placement,
     waypoints,
@@ -28,6 +27,7 @@ from bricklax.sim import cell, designs
 from bricklax.sim import env as envlib
 from bricklax.sim.batch import reset_batch, step_batch
 from bricklax.sim.env_config import EnvConfig
+from bricklax.sim.kinematics import ArmChain
 
 N_WORLDS = 6
 

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from bricklax.learn import networks
+from bricklax.sim import rotations
 
 FULL_SPEED_UNIT = 0.9  # a label with a joint's |unit| above this moves at (nearly) rated speed
 
@@ -41,7 +42,7 @@ def privileged_label(info) -> jax.Array:
     and yaw, deg / AUX_ANGLE_DEG; zero without the wall as built) and the brick's offset in
     the jaws (along, across, yaw in the tool frame; zero without a grasp offset)."""
     def yaw(q):
-        return jnp.rad2deg(2.0 * jnp.arctan2(q[..., 3], q[..., 0]))
+        return jnp.rad2deg(rotations.z_quat_yaw(q))
 
     lead = info["target_pos"].shape[:-1]
     if "plan_pos" in info:
