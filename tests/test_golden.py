@@ -1,8 +1,10 @@
 """No behaviour change: a short fixed-seed DAgger run and an expert evaluation on the CPU give
-the numbers recorded in tests/golden/golden.json (python tests/golden/make_golden.py), or on
-another machine those of its own recording (golden_<name>.json: the same packages gave other
-numbers on a 2-core AMD EPYC with AVX-512, golden_epyc_avx512.json), and the policy directory
-written before the refactor still loads and acts as it did."""
+the numbers recorded for this machine: the recording whose "machine" is this machine's identity
+(golden.machine_identity(): the CPU's model and whether it has AVX-512; golden_epyc_avx512.json
+is a 2-core AMD EPYC with AVX-512, where the same packages gave other numbers), else the default
+tests/golden/golden.json (python tests/golden/make_golden.py [--as NAME]); and the policy
+directory written before the refactor still loads and acts as it did. The tests that run the
+golden run are marked slow."""
 
 import itertools
 import json
@@ -57,28 +59,45 @@ def got(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def want(got):
-    """This machine's recording: the one (golden.json, or another machine's
-    golden_<name>.json) whose DAgger metrics rows this run reproduces, else golden.json, which
-    the tests then fail against. Every test compares with that one recording."""
-    recorded = [json.loads(path.read_text()) for path in golden.recordings()]
-    for numbers in recorded:
-        if matches(got["dagger"]["metrics"], numbers["dagger"]["metrics"]):
-            return numbers
-    return recorded[0]
+def want():
+    """This machine's recording (golden.recording_for), with what to say where it fails."""
+    identity = golden.machine_identity()
+    path, numbers, mine = golden.recording_for(identity)
+    if mine:
+        note = f"compared with {path.name}, this machine's ({golden.describe(identity)})"
+    else:
+        note = (f"no recording names this machine ({golden.describe(identity)}, identity "
+                f"{identity}): compared with the default {path.name}. If this machine gives "
+                "other numbers at an unchanged commit, record its own with "
+                "python tests/golden/make_golden.py --as NAME")
+    return numbers, note
 
 
+def compare(got, want, *keys):
+    """got[keys] against the recording's numbers[keys]; a failure names the recording."""
+    numbers, note = want
+    for key in keys:
+        got, numbers = got[key], numbers[key]
+    try:
+        assert_close(got, numbers, ".".join(keys))
+    except AssertionError as exc:
+        pytest.fail(f"{exc}\n{note}")
+
+
+@pytest.mark.slow
 def test_dagger_metrics_rows_are_the_golden_ones(got, want):
-    assert_close(got["dagger"]["metrics"], want["dagger"]["metrics"], "metrics")
+    compare(got, want, "dagger", "metrics")
 
 
+@pytest.mark.slow
 def test_dagger_parameters_are_the_golden_ones(got, want):
-    assert_close(got["dagger"]["params"], want["dagger"]["params"], "params")
-    assert_close(got["dagger"]["actions"], want["dagger"]["actions"], "actions")
+    compare(got, want, "dagger", "params")
+    compare(got, want, "dagger", "actions")
 
 
+@pytest.mark.slow
 def test_expert_evaluation_is_the_golden_one(got, want):
-    assert_close(got["eval_expert"], want["eval_expert"], "eval")
+    compare(got, want, "eval_expert")
 
 
 def test_the_pre_refactor_policy_directory_loads_and_acts_the_same():
@@ -107,8 +126,8 @@ def test_the_pre_refactor_run_config_reads_as_the_golden_config():
 
 
 def test_the_comparison_can_fail():
-    """A changed number is caught (the test compares real numbers), and a run is matched to
-    its own machine's recording only."""
+    """A changed number is caught (the test compares real numbers), and the machines'
+    recordings differ (each holds its own machine's numbers)."""
     want = json.loads(golden.GOLDEN_JSON.read_text())
     bad = json.loads(json.dumps(want))
     bad["dagger"]["metrics"][-1]["loss"] *= 1.001
@@ -121,3 +140,30 @@ def test_the_comparison_can_fail():
     recorded = [json.loads(path.read_text()) for path in golden.recordings()]
     for a, b in itertools.combinations(recorded, 2):  # each machine's recording is its own
         assert not matches(a["dagger"]["metrics"], b["dagger"]["metrics"])
+
+
+CPUINFO = """processor\t: 0
+model name\t: AMD EPYC
+flags\t\t: fpu sse avx2 avx512f avx512dq
+processor\t: 1
+model name\t: AMD EPYC
+flags\t\t: fpu sse avx2 avx512f avx512dq
+"""
+
+
+def test_the_recording_is_picked_by_the_machines_identity():
+    """Each recording names its machine (golden.json's was not recorded: null), no two the
+    same; a machine named by one gets that one, any other the default golden.json."""
+    epyc = golden.machine_identity(CPUINFO)
+    assert epyc == {"cpu": "AMD EPYC", "avx512f": True}
+    other = golden.machine_identity(CPUINFO.replace(" avx512f", ""))
+    assert other == {"cpu": "AMD EPYC", "avx512f": False}
+    assert set(golden.machine_identity()) == {"cpu", "avx512f"}  # this machine's
+    machines = [json.loads(path.read_text())["machine"] for path in golden.recordings()]
+    assert machines[0] is None  # golden.json, the default
+    assert all(m is not None for m in machines[1:])
+    assert len({json.dumps(m, sort_keys=True) for m in machines}) == len(machines)
+    path, numbers, mine = golden.recording_for(epyc)
+    assert mine and path.name == "golden_epyc_avx512.json" and numbers["machine"] == epyc
+    path, numbers, mine = golden.recording_for(other)
+    assert not mine and path == golden.GOLDEN_JSON and "pre_refactor" in numbers

@@ -4,14 +4,18 @@
 the DAgger run's metrics rows (all but the wall-clock columns), a checksum of its final policy
 parameters (per-leaf sum and L2 norm), the policy's actions on a fixed observation, and the
 report of `evaluate()` with the expert on two unseen designs (all but wall_clock_s and the
-device). tests/golden/make_golden.py writes them to golden.json; tests/test_golden.py holds the
-code to them.
+device). tests/golden/make_golden.py writes them to golden.json, or with --as NAME to
+golden_NAME.json, with the machine's identity (`machine_identity()`) under "machine";
+tests/test_golden.py holds the code to the recording of the machine it runs on. golden.json's
+machine was not recorded when it was made (its "machine" is null): it is the default, compared
+with wherever no recording names the machine.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 from pathlib import Path
 
 import jax
@@ -29,13 +33,51 @@ IMAGE = 16
 ENGINE = "mjx"
 
 
-
 def recordings() -> list[Path]:
     """golden.json first, then the same run recorded on other machines by name
     (golden_<name>.json, `make_golden.py --as NAME`): with the same packages a DAgger run's float
     path differs between machines and its numbers drift apart over training, so each machine
     the tests run on has its recording."""
     return [GOLDEN_JSON] + sorted(GOLDEN_DIR.glob("golden_*.json"))
+
+
+def machine_identity(cpuinfo: str | None = None) -> dict:
+    """What tells the machines' float paths apart: the CPU's model name and whether it has
+    AVX-512 (`avx512f` among its flags), from /proc/cpuinfo (`cpuinfo`: its text, for tests);
+    where there is no /proc/cpuinfo, the model is platform.processor()'s and avx512f None."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            import platform
+
+            return {"cpu": platform.processor() or platform.machine(), "avx512f": None}
+    fields = {}
+    for line in cpuinfo.splitlines():
+        key, sep, value = line.partition(":")
+        if sep:
+            fields.setdefault(key.strip(), value.strip())  # the first CPU's
+    return {"cpu": fields.get("model name", ""), "avx512f": "avx512f" in fields.get("flags",
+                                                                                   "").split()}
+
+
+def describe(identity: dict | None) -> str:
+    if not identity or identity.get("cpu") is None:
+        return "a machine not recorded"
+    avx = {True: "with AVX-512", False: "without AVX-512"}.get(identity.get("avx512f"), "")
+    return f"{identity['cpu']} {avx}".strip()
+
+
+def recording_for(identity: dict) -> tuple[Path, dict, bool]:
+    """The recording made on a machine of this `identity` (its top-level "machine", written by
+    make_golden.py): (path, numbers, True); golden.json comes first where several are. Where
+    none is, golden.json, the default: (GOLDEN_JSON, numbers, False)."""
+    loaded = [(path, json.loads(path.read_text())) for path in recordings()]
+    for path, numbers in loaded:
+        if numbers.get("machine") == identity:
+            return path, numbers, True
+    return GOLDEN_JSON, loaded[0][1], False
+
 
 def dagger_config(engine: str = ENGINE):
     """The tiny configuration of tests/learn/test_dagger.py (its compiled iteration is shared),

@@ -4,7 +4,9 @@
     python tests/golden/make_golden.py --run    # also replace tests/golden/run/
     python tests/golden/make_golden.py --as NAME   # another machine's: golden_NAME.json
 
-Run it only when a change of the numbers is intended; tests/test_golden.py compares against it.
+Run it only when a change of the numbers is intended, or with --as on a machine that has no
+recording yet; each recording names its machine (golden.machine_identity(), under "machine"),
+and tests/test_golden.py compares against the one naming the machine it runs on.
 tests/golden/run/ is the policy directory written before config.json existed (its loader test
 reads it); its own numbers are kept in golden.json under "pre_refactor" when the run stays.
 """
@@ -44,6 +46,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
         numbers = golden.record(run_dir)
+        numbers["machine"] = golden.machine_identity()  # the test picks its recording by it
         if target != golden.GOLDEN_JSON:
             pass  # the loader test reads the kept run's numbers from golden.json
         elif not replace_run:  # the kept run's own numbers, for its loader test
