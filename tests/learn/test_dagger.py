@@ -114,50 +114,64 @@ def test_trained_policy_beats_the_untrained_one(full_run):
     assert t["success_rate"] >= b["success_rate"]
 
 
-def test_resume_continues_to_the_same_parameters(full_run, tmp_path):
+@pytest.fixture(scope="module")
+def stopped_run(tmp_path_factory):
+    """One run stopped after iteration 2 as train.py's first Ctrl-C stops it (no periodic
+    checkpoint is due, so the stop saves the one to resume from), then resumed to its end;
+    what the stopped run left is read before the resume. The stop and the resume tests share
+    it."""
+    run_dir = tmp_path_factory.mktemp("dagger_stopped")
+    cfg = dataclasses.replace(CFG, checkpoint_every_s=1e9)  # the same compiled iteration
+    asks = iter([False, True])  # the stop request comes during iteration 2
+    lines = []
+    out = dagger.train(cfg, _teacher_factory, run_dir, log=_log_to(lines),
+                       stop=lambda: next(asks))
+    with checkpoint.Checkpointer(run_dir / "checkpoints" / "dagger") as c:
+        latest, leaves = c.latest_step(), c.restore()[0]["leaves"]
+    stopped = {"out": out, "lines": lines, "rows": _read_metrics(run_dir), "latest": latest,
+               "policy": (run_dir / "policy_dagger").exists(), "leaves": leaves}
+    resumed = dagger.train(cfg, _teacher_factory, run_dir, resume=True, log=print)
+    return run_dir, stopped, resumed
+
+
+@pytest.mark.slow
+def test_a_stop_request_saves_a_checkpoint_to_resume_from(stopped_run):
+    """train.py's first Ctrl-C: the phase ends after the current iteration with its state saved
+    (here long before the periodic checkpoint is due), without the final policy."""
+    _, stopped, _ = stopped_run
+    assert stopped["out"]["stopped"] and stopped["out"]["iterations"] == 2
+    assert stopped["latest"] == 2 and len(stopped["rows"]) == 2
+    assert not stopped["policy"]
+    assert "stopped after iteration 2" in stopped["lines"][-1]
+    _assert_flat_dataset(stopped["leaves"], steps=2 * CFG.chunk_steps)
+
+
+@pytest.mark.slow
+def test_resume_continues_to_the_same_parameters(full_run, stopped_run):
     _, out, _ = full_run
-    run_dir = tmp_path / "resumed"
-    # a run killed after two iterations (checkpoints every iteration, no final save)
-    dagger.train(CFG, _teacher_factory, run_dir, log=print, stop_after=2)
-    assert len(_read_metrics(run_dir)) == 2
-    _assert_flat_dataset_on_disk(run_dir, steps=2 * CFG.chunk_steps)
-    resumed = dagger.train(CFG, _teacher_factory, run_dir, resume=True, log=print)
+    run_dir, _, resumed = stopped_run
     rows = _read_metrics(run_dir)
     assert [int(r["iteration"]) for r in rows] == list(range(1, len(rows) + 1))  # no dup/loss
     # wall_s keeps counting across the resume (the checkpoint carries the elapsed time)
     wall = [float(r["wall_s"]) for r in rows]
     assert wall == sorted(wall) and wall[2] > wall[1] > 0
     assert resumed["wall_s"] >= wall[-1]
-    assert resumed["wall_s"] - resumed["session_s"] >= wall[1]  # the time before the kill
+    assert resumed["wall_s"] - resumed["session_s"] >= wall[1]  # the time before the stop
     same = jax.tree.map(lambda a, b: np.allclose(a, b, atol=1e-6), resumed["params"],
                         out["params"])
     assert all(jax.tree.leaves(same))
 
 
-def _assert_flat_dataset_on_disk(run_dir, steps):
+def _assert_flat_dataset(leaves, steps):
     """The checkpoint holds the dataset as the flat ring of before the time-major one did:
     image (C, H, W, 4), state (C, 17), label (C, 6), then size and ptr counted in entries; so
     checkpoints of either version restore into the other."""
-    with checkpoint.Checkpointer(run_dir / "checkpoints" / "dagger") as c:
-        leaves = c.restore()[0]["leaves"]
     shapes = [tuple(np.shape(x)) for x in leaves]
     c_, s = CFG.capacity, CFG.image_size
     i = shapes.index((c_, s, s, 4))
     assert shapes[i:i + 5] == [(c_, s, s, 4), (c_, E.STATE_SIZE), (c_, E.ACTION_SIZE), (), ()]
     entries = min(steps, c_ // CFG.n_worlds) * CFG.n_worlds
     assert int(leaves[i + 3]) == entries and int(leaves[i + 4]) == steps * CFG.n_worlds % c_
-
-
-def test_a_stop_request_saves_a_checkpoint_to_resume_from(tmp_path):
-    """train.py's first Ctrl-C: the phase ends after the current iteration with its state saved
-    (here long before the periodic checkpoint is due), without the final policy."""
-    cfg = dataclasses.replace(CFG, checkpoint_every_s=1e9)  # the same compiled iteration
-    lines = []
-    out = dagger.train(cfg, _teacher_factory, tmp_path, log=_log_to(lines), stop=lambda: True)
-    assert out["stopped"] and out["iterations"] == 1
-    assert checkpoint.Checkpointer(tmp_path / "checkpoints" / "dagger").latest_step() == 1
-    assert not (tmp_path / "policy_dagger").exists()
-    assert "stopped after iteration 1" in lines[-1]
 
 
 def test_resume_without_checkpoint_is_a_one_line_error(tmp_path):
