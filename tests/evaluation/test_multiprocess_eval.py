@@ -18,6 +18,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 # the expert on 2 designs, 3 bricks each: 6 episodes in 3 chunks of 2 worlds, so process 0 runs
@@ -77,6 +79,7 @@ def _finish(proc: subprocess.Popen) -> str:
     return stdout
 
 
+@pytest.mark.slow
 def test_two_processes_report_the_episodes_of_one(tmp_path):
     import numpy as np
 

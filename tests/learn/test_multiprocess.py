@@ -105,6 +105,7 @@ def runs(tmp_path_factory):
     return out, two, four
 
 
+@pytest.mark.slow
 def test_two_processes_span_four_devices(runs):
     _, two, four = runs
     assert (two["devices"], two["local"], two["processes"]) == (4, 2, 2)
@@ -112,6 +113,7 @@ def test_two_processes_span_four_devices(runs):
     assert two["sac_grad_steps"] == four["sac_grad_steps"] > 0
 
 
+@pytest.mark.slow
 def test_sac_on_two_processes_equals_one_process_of_four_devices(runs):
     out, _, _ = runs
     tp._compare(out / "sac2.npz", out / "sac4.npz")
@@ -163,6 +165,7 @@ def test_malformed_process_flags_are_one_line_errors():
         assert code == 2 and said in _one_line(stderr), stderr
 
 
+@pytest.mark.slow
 def test_wrong_coordinator_address_is_one_line_within_the_timeout(tmp_path):
     """Process 1 of 2 pointed at a port where no coordinator listens."""
     env = {**_env(2), "BRICKLAX_JOIN_TIMEOUT_S": "5"}
@@ -188,6 +191,7 @@ def _policy_npz(policy_dir: Path, path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_killed_process_then_resume_on_two_processes_and_on_one(tmp_path):
     """Kill process 1 after a checkpoint: process 0 ends non-zero with one clear line. Then
     both, started again with --resume, continue from the checkpoint to the end; so does one

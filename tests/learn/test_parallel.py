@@ -208,6 +208,7 @@ def _compare(a_path: Path, b_path: Path, atol: float = ATOL):
     return worst
 
 
+@pytest.mark.slow
 def test_dagger_on_4_devices_makes_the_1_device_update(runs):
     """Two fresh iterations: the 4-device update is the 1-device one, up to the chaos above."""
     import numpy as np
@@ -229,18 +230,21 @@ def test_dagger_on_4_devices_makes_the_1_device_update(runs):
     assert drift / update < FRESH_REL
 
 
+@pytest.mark.slow
 def test_data_parallel_gradient_equals_the_1_device_gradient(runs):
     _, four, _ = runs
     print("largest gradient difference", four["grad_max_diff"])
     assert four["grad_max_diff"] < 1e-6
 
 
+@pytest.mark.slow
 def test_one_iteration_from_the_same_checkpoint_agrees_on_4_and_1_devices(runs):
     """Both processes resume the 4-device checkpoint and run one more iteration."""
     out, _, _ = runs
     _compare(out / "resumed4.npz", out / "resumed.npz")
 
 
+@pytest.mark.slow
 def test_checkpoint_written_on_4_devices_restores_on_1(runs):
     out, _, one = runs
     assert one["restored_step"] == ITERATIONS
@@ -253,6 +257,7 @@ def test_checkpoint_written_on_4_devices_restores_on_1(runs):
     assert any(not np.array_equal(resumed[k], before[k]) for k in resumed.files)  # it trained
 
 
+@pytest.mark.slow
 def test_indivisible_worlds_and_too_many_devices_are_one_line_errors(runs):
     _, four, _ = runs
     errors = four["errors"]
