@@ -225,6 +225,7 @@ def finetuned(dagger_run):
     return dagger_run, params, out
 
 
+@pytest.mark.slow
 def test_finetuning_runs_end_to_end_and_keeps_the_dagger_policy(finetuned):
     run_dir, dagger_params, out = finetuned
     rows = _rows(run_dir)
@@ -249,6 +250,7 @@ def test_finetuning_runs_end_to_end_and_keeps_the_dagger_policy(finetuned):
     assert after["mean_return"] >= before["mean_return"] - 0.1 * abs(before["mean_return"])
 
 
+@pytest.mark.slow
 def test_resume_continues_to_the_same_parameters(finetuned, tmp_path):
     run_dir, dagger_params, out = finetuned
     sac.train(SCFG, tmp_path, policy_params=dagger_params, stop_after=2)
@@ -264,6 +266,7 @@ def test_resume_continues_to_the_same_parameters(finetuned, tmp_path):
     assert all(jax.tree.leaves(same))
 
 
+@pytest.mark.slow
 def test_baseline_runs_end_to_end_through_the_cli(tmp_path, capsys, monkeypatch):
     run_dir = tmp_path / "baseline"
     # the CLI builds its config from a preset: the test config's sizes, so nothing recompiles

@@ -86,14 +86,16 @@ def test_native_follows_mjx_along_the_same_actions(pool, mode):
 
     envs = [_env(pool, e, wall_contacts=mode) for e in ("mjx", "native")]
     key = jax.random.PRNGKey(7)
-    states = [E.reset_batch(e, key, N_WORLDS) for e in envs]
-    reach = reach_actions(envs[0], states[0])
+    # jitted (compiled once, then from the persistent cache): op by op, a batched reset and
+    # the IK of reach_actions take tens of seconds on a CPU
+    states = [jax.jit(lambda k, e=e: E.reset_batch(e, k, N_WORLDS))(key) for e in envs]
+    start = np.asarray(states[0].pipeline_state.qpos)
+    reach = jax.jit(lambda s: reach_actions(envs[0], s))(states[0])
     steps = [jax.jit(lambda s, a, e=e: E.step_batch(e, s, a)) for e in envs]
     pose = [jax.jit(jax.vmap(e.held_brick_pose)) for e in envs]
     for _ in range(STEPS):
         states = [f(s, reach) for f, s in zip(steps, states, strict=True)]
     pos = [np.asarray(p(s.pipeline_state)[0]) for p, s in zip(pose, states, strict=True)]
-    start = np.asarray(E.reset_batch(envs[0], key, N_WORLDS).pipeline_state.qpos)
     assert np.abs(np.asarray(states[0].pipeline_state.qpos) - start).max() > 0.1  # it moved
     gap = np.linalg.norm(pos[1] - pos[0], axis=-1)
     if mode == "physics":

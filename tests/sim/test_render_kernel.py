@@ -69,7 +69,8 @@ def test_env_with_the_kernel_sees_what_the_scan_env_sees():
         "pallas" if jax.default_backend() == "gpu" else "scan")
     images = {}
     for method, env in envs.items():
-        state = E.reset_batch(env, jax.random.PRNGKey(2), 6)
+        # jitted: op by op, a batched reset takes tens of seconds on a CPU
+        state = jax.jit(lambda k, env=env: E.reset_batch(env, k, 6))(jax.random.PRNGKey(2))
         state = state.replace(info={**state.info, "env_steps": jnp.asarray([3, 0, 0, 0, 0, 0])})
         shots = [state.obs["image"]]
         step = jax.jit(lambda s, a, env=env: E.step_batch(env, s, a))
