@@ -76,7 +76,8 @@ def test_physics_variants_change_what_they_name():
     assert base.npair == 0 and base.opt.iterations == 20
     assert models["fusestatic"].nbody == base.nbody - 3  # base_link, flange, tool0
     walls_gone = models["no-wall-bodies"]
-    assert walls_gone.nbody == base.nbody - 18 and walls_gone.nmocap == 0
+    # the 18 wall bricks go; the setting-out marks (mocap too) stay
+    assert walls_gone.nbody == base.nbody - 18 and walls_gone.nmocap == base.nmocap - 18
     assert models["solver-1"].opt.iterations == models["solver-1"].opt.ls_iterations == 1
     assert models["no-constraints"].opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     fast = models["implicitfast-10ms"]
