@@ -66,6 +66,7 @@ def _vision_report(image: str) -> dict:
     return ev.evaluate(cfg, policy, ev.eval_designs(cfg), log=lambda s: None).report
 
 
+@pytest.mark.slow
 def test_the_vision_policy_reads_its_image_to_place_the_offset_brick():
     """With the brick up to 20 mm / 3 deg off in the jaws the state cannot say where it is:
     the policy places it strict from its cameras, and fed blank images it cannot."""

@@ -151,7 +151,8 @@ def _tiny_trained_checkpoint(run_dir):
     """A few behaviour-cloning steps on a made-up batch, saved as DAgger saves its policy."""
     import optax
 
-    params = networks.init_policy(jax.random.PRNGKey(0), (IMAGE, IMAGE, 4))
+    # jitted: the network's initialisation and updates op by op take seconds on a CPU
+    params = jax.jit(lambda k: networks.init_policy(k, (IMAGE, IMAGE, 4)))(jax.random.PRNGKey(0))
     rng = np.random.default_rng(0)
     obs = {
         "image": rng.integers(0, 255, (8, IMAGE, IMAGE, 4), dtype=np.uint8),
@@ -161,10 +162,15 @@ def _tiny_trained_checkpoint(run_dir):
     tx = optax.adam(1e-3)
     opt = tx.init(params)
     module = networks.PolicyNetwork()
-    for _ in range(3):
+
+    @jax.jit
+    def update(params, opt):
         grads = jax.grad(dagger.bc_loss)(params, module, obs, label)
         updates, opt = tx.update(grads, opt, params)
-        params = optax.apply_updates(params, updates)
+        return optax.apply_updates(params, updates), opt
+
+    for _ in range(3):
+        params, opt = update(params, opt)
     cfg = dagger.DaggerConfig(env=train_env(IMAGE))
     rundir.save_policy(run_dir, "dagger", params, cfg.image_size)
     rundir.write_config(run_dir, "dagger", cfg)
@@ -408,6 +414,7 @@ def test_partial_report_of_the_episodes_done_so_far():
     assert "PARTIAL: interrupted after 2 of 4 episodes" in ev.format_report(report)
 
 
+@pytest.mark.slow
 def test_ctrl_c_writes_the_partial_report_and_exits_130(tmp_path):
     """eval.py in a subprocess, interrupted after its first progress line: within seconds it
     exits 130 with the report of the chunk that finished, marked partial."""

@@ -258,9 +258,10 @@ def test_static_layers_are_redrawn_for_reset_worlds_only(setup):
     per_world = jax.jit(jax.vmap(env.step))
     np.testing.assert_array_equal(np.asarray(state.obs["image"]), full(state.pipeline_state))
     # 3 worlds one step from the time limit, then all 20 together
+    hold_step = jax.jit(lambda s: E.step_batch(env, s, _hold(s)))  # one compile for both
     for ages in ([MAX_STEPS - 1] * 3 + [0] * 17, [MAX_STEPS - 1] * n):
         s = state.replace(info={**state.info, "env_steps": jnp.asarray(ages, jnp.int32)})
-        nxt = jax.jit(lambda s: E.step_batch(env, s, _hold(s)))(s)
+        nxt = hold_step(s)
         done = np.asarray(nxt.done) > 0
         assert done.sum() == sum(a == MAX_STEPS - 1 for a in ages)
         # the reset worlds carry new walls, so their old layer would be wrong
@@ -282,11 +283,13 @@ def test_success_rule_decides_whether_a_hover_above_the_mark_is_a_placement(rule
     pool = designs.training_pool(2).designs
     env = E.BrickEnv(pool, E.EnvConfig(image_height=16, image_width=16, render=False,
                                        wall_contacts="rigid", success=rule, auto_reset=False))
-    state = env.reset_to(jax.random.PRNGKey(0), pool[0].params, 3)
+    # jitted: op by op, the reset, the IK and the forward pass take half a minute on a CPU
+    state = jax.jit(env.reset_to)(jax.random.PRNGKey(0),
+                                  jnp.asarray(pool[0].params, jnp.float32), 3)
     ik = TcpIK(env)
-    q_pre, _, pos_err, _ = solve_placement(
-        ik, state.pipeline_state.qpos[env.ids.arm_qpos], state.info["target_pos"],
-        state.info["target_quat"], state.pipeline_state)
+    q_pre, _, pos_err, _ = jax.jit(lambda s: solve_placement(
+        ik, s.pipeline_state.qpos[env.ids.arm_qpos], s.info["target_pos"],
+        s.info["target_quat"], s.pipeline_state))(state)
     assert float(pos_err) < 1e-3
     data = state.pipeline_state
     qpos = data.qpos.at[env.ids.arm_qpos].set(q_pre)
@@ -309,4 +312,4 @@ def test_success_rule_decides_whether_a_hover_above_the_mark_is_a_placement(rule
 def mjx_forward(env, data):
     from mujoco import mjx
 
-    return mjx.forward(env.mjx_model, data)
+    return jax.jit(mjx.forward)(env.mjx_model, data)
