@@ -66,10 +66,9 @@ def want():
     if mine:
         note = f"compared with {path.name}, this machine's ({golden.describe(identity)})"
     else:
-        note = (f"no recording names this machine ({golden.describe(identity)}, identity "
-                f"{identity}): compared with the default {path.name}. If this machine gives "
-                "other numbers at an unchanged commit, record its own with "
-                "python tests/golden/make_golden.py --as NAME")
+        note = (f"no recording names this machine ({identity}): compared with the default "
+                f"{path.name}. If this machine gives other numbers at an unchanged commit, "
+                "record its own with python tests/golden/make_golden.py --as NAME")
     return numbers, note
 
 

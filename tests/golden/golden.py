@@ -62,6 +62,7 @@ def machine_identity(cpuinfo: str | None = None) -> dict:
 
 
 def describe(identity: dict | None) -> str:
+    """A machine's identity in words, for the test's messages."""
     if not identity or identity.get("cpu") is None:
         return "a machine not recorded"
     avx = {True: "with AVX-512", False: "without AVX-512"}.get(identity.get("avx512f"), "")
