@@ -5,11 +5,13 @@ squeezed the brick) threw its last brick 716 mm up."""
 import dataclasses
 
 import numpy as np
+import pytest
 
 from bricklax import evaluation as ev
 from bricklax.sim import designs
 
 
+@pytest.mark.slow
 def test_every_brick_of_a_wall_that_used_to_throw_one_stays_where_it_was_put():
     wall = designs.unseen_split(200).designs[85]
     env = dataclasses.replace(ev.EVAL_ENV, image_height=16, image_width=16)
@@ -22,6 +24,7 @@ def test_every_brick_of_a_wall_that_used_to_throw_one_stays_where_it_was_put():
     assert report["still_moving_rate"] == 0.0
 
 
+@pytest.mark.slow
 def test_an_offset_brick_is_not_twisted_by_the_release():
     """Under a yaw offset the pads press on a brick that sits turned in the jaws, so it rests a
     little off the weld's drawn pose; the weld re-anchored where the brick is as the release

@@ -236,6 +236,7 @@ def test_pre_place_yaw_is_a_function_of_the_target_only():
         ExpertConfig(yaw_reference="nearest")
 
 
+@pytest.mark.slow
 def test_implicitfast_at_10_ms_keeps_the_expert_placing_where_euler_does_not(pool):
     """The opt-in faster physics (4 x 10 ms per 40 ms control step) is only sound with
     implicitfast: the expert places every brick with it (the rigid grasp too), and none with

@@ -49,6 +49,7 @@ def full_run(tmp_path_factory):
     return run_dir, out, lines
 
 
+@pytest.mark.slow
 def test_full_run_writes_its_outputs_and_learns(full_run):
     run_dir, out, _ = full_run
     rows = _read_metrics(run_dir)
@@ -70,6 +71,7 @@ def test_full_run_writes_its_outputs_and_learns(full_run):
     assert all(jax.tree.leaves(chex_equal))
 
 
+@pytest.mark.slow
 def test_full_run_talks(full_run):
     """A line before the compile and its time after, an ETA on every iteration, and where the
     run passed its episode target (iterations are whole), one line."""
@@ -86,6 +88,7 @@ def test_full_run_talks(full_run):
     assert "the student drives from here" in text
 
 
+@pytest.mark.slow
 def test_trained_policy_beats_the_untrained_one(full_run):
     run_dir, out, _ = full_run
     pool = designs.training_pool(CFG.designs_per_template, seed=CFG.seed).designs
