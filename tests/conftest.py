@@ -12,5 +12,7 @@ import jax  # noqa: E402
 _DEFAULT_CACHE = Path.home() / ".cache" / "bricklax" / "jax"
 _CACHE = Path(os.environ.get("BRICKLAX_JAX_CACHE", _DEFAULT_CACHE))
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+# every program, the tiny ones of eager ops too: a test file's eager calls compile hundreds of
+# them (10-30 ms each), which otherwise add up to minutes of every run
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)

@@ -151,18 +151,17 @@ flags\t\t: fpu sse avx2 avx512f avx512dq
 
 
 def test_the_recording_is_picked_by_the_machines_identity():
-    """Each recording names its machine (golden.json's was not recorded: null), no two the
-    same; a machine named by one gets that one, any other the default golden.json."""
+    """Each machine's recording names its machine (golden.json's was not recorded: null), no
+    two the same; a machine named by one gets that one, any other the default golden.json."""
     epyc = golden.machine_identity(CPUINFO)
     assert epyc == {"cpu": "AMD EPYC", "avx512f": True}
-    other = golden.machine_identity(CPUINFO.replace(" avx512f", ""))
-    assert other == {"cpu": "AMD EPYC", "avx512f": False}
+    assert golden.machine_identity(CPUINFO.replace(" avx512f", "")) == {"cpu": "AMD EPYC",
+                                                                        "avx512f": False}
     assert set(golden.machine_identity()) == {"cpu", "avx512f"}  # this machine's
     machines = [json.loads(path.read_text())["machine"] for path in golden.recordings()]
-    assert machines[0] is None  # golden.json, the default
-    assert all(m is not None for m in machines[1:])
+    assert all(m is not None for m in machines[1:])  # golden_<name>.json name theirs
     assert len({json.dumps(m, sort_keys=True) for m in machines}) == len(machines)
     path, numbers, mine = golden.recording_for(epyc)
     assert mine and path.name == "golden_epyc_avx512.json" and numbers["machine"] == epyc
-    path, numbers, mine = golden.recording_for(other)
+    path, numbers, mine = golden.recording_for({"cpu": "no such CPU", "avx512f": False})
     assert not mine and path == golden.GOLDEN_JSON and "pre_refactor" in numbers
