@@ -6,7 +6,8 @@
     python eval.py --policy expert --unseen 20        # the IK expert (or --policy random)
     python eval.py --designs my_walls.json --policy expert --video 2
     python eval.py --backend pybullet --checkpoint runs/x --unseen 20   # the PyBullet reference
-    python eval.py --compare runs/A runs/B            # two saved reports side by side
+    python eval.py --compare runs/A runs/B            # two saved reports side by side, and
+                                # episode by episode where both ran the same episodes
     python eval.py --unseen 200 --coordinator host0:12355 --num-processes 2 --process-id 0
                                 # one of two processes, which split the chunks (docs/training.md)
     python eval.py --policy expert --set env.rest_speed=0.01   # any leaf of EvalConfig
@@ -14,8 +15,8 @@
 Reports go to <run_dir>/eval/report.json by default (run_dir: the checkpoint's run directory,
 runs/<name> for a policy directory outside a run such as pretrained/<name>, or runs/<policy> for
 expert and random), with _<designs file> (or _val, _fresh), _full_wall and _pybullet added to
-the name when those apply; beside it <name>_errors.png (error distributions, success per
-template),
+the name when those apply; beside it <name>_episodes.npz (each episode's key and outcomes, which
+--compare pairs), <name>_errors.png (error distributions, success per template),
 <name>_snapshots.png (final placements), <name>_config.json and any videos (GIF and a PNG strip).
 Same seed, same report (except wall_clock_s).
 
@@ -168,7 +169,9 @@ def parse_args(argv=None):
         nargs=2,
         type=Path,
         metavar=("A", "B"),
-        help="print two saved reports (run dirs or report files) side by side",
+        help="print two saved reports (run dirs or report files) side by side, then B - A "
+        "episode by episode with its paired standard error where both ran the same episodes "
+        "(split, seed, designs, uncertainty)",
     )
     args = p.parse_args(argv)
     if args.policy is None:
@@ -280,6 +283,7 @@ def run(args) -> int:
     if args.compare:
         a, b = (ev.load_report(p) for p in args.compare)
         print(ev.format_compare(a, b, [str(p) for p in args.compare]))
+        print(ev.paired_block(*args.compare))  # or why the two cannot be paired
         return 0
     cfg, policy, design_list, out = build(args)
     source = args.designs or (f"{len(design_list)} designs of the {cfg.split} split (training "

@@ -17,6 +17,8 @@ Modules, each importing only from the ones above it:
 - `mjx_runner`, `pybullet_runner`: the two backends (one episode per world in MJX; one at a
   time on the CPU in PyBullet), and whole walls brick by brick in MJX;
 - `report`: the report and its console tables;
+- `paired`: the per-episode outcomes kept beside a report, and two evaluations on the same
+  episodes compared episode by episode (the paired difference and its standard error);
 - `pictures`: error plots, the snapshot grid, videos, and the files written beside a report;
 - `core`: `evaluate()`, the thin function on top, and the report of an interrupted run.
 """
@@ -46,6 +48,16 @@ from bricklax.evaluation.episodes import (
     cpu_time_hint,
     default_worlds,
 )
+from bricklax.evaluation.paired import (
+    episode_key,
+    episode_table,
+    episodes_path,
+    format_paired,
+    load_episodes,
+    pair_reports,
+    paired_block,
+    paired_difference,
+)
 from bricklax.evaluation.pictures import settled_label, snapshot_frames, write_outputs
 from bricklax.evaluation.policy import (
     Policy,
@@ -59,6 +71,7 @@ from bricklax.evaluation.policy import (
 from bricklax.evaluation.report import (
     FULL_WALL_KEYS,
     METRIC_KEYS,
+    PAIRING_KEYS,
     REPORT_KEYS,
     build_report,
     format_compare,
@@ -79,6 +92,7 @@ __all__ = [
     "Evaluation",
     "FULL_WALL_KEYS",
     "METRIC_KEYS",
+    "PAIRING_KEYS",
     "POLICIES",
     "Policy",
     "Progress",
@@ -88,6 +102,9 @@ __all__ = [
     "default_out",
     "default_worlds",
     "engine_label",
+    "episode_key",
+    "episode_table",
+    "episodes_path",
     "engine_of",
     "episode_cases",
     "episode_keys",
@@ -95,9 +112,14 @@ __all__ = [
     "evaluate",
     "find_policy_dir",
     "format_compare",
+    "format_paired",
     "format_report",
+    "load_episodes",
     "load_policy",
     "load_report",
+    "pair_reports",
+    "paired_block",
+    "paired_difference",
     "partial_report",
     "resolve_engine",
     "resolve_uncertainty",

@@ -53,6 +53,21 @@ def episode_keys(seed: int, n_episodes: int) -> np.ndarray:
     return np.asarray(jax.vmap(lambda e: jax.random.fold_in(base, e))(np.arange(n_episodes)))
 
 
+def wall_reset_keys(seed: int, n_designs: int, chunk: int) -> np.ndarray:
+    """(n_chunks, 18, chunk, 2) uint32: the reset keys of whole walls, built `chunk` designs at a
+    time: brick k of chunk c draws from the first half of `split(fold_in(PRNGKey(seed), c * 18 +
+    k))`, split once per world (padded worlds included), so design c * chunk + j gets row j.
+    Unlike the per-brick keys they depend on the chunk size (`worlds`)."""
+    n, base = cell.N_WALL_BRICKS, jax.random.PRNGKey(seed)
+    n_chunks = -(-n_designs // chunk)
+    out = np.zeros((n_chunks, n, chunk, 2), np.uint32)
+    for c in range(n_chunks):
+        for k in range(n):
+            k_reset = jax.random.split(jax.random.fold_in(base, c * n + k))[0]
+            out[c, k] = np.asarray(jax.random.split(k_reset, chunk))
+    return out
+
+
 def showcase(design_idx: np.ndarray, brick_idx: np.ndarray, n: int) -> list[int]:
     """n episode ids to show: round robin over designs, each design's highest brick first (the
     most wall in the picture)."""

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bricklax import distributed, runtime
-from bricklax.evaluation.cases import episode_cases, episode_keys, showcase
+from bricklax.evaluation.cases import episode_cases, episode_keys, showcase, wall_reset_keys
 from bricklax.evaluation.config import EvalConfig, parse_image
 from bricklax.evaluation.episodes import (
     EPISODE_FIELDS,
@@ -267,6 +267,7 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print,
     chunk = min(cfg.worlds, n_d)
     n_chunks = math.ceil(n_d / chunk)
     key = jax.random.PRNGKey(cfg.seed)
+    reset_keys = wall_reset_keys(cfg.seed, n_d, chunk)  # the per-episode file's keys too
     for c in range(n_chunks):
         ids = np.arange(c * chunk, min((c + 1) * chunk, n_d))
         d = pad(ids, chunk)
@@ -276,10 +277,10 @@ def run_mjx_full_wall(cfg: EvalConfig, policy: Policy, design_list, log=print,
                 progress.planned -= int((n_b - k) * len(ids))  # those walls stopped early
                 break
             t0 = time.perf_counter()
-            k_reset, k_run = jax.random.split(jax.random.fold_in(key, c * n_b + k))
+            k_run = jax.random.split(jax.random.fold_in(key, c * n_b + k))[1]
             bricks = np.full(chunk, k, np.int32)
             states = reset(
-                jax.random.split(k_reset, chunk), params5[d], bricks, wall_pos[d], wall_quat[d],
+                reset_keys[c, k], params5[d], bricks, wall_pos[d], wall_quat[d],
                 None if setouts is None else setouts[d],
             )
             if c == 0 and k == 0:

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from bricklax import checkpoint
+from bricklax.evaluation import paired
 from bricklax.evaluation.cases import showcase
 from bricklax.evaluation.config import EvalConfig
 from bricklax.evaluation.episodes import EPISODE_FIELDS, Evaluation, pad, pct
@@ -241,15 +242,20 @@ def plot_snapshots(images: np.ndarray, titles: Sequence[str], out: Path, title: 
 
 
 def write_outputs(ev: Evaluation, cfg: EvalConfig, out: Path, log=print) -> list[Path]:
-    """report JSON at `out`; beside it <stem>_config.json, <stem>_errors.png,
-    <stem>_snapshots.png and <stem>_<video>.gif / .png. Returns the paths written."""
+    """report JSON at `out`; beside it <stem>_episodes.npz (the per-episode outcomes, for
+    paired comparisons: `paired`), <stem>_config.json, <stem>_errors.png, <stem>_snapshots.png
+    and <stem>_<video>.gif / .png. The saved report adds "episodes_file" and "episode_key" to
+    `ev.report`. Returns the paths written."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     stem = out.parent / out.stem
-    written = [out, Path(f"{stem}_config.json"), Path(f"{stem}_errors.png")]
-    checkpoint.save_json(out, ev.report)
-    checkpoint.save_json(written[1], dataclasses.asdict(cfg))
-    plot_report(ev, written[2])
+    episodes_file = paired.episodes_path(out)
+    written = [out, episodes_file, Path(f"{stem}_config.json"), Path(f"{stem}_errors.png")]
+    paired.write_episodes(episodes_file, paired.episode_table(cfg, ev.designs, ev.episodes))
+    checkpoint.save_json(out, {**ev.report, "episodes_file": episodes_file.name,
+                               "episode_key": paired.episode_key(cfg, ev.designs)})
+    checkpoint.save_json(written[2], dataclasses.asdict(cfg))
+    plot_report(ev, written[3])
     renderer = None
     if cfg.snapshots or cfg.video:
         log(f"[eval] drawing {cfg.snapshots} snapshots and {cfg.video} videos at "

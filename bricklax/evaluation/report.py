@@ -70,6 +70,11 @@ REPORT_KEYS = (
 )
 
 
+# what a saved report (eval.py, `pictures.write_outputs`) adds for paired comparisons: the name of
+# its per-episode file and what drew the episodes (`paired`); absent from reports written before
+PAIRING_KEYS = ("episodes_file", "episode_key")
+
+
 FULL_WALL_KEYS = ("walls_completed_rate", "walls_completed_rate_strict", "bricks_placed_per_wall")
 
 

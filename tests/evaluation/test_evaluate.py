@@ -64,8 +64,10 @@ def _evaluate(policy, **changes):
     return ev.evaluate(cfg, policy, ev.eval_designs(cfg))
 
 
-def _assert_report_keys(report, full_wall=False):
+def _assert_report_keys(report, full_wall=False, saved=False):
+    """saved: a report as eval.py writes it, which names its per-episode file (PAIRING_KEYS)."""
     expected = set(ev.REPORT_KEYS) | (set(ev.FULL_WALL_KEYS) if full_wall else set())
+    expected |= set(ev.PAIRING_KEYS) if saved else set()
     assert set(report) == expected
     for block in report["per_template"].values():
         assert set(ev.METRIC_KEYS) <= set(block)
@@ -131,8 +133,11 @@ def test_cli_expert_same_seed_same_report_and_its_pictures(expert_eval, tmp_path
     out = tmp_path / "expert.json"
     assert eval_cli.main([*FLAGS, "--policy", "expert", "--out", str(out), "--video", "1"]) == 0
     saved = json.loads(out.read_text())
+    _assert_report_keys(saved, saved=True)
+    assert (tmp_path / saved["episodes_file"]).is_file()
     again = dict(expert_eval.report)
-    saved.pop("wall_clock_s"), again.pop("wall_clock_s")
+    for key in ("wall_clock_s", *ev.PAIRING_KEYS):
+        saved.pop(key), again.pop(key, None)
     assert saved == json.loads(json.dumps(again))  # the same seed gives the same report
     for suffix in ("_errors.png", "_snapshots.png"):
         assert (tmp_path / f"expert{suffix}").stat().st_size > 10_000
@@ -182,7 +187,7 @@ def test_cli_tiny_trained_checkpoint_every_key(tmp_path, capsys):
     _tiny_trained_checkpoint(run_dir)
     assert eval_cli.main([*FLAGS, "--checkpoint", str(run_dir)]) == 0
     report = json.loads((run_dir / "eval" / "report.json").read_text())  # the default place
-    _assert_report_keys(report)
+    _assert_report_keys(report, saved=True)
     assert report["policy"] == "trained (dagger)"
     assert report["checkpoint"].endswith("policy_dagger")
     assert report["n_episodes"] == WORLDS and 0.0 <= report["success_rate"] <= 1.0
