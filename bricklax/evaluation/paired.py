@@ -101,14 +101,15 @@ def write_episodes(path: str | Path, table: dict[str, np.ndarray]) -> Path:
 
 def load_episodes(path: str | Path) -> dict[str, np.ndarray]:
     """A per-episode file as {field: array}; ValueError naming the file if it is unreadable or
-    lacks a key field."""
+    lacks a key field or an outcome other than the settled ones."""
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as f:
             table = {k: f[k] for k in f.files}
     except (OSError, ValueError) as exc:
         raise ValueError(f"{path} is not a per-episode file ({exc})") from None
-    missing = [k for k in KEY_FIELDS if k not in table]
+    needed = KEY_FIELDS + tuple(f for f in OUTCOME_FIELDS if not f.startswith("settled_"))
+    missing = [k for k in needed if k not in table]
     if missing:
         raise ValueError(f"{path} is not a per-episode file (missing {', '.join(missing)})")
     return table

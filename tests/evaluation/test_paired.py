@@ -122,6 +122,10 @@ def test_a_report_without_episodes_is_not_paired(tmp_path):
         f"not paired: B ({old}) has no per-episode outcomes: re-run eval.py to pair")
     old.write_text(json.dumps({"partial": True, "episodes_file": "x.npz"}))
     assert "partial report" in ev.paired_block(old, a)
+    np.savez(ev.episodes_path(a), design=np.zeros(4))
+    assert "is not a per-episode file (missing brick, template" in ev.paired_block(a, a)
+    ev.episodes_path(a).write_text("not an npz")
+    assert "is not a per-episode file" in ev.paired_block(a, a)
     ev.episodes_path(a).unlink()
     assert "is missing: re-run eval.py to pair" in ev.paired_block(a, a)
 
