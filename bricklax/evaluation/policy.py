@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from bricklax import checkpoint
-from bricklax.learn import networks, rundir
+from bricklax.learn import networks, residual, rundir
 from bricklax.learn.spec import PolicySpec
 from bricklax.sim.env_config import Uncertainty
 
@@ -50,9 +50,9 @@ class Policy(NamedTuple):
         """The cameras its image holds (EnvConfig.cameras)."""
         return (self.spec or networks.DEFAULT_SPEC).cameras
 
-    def module(self) -> networks.PolicyNetwork:
-        """The network these params belong to."""
-        return networks.policy_module(self.spec or networks.DEFAULT_SPEC)
+    def module(self):
+        """The network these params belong to (a ResidualPolicy for a residual policy)."""
+        return residual.policy_module(self.spec or networks.DEFAULT_SPEC)
 
 
 def find_policy_dir(path: str | Path) -> Path:

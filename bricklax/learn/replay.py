@@ -161,6 +161,17 @@ def _finite_or_zero(x):
     return jnp.where(jnp.isfinite(x), x, 0.0)
 
 
+def flags(done, truncation, invalid, absorbing=None):
+    """(discount, weight, absorbing) of one step's rows from what `step` returned (the module's
+    boundary rules): discount 0 at a terminal end, weight 0 at a truncation or an invalid step,
+    absorbing where a terminal end's cost goes on (`absorbing`: default none)."""
+    ended = done > 0
+    cut = (truncation > 0) | (invalid > 0)
+    absorbing = jnp.zeros_like(ended) if absorbing is None else absorbing > 0
+    return (jnp.where(ended & ~cut, 0.0, 1.0), (~cut).astype(jnp.float32),
+            (ended & ~cut & absorbing).astype(jnp.float32))
+
+
 def add(buf: ReplayBuffer, obs, action, reward, done, truncation, invalid, absorbing=None):
     """Write one step of all worlds at `ptr`: `obs` is the observation the action was taken in,
     the rest is what `step` returned for it (`absorbing`: terminal ends whose last reward repeats,
@@ -170,31 +181,36 @@ def add(buf: ReplayBuffer, obs, action, reward, done, truncation, invalid, absor
         & jnp.all(jnp.isfinite(action), -1)
         & jnp.isfinite(reward)
     )
-    ended = done > 0
-    cut = (truncation > 0) | (invalid > 0)
+    discount, weight, absorbing = flags(done, truncation, invalid, absorbing)
     row = Transition(
         image=obs["image"].astype(jnp.uint8),
         state=_finite_or_zero(obs["state"]),
         action=_finite_or_zero(action),
         reward=_finite_or_zero(reward),
-        discount=jnp.where(ended & ~cut, 0.0, 1.0),
-        weight=(finite & ~cut).astype(jnp.float32),
-        absorbing=ended & ~cut & (jnp.zeros_like(ended) if absorbing is None else absorbing > 0),
+        discount=discount,
+        weight=weight * finite,
+        absorbing=absorbing,
     )
     return buf.add(row), jnp.sum(~finite)
 
 
-def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int) -> Batch:
-    """Uniform over the stored transitions that have a successor row (weight 0 until two rows
-    are filled)."""
+def successor_rows(buf: Ring, key: jax.Array, batch_size: int):
+    """(entries, their successors, usable): `batch_size` entries drawn uniformly over the
+    stored ones that have a successor row, the entries of the next row of the same worlds,
+    and 1.0 once two rows are filled (0.0 before: nothing to train on)."""
     rows, n_worlds = buf.rows, buf.n_worlds
     k_t, k_w = jax.random.split(key)
     oldest = (buf.ptr - buf.size) % rows
     offset = jax.random.randint(k_t, (batch_size,), 0, jnp.maximum(buf.size - 1, 1))
     t = (oldest + offset) % rows
     w = jax.random.randint(k_w, (batch_size,), 0, n_worlds)
-    now, nxt = buf.at(t, w), buf.at((t + 1) % rows, w)
-    usable = (buf.size >= 2).astype(jnp.float32)
+    return buf.at(t, w), buf.at((t + 1) % rows, w), (buf.size >= 2).astype(jnp.float32)
+
+
+def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int) -> Batch:
+    """Uniform over the stored transitions that have a successor row (weight 0 until two rows
+    are filled)."""
+    now, nxt, usable = successor_rows(buf, key, batch_size)
     return Batch(
         obs={"image": now.image, "state": now.state},
         action=now.action,

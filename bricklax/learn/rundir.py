@@ -151,12 +151,15 @@ def training_env(run_dir) -> dict[str, Any]:
 
 
 def dagger_policy(source: str | Path) -> tuple[Any, PolicySpec]:
-    """(params, spec) of `source`'s DAgger policy: the one check that there is one, whose
-    one-line error names the command that makes it."""
+    """(params, spec) of `source`'s DAgger policy (a run directory's policy_dagger, or a
+    policy directory shipping its run's config.json, such as pretrained/dagger_vision): the
+    one check that there is one, whose one-line error names the command that makes it."""
     source = Path(source)
     path = source / POLICY_DIRS["dagger"]
     hint = (f"run `{train_command('dagger', source)}` first (or pass --baseline for SAC from "
             "scratch)")
+    if not has_steps(path) and has_steps(source) and (source / CONFIG_FILE).exists():
+        path = source
     if not has_steps(path):
         raise CheckpointError(f"no DAgger policy in {path}: {hint}")
     return load_policy(path, hint, source)

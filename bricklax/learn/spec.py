@@ -49,6 +49,10 @@ class PolicySpec:
     # the privileged head's size (DaggerConfig.aux_weight > 0: losses.AUX_DIM); 0: none. The
     # action never reads it, so a policy acts the same built with or without it
     aux_dim: int = 0
+    # > 0: a residual policy (bricklax.learn.residual): the network above, frozen, plus a
+    # residual head whose correction of the joint step is bounded by this fraction of
+    # ACTION_STEP; 0: the network alone
+    residual_bound: float = 0.0
     uncertainty: Uncertainty = Uncertainty()  # what it learnt under (EnvConfig.uncertainty)
     render: bool = True  # False: it learnt with no image (EnvConfig.render), a state policy
     split: TrainingSplit | None = None  # its training pool; None: not known
@@ -64,6 +68,9 @@ class PolicySpec:
                 f"PolicySpec.first_conv = {self.first_conv!r}: one of {FIRST_LAYER_MODES}")
         if self.aux_dim < 0:
             raise ValueError(f"PolicySpec.aux_dim = {self.aux_dim} must be >= 0")
+        if not 0.0 <= self.residual_bound <= 1.0:
+            raise ValueError(
+                f"PolicySpec.residual_bound = {self.residual_bound} must be in [0, 1]")
 
     @property
     def n_cameras(self) -> int:
@@ -83,6 +90,7 @@ class PolicySpec:
             "tool_features": bool(self.tool_features),
             "first_conv": self.first_conv,
             "aux_dim": int(self.aux_dim),
+            "residual_bound": float(self.residual_bound),
             "uncertainty": config.to_dict(self.uncertainty),
             "render": bool(self.render),
             "split": None if self.split is None else dataclasses.asdict(self.split),
@@ -102,6 +110,7 @@ class PolicySpec:
             tool_features=bool(data.get("tool_features", True)),
             first_conv=str(data.get("first_conv", "plain")),
             aux_dim=int(data.get("aux_dim", 0)),
+            residual_bound=float(data.get("residual_bound", 0.0)),
             uncertainty=config.from_dict(Uncertainty, data.get("uncertainty") or {}),
             render=data.get("render", True) is not False,
             split=None if not split else TrainingSplit(int(split["seed"]),

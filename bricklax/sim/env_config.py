@@ -192,7 +192,7 @@ class EnvConfig:
     # "strict" only within 10 mm / 2 deg
     success: str = "paper"
     # the reward (reward.step_reward): "paper" is eq. 1-4 and +1 on placing, "precision" adds
-    # a term that keeps its slope near the target
+    # a term that keeps its slope near the target, "placement" is the +1 on placing alone
     reward: str = "paper"
     # reset draws k uniformly in [0, this); no caller, test or benchmark sets it below the
     # default (every brick), so it is the hook for a brick-index curriculum only

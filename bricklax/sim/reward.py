@@ -23,7 +23,7 @@ STRICT_POSITION_M = 0.010  # construction-grade tolerance reported beside the pa
 STRICT_ANGLE_DEG = 2.0
 SUCCESS_BONUS = 1.0
 PRECISION_SCALE = 0.02  # m, the length scale of the precision term
-REWARDS = ("paper", "precision")
+REWARDS = ("paper", "precision", "placement")
 
 # the box's symmetries as quaternions: identity and half turns about x, y, z
 _BOX_SYMMETRIES = jnp.array(
@@ -84,8 +84,11 @@ def precision_term(err: PlacementError):
 
 def step_reward(err: PlacementError, placed, kind: str = "paper"):
     """The env's reward: "paper" is eq. 1-4 plus the placing bonus (`placement_reward`),
-    "precision" adds `precision_term`."""
+    "precision" adds `precision_term`, "placement" is the placing bonus alone (sparse: +1 on
+    the step that places the brick, at rest within the env's end rule, 0 on every other)."""
     if kind not in REWARDS:
         raise ValueError(f"reward {kind!r} is not one of {REWARDS}")
+    if kind == "placement":
+        return SUCCESS_BONUS * jnp.asarray(placed).astype(err.position.dtype)
     r = placement_reward(err, placed)
     return r + precision_term(err) if kind == "precision" else r

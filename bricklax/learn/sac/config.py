@@ -10,6 +10,7 @@ from bricklax.learn import replay
 from bricklax.learn.train_config import TrainConfig, in_cell, train_env
 from bricklax.sim.env_config import EnvConfig
 
+METHODS = ("residual", "full")
 METRIC_FIELDS = (
     "episodes",
     "new_episodes",
@@ -47,9 +48,10 @@ class SacConfig(TrainConfig):
                                           "episodes": 1, "replay_capacity": 1}
 
     # SAC's own defaults of shared fields: the training env (train_env; the gpu preset: the
-    # cheapest wall contacts) with the strict end rule and the precision reward ("paper" /
-    # "paper" is the paper's setup exactly), and a shorter iteration
-    env: EnvConfig = dataclasses.field(default_factory=lambda: train_env(reward="precision"))
+    # cheapest wall contacts) with the strict end rule and the placement reward (+1 on a strict
+    # placement, nothing else: `reward.step_reward`; "paper" / "paper" is the paper's setup
+    # exactly), and a shorter iteration
+    env: EnvConfig = dataclasses.field(default_factory=lambda: train_env(reward="placement"))
     chunk_steps: int = 10
     updates_per_chunk: int = 40
     episodes: int = 1300
@@ -63,8 +65,19 @@ class SacConfig(TrainConfig):
     target_entropy: float = -6.0
     init_alpha: float = 0.01
     init_log_std: float = -4.0
-    bc_weight: float = 2.0  # fine-tuning only; the baseline uses 0
+    # the BC anchor's weight: "full" pulls the actor's action towards the DAgger policy's,
+    # "residual" the residual towards zero (the same thing); the baseline uses 0
+    bc_weight: float = 2.0
     absorbing_collisions: bool = True
+    # how a DAgger policy is fine-tuned: "residual" (a bounded residual on the frozen policy,
+    # privileged critics: sac/residual_train.py) or "full" (the paper's: the whole actor, from
+    # the DAgger policy, with the critic warm-up and the BC anchor); the baseline is full SAC
+    method: str = "residual"
+    residual_bound: float = 0.25  # the residual's largest change of the unit step
+    residual_ramp_steps: int = 2000  # gradient steps over which the bound grows from 0
+    residual_log_std: float = -2.3  # the residual's exploration std, fixed: 0.1 of the bound
+    demo_rows: int = 64  # steps of all worlds by the DAgger policy alone, kept in a ring
+    demo_fraction: float = 0.5  # of each minibatch drawn from them (RLPD's symmetric sampling)
 
     def __post_init__(self):
         super().__post_init__()
@@ -82,6 +95,14 @@ class SacConfig(TrainConfig):
             raise ValueError("sac learning rates and init_alpha must be positive")
         if self.bc_weight < 0:
             raise ValueError(f"sac.bc_weight = {self.bc_weight} must be >= 0")
+        if self.method not in METHODS:
+            raise ValueError(f"sac.method = {self.method!r}: one of {METHODS}")
+        if not 0.0 < self.residual_bound <= 1.0:
+            raise ValueError(f"sac.residual_bound = {self.residual_bound} must be in (0, 1]")
+        if self.residual_ramp_steps < 0 or self.demo_rows < 0:
+            raise ValueError("sac.residual_ramp_steps and sac.demo_rows must be >= 0")
+        if not 0.0 <= self.demo_fraction < 1.0:
+            raise ValueError(f"sac.demo_fraction = {self.demo_fraction} must be in [0, 1)")
         if self.replay_capacity < 2 * self.n_worlds:
             raise ValueError("sac.replay_capacity must hold at least two steps of all worlds")
 
@@ -90,13 +111,13 @@ class SacConfig(TrainConfig):
         return replay.rows_for(self.replay_capacity, self.n_worlds)
 
 
-_GPU_ENV = train_env(64, reward="precision", wall_contacts="kinematic")
+_GPU_ENV = train_env(64, reward="placement", wall_contacts="kinematic")
 
 
 PRESETS = {
     # a smoke run: every piece once in a few minutes (tests, CI)
     "smoke": SacConfig(
-        env=train_env(24, reward="precision"),
+        env=train_env(24, reward="placement"),
         n_worlds=8,
         episodes=24,
         critic_warmup_steps=100,
@@ -108,7 +129,7 @@ PRESETS = {
     # fine-tuning on a 2-core CPU in under 30 minutes: the paper's 1300 episodes over 64
     # worlds, the critic warmed up for its first 800 updates, the DAgger preset's physics
     "cpu": SacConfig(
-        env=train_env(24, wall_contacts="kinematic", reward="precision"),
+        env=train_env(24, wall_contacts="kinematic", reward="placement"),
         n_worlds=64,
         episodes=1300,
         critic_warmup_steps=800,
@@ -139,7 +160,8 @@ PRESETS["as_built"] = dataclasses.replace(PRESETS["cpu"],
 PRESETS["as_built_gpu"] = dataclasses.replace(PRESETS["gpu"], env=in_cell(_GPU_ENV, "as_built"))
 # the paper's end rule and reward exactly, with the gpu preset's budget
 PRESETS["paper"] = dataclasses.replace(
-    PRESETS["gpu"], env=dataclasses.replace(_GPU_ENV, success="paper", reward="paper"))
+    PRESETS["gpu"], env=dataclasses.replace(_GPU_ENV, success="paper", reward="paper"),
+    method="full")
 
 
 def config_from_args(preset: str, overrides: dict) -> SacConfig:

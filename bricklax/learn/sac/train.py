@@ -14,8 +14,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bricklax.learn import curves, loop, networks, parallel, replay, rundir, spec
+from bricklax.learn import loop, networks, parallel, replay, rundir, spec
+from bricklax.learn.sac import residual_train
 from bricklax.learn.sac.config import METRIC_FIELDS, SacConfig
+from bricklax.learn.sac.curve import plot_learning_curve
 from bricklax.learn.sac.update import Learner, init_learner, make_optimizers, make_update
 from bricklax.sim import contract, designs, rollout
 from bricklax.sim import env as E
@@ -221,9 +223,15 @@ def train(
     train.py) the run saves a checkpoint after the current iteration and returns with `stopped`
     set. The summary's `wall_s` counts every session of a resumed run (the elapsed time is kept
     in each checkpoint's metadata), `session_s` this one."""
+    baseline = policy_params is None
+    if not baseline and cfg.method == "residual":
+        if devices not in (None, 1):
+            raise ValueError("residual fine-tuning runs on one device: leave out --devices, or "
+                             "set sac.method=full")
+        return residual_train.train(cfg, run_dir, policy_params, parent_spec, resume, log,
+                                    pool, stop_after, on_row, stop)
     mesh = parallel.check_devices(cfg.n_worlds, cfg.batch_size, devices)
     run_dir = Path(run_dir)
-    baseline = policy_params is None
     command = rundir.train_command("sac", run_dir, *(["--baseline"] if baseline else []))
     ckpt = loop.open_checkpoints(run_dir, "sac", "SAC", command, resume)
     if pool is None:
@@ -260,26 +268,3 @@ def train(
         "stopped": out["stopped"],
         "spec": policy,
     }
-
-
-def episode_rows(rows) -> list[dict]:
-    """The metrics rows of iterations in which episodes ended (their return and success exist)."""
-    return [r for r in rows if float(r.get("new_episodes", 1)) > 0]
-
-
-def plot_learning_curve(rows, out: Path, title: str, cfg: SacConfig):
-    """Reward and success per batch of ended episodes, critic loss and alpha per iteration;
-    the dashed line ends the critic warm-up."""
-    if not rows:
-        return
-    ended = episode_rows(rows)
-    panels = []
-    for key, label in (("mean_return", "mean episodic reward"), ("success_rate", "success rate"),
-                       ("critic_loss", "critic loss"), ("alpha", "temperature alpha")):
-        shown = ended if key in ("mean_return", "success_rate") else rows
-        panels.append((label, *curves.points(shown, key)))
-    warm = [float(r["episodes"]) for r in rows if r["phase"] == "warmup"]
-    curves.plot_panels(
-        panels, out, f"{title}: critic warm-up ({cfg.critic_warmup_steps} gradient steps) | SAC",
-        max(warm) if warm else None,
-    )
