@@ -224,6 +224,9 @@ class BrickEnv(Env):
         ).astype(jnp.int32)
         # settling ends once the let-go brick is at rest, or at the bound (`settle_steps`)
         settle_done = settling & ((settle_left == 0) | (~holding & at_rest))
+        if cfg.reward == "placement":  # and the settled outcome: +1 where it is still strict
+            r = r + jnp.where(settle_done & finite,
+                              reward.SUCCESS_BONUS * reward.is_strict_success(err), 0.0)
         placed = success & (cfg.settle_steps == 0)
         done = placed | settle_done | collision | timeout | ~finite
 

@@ -192,7 +192,8 @@ class EnvConfig:
     # "strict" only within 10 mm / 2 deg
     success: str = "paper"
     # the reward (reward.step_reward): "paper" is eq. 1-4 and +1 on placing, "precision" adds
-    # a term that keeps its slope near the target, "placement" is the +1 on placing alone
+    # a term that keeps its slope near the target, "placement" is +1 on a strict placement
+    # and +1 on a strict brick at the end of its settling (settle_steps > 0), nothing else
     reward: str = "paper"
     # reset draws k uniformly in [0, this); no caller, test or benchmark sets it below the
     # default (every brick), so it is the hook for a brick-index curriculum only

@@ -84,11 +84,13 @@ def precision_term(err: PlacementError):
 
 def step_reward(err: PlacementError, placed, kind: str = "paper"):
     """The env's reward: "paper" is eq. 1-4 plus the placing bonus (`placement_reward`),
-    "precision" adds `precision_term`, "placement" is the placing bonus alone (sparse: +1 on
-    the step that places the brick, at rest within the env's end rule, 0 on every other)."""
+    "precision" adds `precision_term`, "placement" is the bonus for a strict placement alone
+    (sparse: +1 on the step that places the brick, at rest within the env's end rule, if it
+    is within 10 mm / 2 deg there; 0 on every other step; the env adds the settled outcome)."""
     if kind not in REWARDS:
         raise ValueError(f"reward {kind!r} is not one of {REWARDS}")
     if kind == "placement":
-        return SUCCESS_BONUS * jnp.asarray(placed).astype(err.position.dtype)
+        strict = jnp.asarray(placed) & is_strict_success(err)
+        return SUCCESS_BONUS * strict.astype(err.position.dtype)
     r = placement_reward(err, placed)
     return r + precision_term(err) if kind == "precision" else r

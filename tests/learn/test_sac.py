@@ -9,7 +9,8 @@ import pytest
 import train
 from benchmarks.common import teacher_factory
 from bricklax import checkpoint, config
-from bricklax.learn import dagger, networks, replay, rundir, sac
+from bricklax.learn import dagger, networks, replay, residual, rundir, sac
+from bricklax.learn.sac import residual_train
 from bricklax.learn.train_config import train_env
 from bricklax.sim import designs, rollout
 from bricklax.sim import env as E
@@ -146,7 +147,7 @@ def test_config_validation_and_presets():
         "cpu", {"env.integrator": "implicitfast", "env.substeps": "4", "env.physics_dt": "0.01"}
     ).env
     assert env_cfg.integrator == "implicitfast" and env_cfg.physics_dt == pytest.approx(0.01)
-    assert sac.SacConfig().env.reward == "precision" and sac.SacConfig().env.success == "strict"
+    assert sac.SacConfig().env.reward == "placement" and sac.SacConfig().env.success == "paper"
     assert (sac.PRESETS["paper"].env.success, sac.PRESETS["paper"].env.reward) == ("paper",) * 2
     with pytest.raises(ValueError, match="unknown SAC"):
         sac.config_from_args("cpu", {"episods": 3})
@@ -186,7 +187,10 @@ SCFG = sac.SacConfig(
     replay_capacity=1024,
     designs_per_template=2,
     checkpoint_every_s=0.0,
+    method="full",  # the paper's fine-tuning of the whole actor (the residual: RCFG)
 )
+RCFG = dataclasses.replace(SCFG, method="residual", env=train_env(16, max_steps=40),
+                           critic_warmup_steps=5, residual_ramp_steps=10, demo_rows=4)
 EVAL_WORLDS, EVAL_SEED = 4, 11
 
 
@@ -294,3 +298,45 @@ def test_sac_without_dagger_policy_exits_2(tmp_path, capsys):
     assert "python train.py --phase dagger --run-dir" in err
     with pytest.raises(checkpoint.CheckpointError, match="--phase sac"):
         sac.train(SCFG, tmp_path / "empty", resume=True)
+
+
+@pytest.fixture(scope="module")
+def residual_run(dagger_run, tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("residual")
+    params, spec = rundir.dagger_policy(dagger_run)
+    return run_dir, params, spec, sac.train(RCFG, run_dir, policy_params=params,
+                                            parent_spec=spec)
+
+
+@pytest.mark.slow
+def test_residual_finetuning_runs_end_to_end_on_the_frozen_policy(residual_run):
+    run_dir, dagger_params, parent, out = residual_run
+    rows = _rows(run_dir)
+    assert float(rows[-1]["episodes"]) >= RCFG.episodes
+    assert rows[0]["phase"] == "warmup" and rows[-1]["phase"] == "sac"
+    assert out["grad_steps"] == len(rows) * RCFG.updates_per_chunk
+    assert all(np.isfinite(float(r["critic_loss"])) for r in rows)
+    bounds = [float(r["bound"]) for r in rows]  # ramped, then held
+    assert bounds[0] == 0.0 and bounds == sorted(bounds) and bounds[-1] == RCFG.residual_bound
+    params, spec = rundir.load_policy(run_dir / "policy_sac", "")
+    assert spec == residual_train.policy_spec(RCFG, parent) and spec.residual_bound > 0
+    # the base inside the saved policy is the DAgger policy, bit for bit
+    same = jax.tree.map(np.array_equal, params["base"], dagger_params)
+    assert all(jax.tree.leaves(same))
+    # and evaluation's network acts within the bound of it
+    obs = networks.dummy_observation(spec.image_shape)
+    obs["state"] = obs["state"] + 0.1
+    unit = networks.apply_policy(params, obs, residual.policy_module(spec), unit=True)
+    base = networks.apply_policy(dagger_params, obs, networks.policy_module(parent), unit=True)
+    assert float(jnp.max(jnp.abs(unit - base))) <= spec.residual_bound + 1e-6
+
+
+@pytest.mark.slow
+def test_residual_resume_continues_to_the_same_parameters(residual_run, tmp_path):
+    run_dir, dagger_params, parent, out = residual_run
+    sac.train(RCFG, tmp_path, policy_params=dagger_params, parent_spec=parent, stop_after=1)
+    resumed = sac.train(RCFG, tmp_path, policy_params=dagger_params, parent_spec=parent,
+                        resume=True)
+    assert [r["iteration"] for r in _rows(tmp_path)] == [r["iteration"] for r in _rows(run_dir)]
+    same = jax.tree.map(lambda a, b: np.allclose(a, b, atol=1e-6), resumed["actor"], out["actor"])
+    assert all(jax.tree.leaves(same))

@@ -47,11 +47,10 @@ class SacConfig(TrainConfig):
     MINIMUMS: ClassVar[dict[str, int]] = {**TrainConfig.MINIMUMS, "chunk_steps": 2,
                                           "episodes": 1, "replay_capacity": 1}
 
-    # SAC's own defaults of shared fields: the training env (train_env; the gpu preset: the
-    # cheapest wall contacts) with the strict end rule and the placement reward (+1 on a strict
-    # placement, nothing else: `reward.step_reward`; "paper" / "paper" is the paper's setup
-    # exactly), and a shorter iteration
-    env: EnvConfig = dataclasses.field(default_factory=lambda: train_env(reward="placement"))
+    # SAC's own defaults of shared fields: the training env under the evaluation's end rule
+    # and release with the placement reward (`sac_env`; the gpu preset: the cheapest wall
+    # contacts; "paper" / "paper" is the paper's setup exactly), and a shorter iteration
+    env: EnvConfig = dataclasses.field(default_factory=lambda: sac_env(24))
     chunk_steps: int = 10
     updates_per_chunk: int = 40
     episodes: int = 1300
@@ -111,13 +110,22 @@ class SacConfig(TrainConfig):
         return replay.rows_for(self.replay_capacity, self.n_worlds)
 
 
-_GPU_ENV = train_env(64, reward="placement", wall_contacts="kinematic")
+def sac_env(image_size: int, **fields) -> EnvConfig:
+    """The SAC presets' env: the training env (`train_env`) under the evaluation's end rule
+    (the first rest within the paper's tolerance places the brick) with the placement reward
+    (+1 where that placement is strict): what eval.py's strict counts. The settled outcome
+    (+1 more for a strict settled brick, `settle_steps` > 0) needs the physics wall contacts
+    (`wall_contacts="physics"`), which the presets' kinematic walls are not."""
+    return train_env(image_size, **{"reward": "placement", "success": "paper", **fields})
+
+
+_GPU_ENV = sac_env(64, wall_contacts="kinematic")
 
 
 PRESETS = {
     # a smoke run: every piece once in a few minutes (tests, CI)
     "smoke": SacConfig(
-        env=train_env(24, reward="placement"),
+        env=sac_env(24),
         n_worlds=8,
         episodes=24,
         critic_warmup_steps=100,
@@ -129,7 +137,7 @@ PRESETS = {
     # fine-tuning on a 2-core CPU in under 30 minutes: the paper's 1300 episodes over 64
     # worlds, the critic warmed up for its first 800 updates, the DAgger preset's physics
     "cpu": SacConfig(
-        env=train_env(24, wall_contacts="kinematic", reward="placement"),
+        env=sac_env(24, wall_contacts="kinematic"),
         n_worlds=64,
         episodes=1300,
         critic_warmup_steps=800,
