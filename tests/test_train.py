@@ -281,7 +281,7 @@ def test_sac_from_another_directory_inherits_the_dagger_run(tmp_path, monkeypatc
     (cfg,) = seen
     assert (cfg.image_size, cfg.env.max_steps, cfg.seed, cfg.designs_per_template) == (
         16, 40, 3, 5)
-    assert cfg.batch_size == 32 and cfg.env.reward == "precision"  # the sac preset's own
+    assert cfg.batch_size == 32 and cfg.env.reward == "placement"  # the sac preset's own
     carried = rundir.phase_config(target, "dagger", dagger.DaggerConfig)
     assert carried == dcfg
     assert ev.split_of_run(target) == {"split_seed": 3, "train_designs_per_template": 5}

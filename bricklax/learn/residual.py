@@ -82,6 +82,17 @@ def privileged(info, brick_pos: jax.Array, brick_quat: jax.Array) -> jax.Array:
     return jnp.concatenate([privileged_label(info), d, yaw], axis=-1).astype(jnp.float32)
 
 
+def potential(priv: jax.Array) -> jax.Array:
+    """Phi(s) in [-1.5, 0] of a privileged row: -(1 - exp(-d / 20 mm)) - 0.5 (1 - exp(-|yaw| /
+    2 deg)), d the held brick's distance to its true target; the shaping F = gamma Phi(s') -
+    Phi(s) (Ng et al. 1999) leaves the best policy as it is and pays each step for the
+    millimetres it takes off the error, where the placement reward alone says nothing until
+    the brick rests."""
+    d = jnp.linalg.norm(priv[..., 6:9], axis=-1) * ERROR_POSITION_M
+    yaw = jnp.abs(priv[..., 9]) * ERROR_ANGLE_DEG
+    return -(1.0 - jnp.exp(-d / 0.02)) - 0.5 * (1.0 - jnp.exp(-yaw / 2.0))
+
+
 class ResidualHead(nn.Module):
     """features -> (mean, log_std) of the residual's tanh-Gaussian, each (..., 6); the std is
     fixed (`log_std`): learnt, it grew from 0.1 to about half the bound within 500 gradient

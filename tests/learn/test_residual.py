@@ -114,3 +114,14 @@ def test_residual_settings_are_checked_and_the_spec_keeps_the_bound():
     assert residual.base_spec(spec) == dataclasses.replace(SPEC, trained_by="sac")
     with pytest.raises(ValueError, match="residual_bound"):
         PolicySpec(residual_bound=-0.1)
+
+
+def test_the_potential_reads_the_brick_error():
+    priv = jnp.zeros((3, residual.PRIVILEGED_DIM))
+    priv = priv.at[1, 6].set(2.0)  # 20 mm east of its target
+    priv = priv.at[2, 9].set(-2.0)  # turned 2 deg
+    phi = np.asarray(residual.potential(priv))
+    np.testing.assert_allclose(phi, [0.0, -(1 - np.exp(-1.0)), -0.5 * (1 - np.exp(-1.0))],
+                               rtol=1e-6)
+    with pytest.raises(ValueError, match="shaping"):
+        sac.SacConfig(shaping=-1.0)

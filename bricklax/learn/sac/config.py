@@ -77,6 +77,9 @@ class SacConfig(TrainConfig):
     residual_log_std: float = -2.3  # the residual's exploration std, fixed: 0.1 of the bound
     demo_rows: int = 64  # steps of all worlds by the DAgger policy alone, kept in a ring
     demo_fraction: float = 0.5  # of each minibatch drawn from them (RLPD's symmetric sampling)
+    # the residual's potential-based shaping weight (residual.potential: the held brick's error
+    # to its true target); 0: the env's reward alone
+    shaping: float = 0.0
 
     def __post_init__(self):
         super().__post_init__()
@@ -98,8 +101,8 @@ class SacConfig(TrainConfig):
             raise ValueError(f"sac.method = {self.method!r}: one of {METHODS}")
         if not 0.0 < self.residual_bound <= 1.0:
             raise ValueError(f"sac.residual_bound = {self.residual_bound} must be in (0, 1]")
-        if self.residual_ramp_steps < 0 or self.demo_rows < 0:
-            raise ValueError("sac.residual_ramp_steps and sac.demo_rows must be >= 0")
+        if self.residual_ramp_steps < 0 or self.demo_rows < 0 or self.shaping < 0:
+            raise ValueError("sac.residual_ramp_steps, demo_rows and shaping must be >= 0")
         if not 0.0 <= self.demo_fraction < 1.0:
             raise ValueError(f"sac.demo_fraction = {self.demo_fraction} must be in [0, 1)")
         if self.replay_capacity < 2 * self.n_worlds:

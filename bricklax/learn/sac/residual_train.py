@@ -93,14 +93,16 @@ def ring(rows: int, n_worlds: int) -> replay.Ring:
         step=z(networks.ACTION_DIM), reward=z(), discount=z(), weight=z(), absorbing=z()))
 
 
-def add(buf: replay.Ring, features, priv, step, nxt, absorbing) -> tuple[replay.Ring, jax.Array]:
-    """Write one step of all worlds (the env's `nxt` state after it); (ring, non-finite rows)."""
+def add(buf: replay.Ring, features, priv, step, reward, nxt,
+        absorbing) -> tuple[replay.Ring, jax.Array]:
+    """Write one step of all worlds (`reward` for it, the env's `nxt` state after it); (ring,
+    non-finite rows)."""
     finite = (jnp.all(jnp.isfinite(features), -1) & jnp.all(jnp.isfinite(priv), -1)
-              & jnp.isfinite(nxt.reward))
+              & jnp.isfinite(reward))
     discount, weight, absorbing = replay.flags(nxt.done, nxt.info["truncation"],
                                                nxt.info["invalid"], absorbing)
     clean = lambda x: jnp.where(jnp.isfinite(x), x, 0.0)  # noqa: E731
-    row = Transition(clean(features), clean(priv), clean(step), clean(nxt.reward), discount,
+    row = Transition(clean(features), clean(priv), clean(step), clean(reward), discount,
                      weight * finite, absorbing)
     return buf.add(row), jnp.sum(~finite)
 
@@ -144,6 +146,10 @@ def make_functions(env: E.BrickEnv, cfg: SacConfig, parent: spec.PolicySpec):
     def q(critic, z, p, c):
         return q_m.apply({"params": critic}, z, p, c)
 
+    def privileged_of(state):
+        pos, quat = jax.vmap(env.held_brick_pose)(state.pipeline_state)
+        return residual.privileged(state.info, pos, quat)
+
     def collect(carry, key, base, bound, explore: bool):
         state, actor, buf, stats, ret, bad = carry
         z = base_apply(base, state.obs)
@@ -153,11 +159,18 @@ def make_functions(env: E.BrickEnv, cfg: SacConfig, parent: spec.PolicySpec):
         else:  # the base policy alone: the demonstrations
             r = jnp.zeros_like(mean)
         c = residual.compose(z, r, bound)
-        pos, quat = jax.vmap(env.held_brick_pose)(state.pipeline_state)
-        priv = residual.privileged(state.info, pos, quat)
+        priv = privileged_of(state)
         nxt = step_batch(env, state, networks.unit_to_action(state.obs["state"], c))
         absorbing = nxt.metrics["collision"] if cfg.absorbing_collisions else None
-        buf, n_bad = add(buf, z, priv, c, nxt, absorbing)
+        reward = nxt.reward
+        if cfg.shaping:  # gamma Phi(s') - Phi(s); Phi = 0 past an episode's end
+            after = jnp.where(nxt.done > 0, 0.0, residual.potential(privileged_of(nxt)))
+            shaped = cfg.shaping * (cfg.gamma * after - residual.potential(priv))
+            # not on a collision: its reward repeats forever (absorbing), and -Phi(s) > 0 would
+            # make crashing pay
+            crashed = nxt.metrics["collision"] > 0
+            reward = reward + jnp.where(crashed, 0.0, shaped)
+        buf, n_bad = add(buf, z, priv, c, reward, nxt, absorbing)
         s, ret = rollout.step_stats(nxt, ret)
         return (nxt, actor, buf, stats.add(s), ret, bad + n_bad), None
 
