@@ -164,9 +164,11 @@ PRESETS = {
 }
 # under the vision presets' uncertainty and camera (a fine-tuning run inherits them, and the
 # image size, from its DAgger run: rundir.inherited_settings)
-PRESETS["vision"] = dataclasses.replace(PRESETS["cpu"], env=in_cell(PRESETS["cpu"].env, "vision"))
+# the vision cells' residual runs 5,000 episodes (about 7.5 minutes on a 2-core CPU)
+PRESETS["vision"] = dataclasses.replace(PRESETS["cpu"], env=in_cell(PRESETS["cpu"].env, "vision"),
+                                        episodes=5000)
 PRESETS["vision_gpu"] = dataclasses.replace(PRESETS["gpu"], env=in_cell(_GPU_ENV, "vision"))
-PRESETS["as_built"] = dataclasses.replace(PRESETS["cpu"],
+PRESETS["as_built"] = dataclasses.replace(PRESETS["cpu"], episodes=5000,
                                           env=in_cell(PRESETS["cpu"].env, "as_built"))
 PRESETS["as_built_gpu"] = dataclasses.replace(PRESETS["gpu"], env=in_cell(_GPU_ENV, "as_built"))
 # the paper's end rule and reward exactly, with the gpu preset's budget
