@@ -125,3 +125,15 @@ def test_the_potential_reads_the_brick_error():
                                rtol=1e-6)
     with pytest.raises(ValueError, match="shaping"):
         sac.SacConfig(shaping=-1.0)
+
+
+def test_a_shipped_policy_directory_is_a_dagger_policy_to_fine_tune():
+    from pathlib import Path
+
+    from bricklax.learn import rundir
+
+    shipped = Path(__file__).parents[2] / "pretrained" / "dagger_vision"
+    params, spec = rundir.dagger_policy(shipped)
+    assert (spec.image_size, spec.cameras, spec.trained_by) == (32, "both", "dagger")
+    settings = rundir.inherited_settings(shipped, spec)
+    assert settings["env.uncertainty.grasp_along"] == pytest.approx(0.02)
