@@ -47,8 +47,8 @@ Split as brax's `training/agents/sac/`, the networks being `bricklax.learn.netwo
 from __future__ import annotations
 
 from bricklax.learn.sac.config import METRIC_FIELDS, PRESETS, SacConfig, config_from_args
-from bricklax.learn.sac.losses import actor_loss, alpha_loss, critic_loss, polyak
 from bricklax.learn.sac.curve import episode_rows
+from bricklax.learn.sac.losses import actor_loss, alpha_loss, critic_loss, polyak
 from bricklax.learn.sac.train import SacState, policy_spec, train
 from bricklax.learn.sac.update import Learner, init_learner, make_optimizers, make_update
 

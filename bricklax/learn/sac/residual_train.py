@@ -36,7 +36,6 @@ from bricklax.sim import designs, rollout
 from bricklax.sim import env as E
 from bricklax.sim.batch import reset_batch, step_batch
 
-
 # the metrics csv's columns: SAC's, the residual's size (rms of bound * tanh(mean), the
 # correction of the unit step) in place of the BC error, and the bound of the iteration
 FIELDS = tuple(f for f in METRIC_FIELDS if f != "bc_error") + ("residual_rms", "bound")
