@@ -155,7 +155,7 @@ def test_bad_input_is_an_error_before_compiling(setup):
     ("integrator", "rk4", "'', 'euler', 'implicitfast'"),
     ("engine", "warp", "'auto', 'mjx', 'native'"),
     ("success", "close", "'paper', 'strict'"),
-    ("reward", "dense", "'paper', 'precision'"),
+    ("reward", "dense", "'paper', 'precision', 'placement'"),
     ("render_method", "gl", "'scan', 'stacked', 'pallas', 'auto'"),
     ("max_steps", 0, ">= 1"),
 ])
