@@ -32,6 +32,7 @@ from bricklax.learn import loop, networks, replay, residual, rundir, spec
 from bricklax.learn.sac.config import METRIC_FIELDS, SacConfig
 from bricklax.learn.sac.curve import plot_learning_curve
 from bricklax.learn.sac.losses import polyak, weighted_mean
+from bricklax.learn.sac.update import gated_step
 from bricklax.sim import designs, rollout
 from bricklax.sim import env as E
 from bricklax.sim.batch import reset_batch, step_batch
@@ -207,14 +208,8 @@ def make_functions(env: E.BrickEnv, cfg: SacConfig, parent: spec.PolicySpec):
         finite = jnp.isfinite(c_loss) & jnp.isfinite(a_loss)
         on_actor = finite & (ln.grad_steps >= warmup)
 
-        def step(tx, grads, opt_state, params, on):
-            updates, new_opt = tx.update(grads, opt_state, params)
-            new = optax.apply_updates(params, updates)
-            keep = lambda a, b: jnp.where(on, a, b)  # noqa: E731
-            return jax.tree.map(keep, new, params), jax.tree.map(keep, new_opt, opt_state)
-
-        critic, critic_opt = step(opts.critic, c_grads, ln.critic_opt, ln.critic, finite)
-        actor, actor_opt = step(opts.actor, a_grads, ln.actor_opt, ln.actor, on_actor)
+        critic, critic_opt = gated_step(opts.critic, c_grads, ln.critic_opt, ln.critic, finite)
+        actor, actor_opt = gated_step(opts.actor, a_grads, ln.actor_opt, ln.actor, on_actor)
         target = polyak(ln.target_critic, critic, cfg.tau)
         target = jax.tree.map(lambda a, b: jnp.where(finite, a, b), target, ln.target_critic)
         ln = ln._replace(actor=actor, critic=critic, target_critic=target, actor_opt=actor_opt,

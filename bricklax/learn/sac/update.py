@@ -65,6 +65,15 @@ def init_learner(actor, critic, cfg: SacConfig, opts: Optimizers, prior=None) ->
     )
 
 
+def gated_step(tx: optax.GradientTransformation, grads, opt_state, params, on):
+    """One optimiser step of `params` where `on` (a traced bool), else params and optimiser
+    state unchanged: (params, opt_state)."""
+    updates, new_opt = tx.update(grads, opt_state, params)
+    new = optax.apply_updates(params, updates)
+    keep = lambda a, b: jnp.where(on, a, b)  # noqa: E731
+    return jax.tree.map(keep, new, params), jax.tree.map(keep, new_opt, opt_state)
+
+
 def make_update(
     actor_apply: ActorApply, q_apply: QApply, prior_apply, cfg: SacConfig, opts: Optimizers
 ):
@@ -104,15 +113,10 @@ def make_update(
         finite = jnp.isfinite(c_loss) & jnp.isfinite(a_loss) & jnp.isfinite(al_loss)
         train_actor = finite & (ln.grad_steps >= warmup_steps)
 
-        def step(tx, grads, opt_state, params, on):
-            updates, new_opt = tx.update(grads, opt_state, params)
-            new = optax.apply_updates(params, updates)
-            keep = lambda a, b: jnp.where(on, a, b)  # noqa: E731
-            return jax.tree.map(keep, new, params), jax.tree.map(keep, new_opt, opt_state)
-
-        critic, critic_opt = step(opts.critic, c_grads, ln.critic_opt, ln.critic, finite)
-        actor, actor_opt = step(opts.actor, a_grads, ln.actor_opt, ln.actor, train_actor)
-        log_alpha, alpha_opt = step(opts.alpha, al_grad, ln.alpha_opt, ln.log_alpha, train_actor)
+        critic, critic_opt = gated_step(opts.critic, c_grads, ln.critic_opt, ln.critic, finite)
+        actor, actor_opt = gated_step(opts.actor, a_grads, ln.actor_opt, ln.actor, train_actor)
+        log_alpha, alpha_opt = gated_step(opts.alpha, al_grad, ln.alpha_opt, ln.log_alpha,
+                                          train_actor)
         target = polyak(ln.target_critic, critic, cfg.tau)
         target = jax.tree.map(lambda a, b: jnp.where(finite, a, b), target, ln.target_critic)
         ln = ln._replace(
