@@ -74,15 +74,18 @@ def parse_args(argv=None):
     p.add_argument("--phase", choices=sorted(PHASES), required=True)
     p.add_argument(
         "--preset",
-        choices=("cpu", "smoke", "gpu", "paper", "vision", "vision_gpu", "as_built",
+        choices=("cpu", "exact", "smoke", "gpu", "paper", "vision", "vision_gpu", "as_built",
                  "as_built_gpu"),
         default="cpu",
-        help="cpu (default): a trained policy on a CPU in under 30 minutes a phase on 2 cores; "
-        "smoke: every piece of the pipeline in a few minutes, not a trained policy; gpu: "
-        "placement to the millimetre on one GPU; paper: the paper's episode budget, end rule "
-        "and reward; vision, vision_gpu: cpu and gpu under the grasp offset and camera noise "
-        "the state does not show, with both cameras; as_built, as_built_gpu: those with the "
-        "wall set out and laid off its design, seen by the cameras only",
+        help="cpu (default): a policy that reads its cameras, trained under the grasp offset "
+        "and camera noise the state does not show, in under 30 minutes a phase on 2 CPU cores; "
+        "exact: the exact cell (the brick welded at the tool centre, perfect cameras); smoke: "
+        "every piece of the pipeline in a few minutes, not a trained policy; gpu: placement to "
+        "the millimetre on one GPU, exact cell; paper: the paper's episode budget, end rule "
+        "and reward; vision, vision_gpu: exact and gpu under the offset and noise, with both "
+        "cameras (vision: the five-layer encoder on 32 px, pretrained/dagger_vision's recipe); "
+        "as_built, as_built_gpu: those with the wall set out and laid off its design, seen by "
+        "the cameras only",
     )
     p.add_argument(
         "--run-dir",

@@ -3,7 +3,8 @@
 Architecture (the paper's, layer sizes stated once here):
 
     ImageEncoder   image uint8 (..., H, W, 4 per camera) RGB + depth -> x / 255
-                   Conv 3x3: 32 s2, 32 s1, 64 s2, 64 s1, 64 s2 (SAME padding, ReLU each)
+                   Conv 3x3 (`ENCODERS`): "cnn5" 32 s2, 32 s1, 64 s2, 64 s1, 64 s2; "cnn3" 32 s2,
+                   64 s2, 64 s2 (SAME padding, ReLU each)
                    flatten -> Dense 128 -> LayerNorm -> tanh                  = 128-d feature
     state_features 17-d state -> 54: the state itself, sin and cos of the 6 joint angles in
                    radians and of the target's roll, pitch, yaw, and the tool features of
@@ -69,7 +70,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bricklax.learn import conv
-from bricklax.learn.spec import PolicySpec
+from bricklax.learn.spec import ENCODER_NAMES, PolicySpec
 from bricklax.sim import contract, kinematics
 
 Params = Mapping[str, Any]
@@ -91,8 +92,14 @@ STEP_POWER = 3  # joint step = ACTION_STEP * unit ** STEP_POWER (odd, so the sig
 # rounding of 1e-7 in an at-rest expert's target into label noise of ~0.02
 STEP_KNEE = 0.1
 
-_CONV_CHANNELS = (32, 32, 64, 64, 64)
-_CONV_STRIDES = (2, 1, 2, 1, 2)
+# the image encoders by name (PolicySpec.encoder): each convolution's (channels, stride), 3 x 3
+# kernels. "cnn5" is the policy's first encoder; "cnn3" drops its two stride-1 layers, which held
+# two thirds of its multiply-adds: a third of the cost of an update on a CPU
+ENCODERS = {
+    "cnn5": ((32, 2), (32, 1), (64, 2), (64, 1), (64, 2)),
+    "cnn3": ((32, 2), (64, 2), (64, 2)),
+}
+assert tuple(ENCODERS) == ENCODER_NAMES
 _MIN_IMAGE_SIZE = 16
 
 
@@ -112,13 +119,15 @@ def state_features(state: jax.Array, tool_features: bool = True) -> jax.Array:
 
 
 class ImageEncoder(nn.Module):
-    """Five-layer CNN: RGB-D uint8 image (..., H, W, 4 per camera) -> (..., 128) float32 feature."""
+    """CNN (`ENCODERS[encoder]`): RGB-D uint8 image (..., H, W, 4 per camera) -> (..., 128)
+    float32 feature."""
 
     feature_dim: int = FEATURE_DIM
     dtype: Any = jnp.float32
     # how the first convolution runs (`conv.first_layer`): "plain" or "space_to_depth"; the
     # same parameters and, up to float rounding, the same features either way
     first_conv: str = "plain"
+    encoder: str = "cnn5"  # its layers: ENCODERS[encoder]
 
     @nn.compact
     def __call__(self, image: jax.Array) -> jax.Array:
@@ -129,8 +138,7 @@ class ImageEncoder(nn.Module):
                 f"{_MIN_IMAGE_SIZE} x {_MIN_IMAGE_SIZE} pixels"
             )
         x = image.astype(self.dtype) / 255.0
-        for layer, (channels, stride) in enumerate(zip(_CONV_CHANNELS, _CONV_STRIDES,
-                                                       strict=True)):
+        for layer, (channels, stride) in enumerate(ENCODERS[self.encoder]):
             x = nn.Conv(
                 channels,
                 (3, 3),
@@ -161,9 +169,11 @@ class PolicyNetwork(nn.Module):
     # (what the state does not show: DaggerConfig.aux_weight), trained beside the action; the
     # policy's action never reads it, so a policy loads and acts without it
     aux_dim: int = 0
+    encoder_name: str = "cnn5"  # ImageEncoder.encoder
 
     def setup(self):
-        self.encoder = ImageEncoder(dtype=self.dtype, first_conv=self.first_conv)
+        self.encoder = ImageEncoder(dtype=self.dtype, first_conv=self.first_conv,
+                                    encoder=self.encoder_name)
         self.fc = [nn.Dense(width) for width in self.hidden]
         self.mean = nn.Dense(self.action_dim)
         if self.aux_dim:
@@ -239,11 +249,12 @@ class GaussianActor(nn.Module):
     init_log_std: float = -1.0
     tool_features: bool = True  # PolicyNetwork.tool_features
     first_conv: str = "plain"  # PolicyNetwork.first_conv
+    encoder_name: str = "cnn5"  # PolicyNetwork.encoder_name
 
     def setup(self):
         self.policy = PolicyNetwork(self.hidden, self.action_dim, self.dtype,
                                     tool_features=self.tool_features,
-                                    first_conv=self.first_conv)
+                                    first_conv=self.first_conv, encoder_name=self.encoder_name)
         # Zero kernel: at initialisation the std is the same everywhere (exp(init_log_std)).
         self.log_std = nn.Dense(
             self.action_dim,
@@ -264,13 +275,14 @@ class QNetwork(nn.Module):
     hidden: Sequence[int] = (256, 256)
     dtype: Any = jnp.float32
     first_conv: str = "plain"  # ImageEncoder.first_conv
+    encoder_name: str = "cnn5"  # ImageEncoder.encoder
 
     @nn.compact
     def __call__(self, obs: Observation, action: jax.Array) -> jax.Array:
         x = jnp.concatenate(
             [
                 ImageEncoder(dtype=self.dtype, first_conv=self.first_conv,
-                             name="encoder")(obs["image"]),
+                             encoder=self.encoder_name, name="encoder")(obs["image"]),
                 state_features(obs["state"]),
                 action.astype(jnp.float32),
             ],
@@ -288,6 +300,7 @@ class TwinQ(nn.Module):
     dtype: Any = jnp.float32
     num_heads: int = 2
     first_conv: str = "plain"  # QNetwork.first_conv
+    encoder_name: str = "cnn5"  # QNetwork.encoder_name
 
     @nn.compact
     def __call__(self, obs: Observation, action: jax.Array) -> jax.Array:
@@ -299,7 +312,8 @@ class TwinQ(nn.Module):
             out_axes=-1,
             axis_size=self.num_heads,
         )
-        return ensemble(self.hidden, self.dtype, self.first_conv, name="heads")(obs, action)
+        return ensemble(self.hidden, self.dtype, self.first_conv, self.encoder_name,
+                        name="heads")(obs, action)
 
 
 # ----- the one factory: networks from a policy spec --------------------------------------------
@@ -308,10 +322,11 @@ DEFAULT_SPEC = PolicySpec()
 
 
 def policy_module(spec: PolicySpec = DEFAULT_SPEC, dtype: Any = jnp.float32) -> PolicyNetwork:
-    """The PolicyNetwork of `spec` (its tool features, first convolution and privileged head),
-    computing its encoder in `dtype`."""
+    """The PolicyNetwork of `spec` (its tool features, encoder, first convolution and
+    privileged head), computing its encoder in `dtype`."""
     return PolicyNetwork(dtype=dtype, tool_features=spec.tool_features,
-                         first_conv=spec.first_conv, aux_dim=spec.aux_dim)
+                         first_conv=spec.first_conv, aux_dim=spec.aux_dim,
+                         encoder_name=spec.encoder)
 
 
 def actor_module(spec: PolicySpec = DEFAULT_SPEC, init_log_std: float = -1.0,
@@ -319,13 +334,14 @@ def actor_module(spec: PolicySpec = DEFAULT_SPEC, init_log_std: float = -1.0,
     """SAC's actor for the policy of `spec`: its mean head is `policy_module(spec)` without the
     privileged head (SAC does not train one), so the policy's parameters drop in."""
     return GaussianActor(dtype=dtype, init_log_std=init_log_std,
-                         tool_features=spec.tool_features, first_conv=spec.first_conv)
+                         tool_features=spec.tool_features, first_conv=spec.first_conv,
+                         encoder_name=spec.encoder)
 
 
 def critic_module(spec: PolicySpec = DEFAULT_SPEC, dtype: Any = jnp.float32) -> TwinQ:
-    """SAC's twin critic for the policy of `spec` (its own encoders, run as `spec` runs the
-    policy's first convolution; every critic takes the tool features)."""
-    return TwinQ(dtype=dtype, first_conv=spec.first_conv)
+    """SAC's twin critic for the policy of `spec` (its own encoders, of the policy's kind and
+    run as `spec` runs its first convolution; every critic takes the tool features)."""
+    return TwinQ(dtype=dtype, first_conv=spec.first_conv, encoder_name=spec.encoder)
 
 
 # ----- tanh-Gaussian policy distribution -------------------------------------------------------

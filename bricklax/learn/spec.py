@@ -2,18 +2,19 @@
 it learnt under, saved with its parameters and read back in one place (`rundir.load_policy`).
 
 The spec holds the image (its side and the cameras it stacks), the network's choices (the tool
-features in its input, how its first convolution runs, the size of its privileged head), the
-world it learnt in (the uncertainty, whether it had an image at all) and the training split
-(the pool of designs it saw, which an evaluation keeps out). `networks.policy_module(spec)`,
-`actor_module(spec)` and `critic_module(spec)` build the networks from it; an evaluation builds
-its env from it (eval.py's "policy" uncertainty, the blank image of a state-only policy).
+features in its input, its image encoder, how its first convolution runs, the size of its
+privileged head), the world it learnt in (the uncertainty, whether it had an image at all) and
+the training split (the pool of designs it saw, which an evaluation keeps out).
+`networks.policy_module(spec)`, `actor_module(spec)` and `critic_module(spec)` build the
+networks from it; an evaluation builds its env from it (eval.py's "policy" uncertainty, the
+blank image of a state-only policy).
 
 In the policy directory's metadata the spec is flat JSON (`to_json`), beside what a phase adds
 (SAC's "baseline"). A policy saved before a key existed reads it as such a policy was:
 `from_json` takes what the metadata lacks from `fallback` (the run's config.json next to the
 policy, for the uncertainty, the render flag and the split: `rundir.load_policy` finds it),
 else from the defaults of an old policy: the tool features, the static camera, the plain first
-convolution, no privileged head, the exact cell, an image, no known split.
+convolution, the five-layer encoder, no privileged head, the exact cell, an image, no known split.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from bricklax import config
 from bricklax.learn.conv import FIRST_LAYER_MODES
 from bricklax.sim.env_config import CAMERAS, Uncertainty
 
+# the image encoders a policy can be built with (networks.ENCODERS holds their layers)
+ENCODER_NAMES = ("cnn5", "cnn3")
 # the keys an old policy's metadata lacks that its run's config.json says (`from_json`)
 RUN_KEYS = ("uncertainty", "render", "split")
 
@@ -46,6 +49,7 @@ class PolicySpec:
     cameras: str = "static"  # EnvConfig.cameras: what its image stacks (4 channels a camera)
     tool_features: bool = True  # networks.state_features' tool features in its input
     first_conv: str = "plain"  # ImageEncoder.first_conv (the same parameters either way)
+    encoder: str = "cnn5"  # ImageEncoder.encoder: its convolutions (networks.ENCODERS)
     # the privileged head's size (DaggerConfig.aux_weight > 0: losses.AUX_DIM); 0: none. The
     # action never reads it, so a policy acts the same built with or without it
     aux_dim: int = 0
@@ -66,6 +70,8 @@ class PolicySpec:
         if self.first_conv not in FIRST_LAYER_MODES:
             raise ValueError(
                 f"PolicySpec.first_conv = {self.first_conv!r}: one of {FIRST_LAYER_MODES}")
+        if self.encoder not in ENCODER_NAMES:
+            raise ValueError(f"PolicySpec.encoder = {self.encoder!r}: one of {ENCODER_NAMES}")
         if self.aux_dim < 0:
             raise ValueError(f"PolicySpec.aux_dim = {self.aux_dim} must be >= 0")
         if not 0.0 <= self.residual_bound <= 1.0:
@@ -89,6 +95,7 @@ class PolicySpec:
             "cameras": self.cameras,
             "tool_features": bool(self.tool_features),
             "first_conv": self.first_conv,
+            "encoder": self.encoder,
             "aux_dim": int(self.aux_dim),
             "residual_bound": float(self.residual_bound),
             "uncertainty": config.to_dict(self.uncertainty),
@@ -109,6 +116,7 @@ class PolicySpec:
             cameras=str(data.get("cameras", "static")),
             tool_features=bool(data.get("tool_features", True)),
             first_conv=str(data.get("first_conv", "plain")),
+            encoder=str(data.get("encoder", "cnn5")),
             aux_dim=int(data.get("aux_dim", 0)),
             residual_bound=float(data.get("residual_bound", 0.0)),
             uncertainty=config.from_dict(Uncertainty, data.get("uncertainty") or {}),
@@ -122,7 +130,7 @@ class PolicySpec:
 def of_training(cfg, trained_by: str, **fields) -> PolicySpec:
     """The spec of a policy trained under the phase config `cfg` (a TrainConfig: its env's
     image, cameras, uncertainty and render flag, its pool and seed), with `fields` (the
-    network's own: tool_features, first_conv, aux_dim) replaced."""
+    network's own: tool_features, first_conv, encoder, aux_dim) replaced."""
     return PolicySpec(
         image_size=cfg.image_size, cameras=cfg.env.cameras, uncertainty=cfg.env.uncertainty,
         render=cfg.env.render, split=TrainingSplit(cfg.seed, cfg.designs_per_template),

@@ -9,10 +9,12 @@ import pytest
 
 from bricklax import checkpoint, config
 from bricklax.learn import curves, dagger, loop, networks, replay, rundir
+from bricklax.learn.dagger.train import policy_spec
 from bricklax.learn.train_config import train_env
 from bricklax.sim import contract, designs, rollout
 from bricklax.sim import env as E
 from bricklax.sim.batch import reset_batch
+from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, Uncertainty
 
 # one tiny configuration for every run in this file, so the jitted iteration compiles once
 # (later runs hit the persistent compilation cache)
@@ -261,12 +263,23 @@ def test_demo_action_adds_noise_only_to_full_speed_steps():
         dataclasses.replace(CFG, augment_shift=5)  # image_size 16: at most 4
 
 
-def test_the_cpu_preset_trains_and_the_smoke_preset_is_small():
-    cpu, smoke = dagger.PRESETS["cpu"], dagger.PRESETS["smoke"]
-    assert (cpu.bc_episodes, cpu.n_worlds, cpu.image_size) == (1000, 64, 24)
-    assert cpu.env.success == "strict" and cpu.lr_final_fraction == 1.0  # the lever table's
-    assert cpu.env.engine == "auto"  # native MuJoCo on the CPU
+def test_the_cpu_preset_trains_the_vision_cell_and_the_smoke_preset_is_small():
+    cpu, exact, smoke = (dagger.PRESETS[name] for name in ("cpu", "exact", "smoke"))
+    # the default: the vision cell (the offset only the cameras see), the small encoder
+    assert cpu.env.uncertainty == DEFAULT_UNCERTAINTY and cpu.env.cameras == "both"
+    assert (cpu.encoder, cpu.image_size, cpu.n_worlds) == ("cnn3", 24, 64)
+    assert (cpu.bc_episodes, cpu.dagger_episodes) == (2000, 4000)
+    assert policy_spec(cpu).encoder == "cnn3"
+    # the exact cell keeps its own preset and the vision preset its five-layer encoder
+    assert exact.env.uncertainty == Uncertainty() and exact.env.cameras == "static"
+    assert (exact.bc_episodes, exact.n_worlds, exact.image_size) == (1000, 64, 24)
+    assert dagger.PRESETS["vision"].encoder == "cnn5"
+    for preset in (cpu, exact):
+        assert preset.env.success == "strict" and preset.lr_final_fraction == 1.0
+        assert preset.env.engine == "auto"  # native MuJoCo on the CPU
     assert smoke.n_worlds == 8 and smoke.bc_episodes + smoke.dagger_episodes == 40
+    with pytest.raises(ValueError, match="dagger.encoder"):
+        dataclasses.replace(CFG, encoder="resnet")
 
 
 def test_paper_preset_keeps_the_papers_budget_and_rule():

@@ -280,6 +280,21 @@ def test_image_sizes_and_parameter_counts(size):
     assert jax.eval_shape(N.apply_twin_q, q, obs, jnp.zeros((2, 6))).shape == (2, 2)
 
 
+def test_the_three_layer_encoder_has_its_layers_and_parameters():
+    spec = PolicySpec(image_size=24, cameras="both", encoder="cnn3")
+    module = N.policy_module(spec)
+    params = jax.eval_shape(lambda k: N.init_policy(k, spec.image_shape, module=module),
+                            jax.random.key(0))
+    convs = sorted(k for k in params["encoder"] if k.startswith("Conv"))
+    assert convs == ["Conv_0", "Conv_1", "Conv_2"]
+    # 3 x 3 kernels 8 -> 32 -> 64 -> 64 at strides 2: 24 px -> 3 x 3 x 64 into the 128 feature
+    encoder = (9 * 8 * 32 + 32) + (9 * 32 * 64 + 64) + (9 * 64 * 64 + 64) + (576 * 128 + 128) + 256
+    head = (128 + N.STATE_FEATURES) * 256 + 256 + 256 * 256 + 256 + 256 * 6 + 6
+    assert N.count_params(params) == encoder + head == 246_054
+    obs = _obs(1, (2,), spec.image_shape)
+    assert jax.eval_shape(lambda p: N.apply_policy(p, obs, module), params).shape == (2, 6)
+
+
 def test_too_small_image_is_refused():
     with pytest.raises(ValueError, match="at least 16"):
         init_policy(init_key(0), (8, 8, 4))

@@ -155,9 +155,12 @@ def test_config_validation_and_presets():
     assert cfg.n_worlds == 512 and cfg.image_size == 64 and cfg.target_entropy == -6.0
     assert sac.SacConfig().critic_warmup_steps == 5000 and sac.SacConfig().episodes == 1300
     assert sac.PRESETS["smoke"].image_size == 24 and sac.PRESETS["smoke"].n_worlds == 8
-    cpu = sac.PRESETS["cpu"]  # a real fine-tuning run on a CPU: the paper's 1300 episodes
-    assert (cpu.image_size, cpu.n_worlds, cpu.episodes) == (24, 64, 1300)
-    assert cpu.env.wall_contacts == dagger.PRESETS["cpu"].env.wall_contacts
+    exact = sac.PRESETS["exact"]  # a fine-tuning run in the exact cell: the paper's 1300
+    assert (exact.image_size, exact.n_worlds, exact.episodes) == (24, 64, 1300)
+    assert exact.env.wall_contacts == dagger.PRESETS["exact"].env.wall_contacts
+    cpu = sac.PRESETS["cpu"]  # the default fine-tunes the default DAgger policy's cell
+    assert cpu.env.uncertainty == dagger.PRESETS["cpu"].env.uncertainty
+    assert cpu.env.cameras == dagger.PRESETS["cpu"].env.cameras and cpu.episodes == 5000
 
 
 # ----- end to end on the CPU: a tiny DAgger run, SAC fine-tuning from it, the baseline ---------

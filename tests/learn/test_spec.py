@@ -14,7 +14,7 @@ from bricklax.learn.train_config import train_env
 from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, Uncertainty
 
 SPEC = PolicySpec(image_size=32, cameras="both", tool_features=False,
-                  first_conv="space_to_depth", aux_dim=6, uncertainty=DEFAULT_UNCERTAINTY,
+                  first_conv="space_to_depth", encoder="cnn3", aux_dim=6, uncertainty=DEFAULT_UNCERTAINTY,
                   render=False, split=TrainingSplit(3, 7), trained_by="dagger")
 
 
@@ -39,8 +39,8 @@ def test_old_metadata_reads_as_an_old_policy(tmp_path):
     _old_policy(tmp_path / "policy_dagger")
     _, spec = rundir.load_policy(tmp_path / "policy_dagger", "")
     assert spec == PolicySpec(image_size=16, trained_by="dagger")
-    assert (spec.cameras, spec.tool_features, spec.first_conv, spec.aux_dim) == (
-        "static", True, "plain", 0)
+    assert (spec.cameras, spec.tool_features, spec.first_conv, spec.encoder, spec.aux_dim) == (
+        "static", True, "plain", "cnn5", 0)
     assert spec.uncertainty == Uncertainty() and spec.render and spec.split is None
 
 
@@ -76,21 +76,23 @@ def test_a_training_config_gives_its_spec():
 
 
 @pytest.mark.parametrize("bad", [{"cameras": "side"}, {"first_conv": "fft"}, {"aux_dim": -1},
-                                 {"image_size": 8}])
+                                 {"image_size": 8}, {"encoder": "resnet"}])
 def test_a_bad_spec_is_refused(bad):
     with pytest.raises(ValueError, match="PolicySpec"):
         PolicySpec(**bad)
 
 
 def test_the_factory_builds_the_networks_of_a_spec():
-    spec = PolicySpec(image_size=16, tool_features=False, first_conv="space_to_depth")
+    spec = PolicySpec(image_size=16, tool_features=False, first_conv="space_to_depth",
+                      encoder="cnn3")
     policy = networks.policy_module(spec)
-    assert (policy.tool_features, policy.first_conv, policy.aux_dim) == (
-        False, "space_to_depth", 0)
+    assert (policy.tool_features, policy.first_conv, policy.aux_dim, policy.encoder_name) == (
+        False, "space_to_depth", 0, "cnn3")
     actor = networks.actor_module(spec, init_log_std=-3.0)
-    assert (actor.tool_features, actor.first_conv, actor.init_log_std) == (
-        False, "space_to_depth", -3.0)
-    assert networks.critic_module(spec).first_conv == "space_to_depth"
+    assert (actor.tool_features, actor.first_conv, actor.init_log_std, actor.encoder_name) == (
+        False, "space_to_depth", -3.0, "cnn3")
+    critic = networks.critic_module(spec)
+    assert (critic.first_conv, critic.encoder_name) == ("space_to_depth", "cnn3")
     # the actor's mean head is the spec's policy: the same parameters, the same mean
     key = jax.random.PRNGKey(0)
     params = networks.init_policy(key, spec.image_shape, module=policy)

@@ -6,6 +6,7 @@ import dataclasses
 from typing import ClassVar
 
 from bricklax import config
+from bricklax.learn.spec import ENCODER_NAMES
 from bricklax.learn.train_config import TrainConfig, in_cell, train_env
 
 METRIC_FIELDS = (
@@ -39,6 +40,9 @@ class DaggerConfig(TrainConfig):
     # the tool features (the tcp's pose and error from forward kinematics) in the policy's
     # input; False leaves them out (the ablation); saved with the policy, which eval reads
     tool_features: bool = True
+    # the policy's image encoder (networks.ENCODERS): "cnn5", or "cnn3" without the two stride-1
+    # convolutions, a third of an update's cost on a CPU; saved with the policy
+    encoder: str = "cnn5"
     # > 0: an auxiliary loss of this weight on a head that predicts, from the images alone,
     # what the state does not show (the true target's offset from the design's, the brick's
     # offset in the jaws: losses.privileged_label), a dense signal for the encoder
@@ -46,6 +50,8 @@ class DaggerConfig(TrainConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        if self.encoder not in ENCODER_NAMES:
+            raise ValueError(f"dagger.encoder = {self.encoder!r}: one of {ENCODER_NAMES}")
         if self.aux_weight < 0:
             raise ValueError(f"dagger.aux_weight = {self.aux_weight} must be >= 0")
         if self.bc_episodes < 0 or self.dagger_episodes < 0:
@@ -78,12 +84,12 @@ PRESETS = {
     "smoke": DaggerConfig(env=train_env(24), n_worlds=8, bc_episodes=24,
                           dagger_episodes=16, chunk_steps=20, updates_per_chunk=64,
                           batch_size=64, dataset_capacity=4096, demo_noise=0.5),
-    # a trained policy on a 2-core CPU in under 30 minutes (the native engine; the gradient
-    # steps take most of the time): the paper's 1000 behaviour-cloning episodes, 1500 DAgger
-    # episodes over 64 worlds, about 14,500 updates, the strict end rule and a constant
-    # learning rate (at this budget the cosine decay to a tenth placed fewer bricks within
-    # 10 mm / 2 deg: benchmarks/RESULTS.md, the CPU lever table)
-    "cpu": DaggerConfig(env=train_env(24, wall_contacts="kinematic"), n_worlds=64,
+    # the exact cell (the brick welded at the tool centre, perfect cameras, the exact target)
+    # on a 2-core CPU: the paper's 1000 behaviour-cloning episodes, 1500 DAgger episodes over
+    # 64 worlds, about 14,500 updates, the strict end rule and a constant learning rate (at
+    # this budget the cosine decay to a tenth placed fewer bricks within 10 mm / 2 deg:
+    # benchmarks/RESULTS.md, the CPU lever table); `pretrained/dagger_exact`
+    "exact": DaggerConfig(env=train_env(24, wall_contacts="kinematic"), n_worlds=64,
                         bc_episodes=1000, dagger_episodes=1500, chunk_steps=10,
                         updates_per_chunk=96, batch_size=256, dataset_capacity=65_536,
                         demo_noise=0.5),
@@ -102,16 +108,22 @@ PRESETS = {
                         chunk_steps=10, updates_per_chunk=1500, batch_size=512,
                         dataset_capacity=262_144, demo_noise=0.5),
 }
-# vision that matters: the cpu and gpu presets under the grasp offset and the cameras' noise
+# vision that matters: the exact and gpu presets under the grasp offset and the cameras' noise
 # (env_config.DEFAULT_UNCERTAINTY), which the state does not show, with the wrist camera that
 # sees where the brick sits in the jaws; the expert is privileged (it reads the offset)
-# At the cpu preset's 2,500 episodes the vision policy placed 83.6% strict on the validation
+# At the exact preset's 2,500 episodes the vision policy placed 83.6% strict on the validation
 # split (79.3% at 64 px); at 2,000 + 4,000 episodes 96.7%: the budget, not the image size, was
 # the lever (benchmarks/RESULTS.md, "Vision under uncertainty")
 VISION_IMAGE = 32
 PRESETS["vision"] = dataclasses.replace(
-    PRESETS["cpu"], bc_episodes=2000, dagger_episodes=4000, env=in_cell(
-        PRESETS["cpu"].env, "vision", image_height=VISION_IMAGE, image_width=VISION_IMAGE))
+    PRESETS["exact"], bc_episodes=2000, dagger_episodes=4000, env=in_cell(
+        PRESETS["exact"].env, "vision", image_height=VISION_IMAGE, image_width=VISION_IMAGE))
+# the default: the vision cell on a 2-core CPU in under 30 minutes, the vision preset with the
+# three-layer encoder on 24 px images (an update a sixth of the vision preset's on a CPU:
+# benchmarks/RESULTS.md, "Where a DAgger run's time goes"); `pretrained/dagger_cpu`
+PRESETS["cpu"] = dataclasses.replace(
+    PRESETS["vision"], encoder="cnn3",
+    env=dataclasses.replace(PRESETS["vision"].env, image_height=24, image_width=24))
 PRESETS["vision_gpu"] = dataclasses.replace(
     PRESETS["gpu"], env=in_cell(PRESETS["gpu"].env, "vision"))
 # the wall as built: the vision presets with the wall set out and laid off its design, which

@@ -36,8 +36,9 @@ def learning_rate_scale(cfg: DaggerConfig, episodes_done: float) -> float:
 
 def policy_spec(cfg: DaggerConfig) -> spec.PolicySpec:
     """The contract of the policy a DAgger run of `cfg` trains: its env's image, cameras,
-    uncertainty and render flag, its pool, the tool features and the privileged head."""
-    return spec.of_training(cfg, "dagger", tool_features=cfg.tool_features,
+    uncertainty and render flag, its pool, the tool features, the encoder and the privileged
+    head."""
+    return spec.of_training(cfg, "dagger", tool_features=cfg.tool_features, encoder=cfg.encoder,
                             aux_dim=AUX_DIM if cfg.aux_weight else 0)
 
 

@@ -137,9 +137,10 @@ PRESETS = {
         batch_size=64,
         replay_capacity=4096,
     ),
-    # fine-tuning on a 2-core CPU in under 30 minutes: the paper's 1300 episodes over 64
-    # worlds, the critic warmed up for its first 800 updates, the DAgger preset's physics
-    "cpu": SacConfig(
+    # fine-tuning in the exact cell on a 2-core CPU in under 30 minutes: the paper's 1300
+    # episodes over 64 worlds, the critic warmed up for its first 800 updates, the DAgger
+    # preset's physics
+    "exact": SacConfig(
         env=sac_env(24, wall_contacts="kinematic"),
         n_worlds=64,
         episodes=1300,
@@ -165,11 +166,13 @@ PRESETS = {
 # under the vision presets' uncertainty and camera (a fine-tuning run inherits them, and the
 # image size, from its DAgger run: rundir.inherited_settings)
 # the vision cells' residual runs 5,000 episodes (about 7.5 minutes on a 2-core CPU)
-PRESETS["vision"] = dataclasses.replace(PRESETS["cpu"], env=in_cell(PRESETS["cpu"].env, "vision"),
-                                        episodes=5000)
+PRESETS["vision"] = dataclasses.replace(
+    PRESETS["exact"], env=in_cell(PRESETS["exact"].env, "vision"), episodes=5000)
+# the default fine-tunes the default DAgger policy, in the vision cell
+PRESETS["cpu"] = PRESETS["vision"]
 PRESETS["vision_gpu"] = dataclasses.replace(PRESETS["gpu"], env=in_cell(_GPU_ENV, "vision"))
-PRESETS["as_built"] = dataclasses.replace(PRESETS["cpu"], episodes=5000,
-                                          env=in_cell(PRESETS["cpu"].env, "as_built"))
+PRESETS["as_built"] = dataclasses.replace(PRESETS["exact"], episodes=5000,
+                                          env=in_cell(PRESETS["exact"].env, "as_built"))
 PRESETS["as_built_gpu"] = dataclasses.replace(PRESETS["gpu"], env=in_cell(_GPU_ENV, "as_built"))
 # the paper's end rule and reward exactly, with the gpu preset's budget
 PRESETS["paper"] = dataclasses.replace(
