@@ -56,18 +56,7 @@ import numpy as np
 from brax import envs as brax_envs
 from brax.envs.base import Env, State
 
-from bricklax.sim import (
-    as_built,
-    cell,
-    contract,
-    designs,
-    episode,
-    grasp,
-    held_brick,
-    model,
-    reward,
-    world,
-)
+from bricklax.sim import cell, contract, designs, episode, grasp, held_brick, model, reward, world
 from bricklax.sim import engine as engine_lib
 from bricklax.sim import sensor as sensor_lib
 from bricklax.sim.env_config import INTEGRATORS, SUCCESS_RULES, EnvConfig
@@ -294,40 +283,9 @@ class BrickEnv(Env):
         return self._world(k_world, params, brick)
 
     def _world(self, rng, params, brick_index, wall=None, setout=None):
-        ids = self.ids
-        pos, quat = designs.brick_targets_jax(params)
-        pos, quat = pos.astype(jnp.float32), quat.astype(jnp.float32)
-        wall_info, marks = {}, None
-        if self.config.uncertainty.wall:
-            (wall_pos, wall_quat, target_pos, target_quat, marks,
-             setout) = as_built.episode_wall(rng, self.config.uncertainty, params, pos, quat,
-                                             brick_index, wall, setout)
-            wall_info = {"plan_pos": pos[brick_index], "plan_quat": quat[brick_index],
-                         "setout": setout}
-        else:
-            wall_pos, wall_quat = (pos, quat) if wall is None else wall
-            target_pos, target_quat = pos[brick_index], quat[brick_index]
-        # the bricks 0..k-1 stand, the rest are parked; the setting-out marks on the slab
-        # where the wall is set out (as built)
-        placed = jnp.arange(cell.N_WALL_BRICKS) < brick_index
-        data = world.place_wall(self.mj_model, ids, self._start, placed, wall_pos, wall_quat,
-                                quat, marks)
-        q0 = data.qpos[ids.arm_qpos]
-        info = {
-            "rng": rng,
-            "design": params,
-            "brick_index": brick_index.astype(jnp.int32),
-            "target_pos": target_pos,
-            "target_quat": target_quat,
-            **wall_info,
-            **episode.start(q0),
-            **self.sensor.draw_jitter(jax.random.fold_in(rng, 2)),
-        }
-        if self.config.uncertainty.grasp:
-            info["grasp"] = grasp.episode_draw(rng, self.config.uncertainty)
-            data = grasp.hold_at(self.mj_model, ids, data, self._start.tcp_pos,
-                                 self._start.tcp_quat, info["grasp"])
-        return data, info
+        """One episode's data and info for a design and brick index (`world.episode_world`)."""
+        return world.episode_world(self.mj_model, self.ids, self._start, self.config,
+                                   self.sensor, rng, params, brick_index, wall, setout)
 
     def _restart_restored(self, data, info):
         """The episode bookkeeping started afresh where the physics is back at its start time.

@@ -1,7 +1,8 @@
 """The reset data of a world: the post-pick data with the wall bricks moved to their poses, and
 where the unplaced wall bricks wait. Built once per model (`Start`), then pure functions of the
 compiled model and its ids, so that a reset costs a few scatters instead of an `mjx.forward`
-(which the auto-reset would pay in every world at every step)."""
+(which the auto-reset would pay in every world at every step). `episode_world` builds one
+episode's world (its data and `State.info`) from a design and a brick index."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from bricklax.sim import cell, model
+from bricklax.sim import as_built, cell, designs, episode, grasp, model
 from bricklax.sim.rotations import quat_to_matrix
 
 
@@ -118,3 +119,47 @@ def parked_positions() -> np.ndarray:
     """Where unplaced wall bricks wait (N_WALL_BRICKS, 3): `cell.WALL_PARK`, below the floor,
     spread out, never seen or touched (a copy)."""
     return cell.WALL_PARK.copy()
+
+
+def episode_world(mj_model, ids, start: Start, config, sensor, rng, params, brick_index,
+                  wall=None, setout=None):
+    """One episode's world for the design 5-vector `params` and its brick `brick_index`: the
+    data (bricks 0..k-1 standing, the arm at the post-pick pose holding brick k) and the
+    episode's `State.info`, both drawn from `rng` where `config.uncertainty` asks for it.
+
+    `sensor` is the env's `sensor.ImageSensor` (its camera jitter is drawn here); `wall` and
+    `setout` are `BrickEnv.reset_to`'s. With the wall as built the target is where the brick
+    must go on that wall, and `info` keeps the design's own (`plan_pos`, `plan_quat`: what the
+    17-d state shows) and the set-out error; with a grasp offset the brick is moved in the
+    jaws to it (`info["grasp"]`)."""
+    pos, quat = designs.brick_targets_jax(params)
+    pos, quat = pos.astype(jnp.float32), quat.astype(jnp.float32)
+    wall_info, marks = {}, None
+    if config.uncertainty.wall:
+        (wall_pos, wall_quat, target_pos, target_quat, marks,
+         setout) = as_built.episode_wall(rng, config.uncertainty, params, pos, quat,
+                                         brick_index, wall, setout)
+        wall_info = {"plan_pos": pos[brick_index], "plan_quat": quat[brick_index],
+                     "setout": setout}
+    else:
+        wall_pos, wall_quat = (pos, quat) if wall is None else wall
+        target_pos, target_quat = pos[brick_index], quat[brick_index]
+    # the bricks 0..k-1 stand, the rest are parked; the setting-out marks on the slab
+    # where the wall is set out (as built)
+    placed = jnp.arange(cell.N_WALL_BRICKS) < brick_index
+    data = place_wall(mj_model, ids, start, placed, wall_pos, wall_quat, quat, marks)
+    q0 = data.qpos[ids.arm_qpos]
+    info = {
+        "rng": rng,
+        "design": params,
+        "brick_index": brick_index.astype(jnp.int32),
+        "target_pos": target_pos,
+        "target_quat": target_quat,
+        **wall_info,
+        **episode.start(q0),
+        **sensor.draw_jitter(jax.random.fold_in(rng, 2)),
+    }
+    if config.uncertainty.grasp:
+        info["grasp"] = grasp.episode_draw(rng, config.uncertainty)
+        data = grasp.hold_at(mj_model, ids, data, start.tcp_pos, start.tcp_quat, info["grasp"])
+    return data, info
