@@ -170,7 +170,8 @@ class BrickEnv(Env):
         cfg, ids, info = self.config, self.ids, state.info
         data = state.pipeline_state
         if episode.under_auto_reset_wrapper(info):  # decided at trace time
-            info = self._restart_restored(data, info)
+            info = episode.restart_restored(data, info, self._start.time,
+                                            float(self.mj_model.opt.timestep), ids.arm_qpos)
         settling = info["settle_left"] > 0
         holding = ~settling  # the grasp weld; a rigid grasp has none to let go
 
@@ -286,19 +287,6 @@ class BrickEnv(Env):
         """One episode's data and info for a design and brick index (`world.episode_world`)."""
         return world.episode_world(self.mj_model, self.ids, self._start, self.config,
                                    self.sensor, rng, params, brick_index, wall, setout)
-
-    def _restart_restored(self, data, info):
-        """The episode bookkeeping started afresh where the physics is back at its start time.
-
-        brax's AutoResetWrapper ends an episode by putting `info["first_pipeline_state"]` back
-        into the state, behind the env's back (its EpisodeWrapper's time limit does this while
-        the env's episode goes on); the clock of the restored data reads the start time, and
-        the env's own counters, settling and success flags then restart with it. Only under
-        that wrapper: elsewhere the bookkeeping is reset together with the world."""
-        fresh = data.time < self._start.time + 0.5 * float(self.mj_model.opt.timestep)
-        start = episode.start(data.qpos[self.ids.arm_qpos])
-        return {**info, **episode.select(fresh, start, {k: info[k] for k in start})}
-
 
 
 def make_env(pool=None, config: EnvConfig | None = None, mj_model: mujoco.MjModel | None = None,

@@ -1,5 +1,6 @@
 """The env's per-episode bookkeeping: what `State.info` holds at an episode's start and after each
-step, the names of `State.metrics`, and the keys that brax's AutoResetWrapper shares with the env.
+step, the names of `State.metrics`, and the keys that brax's AutoResetWrapper shares with the env
+(and the bookkeeping's restart where that wrapper restores an episode's start).
 """
 
 from __future__ import annotations
@@ -74,6 +75,21 @@ def under_auto_reset_wrapper(info) -> bool:
 def select(pred, on_true, on_false):
     """`jnp.where(pred, a, b)` leaf by leaf over two pytrees of one structure."""
     return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
+
+
+def restart_restored(data, info, start_time: float, timestep: float, arm_qpos):
+    """The episode bookkeeping started afresh where the physics is back at its start time.
+
+    brax's AutoResetWrapper ends an episode by putting `info["first_pipeline_state"]` back
+    into the state, behind the env's back (its EpisodeWrapper's time limit does this while
+    the env's episode goes on); the clock of the restored data reads the start time
+    (`start_time`, within half a physics step `timestep`), and the env's own counters,
+    settling and success flags then restart with it, the arm's command at its joints
+    (`arm_qpos`, their rows of `data.qpos`). Only under that wrapper: elsewhere the
+    bookkeeping is reset together with the world."""
+    fresh = data.time < start_time + 0.5 * timestep
+    begin = start(data.qpos[arm_qpos])
+    return {**info, **select(fresh, begin, {k: info[k] for k in begin})}
 
 
 def step_metrics(info, err, success, settling, collision, timeout, finite, steps, height,
