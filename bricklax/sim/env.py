@@ -173,24 +173,9 @@ class BrickEnv(Env):
             info = episode.restart_restored(data, info, self._start.time,
                                             float(self.mj_model.opt.timestep), ids.arm_qpos)
         settling = info["settle_left"] > 0
-        holding = ~settling  # the grasp weld; a rigid grasp has none to let go
-
-        q = data.qpos[ids.arm_qpos]
-        q_goal = contract.denormalize_joints(action.astype(jnp.float32))
-        q_cmd = q + jnp.clip(q_goal - q, -self.max_joint_step, self.max_joint_step)
-        q_cmd = jnp.where(settling, info["q_cmd"], q_cmd)  # the arm holds still while settling
-        if ids.rigid_grasp:  # no gripper to command and no weld to release (no settling)
-            data = data.replace(ctrl=data.ctrl.at[ids.arm_actuators].set(q_cmd))
-        else:
-            # as the post-pick keyframe holds the brick, or open (settling)
-            grip = jnp.where(settling, float(cell.GRIPPER_CTRL_OPEN), self._start.hold_grip)
-            ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
-            # the weld stands for the pads' grip: it holds until the opening pads have let go
-            # of the brick, as friction would (dropping it while the pads still squeezed threw
-            # and twisted course-end bricks: docs/environment.md, "Release and settling")
-            holding = holding | held_brick.pads_pressing(ids, data)
-            eq_active = data.eq_active.at[ids.grasp_eq].set(holding)
-            data = data.replace(ctrl=ctrl, eq_active=eq_active)
+        # the arm's targets, the gripper and the grasp weld (`holding`: whether it still holds)
+        data, q_cmd, holding = held_brick.command(ids, data, action, self.max_joint_step,
+                                                  settling, info["q_cmd"], self._start.hold_grip)
         if cfg.uncertainty.grasp:  # the weld holds the brick at this episode's offset
             data = self.engine.step(
                 data, grasp.weld_eq_data(self._eq_data, ids.grasp_eq, info["grasp"]))

@@ -1,5 +1,6 @@
 """The held brick after a physics step: its pose and velocity, whether it is at rest, and whether
-it collides with the floor or the wall (what the env's success and collision tests read).
+it collides with the floor or the wall (what the env's success and collision tests read); and
+before the step, the command that moves and holds it (`command`: the arm, the gripper, the weld).
 
 Pure functions of the compiled model (`mj_model`, its `model.scene_ids`), the env's settings
 and one world's MJX `Data`; `BrickEnv` calls them, vmapped over worlds by its caller.
@@ -9,9 +10,32 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from bricklax.sim import cell, engine
+from bricklax.sim import cell, contract, engine
 from bricklax.sim import contact as contact_lib
 from bricklax.sim.rotations import quat_mul, quat_normalize, quat_to_matrix
+
+
+def command(ids, data, action, max_joint_step, settling, last_q_cmd, hold_grip):
+    """One world's data commanded for a control step: the arm's targets from `action` (6
+    normalized joint angles), limited to `max_joint_step` (rad) from the joints, or held at
+    `last_q_cmd` while `settling`; the gripper as the post-pick keyframe holds the brick
+    (`hold_grip`) or open while settling; and the grasp weld on while it holds. Returns
+    (data, q_cmd, holding). A rigid grasp has no gripper to command and no weld to release."""
+    holding = ~settling
+    q = data.qpos[ids.arm_qpos]
+    q_goal = contract.denormalize_joints(action.astype(jnp.float32))
+    q_cmd = q + jnp.clip(q_goal - q, -max_joint_step, max_joint_step)
+    q_cmd = jnp.where(settling, last_q_cmd, q_cmd)  # the arm holds still while settling
+    if ids.rigid_grasp:
+        return data.replace(ctrl=data.ctrl.at[ids.arm_actuators].set(q_cmd)), q_cmd, holding
+    grip = jnp.where(settling, float(cell.GRIPPER_CTRL_OPEN), hold_grip)
+    ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
+    # the weld stands for the pads' grip: it holds until the opening pads have let go of the
+    # brick, as friction would (dropping it while the pads still squeezed threw and twisted
+    # course-end bricks: docs/environment.md, "Release and settling")
+    holding = holding | pads_pressing(ids, data)
+    eq_active = data.eq_active.at[ids.grasp_eq].set(holding)
+    return data.replace(ctrl=ctrl, eq_active=eq_active), q_cmd, holding
 
 
 def pose(mj_model, ids, data):
