@@ -8,41 +8,30 @@ the arm is in the post-pick configuration holding brick k (the scripted pick's e
 and tracked by the position actuators for `substeps` physics steps.
 
 An episode ends on
-- success: the held brick at rest (speed below `rest_speed`, turn rate below `rest_rate`) within
-  the tolerance of `EnvConfig.success`: "paper" (0.15 m, 7 deg about every axis, the paper's
-  rule), or "strict" (10 mm, 2 deg: a brick that comes to rest farther away, hovering above its
-  mark say, keeps its episode going until it is placed or times out). The policy has no release
-  action, so bringing the brick to a stop is how it says "here"; the strict (10 mm, 2 deg)
-  success and the errors are read at that same moment; with
-  `settle_steps > 0` the grasp weld is then released, the gripper opens and the brick settles
-  under physics for that many control steps before the episode ends (its settled error is
-  recorded); training configs skip the settling (`settle_steps = 0`),
+- success: the held brick at rest (below `rest_speed` and `rest_rate`) within the tolerance of
+  `EnvConfig.success`, "paper" (0.15 m, 7 deg about every axis) or "strict" (10 mm, 2 deg: a
+  brick at rest farther away, above its mark say, goes on until placed or timed out). The
+  policy has no release action: bringing the brick to a stop is how it says "here", and the
+  errors and the strict success are read at that moment; with `settle_steps > 0` the weld is
+  then released, the gripper opens and the brick settles for up to that many control steps
+  (its settled error is recorded; training configs skip this, `settle_steps = 0`),
 - collision: a contact of the held brick with a placed brick or the floor deeper than
   `collision_depth` (resting on the course below at the target is contact, not collision),
 - the time limit `max_steps` (a truncation),
 - non-finite physics: counted in `metrics["nonfinite"]`, flagged in `info["invalid"]` so that
   learners drop the transition, and the world is reset.
-Finished worlds are reset inside `step` with a new design and brick drawn from the pool; the
-returned state then holds the new episode's first observation while `reward`/`done` and the
-episode metrics describe the step that ended (brax's convention). With
-`EnvConfig(auto_reset=False)` (evaluation) the returned state is the terminal one; stepping a
-finished world further is the caller's business (the evaluator masks it).
+Finished worlds are reset inside `step` with a new design and brick from the pool: the returned
+state holds the new episode's first observation while `reward`/`done` and the metrics describe
+the step that ended (brax's convention). With `EnvConfig(auto_reset=False)` (evaluation) it is
+the terminal one; stepping a finished world further is the caller's business (the evaluator
+masks it).
 
 Everything is a pure function of a `State` pytree (brax's), vmapped over worlds by the caller
 (`bricklax.sim.batch`: `reset_batch`, `step_batch`). The image is the env's `ImageSensor`'s
-(`bricklax.sim.sensor`: the cameras, their scenes, the static layer and the noise).
-
-brax's training wrappers (`brax.envs.wrappers.training.wrap`, what brax's agents apply; the env
-is registered as "bricklax", built by `make_env`) work on it as they are: every key they keep
-in `State.info` and `State.metrics` is carried through. The env counts its steps in
-`info["env_steps"]`; `info["steps"]` and `info["truncation"]` are then the EpisodeWrapper's.
-Both auto-resets stay on: where the env resets a world itself it also writes the new world into
-the AutoResetWrapper's `FIRST_STATE_KEYS`, so that the wrapper's restore puts back the world
-that `info` describes (a fresh design and brick after each, not the first one forever);
-where the wrapper's `episode_length` ends an episode first, the world's start is restored and
-the env's bookkeeping restarts with its clock. brax's learners bootstrap through
-`info["truncation"]`, which the wrapper sets at its own limit only: keep `episode_length`
-below `max_steps` for the time limit to read as one.
+(`bricklax.sim.sensor`: the cameras, their scenes, the static layer and the noise). brax's
+training wrappers run the env as it is (registered as "bricklax", built by `make_env`):
+docs/environment.md ("brax's training wrappers") tells how their keys, auto-resets and
+truncation meet the env's own.
 """
 
 from __future__ import annotations
