@@ -8,41 +8,30 @@ the arm is in the post-pick configuration holding brick k (the scripted pick's e
 and tracked by the position actuators for `substeps` physics steps.
 
 An episode ends on
-- success: the held brick at rest (speed below `rest_speed`, turn rate below `rest_rate`) within
-  the tolerance of `EnvConfig.success`: "paper" (0.15 m, 7 deg about every axis, the paper's
-  rule), or "strict" (10 mm, 2 deg: a brick that comes to rest farther away, hovering above its
-  mark say, keeps its episode going until it is placed or times out). The policy has no release
-  action, so bringing the brick to a stop is how it says "here"; the strict (10 mm, 2 deg)
-  success and the errors are read at that same moment; with
-  `settle_steps > 0` the grasp weld is then released, the gripper opens and the brick settles
-  under physics for that many control steps before the episode ends (its settled error is
-  recorded); training configs skip the settling (`settle_steps = 0`),
+- success: the held brick at rest (below `rest_speed` and `rest_rate`) within the tolerance of
+  `EnvConfig.success`, "paper" (0.15 m, 7 deg about every axis) or "strict" (10 mm, 2 deg: a
+  brick at rest farther away, above its mark say, goes on until placed or timed out). The
+  policy has no release action: bringing the brick to a stop is how it says "here", and the
+  errors and the strict success are read at that moment; with `settle_steps > 0` the weld is
+  then released, the gripper opens and the brick settles for up to that many control steps
+  (its settled error is recorded; training configs skip this, `settle_steps = 0`),
 - collision: a contact of the held brick with a placed brick or the floor deeper than
   `collision_depth` (resting on the course below at the target is contact, not collision),
 - the time limit `max_steps` (a truncation),
 - non-finite physics: counted in `metrics["nonfinite"]`, flagged in `info["invalid"]` so that
   learners drop the transition, and the world is reset.
-Finished worlds are reset inside `step` with a new design and brick drawn from the pool; the
-returned state then holds the new episode's first observation while `reward`/`done` and the
-episode metrics describe the step that ended (brax's convention). With
-`EnvConfig(auto_reset=False)` (evaluation) the returned state is the terminal one; stepping a
-finished world further is the caller's business (the evaluator masks it).
+Finished worlds are reset inside `step` with a new design and brick from the pool: the returned
+state holds the new episode's first observation while `reward`/`done` and the metrics describe
+the step that ended (brax's convention). With `EnvConfig(auto_reset=False)` (evaluation) it is
+the terminal one; stepping a finished world further is the caller's business (the evaluator
+masks it).
 
 Everything is a pure function of a `State` pytree (brax's), vmapped over worlds by the caller
 (`bricklax.sim.batch`: `reset_batch`, `step_batch`). The image is the env's `ImageSensor`'s
-(`bricklax.sim.sensor`: the cameras, their scenes, the static layer and the noise).
-
-brax's training wrappers (`brax.envs.wrappers.training.wrap`, what brax's agents apply; the env
-is registered as "bricklax", built by `make_env`) work on it as they are: every key they keep
-in `State.info` and `State.metrics` is carried through. The env counts its steps in
-`info["env_steps"]`; `info["steps"]` and `info["truncation"]` are then the EpisodeWrapper's.
-Both auto-resets stay on: where the env resets a world itself it also writes the new world into
-the AutoResetWrapper's `FIRST_STATE_KEYS`, so that the wrapper's restore puts back the world
-that `info` describes (a fresh design and brick after each, not the first one forever);
-where the wrapper's `episode_length` ends an episode first, the world's start is restored and
-the env's bookkeeping restarts with its clock. brax's learners bootstrap through
-`info["truncation"]`, which the wrapper sets at its own limit only: keep `episode_length`
-below `max_steps` for the time limit to read as one.
+(`bricklax.sim.sensor`: the cameras, their scenes, the static layer and the noise). brax's
+training wrappers run the env as it is (registered as "bricklax", built by `make_env`):
+docs/environment.md ("brax's training wrappers") tells how their keys, auto-resets and
+truncation meet the env's own.
 """
 
 from __future__ import annotations
@@ -56,18 +45,7 @@ import numpy as np
 from brax import envs as brax_envs
 from brax.envs.base import Env, State
 
-from bricklax.sim import (
-    as_built,
-    cell,
-    contract,
-    designs,
-    episode,
-    grasp,
-    held_brick,
-    model,
-    reward,
-    world,
-)
+from bricklax.sim import cell, contract, designs, episode, grasp, held_brick, model, reward, world
 from bricklax.sim import engine as engine_lib
 from bricklax.sim import sensor as sensor_lib
 from bricklax.sim.env_config import INTEGRATORS, SUCCESS_RULES, EnvConfig
@@ -181,26 +159,12 @@ class BrickEnv(Env):
         cfg, ids, info = self.config, self.ids, state.info
         data = state.pipeline_state
         if episode.under_auto_reset_wrapper(info):  # decided at trace time
-            info = self._restart_restored(data, info)
+            info = episode.restart_restored(data, info, self._start.time,
+                                            float(self.mj_model.opt.timestep), ids.arm_qpos)
         settling = info["settle_left"] > 0
-        holding = ~settling  # the grasp weld; a rigid grasp has none to let go
-
-        q = data.qpos[ids.arm_qpos]
-        q_goal = contract.denormalize_joints(action.astype(jnp.float32))
-        q_cmd = q + jnp.clip(q_goal - q, -self.max_joint_step, self.max_joint_step)
-        q_cmd = jnp.where(settling, info["q_cmd"], q_cmd)  # the arm holds still while settling
-        if ids.rigid_grasp:  # no gripper to command and no weld to release (no settling)
-            data = data.replace(ctrl=data.ctrl.at[ids.arm_actuators].set(q_cmd))
-        else:
-            # as the post-pick keyframe holds the brick, or open (settling)
-            grip = jnp.where(settling, float(cell.GRIPPER_CTRL_OPEN), self._start.hold_grip)
-            ctrl = data.ctrl.at[ids.arm_actuators].set(q_cmd).at[ids.gripper_actuator].set(grip)
-            # the weld stands for the pads' grip: it holds until the opening pads have let go
-            # of the brick, as friction would (dropping it while the pads still squeezed threw
-            # and twisted course-end bricks: docs/environment.md, "Release and settling")
-            holding = holding | held_brick.pads_pressing(ids, data)
-            eq_active = data.eq_active.at[ids.grasp_eq].set(holding)
-            data = data.replace(ctrl=ctrl, eq_active=eq_active)
+        # the arm's targets, the gripper and the grasp weld (`holding`: whether it still holds)
+        data, q_cmd, holding = held_brick.command(ids, data, action, self.max_joint_step,
+                                                  settling, info["q_cmd"], self._start.hold_grip)
         if cfg.uncertainty.grasp:  # the weld holds the brick at this episode's offset
             data = self.engine.step(
                 data, grasp.weld_eq_data(self._eq_data, ids.grasp_eq, info["grasp"]))
@@ -294,53 +258,9 @@ class BrickEnv(Env):
         return self._world(k_world, params, brick)
 
     def _world(self, rng, params, brick_index, wall=None, setout=None):
-        ids = self.ids
-        pos, quat = designs.brick_targets_jax(params)
-        pos, quat = pos.astype(jnp.float32), quat.astype(jnp.float32)
-        wall_info, marks = {}, None
-        if self.config.uncertainty.wall:
-            (wall_pos, wall_quat, target_pos, target_quat, marks,
-             setout) = as_built.episode_wall(rng, self.config.uncertainty, params, pos, quat,
-                                             brick_index, wall, setout)
-            wall_info = {"plan_pos": pos[brick_index], "plan_quat": quat[brick_index],
-                         "setout": setout}
-        else:
-            wall_pos, wall_quat = (pos, quat) if wall is None else wall
-            target_pos, target_quat = pos[brick_index], quat[brick_index]
-        # the bricks 0..k-1 stand, the rest are parked; the setting-out marks on the slab
-        # where the wall is set out (as built)
-        placed = jnp.arange(cell.N_WALL_BRICKS) < brick_index
-        data = world.place_wall(self.mj_model, ids, self._start, placed, wall_pos, wall_quat,
-                                quat, marks)
-        q0 = data.qpos[ids.arm_qpos]
-        info = {
-            "rng": rng,
-            "design": params,
-            "brick_index": brick_index.astype(jnp.int32),
-            "target_pos": target_pos,
-            "target_quat": target_quat,
-            **wall_info,
-            **episode.start(q0),
-            **self.sensor.draw_jitter(jax.random.fold_in(rng, 2)),
-        }
-        if self.config.uncertainty.grasp:
-            info["grasp"] = grasp.episode_draw(rng, self.config.uncertainty)
-            data = grasp.hold_at(self.mj_model, ids, data, self._start.tcp_pos,
-                                 self._start.tcp_quat, info["grasp"])
-        return data, info
-
-    def _restart_restored(self, data, info):
-        """The episode bookkeeping started afresh where the physics is back at its start time.
-
-        brax's AutoResetWrapper ends an episode by putting `info["first_pipeline_state"]` back
-        into the state, behind the env's back (its EpisodeWrapper's time limit does this while
-        the env's episode goes on); the clock of the restored data reads the start time, and
-        the env's own counters, settling and success flags then restart with it. Only under
-        that wrapper: elsewhere the bookkeeping is reset together with the world."""
-        fresh = data.time < self._start.time + 0.5 * float(self.mj_model.opt.timestep)
-        start = episode.start(data.qpos[self.ids.arm_qpos])
-        return {**info, **episode.select(fresh, start, {k: info[k] for k in start})}
-
+        """One episode's data and info for a design and brick index (`world.episode_world`)."""
+        return world.episode_world(self.mj_model, self.ids, self._start, self.config,
+                                   self.sensor, rng, params, brick_index, wall, setout)
 
 
 def make_env(pool=None, config: EnvConfig | None = None, mj_model: mujoco.MjModel | None = None,
