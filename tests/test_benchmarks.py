@@ -303,6 +303,28 @@ def test_env_throughput_profiles_one_step_on_the_cpu(tmp_path, capsys):
     assert row["engine"].startswith("native/")  # "auto" on the CPU
 
 
+@pytest.mark.slow
+def test_dagger_profile_splits_the_iteration_into_its_collect_and_update(tmp_path, capsys):
+    """The real script at 4 worlds and 16 px: the iteration, its COLLECT and UPDATE, and the
+    parts alone, each row counted per iteration as the config runs them."""
+    import json
+
+    from benchmarks.dagger_profile import main
+
+    out = tmp_path / "profile.json"
+    assert main(["--preset", "smoke", "--repeats", "1", "--fill", "1", "--out", str(out),
+                 "--set", "n_worlds=4", "chunk_steps=2", "updates_per_chunk=3", "batch_size=8",
+                 "env.image_height=16", "env.image_width=16", "dataset_capacity=64"]) == 0
+    result = json.loads(out.read_text())
+    rows = {r["part"]: r for r in result["rows"]}
+    assert result["in_loop"] == 3 and result["iteration_s"] > 0
+    assert rows["UPDATE: one Adam step of 8 rows"]["per_iteration"] == 3
+    assert rows["COLLECT: 2 steps of 4 worlds"]["per_iteration"] == 1
+    assert rows["collect: teacher (IK expert)"]["per_iteration"] == 2
+    assert all(r["ms_per_call"] > 0 for r in result["rows"][result["in_loop"]:])
+    assert "| *each part alone, outside the loops:* |" in capsys.readouterr().out
+
+
 def test_policy_at_step_writes_that_checkpoints_params(tmp_path, capsys):
     """benchmarks/diagnose/policy_at_step.py reads the params that lead a DAgger checkpoint's
     leaves and writes them as a policy that eval.py loads, with the step's episodes in

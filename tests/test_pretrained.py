@@ -1,4 +1,4 @@
-"""The policy shipped in pretrained/: it loads, and it places bricks on walls it never saw."""
+"""The policies shipped in pretrained/: they load, and they place bricks on walls they never saw."""
 
 import dataclasses
 import json
@@ -8,24 +8,41 @@ import pytest
 
 from bricklax import evaluation as ev
 
-PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained" / "dagger_cpu"
+PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"
+CPU = PRETRAINED / "dagger_cpu"  # the default command's policy: the vision cell
+EXACT = PRETRAINED / "dagger_exact"  # the exact cell
+VISION = PRETRAINED / "dagger_vision"  # the vision preset's five-layer encoder on 32 px
 
 
-def test_the_shipped_policy_has_its_report_and_command():
-    assert (PRETRAINED / "config.json").exists()
-    report = json.loads((PRETRAINED / "report.json").read_text())
+def _size(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def test_the_default_policy_has_its_report_and_command():
+    report = json.loads((CPU / "report.json").read_text())
+    assert report["n_episodes"] == 3600 and report["split"] == "test"
+    assert report["success_rate_strict"] >= 0.95 and report["settled_success_rate_strict"] >= 0.97
+    assert report["uncertainty"]["grasp_along"] == pytest.approx(0.02)
+    policy = ev.load_policy(CPU)
+    assert (policy.cameras, policy.image_size, policy.spec.encoder) == ("both", 24, "cnn3")
+    assert "python train.py --phase dagger\n" in (CPU / "README.md").read_text()
+    assert _size(CPU) < 10 * 2**20
+
+
+def test_the_exact_policy_has_its_report_and_command():
+    assert (EXACT / "config.json").exists()
+    report = json.loads((EXACT / "report.json").read_text())
     assert report["n_episodes"] == 3600 and report["success_rate"] >= 0.72
-    assert "python train.py --phase dagger" in (PRETRAINED / "README.md").read_text()
-    size = sum(f.stat().st_size for f in PRETRAINED.rglob("*") if f.is_file())
-    assert size < 10 * 2**20
+    assert "python train.py --phase dagger --preset exact" in (EXACT / "README.md").read_text()
+    assert _size(EXACT) < 10 * 2**20
 
 
 @pytest.mark.parametrize("seed", [11])
-def test_the_shipped_policy_places_bricks_on_unseen_walls(seed):
+def test_the_exact_policy_places_bricks_on_unseen_walls(seed):
     """50 unseen episodes (10 designs of the test split its config.json names, 5 bricks each),
     with the evaluation env's full physics and settling: placed to the millimetre. A policy that
     only reaches the paper's 0.15 m (the paper-budget ones place 10% strict) fails here."""
-    policy = ev.load_policy(PRETRAINED)
+    policy = ev.load_policy(EXACT)
     assert policy.trained_by == "dagger" and policy.image_size == 24
     env = dataclasses.replace(ev.EVAL_ENV, image_height=24, image_width=24)
     cfg = ev.EvalConfig(policy="trained", n_designs=10, episodes_per_design=5, worlds=50,
@@ -37,9 +54,6 @@ def test_the_shipped_policy_places_bricks_on_unseen_walls(seed):
     assert report["position_error_m"]["median"] <= 0.005, report["position_error_m"]
 
 
-VISION = Path(__file__).resolve().parents[1] / "pretrained" / "dagger_vision"
-
-
 def test_the_shipped_vision_policy_has_its_report_and_command():
     report = json.loads((VISION / "report.json").read_text())
     assert report["n_episodes"] == 3600 and report["success_rate_strict"] >= 0.95
@@ -48,19 +62,19 @@ def test_the_shipped_vision_policy_has_its_report_and_command():
     assert report["settled_success_rate_strict"] >= 0.97
     assert report["uncertainty"]["grasp_along"] == pytest.approx(0.02)
     assert "python train.py --phase dagger --preset vision" in (VISION / "README.md").read_text()
-    size = sum(f.stat().st_size for f in VISION.rglob("*") if f.is_file())
-    assert size < 10 * 2**20
+    assert _size(VISION) < 10 * 2**20
 
 
-def _vision_report(image: str) -> dict:
+def _vision_report(image: str, path: Path = VISION) -> dict:
     """50 unseen episodes (10 test designs, 5 bricks each) under the uncertainty the policy
     learnt under (the grasp offset, the cameras' noise), full physics and settling."""
-    policy = ev.load_policy(VISION)
-    assert policy.cameras == "both" and policy.image_size == 32
+    policy = ev.load_policy(path)
+    assert policy.cameras == "both"
+    size = policy.image_size
     cfg = ev.EvalConfig(policy="trained", n_designs=10, episodes_per_design=5, worlds=50,
                         seed=11, snapshots=0, image=image, **ev.split_of_policy(policy))
-    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, image_height=32,
-                                                           image_width=32))
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, image_height=size,
+                                                           image_width=size))
     cfg = ev.resolve_uncertainty(cfg, ev.uncertainty_of_policy(policy))
     assert cfg.env.uncertainty.grasp and cfg.env.uncertainty.camera
     return ev.evaluate(cfg, policy, ev.eval_designs(cfg), log=lambda s: None).report
@@ -76,3 +90,11 @@ def test_the_vision_policy_reads_its_image_to_place_the_offset_brick():
     blind = _vision_report("blank")
     assert blind["success_rate_strict"] <= seen["success_rate_strict"] - 0.5, (
         blind["success_rate_strict"], seen["success_rate_strict"])
+
+
+def test_the_default_policy_places_the_offset_brick_from_its_cameras():
+    """The default command's policy under its uncertainty: strict from what its cameras see."""
+    seen = _vision_report("rendered", CPU)
+    assert seen["n_episodes"] == 50
+    assert seen["success_rate_strict"] >= 0.9, seen["success_rate_strict"]
+    assert seen["position_error_m"]["median"] <= 0.005, seen["position_error_m"]

@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# The precision levers of the cpu preset, one after another on this machine's CPU: each lever
+# The precision levers of the exact cell's five-layer recipe (`--preset exact` at 24 px, the
+# five-layer encoder and 96 updates a chunk: the cpu preset until 2026-12-24, which trained
+# pretrained/dagger_exact), one after another on this machine's CPU: each lever
 # trains DAgger into runs/levers/<name> and is judged by `eval.py --unseen 200` (3,600 unseen
 # episodes, physics contacts, settling). Logs land in runs/levers/<name>.log.
 #   bash benchmarks/runbooks/cpu_levers.sh LEVER [LEVER ...]
@@ -18,11 +20,12 @@ export PYTHONUNBUFFERED=1
 
 dagger() {  # name, then train.py's extra arguments
   local name=$1; shift
-  python train.py --phase dagger --run-dir "$ROOT/$name" "$@" &&
+  python train.py --phase dagger --preset exact --image-size 24 --set encoder=cnn5 \
+    --set updates_per_chunk=96 --run-dir "$ROOT/$name" "$@" &&
     python eval.py --checkpoint "$ROOT/$name" --unseen 200 --snapshots 0
 }
 sac_from_cpu() {  # name, reward: fine-tune runs/cpu's DAgger policy
-  python train.py --phase sac --from runs/cpu --run-dir "$ROOT/$1" --reward "$2" &&
+  python train.py --phase sac --preset exact --from runs/cpu --run-dir "$ROOT/$1" --reward "$2" &&
     python eval.py --checkpoint "$ROOT/$1" --unseen 200 --snapshots 0
 }
 

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# The cpu preset's DAgger recipe, trained on a GPU machine: its network and expert on the GPU,
+# The default preset's DAgger recipe (the vision cell, three layers on 24 px), trained on a GPU
+# machine: its network and expert on the GPU,
 # its physics in native MuJoCo on the host's cores (--engine native), several runs side by side:
-#   seed0 seed1 seed2   the cpu preset (README's `python train.py --phase dagger`) with seeds
+#   seed0 seed1 seed2   the default preset (README's `python train.py --phase dagger`), seeds
 #                       0, 1, 2: the spread between training seeds
-#   no_tool             the cpu preset without the tool features (dagger.tool_features=false)
+#   no_tool             the default preset without the tool features (dagger.tool_features=false)
 # Each run packs its run directory without checkpoints into $OUT/<name>.tgz; the evaluations
 # (eval.py --split val / --unseen 200) run afterwards wherever the policies land. A run that a
 # previous call left unfinished on the same warm machine is resumed; a finished one is skipped.

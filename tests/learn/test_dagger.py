@@ -272,8 +272,10 @@ def test_the_cpu_preset_trains_the_vision_cell_and_the_smoke_preset_is_small():
     assert policy_spec(cpu).encoder == "cnn3"
     # the exact cell keeps its own preset and the vision preset its five-layer encoder
     assert exact.env.uncertainty == Uncertainty() and exact.env.cameras == "static"
-    assert (exact.bc_episodes, exact.n_worlds, exact.image_size) == (1000, 64, 24)
-    assert dagger.PRESETS["vision"].encoder == "cnn5"
+    assert (exact.bc_episodes, exact.n_worlds, exact.image_size) == (1000, 64, 16)
+    assert (exact.encoder, exact.updates_per_chunk) == ("cnn3", 48)
+    vision = dagger.PRESETS["vision"]  # pretrained/dagger_vision's recipe
+    assert (vision.encoder, vision.image_size, vision.updates_per_chunk) == ("cnn5", 32, 96)
     for preset in (cpu, exact):
         assert preset.env.success == "strict" and preset.lr_final_fraction == 1.0
         assert preset.env.engine == "auto"  # native MuJoCo on the CPU

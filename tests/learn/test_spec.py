@@ -14,8 +14,9 @@ from bricklax.learn.train_config import train_env
 from bricklax.sim.env_config import DEFAULT_UNCERTAINTY, Uncertainty
 
 SPEC = PolicySpec(image_size=32, cameras="both", tool_features=False,
-                  first_conv="space_to_depth", encoder="cnn3", aux_dim=6, uncertainty=DEFAULT_UNCERTAINTY,
-                  render=False, split=TrainingSplit(3, 7), trained_by="dagger")
+                  first_conv="space_to_depth", encoder="cnn3", aux_dim=6,
+                  uncertainty=DEFAULT_UNCERTAINTY, render=False, split=TrainingSplit(3, 7),
+                  trained_by="dagger")
 
 
 def _old_policy(path, **meta):

@@ -84,15 +84,6 @@ PRESETS = {
     "smoke": DaggerConfig(env=train_env(24), n_worlds=8, bc_episodes=24,
                           dagger_episodes=16, chunk_steps=20, updates_per_chunk=64,
                           batch_size=64, dataset_capacity=4096, demo_noise=0.5),
-    # the exact cell (the brick welded at the tool centre, perfect cameras, the exact target)
-    # on a 2-core CPU: the paper's 1000 behaviour-cloning episodes, 1500 DAgger episodes over
-    # 64 worlds, about 14,500 updates, the strict end rule and a constant learning rate (at
-    # this budget the cosine decay to a tenth placed fewer bricks within 10 mm / 2 deg:
-    # benchmarks/RESULTS.md, the CPU lever table); `pretrained/dagger_exact`
-    "exact": DaggerConfig(env=train_env(24, wall_contacts="kinematic"), n_worlds=64,
-                        bc_episodes=1000, dagger_episodes=1500, chunk_steps=10,
-                        updates_per_chunk=96, batch_size=256, dataset_capacity=65_536,
-                        demo_noise=0.5),
     # the paper's 1000 + 700 episodes and its end rule, over 1,024 worlds on one GPU (10-step
     # chunks with 2,000 updates each: with this many worlds the episode budget is few env
     # steps, and the gradient steps between them decide; benchmarks/RESULTS.md)
@@ -108,19 +99,35 @@ PRESETS = {
                         chunk_steps=10, updates_per_chunk=1500, batch_size=512,
                         dataset_capacity=262_144, demo_noise=0.5),
 }
-# vision that matters: the exact and gpu presets under the grasp offset and the cameras' noise
-# (env_config.DEFAULT_UNCERTAINTY), which the state does not show, with the wrist camera that
-# sees where the brick sits in the jaws; the expert is privileged (it reads the offset)
-# At the exact preset's 2,500 episodes the vision policy placed 83.6% strict on the validation
-# split (79.3% at 64 px); at 2,000 + 4,000 episodes 96.7%: the budget, not the image size, was
-# the lever (benchmarks/RESULTS.md, "Vision under uncertainty")
+# the exact cell (the brick welded at the tool centre, perfect cameras, the exact target) on a
+# 2-core CPU as `pretrained/dagger_exact` was trained: the paper's 1000 behaviour-cloning
+# episodes, 1500 DAgger episodes over 64 worlds, 24 px, the five-layer encoder, about 14,500
+# updates, the strict end rule and a constant learning rate (at this budget the cosine decay to
+# a tenth placed fewer bricks within 10 mm / 2 deg: benchmarks/RESULTS.md, the CPU lever table)
+_EXACT_CNN5 = DaggerConfig(env=train_env(24, wall_contacts="kinematic"), n_worlds=64,
+                           bc_episodes=1000, dagger_episodes=1500, chunk_steps=10,
+                           updates_per_chunk=96, batch_size=256, dataset_capacity=65_536,
+                           demo_noise=0.5)
+# the exact cell in under 5 minutes on a 2-core CPU: the three-layer encoder on 16 px and half
+# the updates (the state and its tool features place the brick; the image has little to add):
+# 155 s of training and 100.0% strict on the validation split (benchmarks/RESULTS.md, "The
+# default preset")
+PRESETS["exact"] = dataclasses.replace(
+    _EXACT_CNN5, encoder="cnn3", updates_per_chunk=48,
+    env=dataclasses.replace(_EXACT_CNN5.env, image_height=16, image_width=16))
+# vision that matters: the exact cell's five-layer recipe and the gpu preset under the grasp
+# offset and the cameras' noise (env_config.DEFAULT_UNCERTAINTY), which the state does not show,
+# with the wrist camera that sees where the brick sits in the jaws; the expert is privileged (it
+# reads the offset). At that recipe's 2,500 episodes the vision policy placed 83.6% strict on
+# the validation split (79.3% at 64 px); at 2,000 + 4,000 episodes 96.7%: the budget, not the
+# image size, was the lever (benchmarks/RESULTS.md, "Vision under uncertainty")
 VISION_IMAGE = 32
 PRESETS["vision"] = dataclasses.replace(
-    PRESETS["exact"], bc_episodes=2000, dagger_episodes=4000, env=in_cell(
-        PRESETS["exact"].env, "vision", image_height=VISION_IMAGE, image_width=VISION_IMAGE))
+    _EXACT_CNN5, bc_episodes=2000, dagger_episodes=4000, env=in_cell(
+        _EXACT_CNN5.env, "vision", image_height=VISION_IMAGE, image_width=VISION_IMAGE))
 # the default: the vision cell on a 2-core CPU in under 30 minutes, the vision preset with the
-# three-layer encoder on 24 px images (an update a sixth of the vision preset's on a CPU:
-# benchmarks/RESULTS.md, "Where a DAgger run's time goes"); `pretrained/dagger_cpu`
+# three-layer encoder on 24 px images (an iteration a fifth of the vision preset's on a CPU:
+# benchmarks/RESULTS.md, "The default preset"); `pretrained/dagger_cpu`
 PRESETS["cpu"] = dataclasses.replace(
     PRESETS["vision"], encoder="cnn3",
     env=dataclasses.replace(PRESETS["vision"].env, image_height=24, image_width=24))
