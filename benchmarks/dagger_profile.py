@@ -30,16 +30,13 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import optax
 
 from benchmarks.common import device_header, parse_overrides, teacher_factory
 from bricklax import config
 from bricklax.learn import dagger, networks
 from bricklax.learn.dagger.losses import bc_loss
-from bricklax.learn.dagger.train import policy_spec
+from bricklax.learn.dagger.train import build
 from bricklax.learn.dagger.update import init_state, make_iteration
-from bricklax.sim import designs
-from bricklax.sim import env as E
 from bricklax.sim.batch import step_batch
 
 
@@ -56,11 +53,7 @@ def timed(fn, *args, repeats: int) -> float:
 
 def profile(cfg, repeats: int, fill: int, log=print) -> dict:
     """The timings of `cfg`'s iteration and of its parts (see the module docstring)."""
-    pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
-    env = E.BrickEnv(pool, cfg.env)
-    module = networks.policy_module(policy_spec(cfg))
-    tx = optax.adam(cfg.learning_rate)
-    teacher = teacher_factory(env)
+    env, module, tx, teacher = build(cfg, teacher_factory)
     ts = init_state(env, cfg, module, tx)
     iteration = make_iteration(env, teacher, cfg, module, tx)
     beta, scale = jnp.float32(1.0), jnp.float32(1.0)

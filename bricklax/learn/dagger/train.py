@@ -89,6 +89,16 @@ def phase_of(cfg: DaggerConfig, engine: str, mesh) -> loop.Phase:
     )
 
 
+def build(cfg: DaggerConfig, teacher_factory, pool=None):
+    """What a DAgger run of `cfg` is made of: (env over `pool`, default the training pool of
+    `cfg`'s seed; the policy module of its spec; the optimiser; `teacher_factory(env)`)."""
+    if pool is None:
+        pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
+    env = E.BrickEnv(pool, cfg.env)
+    return (env, networks.policy_module(policy_spec(cfg)), optax.adam(cfg.learning_rate),
+            teacher_factory(env))
+
+
 def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = False,
           log: Callable[[str], None] = print, pool=None, stop_after: int | None = None,
           devices: int | None = None, on_row: Callable[[dict], None] | None = None,
@@ -107,13 +117,7 @@ def train(cfg: DaggerConfig, teacher_factory, run_dir: Path, resume: bool = Fals
     run_dir = Path(run_dir)
     ckpt = loop.open_checkpoints(run_dir, "dagger", "DAgger",
                                  rundir.train_command("dagger", run_dir), resume)
-    if pool is None:
-        pool = designs.training_pool(cfg.designs_per_template, seed=cfg.seed).designs
-    env = E.BrickEnv(pool, cfg.env)
-    module = networks.policy_module(policy_spec(cfg))
-    tx = optax.adam(cfg.learning_rate)
-    teacher = teacher_factory(env)
-
+    env, module, tx, teacher = build(cfg, teacher_factory, pool)
     ts = init_state(env, cfg, module, tx)
     if mesh is None:
         iteration_fn = make_iteration(env, teacher, cfg, module, tx)
