@@ -424,12 +424,10 @@ def test_partial_report_of_the_episodes_done_so_far():
 @pytest.mark.slow
 def test_ctrl_c_writes_the_partial_report_and_exits_130(tmp_path):
     """eval.py in a subprocess, interrupted after its first progress line: within seconds it
-    exits 130 with the report of the chunks that finished, marked partial. Four chunks, so
-    that a chunk that ends before the signal lands (a fast machine's warm cache runs one in
-    a fraction of a second) leaves others to interrupt."""
+    exits 130 with the report of the chunk that finished, marked partial."""
     out = tmp_path / "report.json"
     argv = [sys.executable, "eval.py", "--policy", "expert", "--unseen", str(N_DESIGNS),
-            "--episodes-per-design", str(4 * PER_DESIGN), "--worlds", str(WORLDS),
+            "--episodes-per-design", str(2 * PER_DESIGN), "--worlds", str(WORLDS),
             "--image-size", str(IMAGE), "--seed", "3", "--snapshots", "0", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
     proc = subprocess.Popen(argv, cwd=Path(__file__).parents[2], stdout=subprocess.PIPE,
@@ -438,8 +436,8 @@ def test_ctrl_c_writes_the_partial_report_and_exits_130(tmp_path):
     try:
         for line in proc.stdout:
             lines.append(line)
-            if "chunk 1/4" in line:
-                assert "episodes (25.0%)" in line and "so far" in line and "ETA" in line, line
+            if "chunk 1/2" in line:
+                assert "episodes (50.0%)" in line and "so far" in line and "ETA" in line, line
                 proc.send_signal(signal.SIGINT)
                 t0 = time.perf_counter()
                 break
@@ -455,8 +453,7 @@ def test_ctrl_c_writes_the_partial_report_and_exits_130(tmp_path):
     assert stopped_in < 30, stopped_in
     report = json.loads(out.read_text())
     assert report["partial"] is True
-    assert report["n_episodes"] in (WORLDS, 2 * WORLDS), report["n_episodes"]
-    assert report["n_episodes_planned"] == 4 * WORLDS
+    assert report["n_episodes"] == WORLDS and report["n_episodes_planned"] == 2 * WORLDS
     assert "interrupted: wrote the partial report" in text
 
 
