@@ -143,7 +143,9 @@ def test_help_says_what_the_cpu_and_smoke_presets_give(capsys):
     with pytest.raises(SystemExit):
         train.parse_args(["--help"])
     text = " ".join(capsys.readouterr().out.split())  # argparse wraps the help
-    assert "cpu (default): a trained policy on a CPU in under 30 minutes" in text
+    assert "cpu (default): a policy that reads its cameras" in text
+    assert "in under 30 minutes a phase on 2 CPU cores" in text
+    assert "exact: the exact cell" in text
     assert "smoke: every piece of the pipeline in a few minutes, not a trained policy" in text
     assert "--overwrite" in text and "BRICKLAX_JAX_CACHE" in text
 
