@@ -134,6 +134,7 @@ def test_env_variants_parse_into_env_configs():
             parse_variant(bad)
 
 
+@pytest.mark.slow
 def test_reach_actions_put_the_tcp_at_each_worlds_target():
     """benchmarks.common.reach_actions: each world's action is its own placement pose, inside
     the range."""
@@ -272,6 +273,7 @@ def test_env_rows_merge_by_variant_and_show_a_missing_peak_as_na():
     assert [(r["worlds"], r["variant"]) for r in rows] == [(256, "v1"), (4096, "v1"), (256, "v2")]
 
 
+@pytest.mark.slow
 def test_env_throughput_profiles_one_step_on_the_cpu(tmp_path, capsys):
     """The real --profile flag at 2 worlds and a 16 px image: the row carries the top-ten
     table of one traced step (host thunks on the CPU), also written beside the trace."""

@@ -39,6 +39,7 @@ def test_the_exact_policy_has_its_report_and_command():
     assert _size(EXACT) < 10 * 2**20
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [11])
 def test_the_exact_policy_places_bricks_on_unseen_walls(seed):
     """50 unseen episodes (10 designs of the test split its config.json names, 5 bricks each),
@@ -94,6 +95,7 @@ def test_the_vision_policy_reads_its_image_to_place_the_offset_brick():
         blind["success_rate_strict"], seen["success_rate_strict"])
 
 
+@pytest.mark.slow
 def test_the_default_policy_places_the_offset_brick_from_its_cameras():
     """The default command's policy under its uncertainty: strict from what its cameras see."""
     seen = _vision_report("rendered", CPU)

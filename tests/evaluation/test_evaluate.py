@@ -101,6 +101,7 @@ def test_unseen_designs_alternate_templates_and_exclude_training():
     assert not {tuple(d.params) for d in found} & {tuple(t.params) for t in train}
 
 
+@pytest.mark.slow
 def test_expert_places_every_brick(expert_eval):
     r = expert_eval.report
     print(ev.format_report(r))
@@ -115,6 +116,7 @@ def test_expert_places_every_brick(expert_eval):
         assert r["per_template"][t]["n_episodes"] == PER_DESIGN
 
 
+@pytest.mark.slow
 def test_random_policy_scores_zero():
     result = _evaluate(ev.Policy("random"))
     r = result.report
@@ -129,6 +131,7 @@ def test_random_policy_scores_zero():
     assert titles and not any("settled" in t for t in titles), titles
 
 
+@pytest.mark.slow
 def test_cli_expert_same_seed_same_report_and_its_pictures(expert_eval, tmp_path, capsys):
     out = tmp_path / "expert.json"
     assert eval_cli.main([*FLAGS, "--policy", "expert", "--out", str(out), "--video", "1"]) == 0
@@ -182,6 +185,7 @@ def _tiny_trained_checkpoint(run_dir):
     return params
 
 
+@pytest.mark.slow
 def test_cli_tiny_trained_checkpoint_every_key(tmp_path, capsys):
     run_dir = tmp_path / "run"
     _tiny_trained_checkpoint(run_dir)
@@ -195,6 +199,7 @@ def test_cli_tiny_trained_checkpoint_every_key(tmp_path, capsys):
     assert "policy trained (dagger)" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_policy_without_tool_features_is_evaluated_as_one(tmp_path):
     """The policy's metadata says whether its network takes the tool features, and eval builds
     that network: a policy trained with dagger.tool_features=false evaluates."""
@@ -283,6 +288,7 @@ def test_pybullet_backend_expert_smoke():
     assert r["device"].startswith("PyBullet")
 
 
+@pytest.mark.slow
 def test_full_wall_stops_each_wall_at_its_first_failure():
     # 4 walls in one chunk of WORLDS worlds (the compiled shape above); random fails brick 0
     result = _evaluate(ev.Policy("random"), n_designs=WORLDS, full_wall=True, snapshots=0)
@@ -296,6 +302,7 @@ def test_full_wall_stops_each_wall_at_its_first_failure():
         assert r["per_template"][t]["bricks_placed_per_wall"]["mean"] == 0.0
 
 
+@pytest.mark.slow
 def test_proxy_camera_is_the_envs_own_image():
     """`--pybullet-image proxy` shows a trained policy in PyBullet the image the MJX env would
     render of the same state: at a reset (the post-pick arm, bricks 0..k-1 placed) the two are

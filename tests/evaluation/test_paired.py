@@ -143,6 +143,7 @@ FLAGS = ["--policy", "expert", "--unseen", "2", "--episodes-per-design", "2", "-
          "--image-size", "16", "--seed", "3", "--snapshots", "0"]
 
 
+@pytest.mark.slow
 def test_same_seed_twice_gives_the_same_episodes_and_compare_pairs_them(tmp_path, capsys):
     """The expert's 4 episodes through eval.py, twice: the same keys and outcomes, which
     --compare pairs (the round trip of the report-writing path)."""

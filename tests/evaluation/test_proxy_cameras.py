@@ -4,6 +4,7 @@ rides the gripper, so its image follows the arm as the env's own does."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from mujoco import mjx
 
 from bricklax.evaluation.pybullet_runner import proxy_camera
@@ -12,6 +13,7 @@ from bricklax.sim import env as E
 from bricklax.sim.env_config import EnvConfig
 
 
+@pytest.mark.slow
 def test_the_proxy_wrist_image_is_the_envs_at_the_same_joints():
     design = designs.unseen_split(2).designs[:1]
     episode = proxy_camera(design, 16, "both")(0, 3)

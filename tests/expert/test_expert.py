@@ -106,6 +106,7 @@ def test_ik_reaches_sampled_brick_poses(env, pool):
         assert np.all(q >= cell.JOINT_LOWER) and np.all(q <= cell.JOINT_UPPER)
 
 
+@pytest.mark.slow
 def test_unreachable_target_is_flagged(env, pool, expert, states0):
     check = ReachabilityCheck(env.mj_model)
     pos, quat = _all_targets(pool)
@@ -120,6 +121,7 @@ def test_unreachable_target_is_flagged(env, pool, expert, states0):
     assert np.all(np.abs(np.asarray(plan.action)) <= 1.0)
 
 
+@pytest.mark.slow
 def test_jax_and_mink_experts_agree(env, pool, expert, mink_expert, states0):
     batch = agreement_states(env, states0, pool, n=24)
     n = batch.done.shape[0]

@@ -98,6 +98,7 @@ def test_config_validation():
         pick.scripted_pick(np.zeros(5))
 
 
+@pytest.mark.slow
 def test_expert_demo_builds_two_bricks(tmp_path, capsys):
     """`python -m bricklax.expert demo`: picks simulated, both bricks placed, a GIF written."""
     from PIL import Image

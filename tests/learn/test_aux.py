@@ -27,6 +27,7 @@ def test_privileged_label_scales_and_zeros():
     assert not np.any(losses.privileged_label(exact))
 
 
+@pytest.mark.slow
 def test_aux_loss_reaches_the_encoder_and_the_policy_loads_without_the_head():
     module = networks.policy_module(PolicySpec(aux_dim=losses.AUX_DIM))
     shape = (16, 16, 4)

@@ -153,6 +153,7 @@ def test_a_cluster_job_of_several_tasks_joins_and_a_plain_run_does_not():
     assert (flags.coordinator, flags.num_processes, flags.process_id) == ("host0:12355", 2, 1)
 
 
+@pytest.mark.slow
 def test_malformed_process_flags_are_one_line_errors():
     for flags, said in (
         (["--coordinator", "nohost"], "--coordinator, --num-processes and --process-id go"),

@@ -152,6 +152,7 @@ def test_reference_forward_kinematics_matches_mujoco(mj, ref):
     assert max(pos_err) < 1e-3 and max(rot_err) < 0.1, (max(pos_err), max(rot_err))
 
 
+@pytest.mark.slow
 def test_reset_holds_the_brick_where_the_mjx_env_does(ref, episodes, mjx_rollout):
     for e, (params, k, _) in enumerate(episodes[:6]):
         obs, info = ref.reset(options={"design": params, "brick_index": k})

@@ -119,6 +119,7 @@ def env():
     return E.BrickEnv([DESIGN], cfg)
 
 
+@pytest.mark.slow
 def test_env_state_keeps_the_design_the_target_moves_with_the_wall(env):
     k = 9
     state = env.reset_to(jax.random.PRNGKey(3), DESIGN.params, k)

@@ -75,6 +75,7 @@ def test_registered_factory_builds_the_configured_env():
         E.make_env(pool, image_size=16)  # not an EnvConfig field
 
 
+@pytest.mark.slow
 def test_training_wrappers_keep_their_keys_and_both_auto_resets_work(wrapped):
     env, reset, step, render_full = wrapped
     first = reset(jax.random.split(jax.random.PRNGKey(7), N_WORLDS))

@@ -125,6 +125,7 @@ def test_noise_has_the_configured_statistics():
     assert np.all(out[:2, :, 3] == 0) and np.all(out[2:4, :, 3] == 255)
 
 
+@pytest.mark.slow
 def test_jitter_is_drawn_per_episode_and_held_within_it():
     env = _env("both", CAMERA_NOISE, auto_reset=False)
     quiet = _env("both", auto_reset=False)
@@ -150,6 +151,7 @@ def test_jitter_is_drawn_per_episode_and_held_within_it():
     assert np.any(images[1] != images[2])  # fresh noise each step
 
 
+@pytest.mark.slow
 def test_a_step_batch_resets_worlds_with_their_new_jitter():
     """Under the auto-reset, a world that restarts draws a new jitter and its static layer from
     it (what `refresh_static_layers` gathers), equal to the per-world `step`."""

@@ -355,6 +355,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_cli_sample_then_plot_writes_a_png(tmp_path):
     out = tmp_path / "unseen.json"
     done = run_cli("sample", "--n", "12", "--split", "test", "--seed", "0", "--out", str(out))

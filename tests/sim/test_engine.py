@@ -78,6 +78,7 @@ def test_a_model_without_the_sensors_is_refused_by_the_native_engine(pool):
         E.BrickEnv(pool, EnvConfig(engine="native"), mj_model=model.load_model(fuse_static=True))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["kinematic", "rigid", "physics"])
 def test_native_follows_mjx_along_the_same_actions(pool, mode):
     """The same swing toward the wall from the same states: the held brick stays within a
@@ -112,6 +113,7 @@ def test_native_follows_mjx_along_the_same_actions(pool, mode):
     np.testing.assert_allclose(states[1].reward, states[0].reward, atol=1e-2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["physics", "analytic", "kinematic"])
 def test_collision_decisions_agree(pool, mode):
     """A wall brick put 3 cm into the held one is a collision on both engines, one 1 cm below
@@ -157,6 +159,7 @@ def test_native_contacts_come_back_in_mjx_slots(pool):
     assert np.all(np.asarray(contact.geom1[n:]) == -1)
 
 
+@pytest.mark.slow
 def test_divergence_comes_back_nonfinite_and_is_counted_and_reset(pool):
     """Native MuJoCo would reset a diverging world by itself; the engine hands it back as NaN,
     and the env counts it as non-finite, flags the transition invalid and resets the world."""
@@ -176,6 +179,7 @@ def test_divergence_comes_back_nonfinite_and_is_counted_and_reset(pool):
     assert np.isfinite(np.asarray(state.pipeline_state.qpos)).all()
 
 
+@pytest.mark.slow
 def test_a_host_error_names_the_world(pool, monkeypatch):
     env = _env(pool, "native")
     state = reset_batch(env, jax.random.PRNGKey(2), N_WORLDS)
@@ -189,6 +193,7 @@ def test_a_host_error_names_the_world(pool, monkeypatch):
         jax.block_until_ready(jax.jit(jax.vmap(env.engine.step))(state.pipeline_state))
 
 
+@pytest.mark.slow
 def test_one_world_unbatched_and_threads_agree(pool):
     """env.step on one world (no vmap) equals that world of a batch, and one thread equals
     two: the host batch is rebuilt from the pytree on every call."""
@@ -211,6 +216,7 @@ def test_config_json_and_train_env_carry_the_engine():
     assert back.engine == "native" and back.native_threads == 1
 
 
+@pytest.mark.slow
 def test_the_first_call_of_a_fresh_engine_returns_the_derived_fields(pool):
     """A new host batch returns real poses from its very first call (MuJoCo's batch copies out
     only the fields bound before a call): the same geom and camera poses as MJX's first step,

@@ -215,6 +215,7 @@ def test_reset_kinematics_equal_a_forward_pass(setup):
         )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode, pairs", [("analytic", 3), ("kinematic", 0)])
 def test_analytic_modes_detect_wall_collisions(setup, mode, pairs):
     """analytic keeps the floor and two finger-pad pairs, kinematic none (the weld carries the
@@ -251,6 +252,7 @@ def test_analytic_modes_detect_wall_collisions(setup, mode, pairs):
         assert (floor_depth(lowered) > cfg.collision_depth) is hit
 
 
+@pytest.mark.slow
 def test_static_layers_are_redrawn_for_reset_worlds_only(setup):
     """The layered image equals one pass over every geom, for worlds that just reset (their
     wall changed) and the rest, on both paths of `refresh_static_layers`: the gathered one (a
@@ -278,6 +280,7 @@ def test_static_layers_are_redrawn_for_reset_worlds_only(setup):
         np.testing.assert_array_equal(np.asarray(ref.obs["image"]), np.asarray(nxt.obs["image"]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rule, ends", [("paper", True), ("strict", False)])
 def test_success_rule_decides_whether_a_hover_above_the_mark_is_a_placement(rule, ends):
     """The arm holding still at the expert's pre-place pose, 12 cm above the target: at rest

@@ -43,6 +43,7 @@ def test_brick_and_tcp_poses_invert():
     np.testing.assert_allclose(np.abs(back_quat @ tcp_quat), 1.0, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ["native", "mjx"])
 def test_weld_holds_the_drawn_offset_while_the_arm_moves(engine):
     env = E.make_env(config=EnvConfig(render=False, wall_contacts="kinematic", engine=engine,

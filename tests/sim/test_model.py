@@ -229,6 +229,7 @@ def test_post_pick_keyframe(mj_model, ids):
 # --- MJX --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_mjx_steps_and_depth_rays(mj_model, ids):
     mx = model.load_mjx_model(mj_model)
     data = _at_key(mj_model, ids.post_pick_key)

@@ -59,6 +59,7 @@ def test_a_traced_scene_is_a_clear_error():
         jax.jit(f)(rs)
 
 
+@pytest.mark.slow
 def test_env_with_the_kernel_sees_what_the_scan_env_sees():
     """Reset and two steps of 6 worlds (one of them at its time limit, so its static layer is
     drawn again by the batched refresh), both renderers, the same images."""
@@ -87,6 +88,7 @@ def test_env_with_the_kernel_sees_what_the_scan_env_sees():
         EnvConfig(render_method="raster")
 
 
+@pytest.mark.slow
 def test_culling_skips_only_geoms_that_no_ray_of_the_block_hits():
     """Random poses of the brick and the bar (some out of view, some near the camera): every
     (block, geom) the mask skips is missed by every ray of the block, the mask does skip some,
