@@ -2,7 +2,7 @@
 # Why 2,048 MJX worlds place worse than 64 native ones in the vision cell, in one call: DAgger
 # runs of --preset vision_gpu with one setting changed each, trained one after another (each
 # wall-clock its own: nothing else runs on the GPU meanwhile), then every trained run's
-# eval.py --unseen 200 on the validation split (the choice) and the test split, side by side:
+# eval.py --unseen 200 on the validation split (the choice), then the test split, runs side by side:
 #   vg64      --preset vision_gpu as it is (64 px, 2,048 worlds, 1,500 updates a chunk)
 #   vg32      32 px images (the vision preset's size)
 #   vg32w512  32 px, 512 worlds and 375 updates a chunk (the same updates per env step, four
@@ -50,11 +50,12 @@ flags_of() {  # RUN -> its train.py flags
   esac
 }
 
-evaluate() {  # RUN: its validation and test evaluations, in the background
-  python eval.py --checkpoint "runs/vg/$1" --unseen 200 --split val --snapshots 0 \
-    --out "runs/vg/$1/eval/val.json" > "$L/eval_${1}_val.log" 2>&1 &
-  python eval.py --checkpoint "runs/vg/$1" --unseen 200 --snapshots 0 \
-    --out "runs/vg/$1/eval/test.json" > "$L/eval_${1}_test.log" 2>&1 &
+evaluate() {  # RUN: its validation, then its test evaluation, in the background (one at a time
+  # a run: six MJX evaluations side by side did not finish in 184 s, three took about 77 s each)
+  { python eval.py --checkpoint "runs/vg/$1" --unseen 200 --split val --snapshots 0 \
+      --out "runs/vg/$1/eval/val.json" > "$L/eval_${1}_val.log" 2>&1
+    python eval.py --checkpoint "runs/vg/$1" --unseen 200 --snapshots 0 \
+      --out "runs/vg/$1/eval/test.json" > "$L/eval_${1}_test.log" 2>&1; } &
 }
 train_one() {  # RUN SECONDS: train it within SECONDS; exit 0 when trained
   local start=$SECONDS rc
